@@ -1,0 +1,24 @@
+//! Shared types and file formats of ipet.
+//!
+//! - [`skeleton`]: the dog (Table 7), SMPL body and MANO hand skeletons, and user TOML skeletons.
+//! - [`camera`]: pinhole + OpenCV distortion, projection, undistortion, Jacobians.
+//! - [`calibration`]: anipose `calibration.toml` read/write.
+//! - [`npz`]: numpy-compatible arrays on disk with shape checks.
+//! - [`session`]: `dataset.toml`, `session.toml` and the session folder layout.
+//! - [`fsutil`]: atomic writes.
+//!
+//! Axis conventions: world z up, metres, seconds; cameras follow OpenCV (x right, y down,
+//! z forward).
+
+pub mod calibration;
+pub mod camera;
+pub mod error;
+pub mod fsutil;
+pub mod npz;
+pub mod session;
+pub mod skeleton;
+
+pub use calibration::Calibration;
+pub use camera::Camera;
+pub use error::{CoreError, Result};
+pub use skeleton::Skeleton;

@@ -1,0 +1,230 @@
+//! numpy-compatible `.npz` archives (via `ndarray-npy`), with shape checks and atomic writes.
+//!
+//! Float data is `float32` (`<f4`); labels and counts are `uint8` / `int32`. Archives are
+//! written deflate-compressed, which `numpy.load` reads directly.
+
+use crate::error::{CoreError, Result};
+use crate::fsutil;
+use ndarray::ArrayD;
+use ndarray_npy::{NpzReader, NpzWriter, ReadableElement};
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+/// One array to be written, of any supported dtype.
+#[derive(Debug, Clone)]
+pub enum NpzArray {
+    F32(ArrayD<f32>),
+    F64(ArrayD<f64>),
+    I32(ArrayD<i32>),
+    U8(ArrayD<u8>),
+}
+
+macro_rules! from_array {
+    ($t:ty, $v:ident) => {
+        impl<D: ndarray::Dimension> From<ndarray::Array<$t, D>> for NpzArray {
+            fn from(a: ndarray::Array<$t, D>) -> Self {
+                NpzArray::$v(a.into_dyn())
+            }
+        }
+    };
+}
+from_array!(f32, F32);
+from_array!(f64, F64);
+from_array!(i32, I32);
+from_array!(u8, U8);
+
+/// Builder for an npz archive, written atomically by [`NpzOut::write`].
+#[derive(Debug, Default, Clone)]
+pub struct NpzOut {
+    arrays: Vec<(String, NpzArray)>,
+}
+
+impl NpzOut {
+    /// Empty archive.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Add an array under `key` (without `.npy`).
+    pub fn add(&mut self, key: &str, array: impl Into<NpzArray>) -> &mut Self {
+        self.arrays.push((key.to_string(), array.into()));
+        self
+    }
+
+    /// Keys added so far.
+    pub fn keys(&self) -> Vec<&str> {
+        self.arrays.iter().map(|(k, _)| k.as_str()).collect()
+    }
+
+    /// Write the archive compressed, atomically (temporary file, then rename).
+    pub fn write(&self, path: &Path) -> Result<()> {
+        fsutil::write_atomic(path, |f| {
+            let mut w = NpzWriter::new_compressed(std::io::BufWriter::new(f));
+            for (k, a) in &self.arrays {
+                let r = match a {
+                    NpzArray::F32(a) => w.add_array(k.as_str(), a),
+                    NpzArray::F64(a) => w.add_array(k.as_str(), a),
+                    NpzArray::I32(a) => w.add_array(k.as_str(), a),
+                    NpzArray::U8(a) => w.add_array(k.as_str(), a),
+                };
+                r.map_err(std::io::Error::other)?;
+            }
+            let inner = w.finish().map_err(std::io::Error::other)?;
+            inner.into_inner().map_err(|e| e.into_error())?;
+            Ok(())
+        })
+    }
+}
+
+/// Reader with errors that name the file and the key.
+pub struct NpzIn {
+    path: PathBuf,
+    reader: NpzReader<File>,
+}
+
+/// A dimension in an expected shape: a fixed size or any size.
+pub type Dim = Option<usize>;
+
+fn shape_text(s: &[Dim]) -> String {
+    let parts: Vec<String> = s
+        .iter()
+        .map(|d| d.map(|x| x.to_string()).unwrap_or_else(|| "*".into()))
+        .collect();
+    format!("({})", parts.join(", "))
+}
+
+impl std::fmt::Debug for NpzIn {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NpzIn").field("path", &self.path).finish()
+    }
+}
+
+impl NpzIn {
+    /// Open an npz archive.
+    pub fn open(path: &Path) -> Result<Self> {
+        let f = File::open(path).map_err(|e| CoreError::io(path, e))?;
+        let reader = NpzReader::new(f).map_err(|e| CoreError::Invalid(format!(
+            "{}: not a readable .npz archive ({e}); write it with numpy.savez",
+            path.display()
+        )))?;
+        Ok(Self {
+            path: path.into(),
+            reader,
+        })
+    }
+
+    /// Keys in the archive (without `.npy`).
+    pub fn keys(&mut self) -> Result<Vec<String>> {
+        let names = self
+            .reader
+            .names()
+            .map_err(|e| CoreError::array(&self.path, "*", e.to_string()))?;
+        Ok(names
+            .into_iter()
+            .map(|n| n.strip_suffix(".npy").map(str::to_string).unwrap_or(n))
+            .collect())
+    }
+
+    /// True if `key` is present.
+    pub fn has(&mut self, key: &str) -> bool {
+        self.keys().map(|k| k.iter().any(|x| x == key)).unwrap_or(false)
+    }
+
+    /// Read `key` and check its shape against `shape` (`None` = any size).
+    pub fn read<T: ReadableElement>(&mut self, key: &str, shape: &[Dim]) -> Result<ArrayD<T>> {
+        let name = format!("{key}.npy");
+        let a: ArrayD<T> = match self.reader.by_name(&name) {
+            Ok(a) => a,
+            Err(ndarray_npy::ReadNpzError::Zip(_)) => {
+                let keys = self.keys().unwrap_or_default().join(", ");
+                return Err(CoreError::array(
+                    &self.path,
+                    key,
+                    format!("missing (keys present: {keys})"),
+                ));
+            }
+            Err(e) => {
+                return Err(CoreError::array(
+                    &self.path,
+                    key,
+                    format!(
+                        "unreadable ({e}); expected dtype {} and shape {}",
+                        std::any::type_name::<T>(),
+                        shape_text(shape)
+                    ),
+                ))
+            }
+        };
+        check_shape(&self.path, key, a.shape(), shape)?;
+        Ok(a)
+    }
+
+    /// Read a `float32` array.
+    pub fn f32(&mut self, key: &str, shape: &[Dim]) -> Result<ArrayD<f32>> {
+        self.read::<f32>(key, shape)
+    }
+
+    /// The path of this archive.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+/// Check `got` against `want`.
+pub fn check_shape(path: &Path, key: &str, got: &[usize], want: &[Dim]) -> Result<()> {
+    let ok = got.len() == want.len()
+        && got
+            .iter()
+            .zip(want)
+            .all(|(g, w)| w.map(|w| w == *g).unwrap_or(true));
+    if ok {
+        Ok(())
+    } else {
+        Err(CoreError::array(
+            path,
+            key,
+            format!("shape {:?} does not match the expected {}", got, shape_text(want)),
+        ))
+    }
+}
+
+/// Convenience: read one array from a file.
+pub fn read_one<T: ReadableElement>(path: &Path, key: &str, shape: &[Dim]) -> Result<ArrayD<T>> {
+    NpzIn::open(path)?.read(key, shape)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array3;
+
+    #[test]
+    fn write_read_and_shape_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("k.npz");
+        let mut a = Array3::<f32>::zeros((4, 20, 3));
+        a[[1, 2, 0]] = f32::NAN;
+        a[[3, 19, 2]] = 2.5;
+        let mut out = NpzOut::new();
+        out.add("dog", a.clone());
+        out.add("labels", ndarray::Array1::<u8>::from(vec![1, 2, 3, 4]));
+        out.write(&p).unwrap();
+        let mut r = NpzIn::open(&p).unwrap();
+        let b = r.f32("dog", &[None, Some(20), Some(3)]).unwrap();
+        assert_eq!(b.shape(), &[4, 20, 3]);
+        assert!(b[[1, 2, 0]].is_nan());
+        assert_eq!(b[[3, 19, 2]], 2.5);
+        let e = r.f32("dog", &[None, Some(24), Some(3)]).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "{}: array `dog`: shape [4, 20, 3] does not match the expected (*, 24, 3)",
+                p.display()
+            )
+        );
+        let e = r.f32("body", &[None]).unwrap_err();
+        assert!(e.to_string().contains("missing (keys present: dog, labels)"), "{e}");
+        let e = r.f32("labels", &[None]).unwrap_err();
+        assert!(e.to_string().contains("unreadable"), "{e}");
+    }
+}
