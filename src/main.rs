@@ -1,1 +1,171 @@
-fn main() {}
+//! `ipet`: capture human-dog interaction and generate dog motion.
+//!
+//! Every subcommand listed by `ipet --help` works; stages still being built are not listed.
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use synth::generate::{generate_dataset, DatasetSummary, SynthConfig};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "ipet",
+    version,
+    about = "Capture human-dog interaction and generate dog motion (InterPet4D / InterPetMoGen)",
+    long_about = None,
+    after_help = "Examples:\n  ipet synth --out data/synth --sessions 4 --seconds 20 --videos\n  ipet -q synth --out /tmp/paper --sessions 161 --seconds 60 --threads 2"
+)]
+struct Cli {
+    /// More output (repeat for more).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+    /// Only errors; no progress bars.
+    #[arg(short, long, global = true)]
+    quiet: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long, global = true, value_name = "N")]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Generate a synthetic InterPet-like dataset with ground truth for every stage.
+    #[command(after_help = "Examples:\n  ipet synth --out data/synth                      # 2 sessions x 10 s (seconds)\n  ipet synth --out data/synth --sessions 4 --seconds 20 --videos\n  ipet synth --out data/paper --sessions 161 --seconds 60   # the paper's scale")]
+    Synth(SynthArgs),
+}
+
+#[derive(Args, Debug)]
+struct SynthArgs {
+    /// Dataset folder to write (created; existing sessions with the same ids are replaced).
+    #[arg(long, short, default_value = "ipet-data")]
+    out: PathBuf,
+    /// Number of sessions (the paper: 161).
+    #[arg(long, default_value_t = 2)]
+    sessions: usize,
+    /// Seconds per session (the paper: ~60).
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Frames per second.
+    #[arg(long, default_value_t = 60.0)]
+    fps: f64,
+    /// Master seed; the same seed gives identical files.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Also write small MP4s per camera and the glasses with timecodes and audio (ffmpeg).
+    #[arg(long)]
+    videos: bool,
+    /// Audio signal-to-noise ratio in dB.
+    #[arg(long, default_value_t = 20.0)]
+    snr_db: f64,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("error: {}", chain.join(": "));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    if let Some(n) = cli.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build_global()
+            .context("cannot configure the thread pool")?;
+    }
+    match cli.command {
+        Cmd::Synth(a) => synth_cmd(a, cli.quiet, cli.verbose),
+    }
+}
+
+fn synth_cmd(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
+    if !(a.fps > 0.0 && a.fps.is_finite()) {
+        anyhow::bail!("--fps {} must be a positive number", a.fps);
+    }
+    let cfg = SynthConfig {
+        out: a.out.clone(),
+        sessions: a.sessions,
+        seconds: a.seconds,
+        fps: a.fps,
+        seed: a.seed,
+        videos: a.videos,
+        snr_db: a.snr_db,
+        ..SynthConfig::default()
+    };
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::new(a.sessions as u64);
+        b.set_style(
+            ProgressStyle::with_template("{spinner} synth [{bar:30}] {pos}/{len} sessions {msg} ({elapsed}, eta {eta})")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        b.enable_steady_tick(std::time::Duration::from_millis(200));
+        b
+    };
+    let summary = generate_dataset(&cfg, &|s| {
+        bar.set_message(s.id.clone());
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    if !quiet {
+        print_summary(&summary, verbose > 0);
+    }
+    Ok(())
+}
+
+fn print_summary(s: &DatasetSummary, per_session: bool) {
+    let frames = s.frames();
+    println!(
+        "wrote {} sessions, {} frames to {} in {:.2} s ({:.0} frames/s)",
+        s.sessions.len(),
+        frames,
+        s.out.display(),
+        s.seconds,
+        frames as f64 / s.seconds.max(1e-9)
+    );
+    println!();
+    println!("{:<8} {:<8} {:<28} {:<11} {:>6} {:>5}  foot slide", "session", "dog", "breed", "category", "frames", "cmds");
+    let mut rows: Vec<_> = s.sessions.iter().collect();
+    rows.sort_by(|a, b| a.id.cmp(&b.id));
+    for r in &rows {
+        println!(
+            "{:<8} {:<8} {:<28} {:<11} {:>6} {:>5}  {:.1} mm/s",
+            r.id, r.dog, r.breed, r.category, r.frames, r.commands, r.foot_slide.0 * 1000.0
+        );
+    }
+    println!();
+    println!("visibility per camera (mean over sessions): detected fraction of keypoint-frames");
+    println!("{:<8} {:>8} {:>13} {:>8} {:>8}", "camera", "dog", "dog occluded", "body", "hands");
+    if let Some(first) = rows.first() {
+        for (ci, (name, _)) in first.cameras.iter().enumerate() {
+            let n = rows.len() as f64;
+            let mean = |f: &dyn Fn(&synth::observe::CameraStats) -> f64| {
+                rows.iter().map(|r| f(&r.cameras[ci].1)).sum::<f64>() / n
+            };
+            println!(
+                "{:<8} {:>7.1}% {:>12.1}% {:>7.1}% {:>7.1}%",
+                name,
+                100.0 * mean(&|c| c.dog_visible),
+                100.0 * mean(&|c| c.dog_occluded),
+                100.0 * mean(&|c| c.body_visible),
+                100.0 * mean(&|c| c.hands_visible)
+            );
+        }
+    }
+    if per_session {
+        for r in &rows {
+            println!("{}: {:?}", r.id, r.cameras);
+        }
+    }
+}
