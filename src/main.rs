@@ -36,6 +36,16 @@ enum Cmd {
     /// Generate a synthetic InterPet-like dataset with ground truth for every stage.
     #[command(after_help = "Examples:\n  ipet synth --out data/synth                      # 2 sessions x 10 s (seconds)\n  ipet synth --out data/synth --sessions 4 --seconds 20 --videos\n  ipet synth --out data/paper --sessions 161 --seconds 60   # the paper's scale")]
     Synth(SynthArgs),
+    /// Validate session folders (or a whole dataset) against the layout in docs/FORMATS.md.
+    #[command(after_help = "Examples:\n  ipet check data/sessions/s0001\n  ipet check data            # every session listed in data/dataset.toml")]
+    Check(CheckArgs),
+}
+
+#[derive(Args, Debug)]
+struct CheckArgs {
+    /// Session folders, or dataset folders containing dataset.toml.
+    #[arg(required = true)]
+    paths: Vec<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -84,6 +94,7 @@ fn run(cli: Cli) -> Result<()> {
     }
     match cli.command {
         Cmd::Synth(a) => synth_cmd(a, cli.quiet, cli.verbose),
+        Cmd::Check(a) => check_cmd(a, cli.quiet),
     }
 }
 
@@ -120,6 +131,41 @@ fn synth_cmd(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
     bar.finish_and_clear();
     if !quiet {
         print_summary(&summary, verbose > 0);
+    }
+    Ok(())
+}
+
+fn check_cmd(a: CheckArgs, quiet: bool) -> Result<()> {
+    let mut sessions = Vec::new();
+    for p in &a.paths {
+        let ds = p.join("dataset.toml");
+        if ds.exists() {
+            let info = ipet_core::session::DatasetInfo::read(&ds)?;
+            for s in info.sessions {
+                sessions.push(p.join("sessions").join(s.id));
+            }
+        } else {
+            sessions.push(p.clone());
+        }
+    }
+    for s in &sessions {
+        let c = ipet_core::check::check_session(s)?;
+        if !quiet {
+            let n = c.cameras.len() as f64;
+            let mean = |g: usize| 100.0 * c.cameras.iter().map(|x| x.detected[g]).sum::<f64>() / n.max(1.0);
+            println!(
+                "ok {}: {} frames at {} fps, {} cameras (detected dog {:.1}%, body {:.1}%, hands {:.1}%), {} commands, audio {}",
+                s.display(),
+                c.info.frames,
+                c.info.fps,
+                c.cameras.len(),
+                mean(0),
+                mean(1),
+                mean(2),
+                c.info.commands.len(),
+                c.audio_seconds.map(|x| format!("{x:.2} s")).unwrap_or_else(|| "none".into())
+            );
+        }
     }
     Ok(())
 }

@@ -11,6 +11,7 @@
 //! z forward).
 
 pub mod calibration;
+pub mod check;
 pub mod camera;
 pub mod error;
 pub mod fsutil;

@@ -213,7 +213,9 @@ impl Gait {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum LegState {
     Stance { at: Vector2<f64> },
-    Swing { from: Vector3<f64>, t0: f64, dur: f64 },
+    /// In the air from `from` since `t0` for `dur` seconds; the landing point is locked once
+    /// the swing is 60% done, so the paw comes down vertically-ish, never skidding.
+    Swing { from: Vector3<f64>, t0: f64, dur: f64, lock: Option<Vector2<f64>> },
     /// Paw held in the body frame (air, shake): body-frame offset from the attach point.
     Held,
 }
@@ -895,6 +897,7 @@ pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: 
                                 from: prev,
                                 t0: t,
                                 dur: 0.2,
+                                lock: None,
                             };
                         }
                     }
@@ -903,8 +906,8 @@ pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: 
                         let in_swing_window = ph >= duty;
                         let dev = (at - nominal_xy).norm();
                         let locomoting = sim.speed > 0.05 || sim.yaw_rate.abs() > 0.3;
-                        let reach = (Vector3::new(at.x, at.y, shape.paw_r) - a).norm();
-                        let over = reach > (l[0] + l[1] + l[2]) * 0.98;
+                        let e_at = Vector3::new(at.x, at.y, shape.paw_r) - d3 * l[2];
+                        let over = (e_at - a).norm() > (l[0] + l[1]) * 0.97;
                         let want = (locomoting && in_swing_window && dev > 0.05 * h)
                             || (!locomoting && dev > 0.22 * h && n_swing == 0)
                             || over;
@@ -913,6 +916,7 @@ pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: 
                                 from: Vector3::new(at.x, at.y, shape.paw_r),
                                 t0: t,
                                 dur: if locomoting { swing_dur } else { 0.3 },
+                                lock: None,
                             };
                             n_swing += 1;
                         }
@@ -923,9 +927,12 @@ pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: 
             // Paw position.
             let paw = match sim.legs[leg] {
                 LegState::Stance { at } => Vector3::new(at.x, at.y, shape.paw_r),
-                LegState::Swing { from, t0, dur } => {
+                LegState::Swing { from, t0, dur, lock } => {
                     let s = ((t - t0) / dur).clamp(0.0, 1.0);
-                    let target = if sim.speed > 0.05 { predicted } else { nominal_xy };
+                    let target = lock.unwrap_or(if sim.speed > 0.05 { predicted } else { nominal_xy });
+                    if lock.is_none() && s >= 0.6 {
+                        sim.legs[leg] = LegState::Swing { from, t0, dur, lock: Some(target) };
+                    }
                     let e = minjerk(s);
                     let xy = Vector2::new(from.x, from.y) * (1.0 - e) + target * e;
                     let z0 = from.z * (1.0 - e) + shape.paw_r * e;
@@ -960,7 +967,7 @@ pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: 
             p[k[2]] = e2 + d3 * l[2];
             let contact = match sim.legs[leg] {
                 LegState::Stance { .. } => p[k[2]].z < shape.paw_r + 0.01,
-                LegState::Swing { .. } => p[k[2]].z < shape.paw_r + 1e-3,
+                LegState::Swing { .. } => false,
                 LegState::Held => false,
             };
             out_contact[[f, leg]] = contact as u8;
@@ -1039,5 +1046,43 @@ pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: 
         command: out_cmd,
         contacts: out_contact,
         speed: out_speed,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plan::draw_script;
+    use crate::population::{dogs, humans};
+    use ipet_core::session::Category;
+
+    fn run(cat: Category, dog: usize, seed: u64, secs: f64) -> (Script, DogTrack) {
+        let d = dogs(1);
+        let h = humans(1);
+        let s = draw_script(cat, &d[dog], &h[dog % 23], 60.0, (secs * 60.0) as usize, seed);
+        let r = s.human_root(0.0);
+        let start = r.pos + Vector2::new(r.yaw.cos(), r.yaw.sin()) * 1.0;
+        let t = simulate_dog(&s, &d[dog], start, r.yaw + PI, seed);
+        (s, t)
+    }
+
+    #[test]
+    fn dog_sim_keeps_bones_and_feet() {
+        let sk = Skeleton::dog();
+        for (i, cat) in Category::ALL.iter().enumerate() {
+            for dog in [0usize, 2, 10, 11] {
+                let (_, t) = run(*cat, dog, 10 + i as u64, 30.0);
+                let k = &t.keypoints;
+                assert!(k.iter().all(|x| x.is_finite()));
+                for f in (0..t.frames()).step_by(5) {
+                    for (c, p) in sk.bones() {
+                        let d: f32 = (0..3).map(|a| (k[[f, c, a]] - k[[f, p, a]]).powi(2)).sum::<f32>().sqrt();
+                        assert!((d - t.bone_lengths[c]).abs() < 2e-4, "{cat:?} dog {dog} f {f} bone {c}: {d} vs {}", t.bone_lengths[c]);
+                    }
+                }
+                let (mean, max) = t.foot_slide(60.0);
+                assert!(mean < FOOT_SLIDE_BOUND.0 && max < FOOT_SLIDE_BOUND.1, "{cat:?} dog {dog}: slide {mean} m/s, {max} m/frame");
+            }
+        }
     }
 }

@@ -4,11 +4,11 @@
 
 pub mod audio;
 // pub mod generate;
-// pub mod dog; (enabled once audio lands)
+pub mod dog;
 pub mod geom;
 pub mod human;
 pub mod observe;
-// pub mod plan;
+pub mod plan;
 pub mod population;
 pub mod rig;
 pub mod script;

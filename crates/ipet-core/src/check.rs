@@ -1,0 +1,154 @@
+//! `ipet check`: validate a session folder against the layout of `docs/FORMATS.md`.
+//!
+//! Reads everything a later stage will read and fails on the first problem with an error that
+//! names the file, the field or array, and what to do.
+
+use crate::calibration::Calibration;
+use crate::error::{CoreError, Result};
+use crate::npz::NpzIn;
+use crate::session::{SessionInfo, SessionPaths, KEYPOINTS2D_KEYS};
+use std::path::Path;
+
+/// Detection coverage of one camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraCheck {
+    pub name: String,
+    /// Fraction of (frame, keypoint) entries detected, per group (dog, body, hands).
+    pub detected: [f64; 3],
+    /// A mask file is present and valid.
+    pub mask: bool,
+}
+
+/// Result of checking a session.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionCheck {
+    pub info: SessionInfo,
+    pub cameras: Vec<CameraCheck>,
+    /// Audio duration (s) when `audio.wav` exists.
+    pub audio_seconds: Option<f64>,
+}
+
+/// Validate one session folder.
+pub fn check_session(dir: &Path) -> Result<SessionCheck> {
+    let paths = SessionPaths::new(dir);
+    let st = paths.session_toml();
+    if !st.exists() {
+        return Err(CoreError::Invalid(format!(
+            "{}: not found; is {} a session folder (sessions/<id>/)?",
+            st.display(),
+            dir.display()
+        )));
+    }
+    let info = SessionInfo::read(&st)?;
+    let calib = Calibration::read(&paths.calibration())?;
+    for (i, name) in info.cameras.iter().enumerate() {
+        if calib.index_of(name).is_none() {
+            return Err(CoreError::field(
+                &st,
+                format!("cameras[{i}]"),
+                format!(
+                    "camera `{name}` is not in calibration.toml (it has: {})",
+                    calib.names().join(", ")
+                ),
+            ));
+        }
+    }
+    let kp_dir = dir.join("keypoints2d");
+    if let Ok(rd) = std::fs::read_dir(&kp_dir) {
+        let mut names: Vec<_> = rd.flatten().map(|e| e.path()).collect();
+        names.sort();
+        for p in names {
+            if p.extension().and_then(|e| e.to_str()) != Some("npz") {
+                continue;
+            }
+            let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            if !info.cameras.iter().any(|c| *c == stem) {
+                return Err(CoreError::Invalid(format!(
+                    "{}: unknown camera `{stem}`: session.toml lists {}; rename the file or add the camera",
+                    p.display(),
+                    info.cameras.join(", ")
+                )));
+            }
+        }
+    }
+    let mut cameras = Vec::new();
+    for name in &info.cameras {
+        let p = paths.keypoints2d(name);
+        if !p.exists() {
+            return Err(CoreError::Invalid(format!(
+                "{}: missing: every camera in session.toml needs its 2D keypoints file",
+                p.display()
+            )));
+        }
+        let mut z = NpzIn::open(&p)?;
+        let mut detected = [0.0; 3];
+        for (g, (key, j)) in KEYPOINTS2D_KEYS.iter().enumerate() {
+            let a = z.f32(key, &[Some(info.frames), Some(*j), Some(3)])?;
+            let mut n = 0usize;
+            for (fi, row) in a.outer_iter().enumerate() {
+                for (ji, kp) in row.outer_iter().enumerate() {
+                    let (x, y, s) = (kp[0], kp[1], kp[2]);
+                    if x.is_nan() != y.is_nan() || x.is_infinite() || y.is_infinite() {
+                        return Err(CoreError::array(
+                            &p,
+                            *key,
+                            format!("frame {fi} joint {ji}: x/y must both be finite or both NaN"),
+                        ));
+                    }
+                    if !(0.0..=1.0).contains(&s) {
+                        return Err(CoreError::array(
+                            &p,
+                            *key,
+                            format!("frame {fi} joint {ji}: score {s} outside [0, 1]"),
+                        ));
+                    }
+                    if !x.is_nan() {
+                        n += 1;
+                    }
+                }
+            }
+            detected[g] = n as f64 / (info.frames * j).max(1) as f64;
+        }
+        let mp = paths.mask(name);
+        let mask = if mp.exists() {
+            let mut m = NpzIn::open(&mp)?;
+            m.read::<u8>("mask", &[Some(info.frames), None, None])?;
+            m.read::<i32>("scale", &[Some(1)])?;
+            true
+        } else {
+            false
+        };
+        cameras.push(CameraCheck {
+            name: name.clone(),
+            detected,
+            mask,
+        });
+    }
+    let ap = dir.join(&info.audio.file);
+    let audio_seconds = if ap.exists() {
+        let r = hound::WavReader::open(&ap).map_err(|e| {
+            CoreError::Invalid(format!("{}: not a readable WAV file ({e})", ap.display()))
+        })?;
+        let spec = r.spec();
+        if spec.sample_rate != info.audio.sample_rate {
+            return Err(CoreError::field(
+                &st,
+                "audio.sample_rate",
+                format!(
+                    "{} Hz but {} is {} Hz",
+                    info.audio.sample_rate,
+                    ap.display(),
+                    spec.sample_rate
+                ),
+            ));
+        }
+        Some(r.duration() as f64 / spec.sample_rate as f64)
+    } else {
+        None
+    };
+    Ok(SessionCheck {
+        info,
+        cameras,
+        audio_seconds,
+    })
+}

@@ -1,0 +1,126 @@
+//! The `ipet` binary: help, synth, and one-line errors on bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn ipet(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ipet"))
+        .args(args)
+        .output()
+        .expect("run ipet")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A fresh 2-second, 1-session dataset in a temp dir.
+fn dataset() -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ds");
+    let o = ipet(&["-q", "synth", "--out", out.to_str().unwrap(), "--sessions", "1", "--seconds", "2", "--seed", "3"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = out.join("sessions/s0001");
+    (dir, s)
+}
+
+/// Assert a failing run printed exactly one error line naming `file` and containing `what`.
+fn assert_one_line_error(o: &Output, file: &Path, what: &str) {
+    assert!(!o.status.success(), "expected failure");
+    let e = stderr(o);
+    let lines: Vec<&str> = e.lines().collect();
+    assert_eq!(lines.len(), 1, "not one line: {e:?}");
+    assert!(lines[0].starts_with("error: "), "{e}");
+    assert!(lines[0].contains(&file.display().to_string()), "does not name {}: {e}", file.display());
+    assert!(lines[0].contains(what), "does not say `{what}`: {e}");
+}
+
+#[test]
+fn help_lists_only_working_commands_with_examples() {
+    let o = ipet(&["--help"]);
+    assert!(o.status.success());
+    let h = String::from_utf8_lossy(&o.stdout);
+    for c in ["synth", "check"] {
+        assert!(h.contains(c), "{h}");
+    }
+    for c in ["triangulate", "generate", "render", " fit "] {
+        assert!(!h.contains(c), "help lists unfinished `{c}`: {h}");
+    }
+    for c in ["synth", "check"] {
+        let o = ipet(&[c, "--help"]);
+        assert!(o.status.success());
+        assert!(String::from_utf8_lossy(&o.stdout).contains("Examples:"), "{c} --help has no examples");
+    }
+}
+
+#[test]
+fn synth_prints_summary_and_check_accepts_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ds");
+    let o = ipet(&["synth", "--out", out.to_str().unwrap(), "--sessions", "2", "--seconds", "2", "--threads", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(s.contains("wrote 2 sessions, 240 frames"), "{s}");
+    assert!(s.contains("cam12"), "{s}");
+    let o = ipet(&["check", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 2);
+}
+
+#[test]
+fn nan_in_calibration_is_named() {
+    let (_d, s) = dataset();
+    let p = s.join("calibration.toml");
+    let t = std::fs::read_to_string(&p).unwrap();
+    let i = t.find("translation = [").unwrap() + "translation = [".len();
+    let bad = format!("{}nan{}", &t[..i], &t[i + t[i..].find(',').unwrap()..]);
+    std::fs::write(&p, bad).unwrap();
+    let o = ipet(&["check", s.to_str().unwrap()]);
+    assert_one_line_error(&o, &p, "field `cam_0.translation[0]`: NaN is not finite");
+}
+
+#[test]
+fn malformed_session_toml_is_named_with_its_line() {
+    let (_d, s) = dataset();
+    let p = s.join("session.toml");
+    let t = std::fs::read_to_string(&p).unwrap();
+    std::fs::write(&p, t.replacen("fps = 60.0", "fps = \"sixty\"", 1)).unwrap();
+    let o = ipet(&["check", s.to_str().unwrap()]);
+    assert_one_line_error(&o, &p, "malformed TOML: line");
+}
+
+#[test]
+fn wrong_shaped_npz_is_named_with_its_key() {
+    let (_d, s) = dataset();
+    let src = s.join("keypoints2d/cam02.npz");
+    let dst = s.join("keypoints2d/cam01.npz");
+    // A file whose `dog` array has the wrong joint count.
+    let mut z = ipet_core::npz::NpzIn::open(&src).unwrap();
+    let dog = z.f32("dog", &[None, Some(20), Some(3)]).unwrap();
+    let body = z.f32("body", &[None, Some(24), Some(3)]).unwrap();
+    let hands = z.f32("hands", &[None, Some(42), Some(3)]).unwrap();
+    let cut = dog.slice_axis(ndarray::Axis(1), ndarray::Slice::from(0..17)).to_owned();
+    let mut out = ipet_core::npz::NpzOut::new();
+    out.add("dog", cut).add("body", body).add("hands", hands);
+    out.write(&dst).unwrap();
+    let o = ipet(&["check", s.to_str().unwrap()]);
+    assert_one_line_error(&o, &dst, "array `dog`: shape [120, 17, 3] does not match the expected (120, 20, 3)");
+}
+
+#[test]
+fn unknown_camera_name_is_named() {
+    let (_d, s) = dataset();
+    let p = s.join("keypoints2d/cam99.npz");
+    std::fs::copy(s.join("keypoints2d/cam01.npz"), &p).unwrap();
+    let o = ipet(&["check", s.to_str().unwrap()]);
+    assert_one_line_error(&o, &p, "unknown camera `cam99`");
+}
+
+#[test]
+fn bad_arguments_fail_cleanly() {
+    let o = ipet(&["synth", "--seconds=0", "--out", "/tmp/ipet-never-written"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--seconds"), "{}", stderr(&o));
+    let o = ipet(&["check", "/nonexistent/session"]);
+    assert_one_line_error(&o, Path::new("/nonexistent/session/session.toml"), "not found");
+}
