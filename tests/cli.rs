@@ -40,12 +40,14 @@ fn help_lists_only_working_commands_with_examples() {
     let o = ipet(&["--help"]);
     assert!(o.status.success());
     let h = String::from_utf8_lossy(&o.stdout);
-    for c in ["synth", "check"] {
-        assert!(h.contains(c), "{h}");
-    }
-    for c in ["triangulate", "generate", "render", " fit "] {
-        assert!(!h.contains(c), "help lists unfinished `{c}`: {h}");
-    }
+    let commands: Vec<&str> = h
+        .lines()
+        .skip_while(|l| !l.starts_with("Commands:"))
+        .skip(1)
+        .take_while(|l| !l.trim().is_empty())
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert_eq!(commands, vec!["synth", "check", "help"], "{h}");
     for c in ["synth", "check"] {
         let o = ipet(&[c, "--help"]);
         assert!(o.status.success());

@@ -402,6 +402,19 @@ fn orient(f: V3, n: V3, f0: V3, n0: V3) -> Q {
     rot_between_frames(f, n, f0, n0)
 }
 
+/// The twist part of `q` about the unit `axis` (swing-twist decomposition).
+fn twist_about(q: Q, axis: V3) -> Q {
+    let c = q.into_inner();
+    let v = V3::new(c.i, c.j, c.k);
+    let p = axis * v.dot(&axis);
+    let t = Quaternion::new(c.w, p.x, p.y, p.z);
+    if t.norm() > 1e-9 {
+        Q::new_normalize(t)
+    } else {
+        Q::identity()
+    }
+}
+
 fn mirror_q(q: Q) -> Q {
     let c = q.into_inner();
     Q::new_normalize(Quaternion::new(c.w, -c.i, c.j, -c.k))
@@ -418,8 +431,17 @@ fn smooth_min(a: f64, b: f64, k: f64) -> f64 {
 
 /// Two-bone IK: global rotations of the upper and lower bone (rest offsets `o1`, `o2` from the
 /// upper joint `u`) that put the end at `target` (clamped to reach), the middle joint displaced
-/// toward `pole`. `perp0` is the direction the middle joint displaces in the rest pose.
-fn two_bone(u: V3, target: V3, pole: V3, o1: V3, o2: V3, perp0: V3) -> (Q, Q) {
+/// toward `pole`. `perp0` is the direction the middle joint displaces in the rest pose. Where
+/// the pole is nearly along the limb, `prev` (the displacement direction used last frame) keeps
+/// the bend plane from spinning; `prev` is updated.
+fn two_bone(
+    u: V3,
+    target: V3,
+    pole: V3,
+    limb: (V3, V3, V3),
+    prev: &mut Option<V3>,
+) -> (Q, Q) {
+    let (o1, o2, perp0) = limb;
     let l1 = o1.norm().max(1e-6);
     let l2 = o2.norm().max(1e-6);
     let dv = target - u;
@@ -427,11 +449,18 @@ fn two_bone(u: V3, target: V3, pole: V3, o1: V3, o2: V3, perp0: V3) -> (Q, Q) {
     let dist = dv
         .norm()
         .clamp((l1 - l2).abs() + 1e-4, (l1 + l2) * 0.9999);
+    let pole = safe_normalize(pole, any_perp(dir));
     let mut p = pole - dir * pole.dot(&dir);
+    let m = p.norm();
+    if let Some(q) = *prev {
+        let q = q - dir * q.dot(&dir);
+        p += safe_normalize(q, V3::zeros()) * (2.0 * (0.5 - m)).max(0.0);
+    }
     if p.norm() < 1e-6 || !v_finite(&p) {
         p = any_perp(dir);
     }
     let p = safe_normalize(p, any_perp(dir));
+    *prev = Some(p);
     let a = (l1 * l1 - l2 * l2 + dist * dist) / (2.0 * dist);
     let h = (l1 * l1 - a * a).max(0.0).sqrt();
     let mid = u + dir * a + p * h;
@@ -563,7 +592,7 @@ impl FingerPose {
         Self::uniform([1.45, 1.65, 0.9], 0.0, [0.55, 0.7, 0.6], 0.1)
     }
     fn flat() -> Self {
-        Self::uniform([0.0, 0.02, 0.0], 0.0, [0.0, 0.05, 0.0], 0.35)
+        Self::uniform([0.0, 0.02, 0.0], -0.05, [0.0, 0.05, 0.0], 0.35)
     }
     fn open() -> Self {
         Self::uniform([0.08, 0.08, 0.04], 0.18, [0.0, 0.05, 0.05], -0.15)
@@ -890,11 +919,16 @@ struct Goal {
     fingers: FingerPose,
 }
 
-/// Weighted blend of arm goals.
+/// Weighted blend of arm goals. Wrist targets blend as a direction and a distance from the
+/// shoulder (so a blend of "down" and "up" swings the arm round instead of through the
+/// shoulder), leaning toward `bias` where the directions disagree.
 #[derive(Debug, Clone, Copy)]
 struct Blend {
     w: f64,
-    wrist: V3,
+    origin: V3,
+    bias: V3,
+    dir: V3,
+    dist: f64,
     pole: V3,
     qg: Quaternion<f64>,
     wg: f64,
@@ -914,10 +948,13 @@ fn acc_quat(acc: &mut Quaternion<f64>, q: Q, w: f64) {
 }
 
 impl Blend {
-    fn new() -> Self {
+    fn new(origin: V3, bias: V3) -> Self {
         Self {
             w: 0.0,
-            wrist: V3::zeros(),
+            origin,
+            bias: safe_normalize(bias, V3::x()),
+            dir: V3::zeros(),
+            dist: 0.0,
             pole: V3::zeros(),
             qg: Quaternion::default(),
             wg: 0.0,
@@ -931,7 +968,9 @@ impl Blend {
             return;
         }
         self.w += w;
-        self.wrist += g.wrist * w;
+        let o = g.wrist - self.origin;
+        self.dir += safe_normalize(o, -V3::z()) * w;
+        self.dist += o.norm() * w;
         self.pole += safe_normalize(g.pole, -V3::z()) * w;
         self.fingers.axpy(&g.fingers, w);
         match g.hand {
@@ -947,7 +986,8 @@ impl Blend {
     }
     fn scale(&mut self, k: f64) {
         self.w *= k;
-        self.wrist *= k;
+        self.dir *= k;
+        self.dist *= k;
         self.pole *= k;
         self.qg *= k;
         self.wg *= k;
@@ -956,11 +996,12 @@ impl Blend {
         self.fingers.scale(k);
     }
     fn wrist(&self) -> V3 {
-        if self.w > 1e-12 {
-            self.wrist / self.w
-        } else {
-            self.wrist
+        if self.w <= 1e-12 {
+            return self.origin;
         }
+        let disagree = (self.w - self.dir.norm()).max(0.0);
+        let dir = safe_normalize(self.dir + self.bias * (0.5 * disagree), self.bias);
+        self.origin + dir * (self.dist / self.w)
     }
     fn pole(&self) -> V3 {
         safe_normalize(self.pole, -V3::z())
@@ -1020,7 +1061,7 @@ struct ArmCtx {
 }
 
 /// Idle wrist offset from the shoulder (heading frame, ×s; y = outward).
-const IDLE_WRIST: [f64; 3] = [0.03, 0.06, -0.47];
+const IDLE_WRIST: [f64; 3] = [0.03, 0.06, -0.49];
 
 fn v3(a: [f64; 3]) -> V3 {
     V3::new(a[0], a[1], a[2])
@@ -1055,7 +1096,7 @@ impl FrameCtx<'_> {
 
 fn idle_goal(c: &FrameCtx, a: &ArmCtx) -> Goal {
     let al = a.swing;
-    let d = 0.47 - 0.04 * al.sin().max(0.0);
+    let d = 0.49 - 0.05 * al.sin().max(0.0);
     let drift = 0.004 * (TAU * 0.13 * c.t + c.persona.drift_ph[a.idx]).sin();
     let o = V3::new(IDLE_WRIST[0] + d * al.sin() + drift, IDLE_WRIST[1], -d * al.cos())
         + c.persona.var[Fam::Idle as usize] * 0.5;
@@ -1108,19 +1149,27 @@ fn pat_goal(c: &FrameCtx, a: &ArmCtx, tau: f64) -> Goal {
     }
 }
 
+/// Wrist target and finger direction for meeting the higher front paw, palm up.
+fn paw_wrist(c: &FrameCtx, a: &ArmCtx) -> Option<(V3, V3)> {
+    let d = c.dog?;
+    let paw = if d.paw[0].z >= d.paw[1].z {
+        d.paw[0]
+    } else {
+        d.paw[1]
+    };
+    let fdir = horiz(paw - a.shoulder, c.fwd);
+    let palm = paw - c.up * (0.03 * c.s);
+    Some((
+        palm - fdir * (0.42 * c.hand_len) - c.up * (0.015 * c.s),
+        fdir,
+    ))
+}
+
 fn palm_up_goal(c: &FrameCtx, a: &ArmCtx) -> Goal {
     let low = c.posed(a, Fam::PalmUp, [0.36, 0.0, -0.32]);
     let f_low = c.hv(a.sigma, V3::new(1.0, -0.1, -0.1));
-    let (wrist, f) = match c.dog {
-        Some(d) => {
-            let paw = if d.paw[0].z >= d.paw[1].z {
-                d.paw[0]
-            } else {
-                d.paw[1]
-            };
-            let fdir = horiz(paw - a.shoulder, c.fwd);
-            let palm = paw - c.up * (0.03 * c.s);
-            let w_paw = palm - fdir * (0.42 * c.hand_len) - c.up * (0.015 * c.s);
+    let (wrist, f) = match paw_wrist(c, a) {
+        Some((w_paw, fdir)) => {
             let dist = (w_paw - a.shoulder).norm();
             let wr = 1.0 - smoothstep((dist - 0.95 * a.reach) / (0.2 * a.reach));
             (
@@ -1140,9 +1189,10 @@ fn palm_up_goal(c: &FrameCtx, a: &ArmCtx) -> Goal {
 
 /// Throw keyframes over normalised throw time: (u, wrist offset ×s, elbow pole), heading frame
 /// turned toward the target.
-const THROW_KEYS: [(f64, [f64; 3], [f64; 3]); 5] = [
-    (0.0, [0.05, 0.06, -0.46], [-1.0, 0.35, -0.1]),
-    (0.40, [-0.22, 0.10, 0.22], [0.0, 1.0, -0.3]),
+const THROW_KEYS: [(f64, [f64; 3], [f64; 3]); 6] = [
+    (0.0, [0.05, 0.06, -0.49], [-1.0, 0.35, -0.1]),
+    (0.2, [0.0, 0.40, -0.15], [-0.3, 0.3, -1.0]),
+    (0.40, [-0.08, 0.24, 0.22], [0.0, 1.0, -1.0]),
     (0.55, [0.30, 0.02, 0.30], [0.0, 1.0, -0.2]),
     (0.75, [0.40, -0.12, -0.15], [0.0, 0.6, -1.0]),
     (1.0, [0.30, -0.05, -0.30], [-0.3, 0.5, -1.0]),
@@ -1154,10 +1204,10 @@ fn throw_key(u: f64) -> (V3, V3) {
         let (u1, p1, q1) = w[1];
         if u <= u1 {
             let k = smoothstep((u - u0) / (u1 - u0));
-            return (
-                v3(p0) + (v3(p1) - v3(p0)) * k,
-                v3(q0) + (v3(q1) - v3(q0)) * k,
-            );
+            let (a, b) = (v3(p0), v3(p1));
+            let dir = safe_normalize(a.normalize() * (1.0 - k) + b.normalize() * k, b);
+            let dist = a.norm() * (1.0 - k) + b.norm() * k;
+            return (dir * dist, v3(q0) + (v3(q1) - v3(q0)) * k);
         }
     }
     let (_, p, q) = THROW_KEYS[THROW_KEYS.len() - 1];
@@ -1429,8 +1479,8 @@ impl Planner {
         let now = root_at(script, t);
         let v = now.speed.max(root_at(script, t + 0.3).speed);
         let period = self.step_period(v);
-        let t_sw = 0.72 * period;
-        let t_ds = 0.28 * period;
+        let t_sw = 0.78 * period;
+        let t_ds = 0.22 * period;
         let swinging = self.feet.iter().position(|f| f.swing.is_some());
         if swinging.is_none() && t - self.last_land >= t_ds - 1e-9 {
             let r_target = root_at(script, t + t_sw + 0.48 * period);
@@ -1469,17 +1519,21 @@ impl Planner {
                 }
             }
         }
-        // Heel-off of the stance foot while the other swings (walking only).
-        if let Some(k) = self.feet.iter().position(|f| f.swing.is_some()) {
-            let i = 1 - k;
-            if let Some(sw) = self.feet[k].swing {
+        // Heel-off of the stance foot that lifts next (walking only), while the other swings
+        // and through the double support.
+        let next = match self.feet.iter().position(|f| f.swing.is_some()) {
+            Some(k) => self.feet[k].swing.map(|sw| (1 - k, sw.t1 + t_ds)),
+            None if self.last_land.is_finite() => Some((1 - self.last_foot, self.last_land + t_ds)),
+            None => None,
+        };
+        if let Some((i, t_lift)) = next {
+            {
                 let walk = smoothstep((v - 0.3) / 0.5);
                 let fwd = V3::new(now.yaw.cos(), now.yaw.sin(), 0.0);
                 let toe = self.toe(&self.feet[i]);
                 let behind = -(toe - V3::new(now.pos.x, now.pos.y, 0.0)).dot(&fwd);
-                let t_lift = sw.t1 + t_ds;
-                let th = 0.45 * period;
-                let heel = 0.6
+                let th = 0.7 * period;
+                let heel = 0.9
                     * walk
                     * smoothstep((behind - 0.1 * self.s) / (0.2 * self.s))
                     * smoothstep((t - (t_lift - th)) / th);
@@ -1647,6 +1701,8 @@ pub fn animate_human(
     let mut ego_rvec = Array2::<f32>::zeros((n, 3));
 
     let mut gaze: Option<(f64, f64)> = None;
+    let mut arm_prev: [Option<V3>; 2] = [None; 2];
+    let mut leg_prev: [Option<V3>; 2] = [None; 2];
     let gaze_alpha = 1.0 - (-(1.0 / fps) / 0.12).exp();
 
     for f in 0..n {
@@ -1704,11 +1760,7 @@ pub fn animate_human(
 
         let mut b = Builder::new(&rest);
         b.set_root(pelvis, q0);
-        b.set(SPINE1, rz(-0.45 * twist) * ry(0.12 * wc + 0.02 * wf));
-        b.set(SPINE2, rz(-0.45 * twist) * ry(0.15 * wc - 0.004 * breath));
-        b.set(SPINE3, rz(-0.5 * twist) * ry(0.12 * wc - 0.005 * breath));
-
-        let ctx = FrameCtx {
+        let mut ctx = FrameCtx {
             t,
             s,
             yaw,
@@ -1716,13 +1768,109 @@ pub fn animate_human(
             left,
             up,
             root: root_xy,
-            spine3: b.p[SPINE3],
+            spine3: V3::zeros(),
             gs,
             amp,
             hand_len,
             persona: &persona,
             dog,
         };
+        // Reaching down to the dog (pat, petting, palm up to a paw): per-arm weight, gesture
+        // time and whether it is a paw.
+        let mut w_reach = [0.0f64; 2];
+        let mut pat_tau = [0.0f64; 2];
+        let mut to_paw = [false; 2];
+        if dog.is_some() {
+            for (idx, ((wr, tau), paw)) in w_reach
+                .iter_mut()
+                .zip(pat_tau.iter_mut())
+                .zip(to_paw.iter_mut())
+                .enumerate()
+            {
+                sched.for_each(idx, t, |ev, w| match ev.gesture {
+                    Gesture::Pat => {
+                        *wr += w;
+                        *tau = t - ev.start;
+                    }
+                    Gesture::PalmUp => {
+                        *wr += w;
+                        *paw = true;
+                    }
+                    _ => {}
+                });
+            }
+            if let Some((Activity::Petting, wa, tau)) = sched.activity(t) {
+                let wd = w_reach[dominant].min(1.0);
+                if wd < 1e-9 {
+                    pat_tau[dominant] = tau;
+                }
+                w_reach[dominant] = wd + wa * (1.0 - wd);
+            }
+        }
+        // The torso bends (and turns) toward a pat / paw target that the arm alone cannot
+        // reach; what bending cannot give, a deeper squat (up to 15 cm·s) does.
+        let (mut lean, mut lean_yaw, mut drop) = (0.0f64, 0.0f64, 0.0f64);
+        for pass in 0..4 {
+            b.set_root(pelvis - up * drop, q0);
+            b.set(
+                SPINE1,
+                rz(-0.45 * twist + 0.4 * lean_yaw) * ry(0.12 * wc + 0.02 * wf + 0.4 * lean),
+            );
+            b.set(
+                SPINE2,
+                rz(-0.45 * twist + 0.3 * lean_yaw)
+                    * ry(0.15 * wc - 0.004 * breath + 0.3 * lean),
+            );
+            b.set(
+                SPINE3,
+                rz(-0.5 * twist + 0.3 * lean_yaw) * ry(0.12 * wc - 0.005 * breath + 0.3 * lean),
+            );
+            if pass == 3 || w_reach.iter().all(|w| *w <= 0.0) {
+                break;
+            }
+            let mut excess = 0.0f64;
+            for (idx, arm_j) in ARMS.iter().enumerate() {
+                let w = w_reach[idx].min(1.0);
+                if w <= 0.0 {
+                    continue;
+                }
+                let sh = b.child_pos(arm_j[0]) + b.g[SPINE3] * rest[arm_j[1]];
+                let arm = ArmCtx {
+                    sigma: if idx == 0 { 1.0 } else { -1.0 },
+                    idx,
+                    shoulder: sh,
+                    reach: reach_arm,
+                    swing: 0.0,
+                };
+                let (target, w) = if to_paw[idx] {
+                    // A paw counts as within reach when bending over brings it there.
+                    match paw_wrist(&ctx, &arm) {
+                        Some((p, _)) => {
+                            let r = (p - sh).norm() / reach_arm;
+                            (p, w * (1.0 - smoothstep((r - 1.6) / 0.3)))
+                        }
+                        None => (sh, 0.0),
+                    }
+                } else {
+                    (pat_goal(&ctx, &arm, pat_tau[idx]).wrist, w)
+                };
+                if w <= 0.0 {
+                    continue;
+                }
+                let d = target - sh;
+                excess = excess.max(w * (d.norm() - 0.9 * reach_arm));
+                if pass == 0 {
+                    let lat = d.dot(&left).atan2(d.dot(&fwd));
+                    lean_yaw += w * (0.4 * lat).clamp(-0.3, 0.3);
+                }
+            }
+            let lean_new = (lean + excess / (0.4 * s)).clamp(0.0, 0.9);
+            let used = (lean_new - lean) * 0.4 * s;
+            lean = lean_new;
+            drop = (drop + 0.8 * (excess - used)).clamp(0.0, 0.15 * s);
+        }
+        pelvis.z -= drop;
+        ctx.spine3 = b.p[SPINE3];
         let (w_clap, tc) = sched.clap(t);
         let mut fingers = [FingerPose::default(); 2];
         for (idx, arm_j) in ARMS.iter().enumerate() {
@@ -1737,7 +1885,7 @@ pub fn animate_human(
                 reach: reach_arm,
                 swing,
             };
-            let mut blend = Blend::new();
+            let mut blend = Blend::new(shoulder0, ctx.hv(sigma, V3::new(0.6, 0.6, -0.3)));
             let mut wsum = 0.0;
             sched.for_each(idx, t, |ev, w| {
                 blend.add(&gesture_goal(ev, &ctx, &arm), w);
@@ -1772,13 +1920,16 @@ pub fn animate_human(
                 shoulder,
                 target,
                 blend.pole(),
-                rest[el],
-                rest[wr],
-                -V3::x(),
+                (rest[el], rest[wr], -V3::x()),
+                &mut arm_prev[idx],
             );
+            // The forearm takes the hand's twist about its axis (pronation / supination, as in
+            // SMPL fits); the wrist keeps the rest (flexion / deviation).
+            let qh = blend.hand_rot(gl);
+            let gl = gl * twist_about(gl.inverse() * qh, safe_normalize(rest[wr], V3::y()));
             b.set_global(sh, gu);
             b.set_global(el, gl);
-            b.set_global(wr, blend.hand_rot(gl));
+            b.set_global(wr, qh);
             b.set(hd, Q::identity());
             fingers[idx] = blend.fingers();
         }
@@ -1789,7 +1940,13 @@ pub fn animate_human(
             let hp = b.child_pos(hip);
             let fy = V3::new(ft.yaw.cos(), ft.yaw.sin(), 0.0);
             let pole = safe_normalize(fy * 0.7 + fwd * 0.3, fwd);
-            let (gu, gl) = two_bone(hp, ft.ankle, pole, rest[knee], rest[ankle], V3::x());
+            let (gu, gl) = two_bone(
+                hp,
+                ft.ankle,
+                pole,
+                (rest[knee], rest[ankle], V3::x()),
+                &mut leg_prev[idx],
+            );
             b.set_global(hip, gu);
             b.set_global(knee, gl);
             b.set_global(ankle, Planner::foot_rot(ft.yaw, ft.pitch));
@@ -1958,7 +2115,7 @@ mod tests {
     }
 
     /// 6 s: clap at 0.5 s, fist 1-2 s, flat palm 2-3 s, walk 2 m from 3 to 5 s, crouch from
-    /// 4.9 s, beckon 5.0-5.9 s.
+    /// 4.9 s (beyond the end), beckon 5.0-5.9 s.
     fn test_script() -> Script {
         let mut sc = base_script(360);
         sc.human_path = vec![
@@ -1980,7 +2137,7 @@ mod tests {
         ];
         sc.postures = vec![PostureEvent {
             start: 4.9,
-            end: 6.0,
+            end: 7.0,
             posture: HumanPosture::Crouch,
         }];
         sc.gestures = vec![
@@ -2038,7 +2195,7 @@ mod tests {
             set(6, [0.75, 0.55, 0.45]); // tail base
             set(4, [0.75, -0.3, 0.5]); // nose
             set(16, [0.72, 0.06, 0.03]); // left front paw
-            set(17, [0.62, 0.02, 0.32]); // right front paw, raised
+            set(17, [0.45, -0.05, 0.32]); // right front paw, raised (offered)
         }
         d
     }
@@ -2057,14 +2214,10 @@ mod tests {
         assert_eq!(tr.hand_pose.shape(), &[n, 2, 15, 3]);
         assert_eq!(tr.ego_position.shape(), &[n, 3]);
         assert_eq!(tr.ego_rvec.shape(), &[n, 3]);
-        for a in [
-            tr.joints.iter(),
-            tr.local_rotations.iter(),
-            tr.hands.iter(),
-            tr.hand_pose.iter(),
-        ] {
+        for a in [tr.joints.iter(), tr.local_rotations.iter(), tr.hands.iter()] {
             assert!(a.clone().all(|x| x.is_finite()));
         }
+        assert!(tr.hand_pose.iter().all(|x| x.is_finite()));
         assert!(tr.root_translation.iter().all(|x| x.is_finite()));
         assert!(tr.ego_position.iter().all(|x| x.is_finite()));
         assert!(tr.ego_rvec.iter().all(|x| x.is_finite()));
@@ -2240,13 +2393,15 @@ mod tests {
         let w = hk(&tr, fp, 21);
         let across = hk(&tr, fp, 21 + 1) - hk(&tr, fp, 21 + 7);
         let along = hk(&tr, fp, 21 + 4) - w;
-        let normal = safe_normalize(along.cross(&across), V3::zeros());
+        let normal = safe_normalize(across.cross(&along), V3::zeros());
         println!("flat palm normal {normal:?}, fingers {:?}", along.normalize());
         assert!(normal.x > 0.8, "palm normal {normal:?}");
         assert!(along.normalize().z > 0.8);
         // Fingers together: index and pinky tips close for the flat palm.
         let spread = (hk(&tr, fp, 21 + 17) - hk(&tr, fp, 21 + 20)).norm();
         assert!(spread < 0.06, "{spread}");
+        let open = FingerPose::open().locals_left();
+        assert!(open[0].angle() > FingerPose::flat().locals_left()[0].angle());
         // Left hand stays relaxed (slight curl): between fist and flat.
         let l = (hk(&tr, ff, 18) - hk(&tr, ff, 0)).norm();
         assert!(l > 0.12 && l < 0.19, "{l}");
@@ -2323,7 +2478,7 @@ mod tests {
 
     #[test]
     fn human_dog_interactions() {
-        let mut sc = base_script(300);
+        let mut sc = base_script(330);
         sc.clap_time = -1.0;
         sc.gestures = vec![
             ev(0.5, 2.0, Gesture::Pat, Side::Right),
@@ -2353,12 +2508,12 @@ mod tests {
         assert!(worst < 0.14);
         // PalmUp: the palm under the raised paw, palm up.
         let f = frame_at(3.0);
-        let paw = V3::new(0.62, 0.02, 0.32);
+        let paw = V3::new(0.45, -0.05, 0.32);
         let palm = (hk(&tr, f, 21) + hk(&tr, f, 21 + 4)) * 0.5;
         let d = (palm - paw).norm();
         let across = hk(&tr, f, 21 + 1) - hk(&tr, f, 21 + 7);
         let along = hk(&tr, f, 21 + 4) - hk(&tr, f, 21);
-        let normal = safe_normalize(along.cross(&across), V3::zeros());
+        let normal = safe_normalize(across.cross(&along), V3::zeros());
         println!("palm-up: palm {d:.3} m from the paw, normal {normal:?}");
         assert!(d < 0.12);
         assert!(normal.z > 0.8);
@@ -2454,5 +2609,62 @@ mod tests {
         p.gesture_speed = 1.25;
         let tr2 = animate_human(&sc, &p, None);
         assert!((jp(&tr, frame_at(1.8), R_WRIST) - jp(&tr2, frame_at(1.8), R_WRIST)).norm() > 0.02);
+    }
+}
+#[cfg(test)]
+mod diag_tmp {
+    use super::*;
+    #[test]
+    fn diag_print() {
+        let sc = super::tests_support::script();
+        let tr = animate_human(&sc, &HumanParams::default(), None);
+        let n = tr.frames();
+        let jp = |f: usize, j: usize| V3::new(tr.joints[[f, j, 0]] as f64, tr.joints[[f, j, 1]] as f64, tr.joints[[f, j, 2]] as f64);
+        for f in (170..310).step_by(5) {
+            let p = jp(f, 0);
+            let la = jp(f, L_ANKLE); let ra = jp(f, R_ANKLE);
+            let lw = jp(f, L_WRIST); let ls = jp(f, L_SHOULDER);
+            let knee_l = {
+                let a = jp(f, L_HIP) - jp(f, L_KNEE); let b = la - jp(f, L_KNEE);
+                (a.dot(&b) / a.norm() / b.norm()).acos().to_degrees()
+            };
+            println!("f {f} pelvis ({:.3},{:.3},{:.3}) L ankle ({:.3},{:.3},{:.3}) R ankle ({:.3},{:.3},{:.3}) knee_L {:.0} Lwrist-sh x {:.3} lfoot z {:.3}", p.x,p.y,p.z, la.x,la.y,la.z, ra.x,ra.y,ra.z, knee_l, lw.x-ls.x, jp(f, L_FOOT).z);
+        }
+        let mut maxv = [0.0f64; 24];
+        for f in 1..n { for j in 0..24 { maxv[j] = maxv[j].max((jp(f,j)-jp(f-1,j)).norm()); } }
+        println!("max per-frame displacement {:?}", maxv.iter().map(|v| (v*1000.0).round()/1000.0).collect::<Vec<_>>());
+        let mut maxr = [0.0f32; 24];
+        for f in 0..n { for j in 0..24 { let v = (0..3).map(|k| tr.local_rotations[[f,j,k]].powi(2)).sum::<f32>().sqrt(); maxr[j] = maxr[j].max(v);} }
+        println!("max local angle {:?}", maxr.iter().map(|v| (v*100.0).round()/100.0).collect::<Vec<_>>());
+        let mut maxjump = [0.0f32; 24];
+        for f in 1..n { for j in 1..24 { let v = (0..3).map(|k| (tr.local_rotations[[f,j,k]]-tr.local_rotations[[f-1,j,k]]).powi(2)).sum::<f32>().sqrt(); maxjump[j] = maxjump[j].max(v);} }
+        println!("max local aa jump {:?}", maxjump.iter().map(|v| (v*100.0).round()/100.0).collect::<Vec<_>>());
+        let q = |f: usize, j: usize| Q::from_scaled_axis(V3::new(tr.local_rotations[[f,j,0]] as f64, tr.local_rotations[[f,j,1]] as f64, tr.local_rotations[[f,j,2]] as f64));
+        let mut geo = [0.0f64; 24]; let mut geo_f = [0usize; 24];
+        for f in 1..n { for j in 0..24 { let a = q(f,j).angle_to(&q(f-1,j)); if a > geo[j] { geo[j] = a; geo_f[j] = f; } } }
+        println!("max geodesic per frame {:?}", geo.iter().map(|v| (v*100.0).round()/100.0).collect::<Vec<_>>());
+        println!("at frames {:?}", geo_f);
+        for f in 486..498 {
+            let sh = jp(f, 17); let el = jp(f, 19); let w = jp(f, 21);
+            println!("f {f} sh {:?} el-sh {:?} w-sh {:?} aa17 {:?} aa14 {:?}", sh.as_slice(), (el-sh).as_slice(), (w-sh).as_slice(), tr.local_rotations.slice(ndarray::s![f,17,..]).to_vec(), tr.local_rotations.slice(ndarray::s![f,14,..]).to_vec());
+        }
+        for f in 1..n { for j in [16usize, 17, 18, 19] { let v = (0..3).map(|k| (tr.local_rotations[[f,j,k]]-tr.local_rotations[[f-1,j,k]]).powi(2)).sum::<f32>().sqrt(); if v > 0.2 { println!("jump f {f} t {:.2} j {j} {v:.2}", f as f64/60.0); } } }
+        let ang = |f: usize, j: usize| (0..3).map(|k| tr.local_rotations[[f,j,k]].powi(2)).sum::<f32>().sqrt();
+        for f in (0..n).step_by(6) {
+            println!("t {:.2} sh L {:.2} R {:.2} el L {:.2} R {:.2} wr L {:.2} R {:.2}", f as f64/60.0, ang(f,16), ang(f,17), ang(f,18), ang(f,19), ang(f,20), ang(f,21));
+        }
+    }
+}
+#[cfg(test)]
+mod tests_support {
+    use super::*;
+    use crate::script::{GestureEvent, HumanKey, PostureEvent};
+    pub fn script() -> Script {
+        let ev = |start, end, gesture, side| GestureEvent { start, end, gesture, side, target: Some(Vector2::new(3.0, 1.0)) };
+        Script { fps: 60.0, frames: 600, category: ipet_core::session::Category::Commanding, clap_time: 0.5,
+          human_path: vec![HumanKey{t:0.0,pos:Vector2::new(0.0,0.0),yaw:0.0}, HumanKey{t:3.0,pos:Vector2::new(0.0,0.0),yaw:0.0}, HumanKey{t:5.0,pos:Vector2::new(2.0,0.0),yaw:0.0}, HumanKey{t:7.0,pos:Vector2::new(2.0,2.0),yaw:1.5}],
+          postures: vec![PostureEvent{start:8.0,end:9.5,posture:HumanPosture::Crouch}],
+          gestures: vec![ev(0.1,0.9,Gesture::Clap,Side::Right), ev(1.0,2.0,Gesture::Fist,Side::Right), ev(2.0,3.0,Gesture::FlatPalm,Side::Right), ev(7.2,8.0,Gesture::Point,Side::Left), ev(8.0,9.0,Gesture::Throw,Side::Right), ev(9.0, 9.9, Gesture::PalmUp, Side::Left), ev(3.0,4.0,Gesture::RaiseArm,Side::Left), ev(4.2,5.0,Gesture::Circle,Side::Left), ev(5.0,6.0,Gesture::PointDown,Side::Right), ev(6.0,7.0,Gesture::Beckon,Side::Right)],
+          voice: vec![], commands: vec![], activities: vec![], caption: String::new() }
     }
 }

@@ -3,7 +3,7 @@
 //! Deterministic from a seed. See `ARCHITECTURE.md` and `docs/FORMATS.md`.
 
 pub mod audio;
-// pub mod generate;
+pub mod generate;
 pub mod dog;
 pub mod geom;
 pub mod human;
