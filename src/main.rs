@@ -34,10 +34,14 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Generate a synthetic InterPet-like dataset with ground truth for every stage.
-    #[command(after_help = "Examples:\n  ipet synth --out data/synth                      # 2 sessions x 10 s (seconds)\n  ipet synth --out data/synth --sessions 4 --seconds 20 --videos\n  ipet synth --out data/paper --sessions 161 --seconds 60   # the paper's scale")]
+    #[command(
+        after_help = "Examples:\n  ipet synth --out data/synth                      # 2 sessions x 10 s (seconds)\n  ipet synth --out data/synth --sessions 4 --seconds 20 --videos\n  ipet synth --out data/paper --sessions 161 --seconds 60   # the paper's scale"
+    )]
     Synth(SynthArgs),
     /// Validate session folders (or a whole dataset) against the layout in docs/FORMATS.md.
-    #[command(after_help = "Examples:\n  ipet check data/sessions/s0001\n  ipet check data            # every session listed in data/dataset.toml")]
+    #[command(
+        after_help = "Examples:\n  ipet check data/sessions/s0001\n  ipet check data            # every session listed in data/dataset.toml"
+    )]
     Check(CheckArgs),
 }
 
@@ -117,9 +121,11 @@ fn synth_cmd(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
     } else {
         let b = ProgressBar::new(a.sessions as u64);
         b.set_style(
-            ProgressStyle::with_template("{spinner} synth [{bar:30}] {pos}/{len} sessions {msg} ({elapsed}, eta {eta})")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
+            ProgressStyle::with_template(
+                "{spinner} synth [{bar:30}] {pos}/{len} sessions {msg} ({elapsed}, eta {eta})",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
         );
         b.enable_steady_tick(std::time::Duration::from_millis(200));
         b
@@ -152,7 +158,9 @@ fn check_cmd(a: CheckArgs, quiet: bool) -> Result<()> {
         let c = ipet_core::check::check_session(s)?;
         if !quiet {
             let n = c.cameras.len() as f64;
-            let mean = |g: usize| 100.0 * c.cameras.iter().map(|x| x.detected[g]).sum::<f64>() / n.max(1.0);
+            let mean = |g: usize| {
+                100.0 * c.cameras.iter().map(|x| x.detected[g]).sum::<f64>() / n.max(1.0)
+            };
             println!(
                 "ok {}: {} frames at {} fps, {} cameras (detected dog {:.1}%, body {:.1}%, hands {:.1}%), {} commands, audio {}",
                 s.display(),
@@ -181,18 +189,30 @@ fn print_summary(s: &DatasetSummary, per_session: bool) {
         frames as f64 / s.seconds.max(1e-9)
     );
     println!();
-    println!("{:<8} {:<8} {:<28} {:<11} {:>6} {:>5}  foot slide", "session", "dog", "breed", "category", "frames", "cmds");
+    println!(
+        "{:<8} {:<8} {:<28} {:<11} {:>6} {:>5}  foot slide",
+        "session", "dog", "breed", "category", "frames", "cmds"
+    );
     let mut rows: Vec<_> = s.sessions.iter().collect();
     rows.sort_by(|a, b| a.id.cmp(&b.id));
     for r in &rows {
         println!(
             "{:<8} {:<8} {:<28} {:<11} {:>6} {:>5}  {:.1} mm/s",
-            r.id, r.dog, r.breed, r.category, r.frames, r.commands, r.foot_slide.0 * 1000.0
+            r.id,
+            r.dog,
+            r.breed,
+            r.category,
+            r.frames,
+            r.commands,
+            r.foot_slide.0 * 1000.0
         );
     }
     println!();
     println!("visibility per camera (mean over sessions): detected fraction of keypoint-frames");
-    println!("{:<8} {:>8} {:>13} {:>8} {:>8}", "camera", "dog", "dog occluded", "body", "hands");
+    println!(
+        "{:<8} {:>8} {:>13} {:>8} {:>8}",
+        "camera", "dog", "dog occluded", "body", "hands"
+    );
     if let Some(first) = rows.first() {
         for (ci, (name, _)) in first.cameras.iter().enumerate() {
             let n = rows.len() as f64;

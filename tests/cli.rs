@@ -18,7 +18,18 @@ fn stderr(o: &Output) -> String {
 fn dataset() -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("ds");
-    let o = ipet(&["-q", "synth", "--out", out.to_str().unwrap(), "--sessions", "1", "--seconds", "2", "--seed", "3"]);
+    let o = ipet(&[
+        "-q",
+        "synth",
+        "--out",
+        out.to_str().unwrap(),
+        "--sessions",
+        "1",
+        "--seconds",
+        "2",
+        "--seed",
+        "3",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let s = out.join("sessions/s0001");
     (dir, s)
@@ -31,7 +42,11 @@ fn assert_one_line_error(o: &Output, file: &Path, what: &str) {
     let lines: Vec<&str> = e.lines().collect();
     assert_eq!(lines.len(), 1, "not one line: {e:?}");
     assert!(lines[0].starts_with("error: "), "{e}");
-    assert!(lines[0].contains(&file.display().to_string()), "does not name {}: {e}", file.display());
+    assert!(
+        lines[0].contains(&file.display().to_string()),
+        "does not name {}: {e}",
+        file.display()
+    );
     assert!(lines[0].contains(what), "does not say `{what}`: {e}");
 }
 
@@ -51,7 +66,10 @@ fn help_lists_only_working_commands_with_examples() {
     for c in ["synth", "check"] {
         let o = ipet(&[c, "--help"]);
         assert!(o.status.success());
-        assert!(String::from_utf8_lossy(&o.stdout).contains("Examples:"), "{c} --help has no examples");
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains("Examples:"),
+            "{c} --help has no examples"
+        );
     }
 }
 
@@ -59,7 +77,17 @@ fn help_lists_only_working_commands_with_examples() {
 fn synth_prints_summary_and_check_accepts_it() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("ds");
-    let o = ipet(&["synth", "--out", out.to_str().unwrap(), "--sessions", "2", "--seconds", "2", "--threads", "2"]);
+    let o = ipet(&[
+        "synth",
+        "--out",
+        out.to_str().unwrap(),
+        "--sessions",
+        "2",
+        "--seconds",
+        "2",
+        "--threads",
+        "2",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let s = String::from_utf8_lossy(&o.stdout);
     assert!(s.contains("wrote 2 sessions, 240 frames"), "{s}");
@@ -101,12 +129,18 @@ fn wrong_shaped_npz_is_named_with_its_key() {
     let dog = z.f32("dog", &[None, Some(20), Some(3)]).unwrap();
     let body = z.f32("body", &[None, Some(24), Some(3)]).unwrap();
     let hands = z.f32("hands", &[None, Some(42), Some(3)]).unwrap();
-    let cut = dog.slice_axis(ndarray::Axis(1), ndarray::Slice::from(0..17)).to_owned();
+    let cut = dog
+        .slice_axis(ndarray::Axis(1), ndarray::Slice::from(0..17))
+        .to_owned();
     let mut out = ipet_core::npz::NpzOut::new();
     out.add("dog", cut).add("body", body).add("hands", hands);
     out.write(&dst).unwrap();
     let o = ipet(&["check", s.to_str().unwrap()]);
-    assert_one_line_error(&o, &dst, "array `dog`: shape [120, 17, 3] does not match the expected (120, 20, 3)");
+    assert_one_line_error(
+        &o,
+        &dst,
+        "array `dog`: shape [120, 17, 3] does not match the expected (120, 20, 3)",
+    );
 }
 
 #[test]
@@ -124,5 +158,9 @@ fn bad_arguments_fail_cleanly() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("--seconds"), "{}", stderr(&o));
     let o = ipet(&["check", "/nonexistent/session"]);
-    assert_one_line_error(&o, Path::new("/nonexistent/session/session.toml"), "not found");
+    assert_one_line_error(
+        &o,
+        Path::new("/nonexistent/session/session.toml"),
+        "not found",
+    );
 }

@@ -119,7 +119,11 @@ impl Calibration {
                 continue;
             };
             let n: u64 = n.parse().map_err(|_| {
-                CoreError::field(path, key.as_str(), "camera tables must be named [cam_N], N a number")
+                CoreError::field(
+                    path,
+                    key.as_str(),
+                    "camera tables must be named [cam_N], N a number",
+                )
             })?;
             let t = value
                 .as_table()
@@ -140,7 +144,10 @@ impl Calibration {
                 return Err(CoreError::field(
                     path,
                     "name",
-                    format!("camera name `{}` appears twice; names must be unique", c.name),
+                    format!(
+                        "camera name `{}` appears twice; names must be unique",
+                        c.name
+                    ),
                 ));
             }
         }
@@ -162,12 +169,25 @@ impl Calibration {
             let _ = writeln!(s, "name = {}", toml::Value::String(c.name.clone()));
             let _ = writeln!(s, "size = [{}, {}]", c.size[0], c.size[1]);
             let rows: Vec<String> = (0..3)
-                .map(|r| format!("[{}, {}, {}]", f(c.k[(r, 0)]), f(c.k[(r, 1)]), f(c.k[(r, 2)])))
+                .map(|r| {
+                    format!(
+                        "[{}, {}, {}]",
+                        f(c.k[(r, 0)]),
+                        f(c.k[(r, 1)]),
+                        f(c.k[(r, 2)])
+                    )
+                })
                 .collect();
             let _ = writeln!(s, "matrix = [{}]", rows.join(", "));
             let d: Vec<String> = c.dist.iter().map(|&x| f(x)).collect();
             let _ = writeln!(s, "distortions = [{}]", d.join(", "));
-            let _ = writeln!(s, "rotation = [{}, {}, {}]", f(c.rvec.x), f(c.rvec.y), f(c.rvec.z));
+            let _ = writeln!(
+                s,
+                "rotation = [{}, {}, {}]",
+                f(c.rvec.x),
+                f(c.rvec.y),
+                f(c.rvec.z)
+            );
             let _ = writeln!(
                 s,
                 "translation = [{}, {}, {}]",
@@ -205,7 +225,13 @@ fn parse_camera(path: &Path, key: &str, t: &toml::Table) -> Result<Camera> {
                     ),
                 })
             }
-            None => return Err(CoreError::field(path, fld("fisheye"), "must be true or false")),
+            None => {
+                return Err(CoreError::field(
+                    path,
+                    fld("fisheye"),
+                    "must be true or false",
+                ))
+            }
         }
     }
     let name = match t.get("name") {
@@ -216,7 +242,11 @@ fn parse_camera(path: &Path, key: &str, t: &toml::Table) -> Result<Camera> {
     };
     let size = numbers(path, &fld("size"), t.get("size"), &[2])?;
     if size.iter().any(|&x| x < 1.0 || x.fract() != 0.0) {
-        return Err(CoreError::field(path, fld("size"), "must be two positive integers [width, height]"));
+        return Err(CoreError::field(
+            path,
+            fld("size"),
+            "must be two positive integers [width, height]",
+        ));
     }
     let rows = t
         .get("matrix")
@@ -231,7 +261,11 @@ fn parse_camera(path: &Path, key: &str, t: &toml::Table) -> Result<Camera> {
         }
     }
     if k[(0, 0)] <= 0.0 || k[(1, 1)] <= 0.0 {
-        return Err(CoreError::field(path, fld("matrix"), "focal lengths must be positive"));
+        return Err(CoreError::field(
+            path,
+            fld("matrix"),
+            "focal lengths must be positive",
+        ));
     }
     if k[(1, 0)] != 0.0 || k[(2, 0)] != 0.0 || k[(2, 1)] != 0.0 || k[(2, 2)] != 1.0 {
         return Err(CoreError::field(
@@ -283,7 +317,10 @@ adjusted = true
     fn numeric_order_not_text_order() {
         let c = Calibration::from_toml_str(TWO, Path::new("c.toml")).unwrap();
         assert_eq!(c.names(), vec!["A", "B"]);
-        assert_eq!(c.metadata.get("adjusted").and_then(|v| v.as_bool()), Some(true));
+        assert_eq!(
+            c.metadata.get("adjusted").and_then(|v| v.as_bool()),
+            Some(true)
+        );
         assert_eq!(c.cameras[0].dist, [0.1, 0.0, 0.0, 0.0, 0.0]);
     }
 
@@ -296,7 +333,10 @@ adjusted = true
 
     #[test]
     fn errors_name_file_and_field() {
-        let bad = TWO.replace("translation = [0.0, 0.0, 5.0]\n\n[cam_2]", "translation = [0.0, nan, 5.0]\n\n[cam_2]");
+        let bad = TWO.replace(
+            "translation = [0.0, 0.0, 5.0]\n\n[cam_2]",
+            "translation = [0.0, nan, 5.0]\n\n[cam_2]",
+        );
         let e = Calibration::from_toml_str(&bad, Path::new("calib.toml")).unwrap_err();
         assert_eq!(
             e.to_string(),

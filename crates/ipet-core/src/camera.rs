@@ -5,7 +5,7 @@
 //! Rodrigues vector `rvec`; pixel `(u, v)` with `(0, 0)` the centre of the top-left pixel.
 //! Units of `t` are the units of the world points (ipet's synthetic data: metres).
 
-use nalgebra::{Matrix2, Matrix2x3, Matrix3, Rotation3, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
 
 /// Tolerance of [`Camera::undistort_normalized`]: the returned normalised point re-distorts to
 /// the input within this distance (normalised units; times the focal length in pixels, about
@@ -35,9 +35,23 @@ pub fn rodrigues(rvec: &Vector3<f64>) -> Matrix3<f64> {
     Rotation3::new(*rvec).into_inner()
 }
 
-/// Inverse Rodrigues: rotation matrix (orthonormalised first) to rotation vector.
+/// Inverse Rodrigues: rotation matrix to rotation vector. The matrix is first replaced by the
+/// nearest rotation (SVD), then converted through a quaternion (Shepperd's method), which is
+/// stable for every angle including 180 degrees.
 pub fn rodrigues_inv(r: &Matrix3<f64>) -> Vector3<f64> {
-    Rotation3::from_matrix(r).scaled_axis()
+    let svd = r.svd(true, true);
+    let m = match (svd.u, svd.v_t) {
+        (Some(u), Some(vt)) => {
+            let mut d = Matrix3::identity();
+            if (u * vt).determinant() < 0.0 {
+                d[(2, 2)] = -1.0;
+            }
+            u * d * vt
+        }
+        _ => *r,
+    };
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m));
+    q.scaled_axis()
 }
 
 impl Camera {
@@ -150,7 +164,10 @@ impl Camera {
 
     /// Project a world point and return the 2x3 Jacobian of the pixel with respect to the
     /// world point.
-    pub fn project_with_jacobian(&self, x: &Vector3<f64>) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
+    pub fn project_with_jacobian(
+        &self,
+        x: &Vector3<f64>,
+    ) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
         let c = self.to_camera(x);
         if c.z <= 1e-12 {
             return None;
@@ -256,7 +273,10 @@ mod tests {
         let u = 1150.0 * xd + 959.5;
         let v = 1150.0 * yd + 539.5;
         let p = cam.project(&x).unwrap();
-        assert!((p.x - u).abs() < 1e-9 && (p.y - v).abs() < 1e-9, "{p} vs {u},{v}");
+        assert!(
+            (p.x - u).abs() < 1e-9 && (p.y - v).abs() < 1e-9,
+            "{p} vs {u},{v}"
+        );
         // The target projects near the principal point.
         let c0 = cam.project(&Vector3::new(0.0, 0.0, 0.5)).unwrap();
         assert!((c0.x - 959.5).abs() < 1e-6 && (c0.y - 539.5).abs() < 1e-6);
@@ -274,9 +294,13 @@ mod tests {
         for a in 0..3 {
             let mut dx = Vector3::zeros();
             dx[a] = h;
-            let fd = (cam.project(&(x + dx)).unwrap() - cam.project(&(x - dx)).unwrap()) / (2.0 * h);
+            let fd =
+                (cam.project(&(x + dx)).unwrap() - cam.project(&(x - dx)).unwrap()) / (2.0 * h);
             for r in 0..2 {
-                assert!((fd[r] - j[(r, a)]).abs() < 1e-4 * (1.0 + j[(r, a)].abs()), "{fd} {j}");
+                assert!(
+                    (fd[r] - j[(r, a)]).abs() < 1e-4 * (1.0 + j[(r, a)].abs()),
+                    "{fd} {j}"
+                );
             }
         }
     }
@@ -300,5 +324,36 @@ mod tests {
         let r = rodrigues(&Vector3::new(0.3, -1.2, 2.0));
         let v = rodrigues_inv(&r);
         assert!((v - Vector3::new(0.3, -1.2, 2.0)).norm() < 1e-12);
+        // Near and at 180 degrees, about every axis.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        for k in 0..200 {
+            let axis = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            )
+            .normalize();
+            let angle = std::f64::consts::PI - (k as f64) * 1e-4;
+            let m = rodrigues(&(axis * angle));
+            let back = rodrigues(&rodrigues_inv(&m));
+            assert!((back - m).norm() < 1e-9, "angle {angle}");
+        }
+        // Every look_at camera sees its target in front of it.
+        for i in 0..24 {
+            let a = i as f64 / 24.0 * std::f64::consts::TAU;
+            let cam = Camera::look_at(
+                "c",
+                [100, 100],
+                Matrix3::identity(),
+                [0.0; 5],
+                Vector3::new(3.8 * a.cos(), 3.8 * a.sin(), 2.4),
+                Vector3::new(0.0, 0.0, 0.4),
+                Vector3::z(),
+            );
+            assert!(
+                cam.to_camera(&Vector3::new(0.0, 0.0, 0.4)).z > 4.0,
+                "camera {i}"
+            );
+        }
     }
 }

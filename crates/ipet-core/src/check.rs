@@ -61,8 +61,11 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
             if p.extension().and_then(|e| e.to_str()) != Some("npz") {
                 continue;
             }
-            let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            if !info.cameras.iter().any(|c| *c == stem) {
+            let stem = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            if !info.cameras.contains(&stem) {
                 return Err(CoreError::Invalid(format!(
                     "{}: unknown camera `{stem}`: session.toml lists {}; rename the file or add the camera",
                     p.display(),

@@ -34,6 +34,15 @@ where
     tmp.as_file_mut()
         .flush()
         .map_err(|e| CoreError::io(path, e))?;
+    // tempfile creates 0600; outputs are ordinary files (0644, as a plain create would give
+    // with the usual umask).
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let _ = tmp
+            .as_file()
+            .set_permissions(std::fs::Permissions::from_mode(0o644));
+    }
     tmp.persist(path)
         .map_err(|e| CoreError::io(path, e.error))?;
     Ok(())

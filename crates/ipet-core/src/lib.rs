@@ -11,8 +11,8 @@
 //! z forward).
 
 pub mod calibration;
-pub mod check;
 pub mod camera;
+pub mod check;
 pub mod error;
 pub mod fsutil;
 pub mod npz;

@@ -33,16 +33,35 @@ from_array!(f64, F64);
 from_array!(i32, I32);
 from_array!(u8, U8);
 
+/// How members of an archive are stored.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub enum Compression {
+    /// Deflate at zlib level 6 (numpy's `savez_compressed`).
+    #[default]
+    Default,
+    /// Deflate at level 1: several times faster, slightly larger (masks, bulk data).
+    Fast,
+    /// No compression (`numpy.savez`).
+    Stored,
+}
+
 /// Builder for an npz archive, written atomically by [`NpzOut::write`].
 #[derive(Debug, Default, Clone)]
 pub struct NpzOut {
     arrays: Vec<(String, NpzArray)>,
+    compression: Compression,
 }
 
 impl NpzOut {
     /// Empty archive.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// Choose how members are stored.
+    pub fn compression(&mut self, c: Compression) -> &mut Self {
+        self.compression = c;
+        self
     }
 
     /// Add an array under `key` (without `.npy`).
@@ -59,7 +78,20 @@ impl NpzOut {
     /// Write the archive compressed, atomically (temporary file, then rename).
     pub fn write(&self, path: &Path) -> Result<()> {
         fsutil::write_atomic(path, |f| {
-            let mut w = NpzWriter::new_compressed(std::io::BufWriter::new(f));
+            use zip::write::SimpleFileOptions;
+            use zip::CompressionMethod;
+            let opts = match self.compression {
+                Compression::Default => SimpleFileOptions::default()
+                    .compression_method(CompressionMethod::Deflated)
+                    .compression_level(Some(6)),
+                Compression::Fast => SimpleFileOptions::default()
+                    .compression_method(CompressionMethod::Deflated)
+                    .compression_level(Some(1)),
+                Compression::Stored => {
+                    SimpleFileOptions::default().compression_method(CompressionMethod::Stored)
+                }
+            };
+            let mut w = NpzWriter::new_with_options(std::io::BufWriter::new(f), opts);
             for (k, a) in &self.arrays {
                 let r = match a {
                     NpzArray::F32(a) => w.add_array(k.as_str(), a),
@@ -103,10 +135,12 @@ impl NpzIn {
     /// Open an npz archive.
     pub fn open(path: &Path) -> Result<Self> {
         let f = File::open(path).map_err(|e| CoreError::io(path, e))?;
-        let reader = NpzReader::new(f).map_err(|e| CoreError::Invalid(format!(
-            "{}: not a readable .npz archive ({e}); write it with numpy.savez",
-            path.display()
-        )))?;
+        let reader = NpzReader::new(f).map_err(|e| {
+            CoreError::Invalid(format!(
+                "{}: not a readable .npz archive ({e}); write it with numpy.savez",
+                path.display()
+            ))
+        })?;
         Ok(Self {
             path: path.into(),
             reader,
@@ -127,7 +161,9 @@ impl NpzIn {
 
     /// True if `key` is present.
     pub fn has(&mut self, key: &str) -> bool {
-        self.keys().map(|k| k.iter().any(|x| x == key)).unwrap_or(false)
+        self.keys()
+            .map(|k| k.iter().any(|x| x == key))
+            .unwrap_or(false)
     }
 
     /// Read `key` and check its shape against `shape` (`None` = any size).
@@ -183,7 +219,11 @@ pub fn check_shape(path: &Path, key: &str, got: &[usize], want: &[Dim]) -> Resul
         Err(CoreError::array(
             path,
             key,
-            format!("shape {:?} does not match the expected {}", got, shape_text(want)),
+            format!(
+                "shape {:?} does not match the expected {}",
+                got,
+                shape_text(want)
+            ),
         ))
     }
 }
@@ -223,7 +263,11 @@ mod tests {
             )
         );
         let e = r.f32("body", &[None]).unwrap_err();
-        assert!(e.to_string().contains("missing (keys present: dog, labels)"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("missing (keys present: dog, labels)"),
+            "{e}"
+        );
         let e = r.f32("labels", &[None]).unwrap_err();
         assert!(e.to_string().contains("unreadable"), "{e}");
     }

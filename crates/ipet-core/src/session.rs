@@ -185,10 +185,8 @@ fn read_toml<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
 }
 
 fn write_toml<T: Serialize>(path: &Path, v: &T) -> Result<()> {
-    let text = toml::to_string(v).map_err(|e| CoreError::Invalid(format!(
-        "{}: cannot serialise: {e}",
-        path.display()
-    )))?;
+    let text = toml::to_string(v)
+        .map_err(|e| CoreError::Invalid(format!("{}: cannot serialise: {e}", path.display())))?;
     fsutil::write_string_atomic(path, &text)
 }
 
@@ -222,7 +220,10 @@ impl SessionInfo {
                 return Err(CoreError::field(
                     path,
                     format!("commands[{i}]"),
-                    format!("start {} / end {} must satisfy 0 <= start <= end", c.start, c.end),
+                    format!(
+                        "start {} / end {} must satisfy 0 <= start <= end",
+                        c.start, c.end
+                    ),
                 ));
             }
         }
@@ -288,7 +289,10 @@ mod tests {
         let p = dir.path().join("session.toml");
         std::fs::write(&p, "id = \"s\"\ndog = 3\n").unwrap();
         let e = SessionInfo::read(&p).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}: malformed TOML: line 2", p.display())), "{e}");
+        assert!(
+            e.starts_with(&format!("{}: malformed TOML: line 2", p.display())),
+            "{e}"
+        );
         assert!(!e.contains('\n'));
     }
 }

@@ -16,9 +16,26 @@ use std::path::Path;
 
 /// Dog keypoint names in AnimalPose order (paper Table 7).
 pub const DOG_JOINTS: [&str; 20] = [
-    "L_Eye", "R_Eye", "L_EarBase", "R_EarBase", "Nose", "Throat", "TailBase", "Withers",
-    "L_F_Knee", "R_F_Knee", "L_B_Knee", "R_B_Knee", "L_F_Elbow", "R_F_Elbow", "L_B_Elbow",
-    "R_B_Elbow", "L_F_Paw", "R_F_Paw", "L_B_Paw", "R_B_Paw",
+    "L_Eye",
+    "R_Eye",
+    "L_EarBase",
+    "R_EarBase",
+    "Nose",
+    "Throat",
+    "TailBase",
+    "Withers",
+    "L_F_Knee",
+    "R_F_Knee",
+    "L_B_Knee",
+    "R_B_Knee",
+    "L_F_Elbow",
+    "R_F_Elbow",
+    "L_B_Elbow",
+    "R_B_Elbow",
+    "L_F_Paw",
+    "R_F_Paw",
+    "L_B_Paw",
+    "R_B_Paw",
 ];
 
 /// The parent column of Table 7 exactly as printed (`None` for `-`).
@@ -50,10 +67,30 @@ pub const DOG_WITHERS: usize = 7;
 
 /// SMPL's 24 body joint names in SMPL order.
 pub const SMPL_JOINTS: [&str; 24] = [
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
-    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
-    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
-    "left_wrist", "right_wrist", "left_hand", "right_hand",
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "spine1",
+    "left_knee",
+    "right_knee",
+    "spine2",
+    "left_ankle",
+    "right_ankle",
+    "spine3",
+    "left_foot",
+    "right_foot",
+    "neck",
+    "left_collar",
+    "right_collar",
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hand",
+    "right_hand",
 ];
 
 /// SMPL's kinematic tree (`kintree_table[0]`), -1 for the root.
@@ -64,9 +101,27 @@ pub const SMPL_PARENTS: [i32; 24] = [
 /// MANO's 16 joints followed by the 5 fingertips, in the order smplx uses
 /// (`wrist, index1-3, middle1-3, pinky1-3, ring1-3, thumb1-3, thumb/index/middle/ring/pinky tip`).
 pub const MANO_JOINTS: [&str; 21] = [
-    "wrist", "index1", "index2", "index3", "middle1", "middle2", "middle3", "pinky1", "pinky2",
-    "pinky3", "ring1", "ring2", "ring3", "thumb1", "thumb2", "thumb3", "thumb_tip", "index_tip",
-    "middle_tip", "ring_tip", "pinky_tip",
+    "wrist",
+    "index1",
+    "index2",
+    "index3",
+    "middle1",
+    "middle2",
+    "middle3",
+    "pinky1",
+    "pinky2",
+    "pinky3",
+    "ring1",
+    "ring2",
+    "ring3",
+    "thumb1",
+    "thumb2",
+    "thumb3",
+    "thumb_tip",
+    "index_tip",
+    "middle_tip",
+    "ring_tip",
+    "pinky_tip",
 ];
 
 /// Parents of [`MANO_JOINTS`], -1 for the wrist.
@@ -124,7 +179,10 @@ impl Skeleton {
         let mut pairs = Vec::new();
         for (i, n) in SMPL_JOINTS.iter().enumerate() {
             if let Some(rest) = n.strip_prefix("left_") {
-                if let Some(j) = SMPL_JOINTS.iter().position(|m| *m == format!("right_{rest}")) {
+                if let Some(j) = SMPL_JOINTS
+                    .iter()
+                    .position(|m| *m == format!("right_{rest}"))
+                {
                     pairs.push((i, j));
                 }
             }
@@ -207,7 +265,9 @@ impl Skeleton {
 
     /// Root joints (one for a tree, more for a forest).
     pub fn roots(&self) -> Vec<usize> {
-        (0..self.len()).filter(|&i| self.parents[i].is_none()).collect()
+        (0..self.len())
+            .filter(|&i| self.parents[i].is_none())
+            .collect()
     }
 
     /// Joints ordered so that every parent comes before its children.
@@ -333,12 +393,16 @@ impl Skeleton {
                 toml::Value::Integer(i) if *i < 0 => Ok(None),
                 toml::Value::Integer(i) => Ok(Some(*i as usize)),
                 toml::Value::String(s) if s.is_empty() || s == "-" => Ok(None),
-                toml::Value::String(s) => joints
-                    .iter()
-                    .position(|j| j == s)
-                    .map(Some)
-                    .ok_or_else(|| CoreError::field(path, field, format!("unknown joint `{s}`"))),
-                _ => Err(CoreError::field(path, field, "must be a joint name or index")),
+                toml::Value::String(s) => {
+                    joints.iter().position(|j| j == s).map(Some).ok_or_else(|| {
+                        CoreError::field(path, field, format!("unknown joint `{s}`"))
+                    })
+                }
+                _ => Err(CoreError::field(
+                    path,
+                    field,
+                    "must be a joint name or index",
+                )),
             }
         };
         let parents: Vec<Option<usize>> = match table.get("parents") {
@@ -356,7 +420,11 @@ impl Skeleton {
                 .ok_or_else(|| CoreError::field(path, "symmetric", "must be an array of pairs"))?;
             for (i, pair) in arr.iter().enumerate() {
                 let p = pair.as_array().filter(|p| p.len() == 2).ok_or_else(|| {
-                    CoreError::field(path, format!("symmetric[{i}]"), "must be a pair [left, right]")
+                    CoreError::field(
+                        path,
+                        format!("symmetric[{i}]"),
+                        "must be a pair [left, right]",
+                    )
                 })?;
                 let l = resolve(&p[0], format!("symmetric[{i}][0]"))?;
                 let r = resolve(&p[1], format!("symmetric[{i}][1]"))?;
@@ -434,8 +502,11 @@ mod tests {
             .enumerate()
             .filter_map(|(c, p)| p.map(|p| (c.min(p), c.max(p))))
             .collect();
-        let mut b: Vec<(usize, usize)> =
-            d.bones().iter().map(|&(c, p)| (c.min(p), c.max(p))).collect();
+        let mut b: Vec<(usize, usize)> = d
+            .bones()
+            .iter()
+            .map(|&(c, p)| (c.min(p), c.max(p)))
+            .collect();
         a.sort();
         b.sort();
         assert_eq!(a, b);
@@ -472,10 +543,16 @@ mod tests {
         let bad = "joints = [\"a\", \"b\"]\nparents = [\"b\", \"a\"]\n";
         let e = Skeleton::from_toml_str(bad, Path::new("x.toml")).unwrap_err();
         assert!(e.to_string().contains("x.toml"), "{e}");
-        assert!(e.to_string().contains("cycle") || e.to_string().contains("root"), "{e}");
+        assert!(
+            e.to_string().contains("cycle") || e.to_string().contains("root"),
+            "{e}"
+        );
         let bad = "joints = [\"a\", \"b\"]\nparents = [-1, \"zz\"]\n";
         let e = Skeleton::from_toml_str(bad, Path::new("x.toml")).unwrap_err();
-        assert_eq!(e.to_string(), "x.toml: field `parents[1]`: unknown joint `zz`");
+        assert_eq!(
+            e.to_string(),
+            "x.toml: field `parents[1]`: unknown joint `zz`"
+        );
         let e = Skeleton::from_toml_str("joints = [", Path::new("y.toml")).unwrap_err();
         assert!(e.to_string().starts_with("y.toml: malformed TOML"), "{e}");
     }

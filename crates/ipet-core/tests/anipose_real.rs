@@ -18,13 +18,23 @@ fn outdoor_12_cameras_in_numeric_order() {
     ))
     .unwrap();
     let names: Vec<String> = (10..22).map(|n| n.to_string()).collect();
-    assert_eq!(c.names(), names.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    assert_eq!(
+        c.names(),
+        names.iter().map(|s| s.as_str()).collect::<Vec<_>>()
+    );
     let cam = &c.cameras[0];
     assert_eq!(cam.size, [640, 512]);
     assert_eq!(cam.k[(0, 0)], 527.226);
     assert_eq!(cam.k[(1, 2)], 252.6574);
     assert_eq!(cam.dist, [-0.3437, 0.1788, 0.0, 0.0, -0.0527]);
-    assert_eq!(cam.rvec, Vector3::new(0.060474844310914926, -0.04799192177943883, -0.19979243433107793));
+    assert_eq!(
+        cam.rvec,
+        Vector3::new(
+            0.060474844310914926,
+            -0.04799192177943883,
+            -0.19979243433107793
+        )
+    );
     // anipose would order cam_10 and cam_11 before cam_2; we must not.
     assert_eq!(c.cameras[2].name, "12");
     assert_eq!(c.cameras[10].name, "20");
@@ -33,13 +43,29 @@ fn outdoor_12_cameras_in_numeric_order() {
 #[test]
 fn lab_rigs_parse_and_round_trip_exactly() {
     for (f, n, adjusted, error) in [
-        ("calib__12cam-allen-mouse__calibration.toml", 12, false, 0.324714341039969),
-        ("calib__7cam-allen-mouse__calibration.toml", 7, true, 1.6680509250648916),
+        (
+            "calib__12cam-allen-mouse__calibration.toml",
+            12,
+            false,
+            0.324714341039969,
+        ),
+        (
+            "calib__7cam-allen-mouse__calibration.toml",
+            7,
+            true,
+            1.6680509250648916,
+        ),
     ] {
         let c = Calibration::read(&fixture(f)).unwrap();
         assert_eq!(c.len(), n, "{f}");
-        assert_eq!(c.metadata.get("adjusted").and_then(|v| v.as_bool()), Some(adjusted));
-        assert_eq!(c.metadata.get("error").and_then(|v| v.as_float()), Some(error));
+        assert_eq!(
+            c.metadata.get("adjusted").and_then(|v| v.as_bool()),
+            Some(adjusted)
+        );
+        assert_eq!(
+            c.metadata.get("error").and_then(|v| v.as_float()),
+            Some(error)
+        );
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("calibration.toml");
         c.write(&p).unwrap();
@@ -49,7 +75,10 @@ fn lab_rigs_parse_and_round_trip_exactly() {
     let c = Calibration::read(&fixture("calib__12cam-allen-mouse__calibration.toml")).unwrap();
     assert_eq!(c.cameras[0].name, "cam088");
     assert_eq!(c.cameras[11].name, "cam899");
-    assert_eq!(c.cameras[1].tvec, Vector3::new(122.27646127659607, 273.5075365568288, 1450.551478333015));
+    assert_eq!(
+        c.cameras[1].tvec,
+        Vector3::new(122.27646127659607, 273.5075365568288, 1450.551478333015)
+    );
 }
 
 #[test]
@@ -66,10 +95,15 @@ fn real_cameras_project_their_own_centre_ray() {
 
 #[test]
 fn missing_file_and_bad_field_errors() {
-    let e = Calibration::read(&fixture("nope.toml")).unwrap_err().to_string();
+    let e = Calibration::read(&fixture("nope.toml"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("nope.toml"), "{e}");
-    let text = std::fs::read_to_string(fixture("calib__7cam-allen-mouse__calibration.toml")).unwrap();
+    let text =
+        std::fs::read_to_string(fixture("calib__7cam-allen-mouse__calibration.toml")).unwrap();
     let bad = text.replacen("size = [", "size = [ -3,", 1);
-    let e = Calibration::from_toml_str(&bad, std::path::Path::new("x.toml")).unwrap_err().to_string();
+    let e = Calibration::from_toml_str(&bad, std::path::Path::new("x.toml"))
+        .unwrap_err()
+        .to_string();
     assert!(e.starts_with("x.toml: field `cam_0.size`"), "{e}");
 }

@@ -212,24 +212,55 @@ impl Gait {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum LegState {
-    Stance { at: Vector2<f64> },
+    Stance {
+        at: Vector2<f64>,
+    },
     /// In the air from `from` since `t0` for `dur` seconds; the landing point is locked once
     /// the swing is 60% done, so the paw comes down vertically-ish, never skidding.
-    Swing { from: Vector3<f64>, t0: f64, dur: f64, lock: Option<Vector2<f64>> },
+    Swing {
+        from: Vector3<f64>,
+        t0: f64,
+        dur: f64,
+        lock: Option<Vector2<f64>>,
+    },
     /// Paw held in the body frame (air, shake): body-frame offset from the attach point.
     Held,
 }
 
 #[derive(Debug, Clone, PartialEq)]
 enum Mode {
-    Idle { wander: Option<Vector2<f64>>, next: f64 },
-    GoTo { target: Vector2<f64>, speed: f64, face_human: bool },
-    Hold { until: f64 },
-    Turn { start: f64, dur: f64, dir: f64 },
-    Shake { start: f64, dur: f64, paw: usize },
-    Jump { start: f64, dur: f64 },
-    FetchOut { target: Vector2<f64> },
-    FetchPick { until: f64 },
+    Idle {
+        wander: Option<Vector2<f64>>,
+        next: f64,
+    },
+    GoTo {
+        target: Vector2<f64>,
+        speed: f64,
+        face_human: bool,
+    },
+    Hold {
+        until: f64,
+    },
+    Turn {
+        start: f64,
+        dur: f64,
+        dir: f64,
+    },
+    Shake {
+        start: f64,
+        dur: f64,
+        paw: usize,
+    },
+    Jump {
+        start: f64,
+        dur: f64,
+    },
+    FetchOut {
+        target: Vector2<f64>,
+    },
+    FetchPick {
+        until: f64,
+    },
     Tug,
     Follow,
     Petted,
@@ -488,7 +519,15 @@ impl Sim<'_> {
                         next: t + 1.0,
                     };
                 }
-                (None, 0.0, if self.sit + self.down > 0.3 { None } else { Some(face_human) })
+                (
+                    None,
+                    0.0,
+                    if self.sit + self.down > 0.3 {
+                        None
+                    } else {
+                        Some(face_human)
+                    },
+                )
             }
             Mode::Turn { start, dur, .. } => {
                 if t > start + dur {
@@ -541,7 +580,11 @@ impl Sim<'_> {
                 // Stand beside the human, to the human's front-side, facing the human.
                 let side = Vector2::new(-hyaw.sin(), hyaw.cos());
                 let p = hp + Vector2::new(hyaw.cos(), hyaw.sin()) * 0.45 + side * 0.25;
-                (Some(clamp_area(p)), self.max_speed(Gait::Walk), Some(face_human))
+                (
+                    Some(clamp_area(p)),
+                    self.max_speed(Gait::Walk),
+                    Some(face_human),
+                )
             }
         }
     }
@@ -587,7 +630,11 @@ impl Sim<'_> {
             (Some(r), _) => r,
             (None, Some(y)) => (wrap_angle(y - self.yaw) * 4.0).clamp(-max_rate, max_rate),
             (None, None) => 0.0,
-        } * if forced_rate.is_some() { 1.0 } else { stand_w.max(0.1) };
+        } * if forced_rate.is_some() {
+            1.0
+        } else {
+            stand_w.max(0.1)
+        };
         self.yaw_rate = approach(self.yaw_rate, rate_des, 10.0, dt);
         self.yaw = wrap_angle(self.yaw + self.yaw_rate * dt);
         self.pos += self.fwd() * self.speed * dt;
@@ -659,9 +706,9 @@ impl Sim<'_> {
         match self.mode {
             Mode::FetchPick { .. } => (0.0, -0.9),
             Mode::Tug => (rel.clamp(-0.5, 0.5), -0.35 + 0.15 * (t * 8.0).sin()),
-            Mode::Idle { wander: Some(_), .. } => {
-                (0.2 * (t * 0.7).sin(), -0.5 + 0.25 * (t * 1.3).sin())
-            }
+            Mode::Idle {
+                wander: Some(_), ..
+            } => (0.2 * (t * 0.7).sin(), -0.5 + 0.25 * (t * 1.3).sin()),
             Mode::Jump { .. } => (rel.clamp(-0.6, 0.6), 0.4),
             Mode::Turn { .. } => (0.0, 0.0),
             _ if self.speed > 0.3 => (0.0, -0.05),
@@ -717,7 +764,13 @@ pub fn rest_pose(shape: &DogShape) -> [Vector3<f64>; 20] {
 }
 
 /// Simulate the dog for a whole session.
-pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: f64, seed: u64) -> DogTrack {
+pub fn simulate_dog(
+    script: &Script,
+    dog: &Dog,
+    start: Vector2<f64>,
+    start_yaw: f64,
+    seed: u64,
+) -> DogTrack {
     let shape = DogShape::new(&dog.body);
     let fps = script.fps;
     let dt = 1.0 / fps;
@@ -830,7 +883,11 @@ pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: 
         if !airborne {
             sim.phase = (sim.phase + travel / stride) % 1.0;
         }
-        let cycle_time = if sim.speed > 0.05 { stride / sim.speed } else { 0.9 };
+        let cycle_time = if sim.speed > 0.05 {
+            stride / sim.speed
+        } else {
+            0.9
+        };
         let swing_dur = ((1.0 - duty) * cycle_time).clamp(0.12, 0.45);
         let stance_time = duty * cycle_time;
 
@@ -838,7 +895,9 @@ pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: 
         let (si, dn) = (sim.sit, sim.down);
         let shake = match sim.mode {
             Mode::Shake { start, dur, paw } if t >= start && t <= start + dur => {
-                let s = ((t - start) / 0.4).min((start + dur - t) / 0.4).clamp(0.0, 1.0);
+                let s = ((t - start) / 0.4)
+                    .min((start + dur - t) / 0.4)
+                    .clamp(0.0, 1.0);
                 Some((paw, smoothstep(s)))
             }
             _ => None,
@@ -859,11 +918,14 @@ pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: 
                 0.06 * h + si * 0.22 * h + dn * 0.25 * h
             };
             let nominal_xy = {
-                let base = Vector3::new(a.x, a.y, 0.0) + fwd_flat * fx
+                let base = Vector3::new(a.x, a.y, 0.0)
+                    + fwd_flat * fx
                     + Vector3::new(-sim.yaw.sin(), sim.yaw.cos(), 0.0) * (side * shape.half_width);
                 Vector2::new(base.x, base.y)
             };
-            let predicted = nominal_xy + Vector2::new(fwd_flat.x, fwd_flat.y) * (sim.speed * (swing_dur + stance_time * 0.5));
+            let predicted = nominal_xy
+                + Vector2::new(fwd_flat.x, fwd_flat.y)
+                    * (sim.speed * (swing_dur + stance_time * 0.5));
             // Last-bone direction by posture (world).
             let d3_body = if front {
                 Vector3::new(0.15 + dn * 2.0, 0.0, -1.0)
@@ -927,11 +989,25 @@ pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: 
             // Paw position.
             let paw = match sim.legs[leg] {
                 LegState::Stance { at } => Vector3::new(at.x, at.y, shape.paw_r),
-                LegState::Swing { from, t0, dur, lock } => {
+                LegState::Swing {
+                    from,
+                    t0,
+                    dur,
+                    lock,
+                } => {
                     let s = ((t - t0) / dur).clamp(0.0, 1.0);
-                    let target = lock.unwrap_or(if sim.speed > 0.05 { predicted } else { nominal_xy });
+                    let target = lock.unwrap_or(if sim.speed > 0.05 {
+                        predicted
+                    } else {
+                        nominal_xy
+                    });
                     if lock.is_none() && s >= 0.6 {
-                        sim.legs[leg] = LegState::Swing { from, t0, dur, lock: Some(target) };
+                        sim.legs[leg] = LegState::Swing {
+                            from,
+                            t0,
+                            dur,
+                            lock: Some(target),
+                        };
                     }
                     let e = minjerk(s);
                     let xy = Vector2::new(from.x, from.y) * (1.0 - e) + target * e;
@@ -948,7 +1024,9 @@ pub fn simulate_dog(script: &Script, dog: &Dog, start: Vector2<f64>, start_yaw: 
                     if let Some((_, wgt)) = shake.filter(|(pl, _)| *pl == leg) {
                         let base = a + fwd3 * (0.05 * h) + left3 * (side * shape.half_width)
                             - Vector3::z() * (a.z - shape.paw_r);
-                        let up = a + fwd3 * (0.5 * h) + left3 * (side * shape.half_width)
+                        let up = a
+                            + fwd3 * (0.5 * h)
+                            + left3 * (side * shape.half_width)
                             + Vector3::z() * (-0.35 * h + 0.05 * h * (t * 2.0 * PI * 2.0).sin());
                         d3 = (fwd3 * 0.8 - Vector3::z() * 0.6).normalize();
                         base * (1.0 - wgt) + up * wgt
@@ -1059,7 +1137,14 @@ mod tests {
     fn run(cat: Category, dog: usize, seed: u64, secs: f64) -> (Script, DogTrack) {
         let d = dogs(1);
         let h = humans(1);
-        let s = draw_script(cat, &d[dog], &h[dog % 23], 60.0, (secs * 60.0) as usize, seed);
+        let s = draw_script(
+            cat,
+            &d[dog],
+            &h[dog % 23],
+            60.0,
+            (secs * 60.0) as usize,
+            seed,
+        );
         let r = s.human_root(0.0);
         let start = r.pos + Vector2::new(r.yaw.cos(), r.yaw.sin()) * 1.0;
         let t = simulate_dog(&s, &d[dog], start, r.yaw + PI, seed);
@@ -1076,12 +1161,22 @@ mod tests {
                 assert!(k.iter().all(|x| x.is_finite()));
                 for f in (0..t.frames()).step_by(5) {
                     for (c, p) in sk.bones() {
-                        let d: f32 = (0..3).map(|a| (k[[f, c, a]] - k[[f, p, a]]).powi(2)).sum::<f32>().sqrt();
-                        assert!((d - t.bone_lengths[c]).abs() < 2e-4, "{cat:?} dog {dog} f {f} bone {c}: {d} vs {}", t.bone_lengths[c]);
+                        let d: f32 = (0..3)
+                            .map(|a| (k[[f, c, a]] - k[[f, p, a]]).powi(2))
+                            .sum::<f32>()
+                            .sqrt();
+                        assert!(
+                            (d - t.bone_lengths[c]).abs() < 2e-4,
+                            "{cat:?} dog {dog} f {f} bone {c}: {d} vs {}",
+                            t.bone_lengths[c]
+                        );
                     }
                 }
                 let (mean, max) = t.foot_slide(60.0);
-                assert!(mean < FOOT_SLIDE_BOUND.0 && max < FOOT_SLIDE_BOUND.1, "{cat:?} dog {dog}: slide {mean} m/s, {max} m/frame");
+                assert!(
+                    mean < FOOT_SLIDE_BOUND.0 && max < FOOT_SLIDE_BOUND.1,
+                    "{cat:?} dog {dog}: slide {mean} m/s, {max} m/frame"
+                );
             }
         }
     }

@@ -15,7 +15,7 @@ use crate::rig;
 use crate::script::Script;
 use crate::video;
 use crate::SynthError;
-use ipet_core::npz::NpzOut;
+use ipet_core::npz::{Compression, NpzOut};
 use ipet_core::session::{
     AudioInfo, Command, DatasetInfo, SessionEntry, SessionInfo, SessionPaths,
 };
@@ -162,7 +162,12 @@ pub fn simulate_session(
 }
 
 /// Observe one camera.
-pub fn observe(sim: &SimulatedSession, cam_index: usize, model: &DetectorModel, seed: u64) -> Observation {
+pub fn observe(
+    sim: &SimulatedSession,
+    cam_index: usize,
+    model: &DetectorModel,
+    seed: u64,
+) -> Observation {
     let cam = &sim.calibration.cameras[cam_index];
     let caps = |f: usize| sim.human.capsules(f);
     observe_camera(
@@ -240,22 +245,31 @@ pub fn write_session(
     let mut cams = Vec::new();
     for (ci, cam) in sim.calibration.cameras.iter().enumerate() {
         let obs = observe(&sim, ci, &cfg.detector, plan.seed);
+        cams.push((cam.name.clone(), obs.stats()));
+        let Observation {
+            dog,
+            body,
+            hands,
+            mask,
+            dog_projected,
+            dog_depth,
+            dog_occluded,
+            dog_error_kind,
+        } = obs;
         let mut k = NpzOut::new();
-        k.add("dog", obs.dog.clone())
-            .add("body", obs.body.clone())
-            .add("hands", obs.hands.clone());
+        k.add("dog", dog).add("body", body).add("hands", hands);
         k.write(&paths.keypoints2d(&cam.name))?;
         let mut m = NpzOut::new();
-        m.add("mask", obs.mask.clone())
+        m.compression(Compression::Fast)
+            .add("mask", mask)
             .add("scale", Array1::from(vec![MASK_SCALE as i32]));
         m.write(&paths.mask(&cam.name))?;
         let mut o = NpzOut::new();
-        o.add("dog_projected", obs.dog_projected.clone())
-            .add("dog_depth", obs.dog_depth.clone())
-            .add("dog_occluded", obs.dog_occluded.clone())
-            .add("dog_error_kind", obs.dog_error_kind.clone());
+        o.add("dog_projected", dog_projected)
+            .add("dog_depth", dog_depth)
+            .add("dog_occluded", dog_occluded)
+            .add("dog_error_kind", dog_error_kind);
         o.write(&paths.gt(&format!("observations/{}.npz", cam.name)))?;
-        cams.push((cam.name.clone(), obs.stats()));
     }
 
     if cfg.videos {
@@ -269,7 +283,12 @@ pub fn write_session(
         category: plan.category,
         fps: cfg.fps,
         frames,
-        cameras: sim.calibration.names().iter().map(|s| s.to_string()).collect(),
+        cameras: sim
+            .calibration
+            .names()
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
         caption: sim.script.caption.clone(),
         audio: AudioInfo {
             file: "audio.wav".into(),
@@ -315,7 +334,8 @@ fn round_ms(x: f64) -> f64 {
 
 /// Every spoken word with exact boundaries (`gt/voice.toml`).
 fn voice_toml(script: &Script) -> String {
-    let mut s = String::from("# Every spoken word rendered into audio.wav, seconds from frame 0.\n");
+    let mut s =
+        String::from("# Every spoken word rendered into audio.wav, seconds from frame 0.\n");
     s.push_str(&format!("clap = {}\n\n", round_ms(script.clap_time)));
     for v in &script.voice {
         s.push_str(&format!(
@@ -345,7 +365,8 @@ fn write_videos(paths: &SessionPaths, sim: &SimulatedSession, seed: u64) -> Resu
     let first_stop = rng.random_range(0..n);
     pads[first_stop] = 0;
     // Session frame 0 on the synchronised clock.
-    let base = (rng.random_range(8..18) as u64 * 3600 + rng.random_range(0..3600) as u64) * fps_i as u64
+    let base = (rng.random_range(8..18) as u64 * 3600 + rng.random_range(0..3600) as u64)
+        * fps_i as u64
         + rng.random_range(0..fps_i) as u64;
     let ego_offset = rng.random_range(0.4..1.6_f64) + rng.random_range(0.0..1.0) / fps;
     let frames = sim.script.frames as u64;
@@ -354,7 +375,10 @@ fn write_videos(paths: &SessionPaths, sim: &SimulatedSession, seed: u64) -> Resu
     let mut sync = String::from(
         "# Ground truth of the raw recordings in videos/.\n# Camera i's first recorded frame is session frame -start_offset.\n",
     );
-    sync.push_str(&format!("fps = {fps_i}\nsession_frames = {frames}\nsession_start_timecode = \"{}\"\n\n", video::timecode_from_frames(base, fps_i)));
+    sync.push_str(&format!(
+        "fps = {fps_i}\nsession_frames = {frames}\nsession_start_timecode = \"{}\"\n\n",
+        video::timecode_from_frames(base, fps_i)
+    ));
     for (ci, cam) in sim.calibration.cameras.iter().enumerate() {
         let off = offsets[ci];
         let total = off + frames + pads[ci];
@@ -365,7 +389,11 @@ fn write_videos(paths: &SessionPaths, sim: &SimulatedSession, seed: u64) -> Resu
             let shift = (off as f64 / fps * sr as f64).round() as usize;
             let mut r = ChaCha8Rng::seed_from_u64(seed ^ 0xCA01);
             for (i, s) in a.iter_mut().enumerate() {
-                let src = i.checked_sub(shift).and_then(|j| sim.audio.get(j)).copied().unwrap_or(0.0);
+                let src = i
+                    .checked_sub(shift)
+                    .and_then(|j| sim.audio.get(j))
+                    .copied()
+                    .unwrap_or(0.0);
                 *s = 0.8 * src + 0.004 * (r.random::<f32>() - 0.5);
             }
             Some((a, sr))
@@ -400,7 +428,11 @@ fn write_videos(paths: &SessionPaths, sim: &SimulatedSession, seed: u64) -> Resu
     let mut r = ChaCha8Rng::seed_from_u64(seed ^ 0xE60);
     let ego_audio: Vec<f32> = (0..n_samples)
         .map(|i| {
-            let src = i.checked_sub(shift).and_then(|j| sim.audio.get(j)).copied().unwrap_or(0.0);
+            let src = i
+                .checked_sub(shift)
+                .and_then(|j| sim.audio.get(j))
+                .copied()
+                .unwrap_or(0.0);
             src + 0.002 * (r.random::<f32>() - 0.5)
         })
         .collect();
@@ -425,13 +457,30 @@ fn write_videos(paths: &SessionPaths, sim: &SimulatedSession, seed: u64) -> Resu
             esize,
             ek,
             [0.0; 5],
-            Vector3::new(e.ego_rvec[[f, 0]] as f64, e.ego_rvec[[f, 1]] as f64, e.ego_rvec[[f, 2]] as f64),
+            Vector3::new(
+                e.ego_rvec[[f, 0]] as f64,
+                e.ego_rvec[[f, 1]] as f64,
+                e.ego_rvec[[f, 2]] as f64,
+            ),
             Vector3::zeros(),
         );
-        let c = Vector3::new(e.ego_position[[f, 0]] as f64, e.ego_position[[f, 1]] as f64, e.ego_position[[f, 2]] as f64);
+        let c = Vector3::new(
+            e.ego_position[[f, 0]] as f64,
+            e.ego_position[[f, 1]] as f64,
+            e.ego_position[[f, 2]] as f64,
+        );
         let t_vec = -(cam.rotation() * c);
         let cam = Camera::new("glasses", esize, ek, [0.0; 5], cam.rvec, t_vec);
-        draw_frame(buf, ew, eh, sf, sim, &cam, ew as f64 / esize[0] as f64, eh as f64 / esize[1] as f64);
+        draw_frame(
+            buf,
+            ew,
+            eh,
+            sf,
+            sim,
+            &cam,
+            ew as f64 / esize[0] as f64,
+            eh as f64 / esize[1] as f64,
+        );
     };
     video::write_video(&spec, ego_frames, &mut draw)?;
     sync.push_str(&format!(
@@ -465,13 +514,19 @@ fn draw_frame(
         let dsk = Skeleton::dog();
         let get = |a: &Array3<f32>, j: usize| [a[[f, j, 0]], a[[f, j, 1]], a[[f, j, 2]]];
         for (child, par) in dsk.bones() {
-            if let (Some(a), Some(b)) = (proj(get(&sim.dog.keypoints, child)), proj(get(&sim.dog.keypoints, par))) {
+            if let (Some(a), Some(b)) = (
+                proj(get(&sim.dog.keypoints, child)),
+                proj(get(&sim.dog.keypoints, par)),
+            ) {
                 c.line(a.0, a.1, b.0, b.1, 1.5, [240, 170, 60]);
             }
         }
         let bsk = Skeleton::body();
         for (child, par) in bsk.bones() {
-            if let (Some(a), Some(b)) = (proj(get(&sim.human.joints, child)), proj(get(&sim.human.joints, par))) {
+            if let (Some(a), Some(b)) = (
+                proj(get(&sim.human.joints, child)),
+                proj(get(&sim.human.joints, par)),
+            ) {
                 c.line(a.0, a.1, b.0, b.1, 2.0, [90, 160, 240]);
             }
         }

@@ -32,22 +32,33 @@
 //!
 //! ## Motion
 //! - Root: [`Script::human_root`]. Feet follow a step planner: a foot is planted (it does not
-//!   move) until it is lifted for a swing to where the body will be at mid-stance; step
-//!   frequency grows with speed; the trailing heel lifts (rolling over the toe) before toe-off;
-//!   the pelvis is lowered as needed to keep both legs within reach (this produces the bob).
-//!   Legs use two-bone IK with the knee toward the toes.
-//! - Posture: `Crouch` lowers the pelvis by 35 %, shifts it back and leans the torso forward.
-//! - Gestures: see [`Gesture`]; each is blended in/out over ≈0.25 s / `gesture_speed`, with the
-//!   arm placed by two-bone IK and a hand orientation and finger pose per gesture.
-//! - Idle: breathing, a slight sway, relaxed hands; the head looks at the dog's withers when
-//!   dog keypoints are given (within neck limits), else ahead and slightly down.
+//!   move at all) until it is lifted for a swing to where the body will be during its next
+//!   stance; step frequency grows with speed (1.5–3.2 steps/s), double support shrinks and
+//!   becomes a short flight phase above ≈2 m/s; the trailing heel lifts (the foot rolls over
+//!   its toe) before toe-off; the pelvis is lowered as needed to keep the grounded legs within
+//!   reach (this produces the bob). In-place turns and stops are stepped too. Legs use
+//!   two-bone IK with the knee toward the toes; feet stay flat on the ground (ankle 7.5·s cm,
+//!   toe 2·s cm) when standing. Walking adds arm swing (opposite to the legs), pelvis twist
+//!   with thorax counter-rotation and a slight forward lean.
+//! - Posture: `Crouch` lowers the pelvis by 35 %, shifts it back and leans the torso forward
+//!   (≈40°). To reach a dog's withers (`Pat`, petting) or a paw (`PalmUp`) that is near and in
+//!   front but out of arm's reach, the spine bends further (≤ 0.9 rad), turns toward it and,
+//!   beyond that, the squat deepens (≤ 15·s cm).
+//! - Gestures: see [`animate_human`]; each is blended in/out over ≈0.25 s / `gesture_speed`
+//!   (back-to-back gestures of one arm crossfade), with the arm placed by two-bone IK (wrist
+//!   targets blend by direction and distance from the shoulder), a hand orientation and a
+//!   finger pose per gesture. Hand twist (pronation/supination) is carried by the elbow's
+//!   rotation about the forearm, as in SMPL fits; the wrist keeps flexion/deviation.
+//! - Idle: breathing, a slight sway, relaxed hands hanging with a slight elbow bend; the head
+//!   looks at the dog's withers when dog keypoints are given (neck/head share the turn, yaw
+//!   within ±1.2 rad and pitch within −1.0..0.6 rad of the chest, smoothed over ≈0.12 s),
+//!   else ahead and slightly down; it also turns toward a `Point` / `Throw` target.
 //!
 //! Everything is a deterministic function of the script, the parameters and the dog keypoints.
 
 use crate::geom::Capsule;
 use crate::script::{
-    smoothstep, wrap_angle, Activity, Gesture, GestureEvent, HumanPosture, HumanRoot, Script,
-    Side,
+    smoothstep, wrap_angle, Activity, Gesture, GestureEvent, HumanPosture, HumanRoot, Script, Side,
 };
 use ipet_core::skeleton::{MANO_PARENTS, SMPL_PARENTS};
 use nalgebra::{Matrix3, Quaternion, Rotation3, Unit, UnitQuaternion, Vector2, Vector3};
@@ -201,23 +212,23 @@ impl HumanTrack {
         };
         let head = p(HEAD);
         let head_up = safe_normalize(head - p(NECK), V3::z());
-        let mut out = Vec::with_capacity(11);
-        out.push(cap(p(PELVIS), p(SPINE3), 0.15));
-        out.push(cap(p(SPINE3), p(NECK), 0.15));
-        out.push(cap(
-            head + head_up * (0.02 * s),
-            head + head_up * (0.09 * s),
-            0.10,
-        ));
-        out.push(cap(p(L_SHOULDER), p(L_ELBOW), 0.05));
-        out.push(cap(p(R_SHOULDER), p(R_ELBOW), 0.05));
-        out.push(cap(p(L_ELBOW), p(L_WRIST), 0.04));
-        out.push(cap(p(R_ELBOW), p(R_WRIST), 0.04));
-        out.push(cap(p(L_HIP), p(L_KNEE), 0.075));
-        out.push(cap(p(R_HIP), p(R_KNEE), 0.075));
-        out.push(cap(p(L_KNEE), p(L_ANKLE), 0.055));
-        out.push(cap(p(R_KNEE), p(R_ANKLE), 0.055));
-        out
+        vec![
+            cap(p(PELVIS), p(SPINE3), 0.15),
+            cap(p(SPINE3), p(NECK), 0.15),
+            cap(
+                head + head_up * (0.02 * s),
+                head + head_up * (0.09 * s),
+                0.10,
+            ),
+            cap(p(L_SHOULDER), p(L_ELBOW), 0.05),
+            cap(p(R_SHOULDER), p(R_ELBOW), 0.05),
+            cap(p(L_ELBOW), p(L_WRIST), 0.04),
+            cap(p(R_ELBOW), p(R_WRIST), 0.04),
+            cap(p(L_HIP), p(L_KNEE), 0.075),
+            cap(p(R_HIP), p(R_KNEE), 0.075),
+            cap(p(L_KNEE), p(L_ANKLE), 0.055),
+            cap(p(R_KNEE), p(R_ANKLE), 0.055),
+        ]
     }
 }
 
@@ -268,15 +279,11 @@ fn rest_offsets_scaled(s: f64) -> [V3; 24] {
 }
 
 fn parent_of(j: usize) -> Option<usize> {
-    SMPL_PARENTS
-        .get(j)
-        .and_then(|&p| usize::try_from(p).ok())
+    SMPL_PARENTS.get(j).and_then(|&p| usize::try_from(p).ok())
 }
 
 fn mano_parent(j: usize) -> Option<usize> {
-    MANO_PARENTS
-        .get(j)
-        .and_then(|&p| usize::try_from(p).ok())
+    MANO_PARENTS.get(j).and_then(|&p| usize::try_from(p).ok())
 }
 
 /// Thumb directions of the left hand in its rest frame (x toward the thumb, y along the
@@ -293,27 +300,27 @@ fn thumb_dirs() -> (V3, V3) {
 fn mano_rest(sigma: f64, hand_len: f64) -> [V3; 21] {
     let (t2, t3) = thumb_dirs();
     let l: [V3; 21] = [
-        V3::zeros(),              // wrist
-        V3::new(0.11, 0.43, 0.0), // index1
-        V3::new(0.0, 0.22, 0.0),  // index2
-        V3::new(0.0, 0.14, 0.0),  // index3
+        V3::zeros(),                     // wrist
+        V3::new(0.11, 0.43, 0.0),        // index1
+        V3::new(0.0, 0.22, 0.0),         // index2
+        V3::new(0.0, 0.14, 0.0),         // index3
         V3::new(0.0, MIDDLE1_FRAC, 0.0), // middle1
-        V3::new(0.0, 0.25, 0.0),  // middle2
-        V3::new(0.0, 0.17, 0.0),  // middle3
-        V3::new(-0.19, 0.38, 0.0), // pinky1
-        V3::new(0.0, 0.18, 0.0),  // pinky2
-        V3::new(0.0, 0.11, 0.0),  // pinky3
-        V3::new(-0.10, 0.42, 0.0), // ring1
-        V3::new(0.0, 0.23, 0.0),  // ring2
-        V3::new(0.0, 0.16, 0.0),  // ring3
-        V3::new(0.12, 0.12, -0.04), // thumb1
-        t2 * 0.25,                // thumb2
-        t3 * 0.17,                // thumb3
-        t3 * 0.15,                // thumb tip
-        V3::new(0.0, 0.12, 0.0),  // index tip
-        V3::new(0.0, 0.13, 0.0),  // middle tip
-        V3::new(0.0, 0.12, 0.0),  // ring tip
-        V3::new(0.0, 0.10, 0.0),  // pinky tip
+        V3::new(0.0, 0.25, 0.0),         // middle2
+        V3::new(0.0, 0.17, 0.0),         // middle3
+        V3::new(-0.19, 0.38, 0.0),       // pinky1
+        V3::new(0.0, 0.18, 0.0),         // pinky2
+        V3::new(0.0, 0.11, 0.0),         // pinky3
+        V3::new(-0.10, 0.42, 0.0),       // ring1
+        V3::new(0.0, 0.23, 0.0),         // ring2
+        V3::new(0.0, 0.16, 0.0),         // ring3
+        V3::new(0.12, 0.12, -0.04),      // thumb1
+        t2 * 0.25,                       // thumb2
+        t3 * 0.17,                       // thumb3
+        t3 * 0.15,                       // thumb tip
+        V3::new(0.0, 0.12, 0.0),         // index tip
+        V3::new(0.0, 0.13, 0.0),         // middle tip
+        V3::new(0.0, 0.12, 0.0),         // ring tip
+        V3::new(0.0, 0.10, 0.0),         // pinky tip
     ];
     let mut out = [V3::zeros(); 21];
     for (o, v) in out.iter_mut().zip(l.iter()) {
@@ -402,19 +409,6 @@ fn orient(f: V3, n: V3, f0: V3, n0: V3) -> Q {
     rot_between_frames(f, n, f0, n0)
 }
 
-/// The twist part of `q` about the unit `axis` (swing-twist decomposition).
-fn twist_about(q: Q, axis: V3) -> Q {
-    let c = q.into_inner();
-    let v = V3::new(c.i, c.j, c.k);
-    let p = axis * v.dot(&axis);
-    let t = Quaternion::new(c.w, p.x, p.y, p.z);
-    if t.norm() > 1e-9 {
-        Q::new_normalize(t)
-    } else {
-        Q::identity()
-    }
-}
-
 fn mirror_q(q: Q) -> Q {
     let c = q.into_inner();
     Q::new_normalize(Quaternion::new(c.w, -c.i, c.j, -c.k))
@@ -434,21 +428,13 @@ fn smooth_min(a: f64, b: f64, k: f64) -> f64 {
 /// toward `pole`. `perp0` is the direction the middle joint displaces in the rest pose. Where
 /// the pole is nearly along the limb, `prev` (the displacement direction used last frame) keeps
 /// the bend plane from spinning; `prev` is updated.
-fn two_bone(
-    u: V3,
-    target: V3,
-    pole: V3,
-    limb: (V3, V3, V3),
-    prev: &mut Option<V3>,
-) -> (Q, Q) {
+fn two_bone(u: V3, target: V3, pole: V3, limb: (V3, V3, V3), prev: &mut Option<V3>) -> (Q, Q) {
     let (o1, o2, perp0) = limb;
     let l1 = o1.norm().max(1e-6);
     let l2 = o2.norm().max(1e-6);
     let dv = target - u;
     let dir = safe_normalize(dv, -V3::z());
-    let dist = dv
-        .norm()
-        .clamp((l1 - l2).abs() + 1e-4, (l1 + l2) * 0.9999);
+    let dist = dv.norm().clamp((l1 - l2).abs() + 1e-4, (l1 + l2) * 0.9999);
     let pole = safe_normalize(pole, any_perp(dir));
     let mut p = pole - dir * pole.dot(&dir);
     let m = p.norm();
@@ -811,7 +797,10 @@ impl<'a> Schedule<'a> {
             let w_in = match i.checked_sub(1).and_then(|k| list.get(k)) {
                 Some(p) if (0.0..=XFADE_GAP).contains(&(e.start - p.end)) => {
                     let c = 0.5 * (e.start + p.end);
-                    let h = XFADE_H.min(0.5 * dur).min(0.5 * (p.end - p.start)).max(1e-3);
+                    let h = XFADE_H
+                        .min(0.5 * dur)
+                        .min(0.5 * (p.end - p.start))
+                        .max(1e-3);
                     smoothstep((t - (c - h)) / (2.0 * h))
                 }
                 _ => smoothstep((t - e.start) / r),
@@ -819,7 +808,10 @@ impl<'a> Schedule<'a> {
             let w_out = match list.get(i + 1) {
                 Some(n) if (0.0..=XFADE_GAP).contains(&(n.start - e.end)) => {
                     let c = 0.5 * (n.start + e.end);
-                    let h = XFADE_H.min(0.5 * dur).min(0.5 * (n.end - n.start)).max(1e-3);
+                    let h = XFADE_H
+                        .min(0.5 * dur)
+                        .min(0.5 * (n.end - n.start))
+                        .max(1e-3);
                     1.0 - smoothstep((t - (c - h)) / (2.0 * h))
                 }
                 _ => smoothstep((e.end - t) / r),
@@ -930,12 +922,13 @@ struct Blend {
     dir: V3,
     dist: f64,
     pole: V3,
-    qg: Quaternion<f64>,
-    wg: f64,
-    ql: Quaternion<f64>,
-    wl: f64,
+    /// Weighted hand orientations (at most `MAX_HANDS`; extra weight goes to the last).
+    hands: [(f64, HandSpec); MAX_HANDS],
+    nh: usize,
     fingers: FingerPose,
 }
+
+const MAX_HANDS: usize = 8;
 
 fn acc_quat(acc: &mut Quaternion<f64>, q: Q, w: f64) {
     let qc = q.into_inner();
@@ -956,10 +949,8 @@ impl Blend {
             dir: V3::zeros(),
             dist: 0.0,
             pole: V3::zeros(),
-            qg: Quaternion::default(),
-            wg: 0.0,
-            ql: Quaternion::default(),
-            wl: 0.0,
+            hands: [(0.0, HandSpec::Local(Q::identity())); MAX_HANDS],
+            nh: 0,
             fingers: FingerPose::default(),
         }
     }
@@ -973,15 +964,11 @@ impl Blend {
         self.dist += o.norm() * w;
         self.pole += safe_normalize(g.pole, -V3::z()) * w;
         self.fingers.axpy(&g.fingers, w);
-        match g.hand {
-            HandSpec::Global(q) => {
-                acc_quat(&mut self.qg, q, w);
-                self.wg += w;
-            }
-            HandSpec::Local(q) => {
-                acc_quat(&mut self.ql, q, w);
-                self.wl += w;
-            }
+        if self.nh < MAX_HANDS {
+            self.hands[self.nh] = (w, g.hand);
+            self.nh += 1;
+        } else {
+            self.hands[MAX_HANDS - 1].0 += w;
         }
     }
     fn scale(&mut self, k: f64) {
@@ -989,10 +976,9 @@ impl Blend {
         self.dir *= k;
         self.dist *= k;
         self.pole *= k;
-        self.qg *= k;
-        self.wg *= k;
-        self.ql *= k;
-        self.wl *= k;
+        for h in self.hands.iter_mut() {
+            h.0 *= k;
+        }
         self.fingers.scale(k);
     }
     fn wrist(&self) -> V3 {
@@ -1013,20 +999,35 @@ impl Blend {
         }
         f
     }
-    /// World hand orientation given the forearm's global rotation.
-    fn hand_rot(&self, g_fore: Q) -> Q {
-        let mut acc = Quaternion::default();
-        if self.wg > 1e-12 && self.qg.norm() > 1e-12 {
-            acc_quat(&mut acc, Q::new_normalize(self.qg), self.wg);
+    /// Hand orientation relative to the forearm (global rotation `g_fore`), as a twist angle
+    /// about the forearm axis `axis` (forearm frame) and the remaining swing: each goal's
+    /// orientation is split so that twists blend as angles (palm down to palm up passes
+    /// through thumb up) and swings as quaternions.
+    fn hand_local(&self, g_fore: Q, axis: V3) -> (f64, Q) {
+        let inv = g_fore.inverse();
+        let mut theta = 0.0;
+        let mut wsum = 0.0;
+        let mut swing = Quaternion::default();
+        for &(w, spec) in self.hands.iter().take(self.nh) {
+            if w <= 0.0 {
+                continue;
+            }
+            let r = match spec {
+                HandSpec::Global(q) => inv * q,
+                HandSpec::Local(q) => q,
+            };
+            let c = r.into_inner();
+            let along = V3::new(c.i, c.j, c.k).dot(&axis);
+            let th = wrap_angle(2.0 * along.atan2(c.w));
+            let sw = r * Q::from_axis_angle(&Unit::new_unchecked(axis), th).inverse();
+            theta += w * th;
+            wsum += w;
+            acc_quat(&mut swing, sw, w);
         }
-        if self.wl > 1e-12 && self.ql.norm() > 1e-12 {
-            acc_quat(&mut acc, g_fore * Q::new_normalize(self.ql), self.wl);
+        if wsum <= 1e-12 || swing.norm() <= 1e-12 {
+            return (0.0, Q::identity());
         }
-        if acc.norm() > 1e-12 {
-            Q::new_normalize(acc)
-        } else {
-            g_fore
-        }
+        (theta / wsum, Q::new_normalize(swing))
     }
 }
 
@@ -1098,8 +1099,11 @@ fn idle_goal(c: &FrameCtx, a: &ArmCtx) -> Goal {
     let al = a.swing;
     let d = 0.49 - 0.05 * al.sin().max(0.0);
     let drift = 0.004 * (TAU * 0.13 * c.t + c.persona.drift_ph[a.idx]).sin();
-    let o = V3::new(IDLE_WRIST[0] + d * al.sin() + drift, IDLE_WRIST[1], -d * al.cos())
-        + c.persona.var[Fam::Idle as usize] * 0.5;
+    let o = V3::new(
+        IDLE_WRIST[0] + d * al.sin() + drift,
+        IDLE_WRIST[1],
+        -d * al.cos(),
+    ) + c.persona.var[Fam::Idle as usize] * 0.5;
     Goal {
         wrist: a.shoulder + c.hv(a.sigma, o * c.s),
         pole: c.hv(a.sigma, V3::new(-1.0, 0.35, -0.1)),
@@ -1124,21 +1128,36 @@ fn aim_dir(c: &FrameCtx, a: &ArmCtx, target: Option<Vector2<f64>>) -> V3 {
     h * elev.cos() + c.up * elev.sin()
 }
 
+/// 1 when `p` is horizontally within bending reach of the person and in front, fading to 0
+/// (from the root, so independent of the current lean).
+fn dog_near(c: &FrameCtx, p: V3) -> f64 {
+    let d = V3::new(p.x - c.root.x, p.y - c.root.y, 0.0);
+    let ahead = safe_normalize(d, c.fwd).dot(&c.fwd);
+    (1.0 - smoothstep((d.norm() - 0.9 * c.s) / (0.4 * c.s))) * smoothstep((ahead + 0.1) / 0.4)
+}
+
 fn pat_goal(c: &FrameCtx, a: &ArmCtx, tau: f64) -> Goal {
     let s = c.s;
+    // Without a dog (or with one far out of reach, even bending over) the hand pats the air
+    // low in front.
+    let free = c.root + c.fwd * (0.5 * s) + c.left * (a.sigma * 0.12 * s) + c.up * (0.45 * s);
     let (palm_c, back) = match c.dog {
-        Some(d) => (
-            d.withers + c.up * (0.045 * s),
-            horiz(d.tail - d.withers, c.fwd),
-        ),
-        None => (
-            c.root + c.fwd * (0.5 * s) + c.left * (a.sigma * 0.12 * s) + c.up * (0.45 * s),
-            c.fwd,
-        ),
+        Some(d) => {
+            let on_dog = d.withers + c.up * (0.045 * s);
+            let k = dog_near(c, d.withers);
+            (
+                free * (1.0 - k) + on_dog * k,
+                safe_normalize(
+                    c.fwd * (1.0 - k) + horiz(d.tail - d.withers, c.fwd) * k,
+                    c.fwd,
+                ),
+            )
+        }
+        None => (free, c.fwd),
     };
     let phase = TAU * 1.1 * c.gs * tau;
-    let stroke = back * (0.06 * c.amp * s * phase.sin())
-        + c.up * (0.02 * s * (-phase.cos()).max(0.0));
+    let stroke =
+        back * (0.06 * c.amp * s * phase.sin()) + c.up * (0.02 * s * (-phase.cos()).max(0.0));
     let fdir = horiz(palm_c - a.shoulder, c.fwd);
     let f = fdir * 0.15f64.cos() - c.up * 0.15f64.sin();
     Goal {
@@ -1379,6 +1398,8 @@ struct FootOut {
     ankle: V3,
     yaw: f64,
     pitch: f64,
+    /// 1 on the ground, fading to 0 in mid-swing.
+    ground: f64,
 }
 
 #[derive(Debug)]
@@ -1479,13 +1500,26 @@ impl Planner {
         let now = root_at(script, t);
         let v = now.speed.max(root_at(script, t + 0.3).speed);
         let period = self.step_period(v);
-        let t_sw = 0.78 * period;
-        let t_ds = 0.22 * period;
+        // Double support shrinks with speed and turns into a flight phase when running.
+        let run = smoothstep((v - 1.8) / 1.0);
+        let t_ds = (0.22 - 0.35 * run) * period;
+        let t_sw = period - t_ds;
+        let land_off = 0.4 * (period + t_ds);
         let swinging = self.feet.iter().position(|f| f.swing.is_some());
-        if swinging.is_none() && t - self.last_land >= t_ds - 1e-9 {
-            let r_target = root_at(script, t + t_sw + 0.48 * period);
+        let ready = match swinging {
+            Some(k) => self.feet[k]
+                .swing
+                .is_some_and(|sw| t >= sw.t1 + t_ds - 1e-9),
+            None => t - self.last_land >= t_ds - 1e-9,
+        };
+        let both = self.feet.iter().all(|f| f.swing.is_some());
+        if ready && !both {
+            let r_target = root_at(script, t + t_sw + land_off);
             let mut best: Option<(usize, f64, Vector2<f64>, f64)> = None;
             for i in 0..2 {
+                if swinging == Some(i) {
+                    continue;
+                }
                 let f = &self.feet[i];
                 let (np, ny) = self.neutral(&r_target, i);
                 let d = (np - f.ankle).norm();
@@ -1544,6 +1578,7 @@ impl Planner {
             ankle: V3::zeros(),
             yaw: 0.0,
             pitch: 0.0,
+            ground: 1.0,
         }; 2];
         for (o, f) in out.iter_mut().zip(self.feet.iter()) {
             *o = match f.swing {
@@ -1551,6 +1586,7 @@ impl Planner {
                     ankle: self.planted_ankle(f),
                     yaw: f.yaw,
                     pitch: f.heel,
+                    ground: 1.0,
                 },
                 Some(sw) => {
                     let u = ((t - sw.t0) / (sw.t1 - sw.t0).max(1e-6)).clamp(0.0, 1.0);
@@ -1561,6 +1597,8 @@ impl Planner {
                         ankle: V3::new(xy.x, xy.y, z),
                         yaw: sw.from_yaw + (sw.to_yaw - sw.from_yaw) * uh,
                         pitch: sw.from_pitch * (1.0 - smoothstep(u / 0.5)),
+                        ground: (1.0 - smoothstep(u / 0.25))
+                            .max(1.0 - smoothstep((1.0 - u) / 0.25)),
                     }
                 }
             };
@@ -1655,8 +1693,10 @@ const LEGS: [[usize; 4]; 2] = [
 ///   exactly at `script.clap_time` (palms 3 cm·s apart) and are apart before/after. When the
 ///   script has no `Clap` event at all, a clap around `clap_time` is still performed.
 ///
-/// Dominant-hand activities when no gesture uses that arm: `Tug` (gripping a toy at the dog's
-/// nose, pulling) and `Petting` (as `Pat`).
+/// Dominant-hand activities when no gesture uses that arm: `Tug` (fist gripping a toy held at
+/// the dog's nose, pulling back and forth) and `Petting` (as `Pat`, unless the other hand is
+/// already patting). Point / throw targets outside the comfortable range (behind, far across
+/// the body) are clamped; a far-away dog is patted "in the air" low in front.
 pub fn animate_human(
     script: &Script,
     params: &HumanParams,
@@ -1754,7 +1794,9 @@ pub fn animate_human(
             } else {
                 0.0
             };
-            z_lim = z_lim.min(pelvis.z + (a.z + vz - hp.z));
+            // A foot in the air does not hold the pelvis down.
+            let slack = (1.0 - feet[i].ground) * 0.5 * s;
+            z_lim = z_lim.min(pelvis.z + (a.z + vz - hp.z) + slack);
         }
         pelvis.z = smooth_min(z_base, z_lim, 0.01 * s).max(0.45 * rest[PELVIS].z);
 
@@ -1775,6 +1817,15 @@ pub fn animate_human(
             persona: &persona,
             dog,
         };
+        // Weight of explicit Pat gestures per arm.
+        let mut pat_w = [0.0f64; 2];
+        for (idx, pw) in pat_w.iter_mut().enumerate() {
+            sched.for_each(idx, t, |ev, w| {
+                if ev.gesture == Gesture::Pat {
+                    *pw += w;
+                }
+            });
+        }
         // Reaching down to the dog (pat, petting, palm up to a paw): per-arm weight, gesture
         // time and whether it is a paw.
         let mut w_reach = [0.0f64; 2];
@@ -1804,7 +1855,7 @@ pub fn animate_human(
                 if wd < 1e-9 {
                     pat_tau[dominant] = tau;
                 }
-                w_reach[dominant] = wd + wa * (1.0 - wd);
+                w_reach[dominant] = wd + wa * (1.0 - wd) * (1.0 - pat_w[1 - dominant].min(1.0));
             }
         }
         // The torso bends (and turns) toward a pat / paw target that the arm alone cannot
@@ -1818,8 +1869,7 @@ pub fn animate_human(
             );
             b.set(
                 SPINE2,
-                rz(-0.45 * twist + 0.3 * lean_yaw)
-                    * ry(0.15 * wc - 0.004 * breath + 0.3 * lean),
+                rz(-0.45 * twist + 0.3 * lean_yaw) * ry(0.15 * wc - 0.004 * breath + 0.3 * lean),
             );
             b.set(
                 SPINE3,
@@ -1842,17 +1892,17 @@ pub fn animate_human(
                     reach: reach_arm,
                     swing: 0.0,
                 };
-                let (target, w) = if to_paw[idx] {
-                    // A paw counts as within reach when bending over brings it there.
-                    match paw_wrist(&ctx, &arm) {
-                        Some((p, _)) => {
-                            let r = (p - sh).norm() / reach_arm;
-                            (p, w * (1.0 - smoothstep((r - 1.6) / 0.3)))
-                        }
+                // Bend over for a withers / paw near enough in front (see `dog_near`).
+                let (target, w) = match ctx.dog {
+                    Some(_) if to_paw[idx] => match paw_wrist(&ctx, &arm) {
+                        Some((p, _)) => (p, w * dog_near(&ctx, p)),
                         None => (sh, 0.0),
-                    }
-                } else {
-                    (pat_goal(&ctx, &arm, pat_tau[idx]).wrist, w)
+                    },
+                    Some(d) => (
+                        pat_goal(&ctx, &arm, pat_tau[idx]).wrist,
+                        w * dog_near(&ctx, d.withers),
+                    ),
+                    None => (sh, 0.0),
                 };
                 if w <= 0.0 {
                     continue;
@@ -1897,7 +1947,13 @@ pub fn animate_human(
             }
             if idx == dominant {
                 if let Some((act, wa, tau)) = sched.activity(t) {
-                    let w = wa * (1.0 - wsum);
+                    // Petting uses the dominant hand unless the other hand already pats.
+                    let other = if act == Activity::Petting {
+                        pat_w[1 - idx].min(1.0)
+                    } else {
+                        0.0
+                    };
+                    let w = wa * (1.0 - wsum) * (1.0 - other);
                     let g = match act {
                         Activity::Tug => tug_goal(&ctx, &arm, tau),
                         _ => pat_goal(&ctx, &arm, tau),
@@ -1912,6 +1968,11 @@ pub fn animate_human(
                 blend.add(&clap_goal(&ctx, &arm, t, tc), w_clap);
             }
             let mut target = blend.wrist();
+            // Comfort limits: not far behind the shoulder nor far across the body.
+            let o = target - shoulder0;
+            let back = (-0.25 * s - o.dot(&fwd)).max(0.0);
+            let across = (-0.25 * s - sigma * o.dot(&left)).max(0.0);
+            target += fwd * back + left * (sigma * across);
             target.z = target.z.max(0.05 * s);
             let elev = 0.28 * smoothstep((target.z - shoulder0.z) / (0.45 * s)) + 0.006 * breath;
             b.set(collar, rx(sigma * elev));
@@ -1924,9 +1985,11 @@ pub fn animate_human(
                 &mut arm_prev[idx],
             );
             // The forearm takes the hand's twist about its axis (pronation / supination, as in
-            // SMPL fits); the wrist keeps the rest (flexion / deviation).
-            let qh = blend.hand_rot(gl);
-            let gl = gl * twist_about(gl.inverse() * qh, safe_normalize(rest[wr], V3::y()));
+            // SMPL fits, within ±1.8 rad); the wrist keeps the rest (flexion / deviation).
+            let axis = Unit::new_normalize(safe_normalize(rest[wr], V3::y()));
+            let (theta, swing) = blend.hand_local(gl, axis.into_inner());
+            let qh = gl * swing * Q::from_axis_angle(&axis, theta);
+            let gl = gl * Q::from_axis_angle(&axis, theta.clamp(-1.8, 1.8));
             b.set_global(sh, gu);
             b.set_global(el, gl);
             b.set_global(wr, qh);
@@ -2296,7 +2359,9 @@ mod tests {
             ("left foot", L_FOOT),
             ("right foot", R_FOOT),
         ] {
-            let zmin = (0..n).map(|f| jp(&tr, f, j).z).fold(f64::INFINITY, f64::min);
+            let zmin = (0..n)
+                .map(|f| jp(&tr, f, j).z)
+                .fold(f64::INFINITY, f64::min);
             let ground = |f: usize| jp(&tr, f, j).z <= zmin + 0.02;
             let mut sum = 0.0;
             let mut cnt = 0usize;
@@ -2330,9 +2395,23 @@ mod tests {
         for j in [L_ANKLE, R_ANKLE] {
             assert!((jp(&tr, f, j).z - 0.075).abs() < 0.01);
         }
-        // Steps happened: the pelvis moved 2 m and feet alternate (both moved).
+        // The pelvis moved 2 m, bobbing only a few cm.
         let r = tr.root_translation.row(n - 1);
         assert!((r[0] - 2.0).abs() < 0.2, "{}", r[0]);
+        let stand = tr.root_translation[[frame_at(2.5), 2]];
+        let low = (frame_at(3.0)..frame_at(4.8))
+            .map(|f| tr.root_translation[[f, 2]])
+            .fold(f32::INFINITY, f32::min);
+        println!("pelvis {stand:.3} standing, lowest {low:.3} while walking");
+        assert!(low > 0.9 * stand && low < stand);
+        // Arms swing while walking.
+        let sw: Vec<f64> = (frame_at(3.5)..frame_at(4.5))
+            .map(|f| (jp(&tr, f, L_WRIST) - jp(&tr, f, L_SHOULDER)).dot(&V3::x()))
+            .collect();
+        let amp = sw.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+            - sw.iter().cloned().fold(f64::INFINITY, f64::min);
+        println!("left wrist fore-aft swing {amp:.3} m");
+        assert!(amp > 0.1);
     }
 
     #[test]
@@ -2394,7 +2473,10 @@ mod tests {
         let across = hk(&tr, fp, 21 + 1) - hk(&tr, fp, 21 + 7);
         let along = hk(&tr, fp, 21 + 4) - w;
         let normal = safe_normalize(across.cross(&along), V3::zeros());
-        println!("flat palm normal {normal:?}, fingers {:?}", along.normalize());
+        println!(
+            "flat palm normal {normal:?}, fingers {:?}",
+            along.normalize()
+        );
         assert!(normal.x > 0.8, "palm normal {normal:?}");
         assert!(along.normalize().z > 0.8);
         // Fingers together: index and pinky tips close for the flat palm.
@@ -2458,7 +2540,10 @@ mod tests {
             let f_crouch = frame_at(5.7);
             let zs = tr.root_translation[[f_stand, 2]] as f64;
             let zc = tr.root_translation[[f_crouch, 2]] as f64;
-            println!("h {h}: head {:.3}, pelvis {zs:.3} standing, {zc:.3} crouched", jp(&tr, f_stand, HEAD).z);
+            println!(
+                "h {h}: head {:.3}, pelvis {zs:.3} standing, {zc:.3} crouched",
+                jp(&tr, f_stand, HEAD).z
+            );
             assert!((zc / zs - 0.65).abs() < 0.05, "crouch ratio {}", zc / zs);
             // Crouch leans forward: the neck ahead of the pelvis.
             let lean = jp(&tr, f_crouch, NECK).x - jp(&tr, f_crouch, PELVIS).x;
@@ -2583,7 +2668,10 @@ mod tests {
         );
         assert!(tr.joints.iter().all(|x| x.is_finite()));
         let f = frame_at(1.6);
-        assert!(jp(&tr, f, L_WRIST).z > jp(&tr, f, HEAD).z, "raise arm above the head");
+        assert!(
+            jp(&tr, f, L_WRIST).z > jp(&tr, f, HEAD).z,
+            "raise arm above the head"
+        );
         let f = frame_at(3.0);
         let sh = jp(&tr, f, L_SHOULDER);
         let w = jp(&tr, f, L_WRIST);
@@ -2591,7 +2679,9 @@ mod tests {
         let tip = hk(&tr, f, 17) - hk(&tr, f, 1);
         assert!(tip.normalize().z < -0.7, "index toward the floor");
         // Circle: the right wrist moves around a horizontal circle.
-        let xs: Vec<V3> = (frame_at(1.4)..frame_at(2.0)).map(|f| jp(&tr, f, R_WRIST)).collect();
+        let xs: Vec<V3> = (frame_at(1.4)..frame_at(2.0))
+            .map(|f| jp(&tr, f, R_WRIST))
+            .collect();
         let zr = xs.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max)
             - xs.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
         let yr = xs.iter().map(|p| p.y).fold(f64::NEG_INFINITY, f64::max)
@@ -2610,61 +2700,140 @@ mod tests {
         let tr2 = animate_human(&sc, &p, None);
         assert!((jp(&tr, frame_at(1.8), R_WRIST) - jp(&tr2, frame_at(1.8), R_WRIST)).norm() > 0.02);
     }
-}
-#[cfg(test)]
-mod diag_tmp {
-    use super::*;
+
+    /// Every gesture in sequence, walking and turning in between.
+    fn busy_script() -> Script {
+        let evt = |start, end, gesture, side| GestureEvent {
+            start,
+            end,
+            gesture,
+            side,
+            target: Some(Vector2::new(3.0, 1.0)),
+        };
+        let key = |t, x, y, yaw| HumanKey {
+            t,
+            pos: Vector2::new(x, y),
+            yaw,
+        };
+        let mut sc = base_script(600);
+        sc.human_path = vec![
+            key(0.0, 0.0, 0.0, 0.0),
+            key(3.0, 0.0, 0.0, 0.0),
+            key(5.0, 2.0, 0.0, 0.0),
+            key(7.0, 2.0, 2.0, 1.5),
+            key(7.6, 2.0, 2.0, -0.5),
+        ];
+        sc.postures = vec![PostureEvent {
+            start: 8.0,
+            end: 9.5,
+            posture: HumanPosture::Crouch,
+        }];
+        sc.gestures = vec![
+            evt(0.1, 0.9, Gesture::Clap, Side::Right),
+            evt(1.0, 2.0, Gesture::Fist, Side::Right),
+            evt(2.0, 3.0, Gesture::FlatPalm, Side::Right),
+            evt(3.0, 4.0, Gesture::RaiseArm, Side::Left),
+            evt(4.2, 5.0, Gesture::Circle, Side::Left),
+            evt(5.0, 6.0, Gesture::PointDown, Side::Right),
+            evt(6.0, 7.0, Gesture::Beckon, Side::Right),
+            evt(7.2, 8.0, Gesture::Point, Side::Left),
+            evt(8.0, 9.0, Gesture::Throw, Side::Right),
+            evt(9.0, 9.9, Gesture::PalmUp, Side::Left),
+            evt(8.1, 8.9, Gesture::Pat, Side::Left),
+        ];
+        sc
+    }
+
     #[test]
-    fn diag_print() {
-        let sc = super::tests_support::script();
-        let tr = animate_human(&sc, &HumanParams::default(), None);
-        let n = tr.frames();
-        let jp = |f: usize, j: usize| V3::new(tr.joints[[f, j, 0]] as f64, tr.joints[[f, j, 1]] as f64, tr.joints[[f, j, 2]] as f64);
-        for f in (170..310).step_by(5) {
-            let p = jp(f, 0);
-            let la = jp(f, L_ANKLE); let ra = jp(f, R_ANKLE);
-            let lw = jp(f, L_WRIST); let ls = jp(f, L_SHOULDER);
-            let knee_l = {
-                let a = jp(f, L_HIP) - jp(f, L_KNEE); let b = la - jp(f, L_KNEE);
-                (a.dot(&b) / a.norm() / b.norm()).acos().to_degrees()
+    fn human_motion_is_continuous() {
+        let sc = busy_script();
+        for dog in [None, Some(dog_array(sc.frames))] {
+            let tr = animate_human(&sc, &params(), dog.as_ref());
+            let n = tr.frames();
+            let q = |f: usize, j: usize| {
+                Q::from_scaled_axis(V3::new(
+                    tr.local_rotations[[f, j, 0]] as f64,
+                    tr.local_rotations[[f, j, 1]] as f64,
+                    tr.local_rotations[[f, j, 2]] as f64,
+                ))
             };
-            println!("f {f} pelvis ({:.3},{:.3},{:.3}) L ankle ({:.3},{:.3},{:.3}) R ankle ({:.3},{:.3},{:.3}) knee_L {:.0} Lwrist-sh x {:.3} lfoot z {:.3}", p.x,p.y,p.z, la.x,la.y,la.z, ra.x,ra.y,ra.z, knee_l, lw.x-ls.x, jp(f, L_FOOT).z);
-        }
-        let mut maxv = [0.0f64; 24];
-        for f in 1..n { for j in 0..24 { maxv[j] = maxv[j].max((jp(f,j)-jp(f-1,j)).norm()); } }
-        println!("max per-frame displacement {:?}", maxv.iter().map(|v| (v*1000.0).round()/1000.0).collect::<Vec<_>>());
-        let mut maxr = [0.0f32; 24];
-        for f in 0..n { for j in 0..24 { let v = (0..3).map(|k| tr.local_rotations[[f,j,k]].powi(2)).sum::<f32>().sqrt(); maxr[j] = maxr[j].max(v);} }
-        println!("max local angle {:?}", maxr.iter().map(|v| (v*100.0).round()/100.0).collect::<Vec<_>>());
-        let mut maxjump = [0.0f32; 24];
-        for f in 1..n { for j in 1..24 { let v = (0..3).map(|k| (tr.local_rotations[[f,j,k]]-tr.local_rotations[[f-1,j,k]]).powi(2)).sum::<f32>().sqrt(); maxjump[j] = maxjump[j].max(v);} }
-        println!("max local aa jump {:?}", maxjump.iter().map(|v| (v*100.0).round()/100.0).collect::<Vec<_>>());
-        let q = |f: usize, j: usize| Q::from_scaled_axis(V3::new(tr.local_rotations[[f,j,0]] as f64, tr.local_rotations[[f,j,1]] as f64, tr.local_rotations[[f,j,2]] as f64));
-        let mut geo = [0.0f64; 24]; let mut geo_f = [0usize; 24];
-        for f in 1..n { for j in 0..24 { let a = q(f,j).angle_to(&q(f-1,j)); if a > geo[j] { geo[j] = a; geo_f[j] = f; } } }
-        println!("max geodesic per frame {:?}", geo.iter().map(|v| (v*100.0).round()/100.0).collect::<Vec<_>>());
-        println!("at frames {:?}", geo_f);
-        for f in 486..498 {
-            let sh = jp(f, 17); let el = jp(f, 19); let w = jp(f, 21);
-            println!("f {f} sh {:?} el-sh {:?} w-sh {:?} aa17 {:?} aa14 {:?}", sh.as_slice(), (el-sh).as_slice(), (w-sh).as_slice(), tr.local_rotations.slice(ndarray::s![f,17,..]).to_vec(), tr.local_rotations.slice(ndarray::s![f,14,..]).to_vec());
-        }
-        for f in 1..n { for j in [16usize, 17, 18, 19] { let v = (0..3).map(|k| (tr.local_rotations[[f,j,k]]-tr.local_rotations[[f-1,j,k]]).powi(2)).sum::<f32>().sqrt(); if v > 0.2 { println!("jump f {f} t {:.2} j {j} {v:.2}", f as f64/60.0); } } }
-        let ang = |f: usize, j: usize| (0..3).map(|k| tr.local_rotations[[f,j,k]].powi(2)).sum::<f32>().sqrt();
-        for f in (0..n).step_by(6) {
-            println!("t {:.2} sh L {:.2} R {:.2} el L {:.2} R {:.2} wr L {:.2} R {:.2}", f as f64/60.0, ang(f,16), ang(f,17), ang(f,18), ang(f,19), ang(f,20), ang(f,21));
+            let (mut rot, mut pos, mut hand) = (0.0f64, 0.0f64, 0.0f64);
+            let mut angle = 0.0f64;
+            for f in 1..n {
+                for j in 0..24 {
+                    rot = rot.max(q(f, j).angle_to(&q(f - 1, j)));
+                    pos = pos.max((jp(&tr, f, j) - jp(&tr, f - 1, j)).norm());
+                    if j > 0 {
+                        angle = angle.max(q(f, j).angle());
+                    }
+                }
+                for k in 0..42 {
+                    hand = hand.max((hk(&tr, f, k) - hk(&tr, f - 1, k)).norm());
+                }
+            }
+            println!(
+                "dog {}: max per-frame local rotation change {rot:.3} rad, joint step {pos:.3} \
+                 m, hand keypoint step {hand:.3} m, largest local angle {angle:.2} rad",
+                dog.is_some()
+            );
+            assert!(rot < 0.7, "{rot}");
+            assert!(pos < 0.25, "{pos}");
+            assert!(hand < 0.3, "{hand}");
+            assert!(angle < 2.9, "{angle}");
+            assert!(tr
+                .joints
+                .iter()
+                .chain(tr.hands.iter())
+                .all(|x| x.is_finite()));
         }
     }
-}
-#[cfg(test)]
-mod tests_support {
-    use super::*;
-    use crate::script::{GestureEvent, HumanKey, PostureEvent};
-    pub fn script() -> Script {
-        let ev = |start, end, gesture, side| GestureEvent { start, end, gesture, side, target: Some(Vector2::new(3.0, 1.0)) };
-        Script { fps: 60.0, frames: 600, category: ipet_core::session::Category::Commanding, clap_time: 0.5,
-          human_path: vec![HumanKey{t:0.0,pos:Vector2::new(0.0,0.0),yaw:0.0}, HumanKey{t:3.0,pos:Vector2::new(0.0,0.0),yaw:0.0}, HumanKey{t:5.0,pos:Vector2::new(2.0,0.0),yaw:0.0}, HumanKey{t:7.0,pos:Vector2::new(2.0,2.0),yaw:1.5}],
-          postures: vec![PostureEvent{start:8.0,end:9.5,posture:HumanPosture::Crouch}],
-          gestures: vec![ev(0.1,0.9,Gesture::Clap,Side::Right), ev(1.0,2.0,Gesture::Fist,Side::Right), ev(2.0,3.0,Gesture::FlatPalm,Side::Right), ev(7.2,8.0,Gesture::Point,Side::Left), ev(8.0,9.0,Gesture::Throw,Side::Right), ev(9.0, 9.9, Gesture::PalmUp, Side::Left), ev(3.0,4.0,Gesture::RaiseArm,Side::Left), ev(4.2,5.0,Gesture::Circle,Side::Left), ev(5.0,6.0,Gesture::PointDown,Side::Right), ev(6.0,7.0,Gesture::Beckon,Side::Right)],
-          voice: vec![], commands: vec![], activities: vec![], caption: String::new() }
+
+    #[test]
+    fn human_fast_walk_turn_in_place() {
+        let key = |t, x, y, yaw| HumanKey {
+            t,
+            pos: Vector2::new(x, y),
+            yaw,
+        };
+        let mut sc = base_script(480);
+        sc.clap_time = -1.0;
+        sc.human_path = vec![
+            key(0.5, 0.0, 0.0, 0.0),
+            key(2.5, 4.0, 0.0, 0.0),
+            key(4.0, 4.0, 0.0, 3.0),
+            key(6.0, 3.0, 1.5, 2.0),
+        ];
+        let tr = animate_human(&sc, &params(), None);
+        let n = tr.frames();
+        let stand = tr.root_translation[[0, 2]];
+        let low = (0..n)
+            .map(|f| tr.root_translation[[f, 2]])
+            .fold(f32::INFINITY, f32::min);
+        for j in [L_ANKLE, R_ANKLE, L_FOOT, R_FOOT] {
+            let zmin = (0..n)
+                .map(|f| jp(&tr, f, j).z)
+                .fold(f64::INFINITY, f64::min);
+            let (mut sum, mut cnt) = (0.0, 0usize);
+            for f in 1..n {
+                if jp(&tr, f, j).z <= zmin + 0.02 && jp(&tr, f - 1, j).z <= zmin + 0.02 {
+                    let d = jp(&tr, f, j) - jp(&tr, f - 1, j);
+                    sum += (d.x * d.x + d.y * d.y).sqrt();
+                    cnt += 1;
+                }
+            }
+            let mean = sum / cnt.max(1) as f64;
+            println!("joint {j}: mean slide {mean:.5} m/frame over {cnt} grounded pairs");
+            assert!(mean <= 0.01);
+        }
+        println!("pelvis standing {stand:.3}, lowest {low:.3}");
+        assert!(low > 0.82 * stand);
+        // Facing the final yaw, feet under the body at the end.
+        let f = n - 1;
+        let mid = (jp(&tr, f, L_ANKLE) + jp(&tr, f, R_ANKLE)) * 0.5;
+        let r = jp(&tr, f, PELVIS);
+        assert!(((mid - r).xy()).norm() < 0.12, "{:?} vs {:?}", mid, r);
+        let lr = jp(&tr, f, L_HIP) - jp(&tr, f, R_HIP);
+        let yaw = (-lr.x).atan2(lr.y);
+        assert!(wrap_angle(yaw - 2.0).abs() < 0.15, "yaw {yaw}");
     }
 }

@@ -3,8 +3,8 @@
 //! Deterministic from a seed. See `ARCHITECTURE.md` and `docs/FORMATS.md`.
 
 pub mod audio;
-pub mod generate;
 pub mod dog;
+pub mod generate;
 pub mod geom;
 pub mod human;
 pub mod observe;

@@ -74,7 +74,12 @@ impl Builder<'_> {
     }
 
     /// Give a command at `self.t`; returns the time the signal ends.
-    fn command(&mut self, word: CommandWord, modality: Modality, target: Option<Vector2<f64>>) -> f64 {
+    fn command(
+        &mut self,
+        word: CommandWord,
+        modality: Modality,
+        target: Option<Vector2<f64>>,
+    ) -> f64 {
         let t0 = self.t;
         let mut start = f64::INFINITY;
         let mut end: f64 = t0;
@@ -97,7 +102,11 @@ impl Builder<'_> {
             end = end.max(t0 + g_len);
         }
         if matches!(modality, Modality::Voice | Modality::Both) {
-            let at = if modality == Modality::Both { t0 + 0.15 } else { t0 };
+            let at = if modality == Modality::Both {
+                t0 + 0.15
+            } else {
+                t0
+            };
             let e = self.say(word, at);
             start = start.min(at);
             end = end.max(e);
@@ -282,7 +291,9 @@ fn calling(b: &mut Builder<'_>, phrases: &mut Vec<String>) {
         let e = b.command(CommandWord::Stay, m, None);
         phrases.push("tells the dog to stay".into());
         b.t = e + 0.3;
-        let ang = b.rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let ang = b
+            .rng
+            .random_range(-std::f64::consts::PI..std::f64::consts::PI);
         let dist = b.rng.random_range(2.5..3.8);
         let mut to = clamp_area(b.pos + dir(ang) * dist);
         if (to - b.pos).norm() < 1.5 {
@@ -349,7 +360,9 @@ fn petting(b: &mut Builder<'_>, phrases: &mut Vec<String>) {
         b.t += len + 0.8;
         if b.t < b.end() - 8.0 {
             // Stand up, move a few steps, call the dog back.
-            let ang = b.rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+            let ang = b
+                .rng
+                .random_range(-std::f64::consts::PI..std::f64::consts::PI);
             let to = clamp_area(b.pos + dir(ang) * b.rng.random_range(1.0..2.0));
             let face = wrap_angle(ang + std::f64::consts::PI);
             b.walk_to(to, face, 1.0);

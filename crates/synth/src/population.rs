@@ -78,7 +78,11 @@ pub fn dogs(seed: u64) -> Vec<Dog> {
         let (name, h, leg, back, head, width) = BREEDS[breed];
         let i = out.len();
         let jitter = |rng: &mut ChaCha8Rng, s: f64| 1.0 + rng.random_range(-s..s);
-        let h = if puppy { h * 0.55 } else { h * jitter(rng, 0.05) };
+        let h = if puppy {
+            h * 0.55
+        } else {
+            h * jitter(rng, 0.05)
+        };
         let body = DogBody {
             h,
             leg: leg * jitter(rng, 0.03) * if puppy { 0.92 } else { 1.0 },
@@ -264,7 +268,10 @@ mod tests {
         // Limb length ratio Bernese / Pomeranian ~3 (Appendix D).
         let leg = |x: &Dog| x.body.h * x.body.leg;
         let pom = d.iter().find(|x| x.info.breed == "Pomeranian").unwrap();
-        let ber = d.iter().find(|x| x.info.breed == "Bernese Mountain Dog").unwrap();
+        let ber = d
+            .iter()
+            .find(|x| x.info.breed == "Bernese Mountain Dog")
+            .unwrap();
         let r = leg(ber) / leg(pom);
         assert!((2.5..3.6).contains(&r), "ratio {r}");
         let h = humans(1);
@@ -284,7 +291,8 @@ mod tests {
             assert!((0.1..0.3).contains(&frac), "dog {d} val frac {frac}");
         }
         assert_eq!(plan_sessions(161, 7), p);
-        let cats: std::collections::HashSet<_> = plan_sessions(4, 7).iter().map(|s| s.category).collect();
+        let cats: std::collections::HashSet<_> =
+            plan_sessions(4, 7).iter().map(|s| s.category).collect();
         assert!(!cats.is_empty());
     }
 }

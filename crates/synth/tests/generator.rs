@@ -43,7 +43,12 @@ fn layout_is_complete_and_deterministic() {
         let check = ipet_core::check::check_session(&dir).unwrap();
         assert!((check.audio_seconds.unwrap() - 3.0).abs() < 1e-9);
         // Same seed, same content.
-        for rel in ["session.toml", "calibration.toml", "audio.wav", "gt/voice.toml"] {
+        for rel in [
+            "session.toml",
+            "calibration.toml",
+            "audio.wav",
+            "gt/voice.toml",
+        ] {
             let x = std::fs::read(dir.join(rel)).unwrap();
             let y = std::fs::read(b.path().join("sessions").join(&s.id).join(rel)).unwrap();
             assert!(x == y, "{rel} differs between runs");
@@ -54,15 +59,29 @@ fn layout_is_complete_and_deterministic() {
             for k in x.keys().unwrap() {
                 if let Ok(ax) = x.f32(&k, &[None, None, None]) {
                     let ay = y.f32(&k, &[None, None, None]).unwrap();
-                    let same = ax.iter().zip(ay.iter()).all(|(p, q)| p.to_bits() == q.to_bits());
+                    let same = ax
+                        .iter()
+                        .zip(ay.iter())
+                        .all(|(p, q)| p.to_bits() == q.to_bits());
                     assert!(same, "{rel}:{k} differs between runs");
                 }
             }
         }
-        assert!(!a.path().join("sessions").join(format!(".{}.partial", s.id)).exists());
+        assert!(!a
+            .path()
+            .join("sessions")
+            .join(format!(".{}.partial", s.id))
+            .exists());
     }
     let other = tempfile::tempdir().unwrap();
-    generate_dataset(&SynthConfig { seed: 12, ..mk(other.path()) }, &|_| {}).unwrap();
+    generate_dataset(
+        &SynthConfig {
+            seed: 12,
+            ..mk(other.path())
+        },
+        &|_| {},
+    )
+    .unwrap();
     let x = std::fs::read(a.path().join("sessions/s0001/audio.wav")).unwrap();
     let y = std::fs::read(other.path().join("sessions/s0001/audio.wav")).unwrap();
     assert_ne!(x, y, "a different seed must give different data");
@@ -75,7 +94,10 @@ fn bones_keep_their_length_and_feet_do_not_slide() {
         let k = &s.dog.keypoints;
         for f in (0..s.script.frames).step_by(7) {
             for (c, p) in sk.bones() {
-                let d: f32 = (0..3).map(|a| (k[[f, c, a]] - k[[f, p, a]]).powi(2)).sum::<f32>().sqrt();
+                let d: f32 = (0..3)
+                    .map(|a| (k[[f, c, a]] - k[[f, p, a]]).powi(2))
+                    .sum::<f32>()
+                    .sqrt();
                 assert!(
                     (d - s.dog.bone_lengths[c]).abs() < 2e-4,
                     "bone {c}-{p} frame {f}: {d} vs {}",
@@ -84,8 +106,16 @@ fn bones_keep_their_length_and_feet_do_not_slide() {
             }
         }
         let (mean, max) = s.dog.foot_slide(60.0);
-        assert!(mean < FOOT_SLIDE_BOUND.0, "{:?}: mean slide {mean} m/s", s.script.category);
-        assert!(max < FOOT_SLIDE_BOUND.1, "{:?}: max slide {max} m/frame", s.script.category);
+        assert!(
+            mean < FOOT_SLIDE_BOUND.0,
+            "{:?}: mean slide {mean} m/s",
+            s.script.category
+        );
+        assert!(
+            max < FOOT_SLIDE_BOUND.1,
+            "{:?}: max slide {max} m/frame",
+            s.script.category
+        );
         // Paws never go through the floor.
         for f in 0..s.script.frames {
             for j in [16, 17, 18, 19] {
@@ -121,7 +151,10 @@ fn dog_reacts_to_commands_it_complies_with() {
         }
     }
     assert!(asked >= 10, "only {asked} commands");
-    assert!(reacted as f64 >= 0.9 * asked as f64, "reacted {reacted}/{asked}");
+    assert!(
+        reacted as f64 >= 0.9 * asked as f64,
+        "reacted {reacted}/{asked}"
+    );
 }
 
 #[test]
@@ -179,18 +212,29 @@ fn detections_follow_the_noise_model_and_masks_agree_with_depth() {
                     for dr in -1..=1 {
                         for dc in -1..=1 {
                             let (rr, cc) = (r + dr, c + dc);
-                            if rr >= 0 && cc >= 0 && rr < h && cc < w && o.mask[[f, rr as usize, cc as usize]] == 1 {
+                            if rr >= 0
+                                && cc >= 0
+                                && rr < h
+                                && cc < w
+                                && o.mask[[f, rr as usize, cc as usize]] == 1
+                            {
                                 hit = true;
                             }
                         }
                     }
-                    assert!(hit, "occluded keypoint outside the mask (cam {ci} frame {f} joint {j})");
+                    assert!(
+                        hit,
+                        "occluded keypoint outside the mask (cam {ci} frame {f} joint {j})"
+                    );
                 }
             }
         }
         errs.sort_by(f32::total_cmp);
         assert!(!errs.is_empty(), "camera {ci} saw nothing");
         let med = errs[errs.len() / 2];
-        assert!((0.8..8.0).contains(&med), "camera {ci}: median clean error {med} px");
+        assert!(
+            (0.8..8.0).contains(&med),
+            "camera {ci}: median clean error {med} px"
+        );
     }
 }

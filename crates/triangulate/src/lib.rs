@@ -1,3 +1,30 @@
-//! `ipet triangulate`: robust multi-view triangulation, RTS smoothing, skeletal refinement.
+//! `ipet triangulate`: multi-view 2D keypoints to 3D (paper §4.1-4.2).
 //!
-//! Empty until issue 3 lands; nothing here is wired into the CLI yet.
+//! Stages, each usable on its own:
+//! - [`dlt`]: undistortion and confidence-weighted, normalised DLT with Gauss-Newton polish.
+//! - [`robust`]: outlier-view rejection (pair hypotheses + inlier refit), fast at 12-24+ views.
+//! - [`rts`]: Rauch-Tung-Striebel smoothing per joint with per-frame measurement covariance.
+//! - [`refine`]: sparse Levenberg-Marquardt over robust reprojection + temporal smoothness +
+//!   bone-length constancy + left/right symmetry.
+//! - [`bundle`]: bundle adjustment of a calibration from multi-view correspondences.
+//! - [`import`]: DeepLabCut CSV, MMPose JSON, OpenPose JSON, Pose2Sim / EasyMocap calibration.
+
+pub mod dlt;
+pub mod robust;
+pub mod track;
+
+pub use track::Track3d;
+
+/// Errors of the triangulation crate.
+#[derive(Debug, thiserror::Error)]
+pub enum TriError {
+    #[error(transparent)]
+    Core(#[from] ipet_core::CoreError),
+    #[error("{path}: {message}")]
+    Input {
+        path: std::path::PathBuf,
+        message: String,
+    },
+    #[error("{0}")]
+    Invalid(String),
+}

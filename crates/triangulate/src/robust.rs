@@ -1,0 +1,311 @@
+//! Stage `robust`: reject outlier views per point (gross detector errors, left/right swaps)
+//! and triangulate whole clips in parallel.
+//!
+//! Method (MSAC over view pairs, then inlier refit): every pair of views proposes a point by
+//! two-view DLT; each proposal is scored by the truncated quadratic reprojection cost
+//! `sum_i w_i min(e_i^2, tau^2)` over all views; the best proposal's inliers (`e < tau`) are
+//! re-triangulated (weighted DLT + Gauss-Newton) and the inlier set is recomputed once from the
+//! refit point. With `n` views this costs at most [`RobustParams::max_pairs`] two-view solves
+//! and `n` projections each — linear in `n`, unlike aniposelib's exhaustive subset search
+//! (`2^n`).
+
+use crate::dlt::{observe, reprojection_errors, triangulate, Obs};
+use crate::track::Track3d;
+use ipet_core::Camera;
+use nalgebra::Vector2;
+use ndarray::ArrayView3;
+use rayon::prelude::*;
+
+/// Parameters of the robust stage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobustParams {
+    /// Inlier threshold (px). Default 12 px: ~4 sigma of the detector noise at 1080p while
+    /// outliers and swaps are displaced by 30 px or more.
+    pub threshold_px: f64,
+    /// Detections with a lower score are ignored. Default 0.05.
+    pub min_score: f64,
+    /// Most view pairs tried per point (the highest-scoring pairs first). Default 45.
+    pub max_pairs: usize,
+    /// Disable outlier rejection (plain weighted DLT over every view): stage `dlt`.
+    pub reject: bool,
+}
+
+impl Default for RobustParams {
+    fn default() -> Self {
+        Self {
+            threshold_px: 12.0,
+            min_score: 0.05,
+            max_pairs: 45,
+            reject: true,
+        }
+    }
+}
+
+/// Result for one point: the point and which observations were used.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobustPoint {
+    pub point: crate::dlt::Point,
+    /// Flags parallel to the input observations.
+    pub inliers: Vec<bool>,
+}
+
+/// Triangulate one point from its observations, rejecting outlier views.
+pub fn triangulate_robust(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Option<RobustPoint> {
+    if obs.len() < 2 {
+        return None;
+    }
+    if !p.reject {
+        let point = triangulate(cams, obs)?;
+        return Some(RobustPoint {
+            point,
+            inliers: vec![true; obs.len()],
+        });
+    }
+    let tau2 = p.threshold_px * p.threshold_px;
+    // All views agree? Cheap path.
+    if let Some(all) = triangulate(cams, obs) {
+        let e = reprojection_errors(cams, obs, &all.x);
+        if e.iter().all(|&x| x < p.threshold_px) {
+            return Some(RobustPoint {
+                point: all,
+                inliers: vec![true; obs.len()],
+            });
+        }
+    }
+    if obs.len() == 2 {
+        return None;
+    }
+    // Pairs, highest score product first.
+    let mut order: Vec<usize> = (0..obs.len()).collect();
+    order.sort_by(|&a, &b| obs[b].w.total_cmp(&obs[a].w));
+    let mut pairs = Vec::new();
+    'outer: for s in 1..order.len() {
+        for a in 0..s {
+            pairs.push((order[a], order[s]));
+            if pairs.len() >= p.max_pairs {
+                break 'outer;
+            }
+        }
+    }
+    let mut best: Option<(f64, nalgebra::Vector3<f64>)> = None;
+    for (a, b) in pairs {
+        let two = [obs[a], obs[b]];
+        let Some(x) = crate::dlt::dlt(cams, &two) else {
+            continue;
+        };
+        let e = reprojection_errors(cams, obs, &x);
+        let cost: f64 = e
+            .iter()
+            .zip(obs)
+            .map(|(e, o)| o.w.max(1e-6) * (e * e).min(tau2))
+            .sum();
+        if best.map(|(c, _)| cost < c).unwrap_or(true) {
+            best = Some((cost, x));
+        }
+    }
+    let (_, x) = best?;
+    let mut inliers: Vec<bool> = reprojection_errors(cams, obs, &x)
+        .iter()
+        .map(|e| *e < p.threshold_px * 1.5)
+        .collect();
+    let mut point = None;
+    for _ in 0..2 {
+        let sel: Vec<Obs> = obs
+            .iter()
+            .zip(&inliers)
+            .filter(|(_, &k)| k)
+            .map(|(o, _)| *o)
+            .collect();
+        if sel.len() < 2 {
+            return None;
+        }
+        let pt = triangulate(cams, &sel)?;
+        inliers = reprojection_errors(cams, obs, &pt.x)
+            .iter()
+            .map(|e| *e < p.threshold_px)
+            .collect();
+        point = Some(pt);
+    }
+    let point = point?;
+    let n_in = inliers.iter().filter(|&&k| k).count();
+    if n_in < 2 {
+        return None;
+    }
+    // Report the quality over the final inlier set.
+    let sel: Vec<Obs> = obs
+        .iter()
+        .zip(&inliers)
+        .filter(|(_, &k)| k)
+        .map(|(o, _)| *o)
+        .collect();
+    let point = triangulate(cams, &sel).unwrap_or(point);
+    Some(RobustPoint { point, inliers })
+}
+
+/// Triangulate a clip: `obs[c]` is camera c's (F, J, 3) x, y, score (NaN = missing). Frames are
+/// processed in parallel. Every (frame, joint) seen by fewer than two usable views is NaN with
+/// `n_views` equal to the number of views it had (0 or 1); a point whose views could not be
+/// reconciled is NaN with `n_views` 0.
+pub fn triangulate_clip(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustParams) -> Track3d {
+    let frames = obs.first().map(|o| o.shape()[0]).unwrap_or(0);
+    let joints = obs.first().map(|o| o.shape()[1]).unwrap_or(0);
+    let nc = cams.len();
+    let mut track = Track3d::empty(frames, joints, nc);
+    let rows: Vec<Vec<(Option<RobustPoint>, Vec<usize>, f32)>> = (0..frames)
+        .into_par_iter()
+        .map(|f| {
+            (0..joints)
+                .map(|j| {
+                    let mut list = Vec::with_capacity(nc);
+                    let mut cams_of = Vec::with_capacity(nc);
+                    for (c, o) in obs.iter().enumerate() {
+                        let (x, y, s) = (o[[f, j, 0]], o[[f, j, 1]], o[[f, j, 2]]);
+                        if !(x.is_finite() && y.is_finite()) || (s as f64) < p.min_score {
+                            continue;
+                        }
+                        if let Some(ob) =
+                            observe(&cams[c], c, Vector2::new(x as f64, y as f64), s as f64)
+                        {
+                            list.push(ob);
+                            cams_of.push(c);
+                        }
+                    }
+                    let score_all = if list.is_empty() {
+                        0.0
+                    } else {
+                        (list.iter().map(|o| o.w).sum::<f64>() / list.len() as f64) as f32
+                    };
+                    let r = triangulate_robust(cams, &list, p);
+                    (r, cams_of, score_all)
+                })
+                .collect()
+        })
+        .collect();
+    for (f, row) in rows.into_iter().enumerate() {
+        for (j, (r, cams_of, score_all)) in row.into_iter().enumerate() {
+            match r {
+                Some(rp) => {
+                    let mut n = 0u8;
+                    let mut ssum = 0.0;
+                    for (k, &c) in cams_of.iter().enumerate() {
+                        if rp.inliers[k] {
+                            track.used[[f, j, c]] = 1;
+                            n += 1;
+                            ssum += obs[c][[f, j, 2]];
+                        }
+                    }
+                    for a in 0..3 {
+                        track.points[[f, j, a]] = rp.point.x[a] as f32;
+                    }
+                    track.error[[f, j]] = rp.point.error as f32;
+                    track.variance[[f, j]] = rp.point.variance as f32;
+                    track.n_views[[f, j]] = n;
+                    track.score[[f, j]] = ssum / n.max(1) as f32;
+                }
+                None => {
+                    // Fewer than two views: report how many there were; rejected: no inliers.
+                    track.n_views[[f, j]] = if cams_of.len() < 2 {
+                        cams_of.len() as u8
+                    } else {
+                        0
+                    };
+                    track.score[[f, j]] = score_all;
+                }
+            }
+        }
+    }
+    track
+}
+
+/// Drop (set NaN, score 0) detections inside the human mask of their view. `mask` is
+/// (F, H/s, W/s) with 1 = human, `scale` = s. Returns how many detections were dropped.
+pub fn drop_masked(
+    det: &mut ndarray::Array3<f32>,
+    mask: &ndarray::ArrayView3<u8>,
+    scale: u32,
+) -> usize {
+    let (frames, joints) = (det.shape()[0], det.shape()[1]);
+    let (mh, mw) = (mask.shape()[1] as i64, mask.shape()[2] as i64);
+    let s = scale.max(1) as f32;
+    let mut n = 0;
+    for f in 0..frames.min(mask.shape()[0]) {
+        for j in 0..joints {
+            let (x, y) = (det[[f, j, 0]], det[[f, j, 1]]);
+            if !(x.is_finite() && y.is_finite()) {
+                continue;
+            }
+            let c = ((x + 0.5) / s).floor() as i64;
+            let r = ((y + 0.5) / s).floor() as i64;
+            if r >= 0 && c >= 0 && r < mh && c < mw && mask[[f, r as usize, c as usize]] != 0 {
+                det[[f, j, 0]] = f32::NAN;
+                det[[f, j, 1]] = f32::NAN;
+                det[[f, j, 2]] = 0.0;
+                n += 1;
+            }
+        }
+    }
+    n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dlt::tests::ring;
+    use nalgebra::Vector3;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn rejects_gross_outliers_and_swaps() {
+        let cams = ring(12);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut worst: f64 = 0.0;
+        for _ in 0..300 {
+            let x = Vector3::new(
+                rng.random_range(-1.5..1.5),
+                rng.random_range(-1.5..1.5),
+                rng.random_range(0.0..1.0),
+            );
+            let mut obs = Vec::new();
+            for (i, c) in cams.iter().enumerate() {
+                let mut p = c.project(&x).unwrap();
+                if !c.in_image(&p) {
+                    continue;
+                }
+                p += Vector2::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0));
+                if i % 4 == 1 {
+                    // 3 of 12 views are wrong by 40-150 px with high confidence.
+                    let a = rng.random_range(0.0..std::f64::consts::TAU);
+                    p += Vector2::new(a.cos(), a.sin()) * rng.random_range(40.0..150.0);
+                    p = Vector2::new(p.x.clamp(0.0, 1919.0), p.y.clamp(0.0, 1079.0));
+                }
+                obs.push(observe(c, i, p, 0.9).unwrap());
+            }
+            let r = triangulate_robust(&cams, &obs, &RobustParams::default()).unwrap();
+            for (o, &k) in obs.iter().zip(&r.inliers) {
+                assert_eq!(k, o.cam % 4 != 1, "view {}", o.cam);
+            }
+            worst = worst.max((r.point.x - x).norm());
+            let plain = triangulate(&cams, &obs).unwrap();
+            assert!((plain.x - x).norm() > (r.point.x - x).norm());
+        }
+        assert!(worst < 0.01, "worst error {worst} m");
+    }
+
+    #[test]
+    fn single_view_gives_nan_with_one_view_counted() {
+        let cams = ring(4);
+        let mut det = ndarray::Array3::<f32>::from_elem((1, 2, 3), f32::NAN);
+        let x = Vector3::new(0.1, 0.2, 0.3);
+        let p = cams[0].project(&x).unwrap();
+        let mut per_cam = vec![det.clone(); 4];
+        det[[0, 0, 0]] = p.x as f32;
+        det[[0, 0, 1]] = p.y as f32;
+        det[[0, 0, 2]] = 0.9;
+        per_cam[0] = det;
+        let views: Vec<_> = per_cam.iter().map(|a| a.view()).collect();
+        let t = triangulate_clip(&cams, &views, &RobustParams::default());
+        assert!(t.points[[0, 0, 0]].is_nan());
+        assert_eq!(t.n_views[[0, 0]], 1);
+        assert_eq!(t.n_views[[0, 1]], 0);
+    }
+}
