@@ -9,6 +9,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use synth::generate::{generate_dataset, DatasetSummary, SynthConfig};
 
+mod cmd_triangulate;
+
 #[derive(Parser, Debug)]
 #[command(
     name = "ipet",
@@ -43,6 +45,10 @@ enum Cmd {
         after_help = "Examples:\n  ipet check data/sessions/s0001\n  ipet check data            # every session listed in data/dataset.toml"
     )]
     Check(CheckArgs),
+    /// Triangulate multi-view 2D keypoints to 3D: DLT, robust view selection, human-mask
+    /// occlusion, RTS smoothing, skeletal refinement (bone length, symmetry, smoothness).
+    #[command(after_help = "Examples:\n  ipet triangulate data/sessions/s0001                       # dog, stages robust,rts,refine\n  ipet triangulate data/sessions/s0001 --skeleton body --stages dlt,robust\n  ipet triangulate data --all --shard 3/16                   # one Slurm array task\n  ipet triangulate data/sessions/s0001 --skeleton my_mouse.toml --out mouse3d.npz")]
+    Triangulate(cmd_triangulate::TriangulateArgs),
 }
 
 #[derive(Args, Debug)]
@@ -75,6 +81,9 @@ struct SynthArgs {
     /// Audio signal-to-noise ratio in dB.
     #[arg(long, default_value_t = 20.0)]
     snr_db: f64,
+    /// Number of capture cameras around the area (the paper: 12).
+    #[arg(long, default_value_t = 12)]
+    cameras: usize,
 }
 
 fn main() -> ExitCode {
@@ -99,6 +108,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Cmd::Synth(a) => synth_cmd(a, cli.quiet, cli.verbose),
         Cmd::Check(a) => check_cmd(a, cli.quiet),
+        Cmd::Triangulate(a) => cmd_triangulate::run(a, cli.quiet),
     }
 }
 
@@ -114,6 +124,7 @@ fn synth_cmd(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
         seed: a.seed,
         videos: a.videos,
         snr_db: a.snr_db,
+        cameras: a.cameras,
         ..SynthConfig::default()
     };
     let bar = if quiet {

@@ -62,8 +62,8 @@ fn help_lists_only_working_commands_with_examples() {
         .take_while(|l| !l.trim().is_empty())
         .filter_map(|l| l.split_whitespace().next())
         .collect();
-    assert_eq!(commands, vec!["synth", "check", "help"], "{h}");
-    for c in ["synth", "check"] {
+    assert_eq!(commands, vec!["synth", "check", "triangulate", "help"], "{h}");
+    for c in ["synth", "check", "triangulate"] {
         let o = ipet(&[c, "--help"]);
         assert!(o.status.success());
         assert!(

@@ -48,6 +48,8 @@ pub struct SynthConfig {
     pub detector: DetectorModel,
     /// Audio signal-to-noise ratio (dB).
     pub snr_db: f64,
+    /// Number of capture cameras (the paper: 12).
+    pub cameras: usize,
 }
 
 impl Default for SynthConfig {
@@ -61,6 +63,7 @@ impl Default for SynthConfig {
             videos: false,
             detector: DetectorModel::default(),
             snr_db: 20.0,
+            cameras: 12,
         }
     }
 }
@@ -121,6 +124,7 @@ pub fn simulate_session(
     seconds: f64,
     fps: f64,
     snr_db: f64,
+    cameras: usize,
 ) -> SimulatedSession {
     let frames = (seconds * fps).round().max(1.0) as usize;
     let script = draw_script(plan.category, dog, human, fps, frames, plan.seed);
@@ -138,7 +142,7 @@ pub fn simulate_session(
         seed: plan.seed ^ 0x4B4D,
     };
     let human_track = animate_human(&script, &params, Some(&dog_track.keypoints));
-    let calibration = rig::rig(plan.seed);
+    let calibration = rig::rig_n(plan.seed, cameras);
     let speaker = Speaker {
         f0: human.info.voice_f0,
         rate: human.speech_rate,
@@ -207,7 +211,7 @@ pub fn write_session(
     }
     std::fs::create_dir_all(&tmp_dir).map_err(io_err(&tmp_dir))?;
     let paths = SessionPaths::new(&tmp_dir);
-    let sim = simulate_session(plan, dog, human, cfg.seconds, cfg.fps, cfg.snr_db);
+    let sim = simulate_session(plan, dog, human, cfg.seconds, cfg.fps, cfg.snr_db, cfg.cameras);
     let frames = sim.script.frames;
 
     sim.calibration.write(&paths.calibration())?;
@@ -553,6 +557,9 @@ pub fn generate_dataset(
             "--seconds {} must be a positive number",
             cfg.seconds
         )));
+    }
+    if !(2..=64).contains(&cfg.cameras) {
+        return Err(SynthError::Invalid(format!("--cameras {} must be between 2 and 64", cfg.cameras)));
     }
     if cfg.sessions == 0 {
         return Err(SynthError::Invalid("--sessions must be at least 1".into()));

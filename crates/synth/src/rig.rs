@@ -17,21 +17,26 @@ pub const HALF_SIDE: f64 = 3.6;
 
 /// Build the 12-camera rig for one session.
 pub fn rig(seed: u64) -> Calibration {
+    rig_n(seed, 12)
+}
+
+/// Build a rig of `n` cameras evenly spaced along the square (every third one high, starting
+/// at a corner); `n = 12` is the paper's rig (high at the corners, two low per side).
+pub fn rig_n(seed: u64, n: usize) -> Calibration {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xCA3E);
     let mut cams = Vec::new();
     let s = HALF_SIDE;
-    // Order: walk around the square; corners are high, the 2 points on each side are low.
-    let mut spots: Vec<(f64, f64, bool)> = Vec::new();
     let corners = [(s, -s), (s, s), (-s, s), (-s, -s)];
-    for i in 0..4 {
-        let (ax, ay) = corners[i];
-        let (bx, by) = corners[(i + 1) % 4];
-        spots.push((ax, ay, true));
-        for k in 1..=2 {
-            let f = k as f64 / 3.0;
-            spots.push((ax + (bx - ax) * f, ay + (by - ay) * f, false));
-        }
-    }
+    let spots: Vec<(f64, f64, bool)> = (0..n)
+        .map(|k| {
+            let u = k as f64 / n as f64 * 4.0;
+            let side = (u.floor() as usize).min(3);
+            let f = u - side as f64;
+            let (ax, ay) = corners[side];
+            let (bx, by) = corners[(side + 1) % 4];
+            (ax + (bx - ax) * f, ay + (by - ay) * f, k % 3 == 0)
+        })
+        .collect();
     for (i, (x, y, high)) in spots.into_iter().enumerate() {
         let z = if high {
             rng.random_range(2.3..2.5)

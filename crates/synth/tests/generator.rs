@@ -14,7 +14,7 @@ fn sessions(n: usize, seconds: f64, seed: u64) -> Vec<SimulatedSession> {
     let h = humans(seed);
     plan_sessions(n, seed)
         .iter()
-        .map(|p| simulate_session(p, &d[p.dog], &h[p.human], seconds, 60.0, 20.0))
+        .map(|p| simulate_session(p, &d[p.dog], &h[p.human], seconds, 60.0, 20.0, 12))
         .collect()
 }
 

@@ -32,6 +32,10 @@ pub struct Point {
     /// Isotropic position variance (m^2) from the Gauss-Newton normal matrix and a pixel
     /// noise of max(rms error, 1 px).
     pub variance: f64,
+    /// Standard deviation (m) along the worst-determined direction for 1 px of image noise:
+    /// large when the rays are nearly parallel (two cameras facing each other, or close
+    /// together), which a reprojection error cannot reveal.
+    pub std_per_px: f64,
 }
 
 /// Minimum angle (radians) between the two most separated rays for a point to be
@@ -83,7 +87,8 @@ pub fn dlt(cams: &[Camera], obs: &[Obs]) -> Option<Vector3<f64>> {
     x.iter().all(|c| c.is_finite()).then_some(x)
 }
 
-/// Largest angle between the viewing rays of the observations to `x`.
+/// Largest angle between the viewing lines of the observations to `x`, folded to [0, 90°]
+/// (rays from opposite cameras are as degenerate as rays from the same side).
 pub fn max_ray_angle(cams: &[Camera], obs: &[Obs], x: &Vector3<f64>) -> f64 {
     let dirs: Vec<Vector3<f64>> = obs
         .iter()
@@ -96,7 +101,8 @@ pub fn max_ray_angle(cams: &[Camera], obs: &[Obs], x: &Vector3<f64>) -> f64 {
     let mut best: f64 = 0.0;
     for i in 0..dirs.len() {
         for j in i + 1..dirs.len() {
-            best = best.max(dirs[i].dot(&dirs[j]).clamp(-1.0, 1.0).acos());
+            let a = dirs[i].dot(&dirs[j]).clamp(-1.0, 1.0).acos();
+            best = best.max(a.min(std::f64::consts::PI - a));
         }
     }
     best
@@ -168,7 +174,18 @@ pub fn triangulate(cams: &[Camera], obs: &[Obs]) -> Option<Point> {
     let variance = inv
         .map(|m| m.trace() / 3.0 * rms.max(1.0).powi(2) * wmean)
         .unwrap_or(f64::NAN);
-    Some(Point { x, error, variance })
+    let std_per_px = inv
+        .map(|m| {
+            let e = m.symmetric_eigenvalues();
+            (e.max().max(0.0) * wmean).sqrt()
+        })
+        .unwrap_or(f64::INFINITY);
+    Some(Point {
+        x,
+        error,
+        variance,
+        std_per_px,
+    })
 }
 
 #[cfg(test)]

@@ -9,9 +9,14 @@
 //! - [`bundle`]: bundle adjustment of a calibration from multi-view correspondences.
 //! - [`import`]: DeepLabCut CSV, MMPose JSON, OpenPose JSON, Pose2Sim / EasyMocap calibration.
 
+pub mod bundle;
 pub mod dlt;
+pub mod import;
+pub mod pipeline;
 pub mod robust;
 pub mod track;
+pub mod rts;
+pub mod refine;
 
 pub use track::Track3d;
 

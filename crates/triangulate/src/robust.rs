@@ -28,6 +28,13 @@ pub struct RobustParams {
     pub max_pairs: usize,
     /// Disable outlier rejection (plain weighted DLT over every view): stage `dlt`.
     pub reject: bool,
+    /// Reject points whose worst-direction standard deviation exceeds this (m per px of image
+    /// noise): nearly parallel rays. Default 0.008 m/px (~2.5 cm at 3 px of noise).
+    pub max_std_per_px: f64,
+    /// A point supported by exactly two views needs both scores at least this: two views
+    /// cannot outvote each other, and a detector's guesses for hidden keypoints (medium scores)
+    /// agree by chance often enough to matter. Default 0.7.
+    pub two_view_min_score: f64,
 }
 
 impl Default for RobustParams {
@@ -37,6 +44,8 @@ impl Default for RobustParams {
             min_score: 0.05,
             max_pairs: 45,
             reject: true,
+            max_std_per_px: 0.008,
+            two_view_min_score: 0.7,
         }
     }
 }
@@ -61,6 +70,17 @@ pub fn triangulate_robust(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Opt
             inliers: vec![true; obs.len()],
         });
     }
+    let r = triangulate_consensus(cams, obs, p)?;
+    let n_in = r.inliers.iter().filter(|&&k| k).count();
+    let weak_pair = n_in == 2
+        && obs
+            .iter()
+            .zip(&r.inliers)
+            .any(|(o, &k)| k && o.w < p.two_view_min_score);
+    (r.point.std_per_px <= p.max_std_per_px && !weak_pair).then_some(r)
+}
+
+fn triangulate_consensus(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Option<RobustPoint> {
     let tau2 = p.threshold_px * p.threshold_px;
     // All views agree? Cheap path.
     if let Some(all) = triangulate(cams, obs) {

@@ -1,0 +1,1216 @@
+//! Stage `bundle`: bundle adjustment of a calibration from multi-view correspondences
+//! (`ipet calibrate refine <calibration.toml> <points2d.npz>`).
+//!
+//! Input: a calibration and a `(C, N, 2)` array of pixel positions of `N` points in the `C`
+//! cameras (NaN where a camera did not see the point). Output: the refined calibration and a
+//! [`BundleReport`].
+//!
+//! # Method
+//!
+//! Rounds with progressive outlier thresholds ([`BundleParams::thresholds_px`], e.g.
+//! `[60, 30, 15, 10]` px). At the start of every round each point is re-triangulated with the
+//! current cameras by [`crate::robust::triangulate_robust`] at the round's threshold: views that
+//! reproject further than the threshold are dropped, and points left with fewer than
+//! [`BundleParams::min_views`] views are left out of the round. The round then runs
+//! Levenberg-Marquardt on the robust cost `sum s^2 rho(|r|^2 / s^2)` ([`Loss`]) over the
+//! per-camera parameters and all the round's 3D points jointly:
+//!
+//! - **Iteratively reweighted**: each iteration linearises the residuals `r` (pixels) and weights
+//!   each observation by `rho'(|r|^2 / s^2)`, so the normal equations have the gradient of the
+//!   robust cost.
+//! - **Analytic Jacobians** ([`projection_jacobians`]): the rotation is updated on the left,
+//!   `R <- exp([w]x) R`, the translation additively, the focal length as `fx += df` with `fy` and
+//!   the skew scaled by the same factor (the aspect ratio is kept), `k1`, `k2` additively.
+//! - **Schur complement**: every point's 3x3 block is eliminated (rayon over chunks of points)
+//!   into the dense reduced camera system (6-9 parameters per camera, about 100 unknowns for
+//!   12 cameras), which is solved by Cholesky; the point updates follow by back-substitution.
+//!   Marquardt damping `lambda * diag` is applied to both the camera and the point blocks.
+//! - A step is kept if it lowers the robust cost; `lambda` shrinks by 3 on success and grows by
+//!   10 on failure. A round ends after [`BundleParams::max_iterations`] iterations, when the
+//!   relative cost decrease of a kept step falls below `1e-6`, or when `lambda` exceeds `1e10`.
+//!
+//! # Gauge
+//!
+//! Reprojection errors do not change under a similarity transform of the world (7 degrees of
+//! freedom: rotation, translation, scale; the scale stays free even with only the extrinsics
+//! refined). The damping keeps the linear systems regular; the gauge is fixed after every
+//! round:
+//!
+//! - `fix_first_camera = true`: camera 0's rotation and translation are not parameters (its
+//!   intrinsics are, if refined), which fixes rotation and translation; the scale is fixed by
+//!   rescaling the rig about camera 0's centre so that the distance between the centres of
+//!   cameras 0 and 1 stays that of the input.
+//! - `fix_first_camera = false`: every camera moves; after each round the rig is mapped by the
+//!   similarity (Umeyama) that best aligns the new camera centres onto the input ones, so the
+//!   centroid, mean orientation and spread of the centres stay those of the input.
+//!
+//! # Quality figures
+//!
+//! [`reprojection_median`] is the "plain triangulation" number: every point seen by at least
+//! two cameras is triangulated from all its views (weighted DLT + Gauss-Newton polish, no
+//! outlier rejection) and the median is taken over all per-observation pixel errors.
+//! [`BundleReport`] gives it before and after.
+
+use crate::dlt::{dlt, observe, polish, reprojection_errors, Obs};
+use crate::robust::{triangulate_robust, RobustParams};
+use crate::TriError;
+use ipet_core::camera::{rodrigues, rodrigues_inv};
+use ipet_core::{Calibration, Camera};
+use nalgebra::{
+    DMatrix, DVector, Dyn, Matrix2, Matrix2x3, Matrix3, OMatrix, SMatrix, SVector, Vector2,
+    Vector3, U2,
+};
+use ndarray::ArrayView3;
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Robust loss on an observation's pixel residual `r`, with scale `s` (pixels): the cost is
+/// `s^2 rho(|r|^2 / s^2)`. All three are quadratic for `|r| << s`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Loss {
+    /// `rho(z) = z` for `z <= 1`, `2 sqrt(z) - 1` above: linear tails. Scale in pixels.
+    Huber(f64),
+    /// `rho(z) = ln(1 + z)`: strongly redescending influence. Scale in pixels.
+    Cauchy(f64),
+    /// `rho(z) = 2 (sqrt(1 + z) - 1)`: smooth Huber. Scale in pixels.
+    SoftL1(f64),
+}
+
+impl Loss {
+    /// The scale `s` in pixels (at least `1e-9`).
+    pub fn scale_px(&self) -> f64 {
+        match *self {
+            Loss::Huber(s) | Loss::Cauchy(s) | Loss::SoftL1(s) => s.abs().max(1e-9),
+        }
+    }
+
+    /// Cost `s^2 rho(z)` (px^2) and IRLS weight `rho'(z)` of a squared residual norm `e2`
+    /// (px^2), `z = e2 / s^2`.
+    pub fn evaluate(&self, e2: f64) -> (f64, f64) {
+        let s2 = self.scale_px().powi(2);
+        let z = e2 / s2;
+        match self {
+            Loss::Huber(_) => {
+                if z <= 1.0 {
+                    (e2, 1.0)
+                } else {
+                    let sz = z.sqrt();
+                    (s2 * (2.0 * sz - 1.0), 1.0 / sz)
+                }
+            }
+            Loss::Cauchy(_) => (s2 * z.ln_1p(), 1.0 / (1.0 + z)),
+            Loss::SoftL1(_) => {
+                let q = (1.0 + z).sqrt();
+                (s2 * 2.0 * (q - 1.0), 1.0 / q)
+            }
+        }
+    }
+}
+
+/// Parameters of [`bundle_adjust`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct BundleParams {
+    /// Refine each camera's focal length (`fx`, with `fy` and the skew scaled alike).
+    pub refine_focal: bool,
+    /// Refine each camera's radial distortion `k1`, `k2`.
+    pub refine_k12: bool,
+    /// Robust loss and its scale (pixels).
+    pub loss: Loss,
+    /// Progressive outlier thresholds (pixels), one round each: at the start of a round the
+    /// views of a point reprojecting further than the threshold are dropped (and points left
+    /// with fewer than `min_views` views), then the round optimises. Empty: one round with
+    /// every view of every point.
+    pub thresholds_px: Vec<f64>,
+    /// Most Levenberg-Marquardt iterations per round.
+    pub max_iterations: usize,
+    /// Gauge: keep camera 0's extrinsics and the distance between the centres of cameras 0
+    /// and 1 (see the module documentation).
+    pub fix_first_camera: bool,
+    /// Fewest views a point needs to take part (at least 2).
+    pub min_views: usize,
+}
+
+impl Default for BundleParams {
+    fn default() -> Self {
+        Self {
+            refine_focal: false,
+            refine_k12: false,
+            loss: Loss::Cauchy(5.0),
+            thresholds_px: vec![60.0, 30.0, 15.0, 10.0],
+            max_iterations: 50,
+            fix_first_camera: true,
+            min_views: 2,
+        }
+    }
+}
+
+/// What [`bundle_adjust`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BundleReport {
+    /// Points seen by at least `max(2, min_views)` cameras.
+    pub points: usize,
+    /// Points used in the last round.
+    pub points_used: usize,
+    /// [`reprojection_median`] of the input calibration over all points (px).
+    pub median_before_px: f64,
+    /// [`reprojection_median`] of the refined calibration over all points (px).
+    pub median_after_px: f64,
+    /// Mean of the finite per-observation errors behind `median_after_px` (px).
+    pub mean_after_px: f64,
+    /// 90th percentile of the per-observation errors behind `median_after_px` (px).
+    pub p90_after_px: f64,
+    /// Levenberg-Marquardt iterations over all rounds.
+    pub iterations: usize,
+    /// Wall time of [`bundle_adjust`] (s).
+    pub seconds: f64,
+    /// Per round: threshold (px), points used, median per-observation error of those points
+    /// at the end of the round (px).
+    pub per_round: Vec<(f64, usize, f64)>,
+}
+
+/// Largest number of parameters per camera (6 extrinsics, focal, k1, k2).
+pub const MAX_CAMERA_PARAMS: usize = 9;
+
+/// Relative cost decrease below which a round has converged.
+const FTOL: f64 = 1e-6;
+
+/// Points per parallel work unit.
+const CHUNK: usize = 2048;
+
+/// Observations behind a camera after a step cost as much as this pixel error.
+const BEHIND_PENALTY_PX: f64 = 1e4;
+
+/// Number of parameters per camera for the given refinement flags.
+pub fn camera_param_count(refine_focal: bool, refine_k12: bool) -> usize {
+    6 + usize::from(refine_focal) + 2 * usize::from(refine_k12)
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// Projection and Jacobians with `N = camera_param_count(focal, k12)` camera parameters.
+#[inline]
+fn jac<const N: usize>(
+    cam: &Camera,
+    x: &Vector3<f64>,
+    focal: bool,
+    k12: bool,
+) -> Option<(Vector2<f64>, SMatrix<f64, 2, N>, Matrix2x3<f64>)> {
+    let r = cam.rotation();
+    let rx = r * x;
+    let c = rx + cam.tvec;
+    if c.z <= 1e-12 {
+        return None;
+    }
+    let iz = 1.0 / c.z;
+    let n = Vector2::new(c.x * iz, c.y * iz);
+    let d = cam.distort_normalized(n);
+    let (fx, s, fy) = (cam.k[(0, 0)], cam.k[(0, 1)], cam.k[(1, 1)]);
+    let px = Vector2::new(fx * d.x + s * d.y + cam.k[(0, 2)], fy * d.y + cam.k[(1, 2)]);
+    let dn_dc = Matrix2x3::new(iz, 0.0, -c.x * iz * iz, 0.0, iz, -c.y * iz * iz);
+    let kk = Matrix2::new(fx, s, 0.0, fy);
+    let a = kk * cam.distort_jacobian(n) * dn_dc;
+    let dp = a * r;
+    let mut jc = SMatrix::<f64, 2, N>::zeros();
+    // c(w) = exp([w]x) R x + t  =>  dc/dw = -[R x]x.
+    let jw = -(a * skew(&rx));
+    for row in 0..2 {
+        for col in 0..3 {
+            jc[(row, col)] = jw[(row, col)];
+            jc[(row, col + 3)] = a[(row, col)];
+        }
+    }
+    let mut col = 6;
+    if focal && col < N {
+        jc[(0, col)] = (fx * d.x + s * d.y) / fx;
+        jc[(1, col)] = fy * d.y / fx;
+        col += 1;
+    }
+    if k12 && col + 1 < N {
+        let r2 = n.norm_squared();
+        let v1 = kk * (n * r2);
+        let v2 = v1 * r2;
+        jc[(0, col)] = v1.x;
+        jc[(1, col)] = v1.y;
+        jc[(0, col + 1)] = v2.x;
+        jc[(1, col + 1)] = v2.y;
+    }
+    Some((px, jc, dp))
+}
+
+/// Projection of world point `x` by `cam` and its Jacobians: with respect to the camera's
+/// update parameters `[w (3, rad), dt (3, world units), df (px, if refine_focal), dk1, dk2 (if
+/// refine_k12)]` as applied by [`apply_camera_update`] (a 2 x
+/// [`camera_param_count`] matrix), and with respect to the world point (2 x 3). `None` for a
+/// point behind the camera.
+pub fn projection_jacobians(
+    cam: &Camera,
+    x: &Vector3<f64>,
+    refine_focal: bool,
+    refine_k12: bool,
+) -> Option<(Vector2<f64>, OMatrix<f64, U2, Dyn>, Matrix2x3<f64>)> {
+    let (px, jc, jp) = jac::<MAX_CAMERA_PARAMS>(cam, x, refine_focal, refine_k12)?;
+    let n = camera_param_count(refine_focal, refine_k12);
+    // With fewer flags the columns are packed to the left; copy the used ones.
+    let mut out = OMatrix::<f64, U2, Dyn>::zeros(n);
+    for col in 0..n {
+        out[(0, col)] = jc[(0, col)];
+        out[(1, col)] = jc[(1, col)];
+    }
+    Some((px, out, jp))
+}
+
+/// Apply an update `delta` (laid out as in [`projection_jacobians`]; missing trailing entries
+/// count as zero) to a camera: `R <- exp([w]x) R`, `t <- t + dt`, `fx <- fx + df` with `fy` and
+/// the skew scaled by the same factor (kept within a factor 2 per step), `k1 += dk1`,
+/// `k2 += dk2`.
+pub fn apply_camera_update(cam: &mut Camera, delta: &[f64], refine_focal: bool, refine_k12: bool) {
+    let at = |i: usize| delta.get(i).copied().unwrap_or(0.0);
+    let w = Vector3::new(at(0), at(1), at(2));
+    let rot = rodrigues(&w) * cam.rotation();
+    let rvec = rodrigues_inv(&rot);
+    let tvec = cam.tvec + Vector3::new(at(3), at(4), at(5));
+    cam.set_extrinsics(rvec, tvec);
+    let mut col = 6;
+    if refine_focal {
+        let fx = cam.k[(0, 0)];
+        let g = ((fx + at(col)) / fx).clamp(0.5, 2.0);
+        cam.k[(0, 0)] *= g;
+        cam.k[(0, 1)] *= g;
+        cam.k[(1, 1)] *= g;
+        col += 1;
+    }
+    if refine_k12 {
+        cam.dist[0] += at(col);
+        cam.dist[1] += at(col + 1);
+    }
+}
+
+/// The observations of the points: compressed rows, cameras ascending within a point.
+#[derive(Debug, Clone, Default)]
+struct Tracks {
+    /// `ptr[i]..ptr[i + 1]` are point `i`'s observations.
+    ptr: Vec<usize>,
+    cam: Vec<usize>,
+    px: Vec<Vector2<f64>>,
+}
+
+impl Tracks {
+    fn len(&self) -> usize {
+        self.ptr.len().saturating_sub(1)
+    }
+
+    fn range(&self, i: usize) -> std::ops::Range<usize> {
+        self.ptr[i]..self.ptr[i + 1]
+    }
+
+    /// Every point with at least `min_views` finite observations.
+    fn from_array(p2d: &ArrayView3<f64>, min_views: usize) -> Self {
+        let (nc, np) = (p2d.shape()[0], p2d.shape()[1]);
+        let mut t = Tracks {
+            ptr: vec![0],
+            ..Default::default()
+        };
+        for i in 0..np {
+            let start = t.cam.len();
+            for c in 0..nc {
+                let (u, v) = (p2d[[c, i, 0]], p2d[[c, i, 1]]);
+                if u.is_finite() && v.is_finite() {
+                    t.cam.push(c);
+                    t.px.push(Vector2::new(u, v));
+                }
+            }
+            if t.cam.len() - start >= min_views {
+                t.ptr.push(t.cam.len());
+            } else {
+                t.cam.truncate(start);
+                t.px.truncate(start);
+            }
+        }
+        t
+    }
+}
+
+fn median_of(v: &mut [f64]) -> f64 {
+    quantile_of(v, 0.5)
+}
+
+/// Quantile by selection (lower element for even lengths at 0.5 is averaged with the upper).
+fn quantile_of(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let n = v.len();
+    let pos = q * (n - 1) as f64;
+    let lo = pos.floor() as usize;
+    let frac = pos - lo as f64;
+    let (_, &mut a, rest) = v.select_nth_unstable_by(lo, f64::total_cmp);
+    if frac == 0.0 || rest.is_empty() {
+        return a;
+    }
+    let b = rest.iter().copied().fold(f64::INFINITY, f64::min);
+    a + frac * (b - a)
+}
+
+/// Per-observation errors of plain triangulation (see [`reprojection_median`]); infinite for
+/// a point behind a camera or not triangulable.
+fn plain_errors(cams: &[Camera], tracks: &Tracks) -> Vec<f64> {
+    (0..tracks.len())
+        .into_par_iter()
+        .flat_map_iter(|i| {
+            let r = tracks.range(i);
+            let obs: Vec<Obs> = r
+                .clone()
+                .filter_map(|k| observe(&cams[tracks.cam[k]], tracks.cam[k], tracks.px[k], 1.0))
+                .collect();
+            let errs = if obs.len() == r.len() {
+                dlt(cams, &obs).map(|x0| {
+                    let (x, _) = polish(cams, &obs, x0, 3);
+                    reprojection_errors(cams, &obs, &x)
+                })
+            } else {
+                None
+            };
+            errs.unwrap_or_else(|| vec![f64::INFINITY; r.len()])
+        })
+        .collect()
+}
+
+/// Median over points of the mean reprojection error over each point's views (px), with the
+/// triangulation of [`reprojection_median`]: the definition of aniposelib's
+/// `CameraGroup.average_error(p2d, median=True)`. NaN as for [`reprojection_median`].
+pub fn reprojection_median_per_point(calib: &Calibration, p2d: ArrayView3<f64>) -> f64 {
+    if p2d.shape()[0] != calib.len() || p2d.shape()[2] != 2 {
+        return f64::NAN;
+    }
+    let tracks = Tracks::from_array(&p2d, 2);
+    let errs = plain_errors(&calib.cameras, &tracks);
+    let mut means: Vec<f64> = (0..tracks.len())
+        .map(|i| {
+            let r = tracks.range(i);
+            let n = r.len() as f64;
+            errs[r].iter().sum::<f64>() / n
+        })
+        .collect();
+    median_of(&mut means)
+}
+
+/// Median per-observation reprojection error (px) of plain triangulation: every point seen by
+/// at least two cameras is triangulated from all its views (DLT + Gauss-Newton polish, in
+/// parallel) and reprojected into them. Points behind a camera count as infinite errors. NaN
+/// if `p2d` is not `(C, N, 2)` with `C` the number of cameras, or no point has two views.
+pub fn reprojection_median(calib: &Calibration, p2d: ArrayView3<f64>) -> f64 {
+    if p2d.shape()[0] != calib.len() || p2d.shape()[2] != 2 {
+        return f64::NAN;
+    }
+    let tracks = Tracks::from_array(&p2d, 2);
+    median_of(&mut plain_errors(&calib.cameras, &tracks))
+}
+
+/// Global indices of the free camera parameters.
+#[derive(Debug, Clone)]
+struct Index {
+    /// First free slot per camera (6 for a fixed camera 0, else 0).
+    first: Vec<usize>,
+    /// Global index of slot `first[j]` of camera `j`.
+    base: Vec<usize>,
+    /// Number of unknowns.
+    m: usize,
+}
+
+impl Index {
+    fn new(ncams: usize, n: usize, fix_first: bool) -> Self {
+        let mut first = vec![0; ncams];
+        let mut base = vec![0; ncams];
+        let mut m = 0;
+        for j in 0..ncams {
+            first[j] = if fix_first && j == 0 { 6 } else { 0 };
+            base[j] = m;
+            m += n - first[j];
+        }
+        Self { first, base, m }
+    }
+
+    /// Per-camera update vectors (zeros at fixed slots) from the global solution.
+    fn split(&self, n: usize, dc: &DVector<f64>) -> Vec<[f64; MAX_CAMERA_PARAMS]> {
+        (0..self.first.len())
+            .map(|j| {
+                let mut d = [0.0; MAX_CAMERA_PARAMS];
+                for (p, slot) in d.iter_mut().enumerate().take(n).skip(self.first[j]) {
+                    *slot = dc[self.base[j] + p - self.first[j]];
+                }
+                d
+            })
+            .collect()
+    }
+}
+
+/// The linearisation of one point's observations.
+struct PointLin<const N: usize> {
+    /// Per valid observation: camera, `W_k = Jc^T w Jp`, `Jc^T w r`, `Jc^T w Jc`.
+    obs: Vec<(usize, SMatrix<f64, N, 3>, SVector<f64, N>, SMatrix<f64, N, N>)>,
+    /// Damped point block, inverted.
+    vinv: Matrix3<f64>,
+    /// `Jp^T w r` summed.
+    gp: Vector3<f64>,
+    /// Robust cost at the linearisation point.
+    cost: f64,
+}
+
+/// Per-chunk sums of the reduced system.
+struct Acc {
+    /// Row-major `m x m`, upper triangle.
+    s: Vec<f64>,
+    b: Vec<f64>,
+    du: Vec<f64>,
+    cost: f64,
+}
+
+struct Lm<'a> {
+    tracks: &'a Tracks,
+    loss: Loss,
+    focal: bool,
+    k12: bool,
+    index: Index,
+}
+
+impl Lm<'_> {
+    fn behind_cost(&self) -> f64 {
+        self.loss.evaluate(BEHIND_PENALTY_PX * BEHIND_PENALTY_PX).0
+    }
+
+    /// Robust cost of point `i` at `x`.
+    fn point_cost(&self, cams: &[Camera], i: usize, x: &Vector3<f64>) -> f64 {
+        self.tracks
+            .range(i)
+            .map(|k| match cams[self.tracks.cam[k]].project(x) {
+                Some(p) => self.loss.evaluate((p - self.tracks.px[k]).norm_squared()).0,
+                None => self.behind_cost(),
+            })
+            .sum()
+    }
+
+    /// Linearise point `i` at `x` with damping `lambda`. `None` if fewer than two views are in
+    /// front of their cameras or the point block is singular; such a point is held still.
+    fn linearise<const N: usize>(
+        &self,
+        cams: &[Camera],
+        i: usize,
+        x: &Vector3<f64>,
+        lambda: f64,
+    ) -> Option<PointLin<N>> {
+        let mut v = Matrix3::<f64>::zeros();
+        let mut gp = Vector3::<f64>::zeros();
+        let mut cost = 0.0;
+        let mut obs = Vec::with_capacity(self.tracks.range(i).len());
+        for k in self.tracks.range(i) {
+            let j = self.tracks.cam[k];
+            let Some((px, jc, jp)) = jac::<N>(&cams[j], x, self.focal, self.k12) else {
+                cost += self.behind_cost();
+                continue;
+            };
+            let r = px - self.tracks.px[k];
+            let (c, w) = self.loss.evaluate(r.norm_squared());
+            cost += c;
+            let jpw = jp.transpose() * w;
+            v += jpw * jp;
+            gp += jpw * r;
+            let jcw = jc.transpose() * w;
+            obs.push((j, jcw * jp, jcw * r, jcw * jc));
+        }
+        if obs.len() < 2 {
+            return None;
+        }
+        let mut vd = v;
+        for a in 0..3 {
+            vd[(a, a)] += lambda * v[(a, a)].max(1e-12);
+        }
+        let vinv = vd.try_inverse()?;
+        Some(PointLin {
+            obs,
+            vinv,
+            gp,
+            cost,
+        })
+    }
+
+    /// Reduced camera system at the current state: `S` (damped points eliminated, camera
+    /// blocks not yet damped), right-hand side `b`, the diagonal of the undamped camera
+    /// blocks `U` (for their damping), and the robust cost.
+    fn reduced<const N: usize>(
+        &self,
+        cams: &[Camera],
+        xs: &[Vector3<f64>],
+        lambda: f64,
+    ) -> (DMatrix<f64>, DVector<f64>, Vec<f64>, f64) {
+        let m = self.index.m;
+        let np = xs.len();
+        let nchunks = np.div_ceil(CHUNK);
+        let zero = || Acc {
+            s: vec![0.0; m * m],
+            b: vec![0.0; m],
+            du: vec![0.0; m],
+            cost: 0.0,
+        };
+        // Chunk sums are added in chunk order, so the result does not depend on scheduling.
+        let parts: Vec<Acc> = (0..nchunks)
+            .into_par_iter()
+            .map(|ch| {
+                let mut acc = zero();
+                for i in ch * CHUNK..((ch + 1) * CHUNK).min(np) {
+                    let Some(lin) = self.linearise::<N>(cams, i, &xs[i], lambda) else {
+                        acc.cost += self.point_cost(cams, i, &xs[i]);
+                        continue;
+                    };
+                    acc.cost += lin.cost;
+                    self.accumulate(&lin, &mut acc);
+                }
+                acc
+            })
+            .collect();
+        let mut acc = zero();
+        for b in &parts {
+            acc.s.iter_mut().zip(&b.s).for_each(|(x, y)| *x += y);
+            acc.b.iter_mut().zip(&b.b).for_each(|(x, y)| *x += y);
+            acc.du.iter_mut().zip(&b.du).for_each(|(x, y)| *x += y);
+            acc.cost += b.cost;
+        }
+        // Mirror the upper triangle.
+        for r in 0..m {
+            for c in 0..r {
+                acc.s[r * m + c] = acc.s[c * m + r];
+            }
+        }
+        (
+            DMatrix::from_row_slice(m, m, &acc.s),
+            DVector::from_vec(acc.b),
+            acc.du,
+            acc.cost,
+        )
+    }
+
+    /// Add one point's Schur contribution to the upper triangle of `s` (row-major) and to `b`.
+    fn accumulate<const N: usize>(&self, lin: &PointLin<N>, acc: &mut Acc) {
+        let m = self.index.m;
+        let (s, b) = (&mut acc.s, &mut acc.b);
+        let ys: Vec<SMatrix<f64, N, 3>> = lin.obs.iter().map(|o| o.1 * lin.vinv).collect();
+        for (ka, oa) in lin.obs.iter().enumerate() {
+            let ja = oa.0;
+            let (fa, ba) = (self.index.first[ja], self.index.base[ja]);
+            let ga = oa.2 - ys[ka] * lin.gp;
+            for p in fa..N {
+                b[ba + p - fa] += ga[p];
+                acc.du[ba + p - fa] += oa.3[(p, p)];
+            }
+            for (kb, ob) in lin.obs.iter().enumerate().skip(ka) {
+                let jb = ob.0;
+                let (fb, bb) = (self.index.first[jb], self.index.base[jb]);
+                let mut blk = -(ys[ka] * ob.1.transpose());
+                if kb == ka {
+                    blk += oa.3;
+                }
+                // Cameras ascend within a point, so (ja, jb) lies in the upper triangle.
+                for p in fa..N {
+                    let row = (ba + p - fa) * m + bb;
+                    let q0 = if kb == ka { p } else { fb };
+                    for q in q0..N {
+                        s[row + q - fb] += blk[(p, q)];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Trial step: new cameras and points and their robust cost.
+    fn trial<const N: usize>(
+        &self,
+        cams: &[Camera],
+        xs: &[Vector3<f64>],
+        lambda: f64,
+        dc: &DVector<f64>,
+    ) -> (Vec<Camera>, Vec<Vector3<f64>>, f64) {
+        let deltas = self.index.split(N, dc);
+        let mut new_cams = cams.to_vec();
+        for (cam, d) in new_cams.iter_mut().zip(&deltas) {
+            apply_camera_update(cam, d, self.focal, self.k12);
+        }
+        let res: Vec<(Vector3<f64>, f64)> = (0..xs.len())
+            .into_par_iter()
+            .with_min_len(256)
+            .map(|i| {
+                let x = match self.linearise::<N>(cams, i, &xs[i], lambda) {
+                    Some(lin) => {
+                        let mut rhs = lin.gp;
+                        for o in &lin.obs {
+                            let d = SVector::<f64, N>::from_column_slice(&deltas[o.0][..N]);
+                            rhs += o.1.transpose() * d;
+                        }
+                        xs[i] - lin.vinv * rhs
+                    }
+                    None => xs[i],
+                };
+                let c = self.point_cost(&new_cams, i, &x);
+                (x, c)
+            })
+            .collect();
+        let cost = res.iter().map(|r| r.1).sum();
+        (new_cams, res.into_iter().map(|r| r.0).collect(), cost)
+    }
+
+    /// One round of Levenberg-Marquardt; returns the iterations done.
+    fn run<const N: usize>(
+        &self,
+        cams: &mut Vec<Camera>,
+        xs: &mut Vec<Vector3<f64>>,
+        max_iterations: usize,
+        iter_offset: usize,
+        progress: &dyn Fn(usize, f64),
+    ) -> usize {
+        let nobs = self.tracks.cam.len().max(1) as f64;
+        let mut lambda = 1e-4;
+        let mut it = 0;
+        while it < max_iterations {
+            it += 1;
+            let (mut s, b, du, cost) = self.reduced::<N>(cams, xs, lambda);
+            for (a, d) in du.iter().enumerate() {
+                s[(a, a)] += lambda * d.max(1e-9);
+            }
+            let Some(chol) = s.cholesky() else {
+                lambda *= 10.0;
+                if lambda > 1e10 {
+                    break;
+                }
+                continue;
+            };
+            let dc = -chol.solve(&b);
+            let (nc, nx, new_cost) = self.trial::<N>(cams, xs, lambda, &dc);
+            eprintln!("DBG it {it} lambda {lambda:.2e} cost {cost:.6e} new {new_cost:.6e} |dc| {:.3e}", dc.norm());
+            if new_cost.is_finite() && new_cost < cost {
+                *cams = nc;
+                *xs = nx;
+                progress(iter_offset + it, (new_cost / nobs).sqrt());
+                lambda = (lambda / 3.0).max(1e-12);
+                if (cost - new_cost) <= FTOL * cost {
+                    break;
+                }
+            } else {
+                lambda *= 10.0;
+                if lambda > 1e10 {
+                    break;
+                }
+            }
+        }
+        it
+    }
+}
+
+/// Best similarity `(s, Q, T)` with `to ~ s Q from + T` (Umeyama); `None` if degenerate.
+fn similarity(
+    from: &[Vector3<f64>],
+    to: &[Vector3<f64>],
+) -> Option<(f64, Matrix3<f64>, Vector3<f64>)> {
+    let n = from.len();
+    if n < 3 || to.len() != n {
+        return None;
+    }
+    let mf = from.iter().sum::<Vector3<f64>>() / n as f64;
+    let mt = to.iter().sum::<Vector3<f64>>() / n as f64;
+    let mut cov = Matrix3::<f64>::zeros();
+    let mut var = 0.0;
+    for (a, b) in from.iter().zip(to) {
+        cov += (b - mt) * (a - mf).transpose();
+        var += (a - mf).norm_squared();
+    }
+    if var < 1e-18 {
+        return None;
+    }
+    let svd = cov.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let mut d = Matrix3::identity();
+    if (u * vt).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let q = u * d * vt;
+    let s = (svd.singular_values.component_mul(&d.diagonal())).sum() / var;
+    if !(s.is_finite() && s > 0.0) {
+        return None;
+    }
+    Some((s, q, mt - s * q * mf))
+}
+
+/// Move the world by `X' = s Q X + T` (cameras only; reprojection is unchanged).
+fn transform_cameras(cams: &mut [Camera], s: f64, q: &Matrix3<f64>, t: &Vector3<f64>) {
+    for cam in cams.iter_mut() {
+        let r = cam.rotation() * q.transpose();
+        let tvec = cam.tvec * s - r * t;
+        cam.set_extrinsics(rodrigues_inv(&r), tvec);
+    }
+}
+
+/// Fix the gauge after a round (see the module documentation).
+fn fix_gauge(cams: &mut [Camera], initial: &[Camera], fix_first: bool) {
+    if fix_first {
+        if cams.len() < 2 {
+            return;
+        }
+        let d0 = (initial[1].center() - initial[0].center()).norm();
+        let c0 = cams[0].center();
+        let d = (cams[1].center() - c0).norm();
+        if d < 1e-12 || d0 < 1e-12 {
+            return;
+        }
+        let s = d0 / d;
+        // X' = c0 + s (X - c0): Q = I, T = (1 - s) c0; camera 0 is unchanged.
+        transform_cameras(cams, s, &Matrix3::identity(), &(c0 * (1.0 - s)));
+    } else {
+        let from: Vec<Vector3<f64>> = cams.iter().map(Camera::center).collect();
+        let to: Vec<Vector3<f64>> = initial.iter().map(Camera::center).collect();
+        if let Some((s, q, t)) = similarity(&from, &to) {
+            transform_cameras(cams, s, &q, &t);
+        }
+    }
+}
+
+/// Select and triangulate the points of a round: views within `threshold` px of the robust
+/// point, points with at least `min_views` of them.
+fn select(
+    cams: &[Camera],
+    all: &Tracks,
+    threshold: f64,
+    min_views: usize,
+) -> (Tracks, Vec<Vector3<f64>>) {
+    let rp = RobustParams {
+        threshold_px: threshold,
+        min_score: 0.0,
+        max_pairs: 45,
+        reject: true,
+        // Bundle adjustment keeps poorly conditioned points (the cameras may still be wrong).
+        max_std_per_px: f64::INFINITY,
+        two_view_min_score: 0.0,
+    };
+    let picked: Vec<Option<(Vec<(usize, Vector2<f64>)>, Vector3<f64>)>> = (0..all.len())
+        .into_par_iter()
+        .map(|i| {
+            let obs: Vec<Obs> = all
+                .range(i)
+                .filter_map(|k| observe(&cams[all.cam[k]], all.cam[k], all.px[k], 1.0))
+                .collect();
+            let r = triangulate_robust(cams, &obs, &rp)?;
+            let kept: Vec<(usize, Vector2<f64>)> = obs
+                .iter()
+                .zip(&r.inliers)
+                .filter(|(_, &k)| k)
+                .map(|(o, _)| (o.cam, o.px))
+                .collect();
+            (kept.len() >= min_views).then_some((kept, r.point.x))
+        })
+        .collect();
+    let mut t = Tracks {
+        ptr: vec![0],
+        ..Default::default()
+    };
+    let mut xs = Vec::new();
+    for (kept, x) in picked.into_iter().flatten() {
+        for (c, p) in kept {
+            t.cam.push(c);
+            t.px.push(p);
+        }
+        t.ptr.push(t.cam.len());
+        xs.push(x);
+    }
+    (t, xs)
+}
+
+/// Per-observation errors of the points at `xs` (infinite behind a camera).
+fn fitted_errors(cams: &[Camera], t: &Tracks, xs: &[Vector3<f64>]) -> Vec<f64> {
+    (0..t.len())
+        .into_par_iter()
+        .flat_map_iter(|i| {
+            t.range(i).map(move |k| {
+                cams[t.cam[k]]
+                    .project(&xs[i])
+                    .map(|p| (p - t.px[k]).norm())
+                    .unwrap_or(f64::INFINITY)
+            })
+        })
+        .collect()
+}
+
+/// Bundle adjustment of `calib` from the correspondences `p2d` (`(C, N, 2)` pixels, NaN where
+/// unseen, rows in calibration order); see the module documentation for the method and the
+/// gauge. `progress(iteration, robust_rms_px)` is called after every kept Levenberg-Marquardt
+/// step with the running iteration count and `sqrt(robust cost / observations)` of the round
+/// (pixels; the RMS error where all residuals are well below the loss scale).
+///
+/// Errors: `p2d` of the wrong shape, fewer than two cameras, or a round left with fewer
+/// points than needed to constrain the cameras (the calibration is too far off for that
+/// threshold: start the thresholds higher).
+pub fn bundle_adjust(
+    calib: &Calibration,
+    p2d: ArrayView3<f64>,
+    params: &BundleParams,
+    progress: &dyn Fn(usize, f64),
+) -> Result<(Calibration, BundleReport), TriError> {
+    let t0 = Instant::now();
+    let nc = calib.len();
+    if nc < 2 {
+        return Err(TriError::Invalid(format!(
+            "bundle adjustment needs at least two cameras, the calibration has {nc}"
+        )));
+    }
+    let shape = p2d.shape();
+    if shape[0] != nc || shape[2] != 2 {
+        return Err(TriError::Invalid(format!(
+            "points2d: shape {shape:?} does not match (cameras = {nc}, points, 2); give one row \
+             per camera in calibration order"
+        )));
+    }
+    let min_views = params.min_views.max(2);
+    let all = Tracks::from_array(&p2d, min_views);
+    let initial = calib.cameras.clone();
+    let before = {
+        let two = Tracks::from_array(&p2d, 2);
+        median_of(&mut plain_errors(&initial, &two))
+    };
+    let n = camera_param_count(params.refine_focal, params.refine_k12);
+    let index = Index::new(nc, n, params.fix_first_camera);
+    let mut thresholds = params.thresholds_px.clone();
+    if thresholds.is_empty() {
+        thresholds.push(f64::INFINITY);
+    }
+    let mut cams = initial.clone();
+    let mut per_round = Vec::new();
+    let mut iterations = 0;
+    let mut points_used = 0;
+    for (round, &thr) in thresholds.iter().enumerate() {
+        let (tracks, mut xs) = select(&cams, &all, thr, min_views);
+        let need = (index.m / 2).max(10);
+        if xs.len() < need {
+            return Err(TriError::Invalid(format!(
+                "bundle adjustment round {} (threshold {thr} px): only {} points reproject \
+                 within the threshold, need at least {need}; the calibration is too far off, \
+                 start with a larger threshold",
+                round + 1,
+                xs.len()
+            )));
+        }
+        let lm = Lm {
+            tracks: &tracks,
+            loss: params.loss,
+            focal: params.refine_focal,
+            k12: params.refine_k12,
+            index: index.clone(),
+        };
+        let it = match n {
+            6 => lm.run::<6>(&mut cams, &mut xs, params.max_iterations, iterations, progress),
+            7 => lm.run::<7>(&mut cams, &mut xs, params.max_iterations, iterations, progress),
+            8 => lm.run::<8>(&mut cams, &mut xs, params.max_iterations, iterations, progress),
+            _ => lm.run::<9>(&mut cams, &mut xs, params.max_iterations, iterations, progress),
+        };
+        iterations += it;
+        let med = median_of(&mut fitted_errors(&cams, &tracks, &xs));
+        per_round.push((thr, xs.len(), med));
+        points_used = xs.len();
+        fix_gauge(&mut cams, &initial, params.fix_first_camera);
+    }
+    let mut out = calib.clone();
+    out.cameras = cams;
+    let two = Tracks::from_array(&p2d, 2);
+    let mut errs = plain_errors(&out.cameras, &two);
+    let finite: Vec<f64> = errs.iter().copied().filter(|e| e.is_finite()).collect();
+    let mean_after = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
+    let p90 = quantile_of(&mut errs.clone(), 0.9);
+    let median_after = median_of(&mut errs);
+    let report = BundleReport {
+        points: all.len(),
+        points_used,
+        median_before_px: before,
+        median_after_px: median_after,
+        mean_after_px: mean_after,
+        p90_after_px: p90,
+        iterations,
+        seconds: t0.elapsed().as_secs_f64(),
+        per_round,
+    };
+    Ok((out, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dlt::tests::ring;
+    use ndarray::Array3;
+    use rand::{Rng, SeedableRng};
+    use rand_distr::{Distribution, Normal};
+
+    fn test_camera() -> Camera {
+        Camera::look_at(
+            "c",
+            [1920, 1080],
+            Matrix3::new(1150.0, 0.3, 959.5, 0.0, 1140.0, 539.5, 0.0, 0.0, 1.0),
+            [-0.12, 0.05, 0.0008, -0.0005, -0.01],
+            Vector3::new(4.0, -3.0, 1.2),
+            Vector3::new(0.0, 0.0, 0.5),
+            Vector3::z(),
+        )
+    }
+
+    #[test]
+    fn bundle_jacobians_match_finite_differences() {
+        let cam = test_camera();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for (focal, k12) in [(false, false), (true, false), (false, true), (true, true)] {
+            let n = camera_param_count(focal, k12);
+            for _ in 0..20 {
+                let x = Vector3::new(
+                    rng.random_range(-1.5..1.5),
+                    rng.random_range(-1.5..1.5),
+                    rng.random_range(0.0..1.5),
+                );
+                let (px, jc, jp) = projection_jacobians(&cam, &x, focal, k12).unwrap();
+                assert!((px - cam.project(&x).unwrap()).norm() < 1e-9);
+                let (_, jp_ref) = cam.project_with_jacobian(&x).unwrap();
+                assert!((jp - jp_ref).norm() < 1e-9 * (1.0 + jp_ref.norm()));
+                for p in 0..n {
+                    // Step sizes suited to each parameter's unit.
+                    let h = match p {
+                        0..=2 => 1e-7,
+                        3..=5 => 1e-7,
+                        _ if focal && p == 6 => 1e-4,
+                        _ => 1e-7,
+                    };
+                    let mut d = vec![0.0; n];
+                    d[p] = h;
+                    let mut cp = cam.clone();
+                    apply_camera_update(&mut cp, &d, focal, k12);
+                    d[p] = -h;
+                    let mut cm = cam.clone();
+                    apply_camera_update(&mut cm, &d, focal, k12);
+                    let fd = (cp.project(&x).unwrap() - cm.project(&x).unwrap()) / (2.0 * h);
+                    let an = jc.column(p);
+                    assert!(
+                        (fd - an).norm() < 1e-5 * (1.0 + an.norm()),
+                        "layout ({focal}, {k12}) parameter {p}: fd {fd} analytic {an}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bundle_loss_weights_are_cost_derivatives() {
+        for loss in [Loss::Huber(3.0), Loss::Cauchy(3.0), Loss::SoftL1(3.0)] {
+            for e in [0.5_f64, 2.0, 2.9, 3.1, 10.0, 100.0] {
+                let e2 = e * e;
+                let h = 1e-6 * e2;
+                let fd = (loss.evaluate(e2 + h).0 - loss.evaluate(e2 - h).0) / (2.0 * h);
+                let (c, w) = loss.evaluate(e2);
+                assert!((fd - w).abs() < 1e-6, "{loss:?} at {e}: {fd} vs {w}");
+                // Quadratic near zero.
+                assert!((loss.evaluate(1e-6).0 - 1e-6).abs() < 1e-9);
+                assert!(c <= e2 + 1e-12);
+            }
+        }
+    }
+
+    /// Observations of `pts` by `cams` with noise, at most `max_views` random views per point;
+    /// a fraction of the observations is replaced by a random pixel.
+    fn observations(
+        cams: &[Camera],
+        pts: &[Vector3<f64>],
+        sigma: f64,
+        max_views: usize,
+        outliers: f64,
+        seed: u64,
+    ) -> Array3<f64> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let noise = Normal::new(0.0, sigma).unwrap();
+        let mut p2d = Array3::from_elem((cams.len(), pts.len(), 2), f64::NAN);
+        for (i, x) in pts.iter().enumerate() {
+            let mut vis: Vec<usize> = (0..cams.len())
+                .filter(|&c| cams[c].project(x).is_some_and(|p| cams[c].in_image(&p)))
+                .collect();
+            // Random subset of views.
+            for a in (1..vis.len()).rev() {
+                vis.swap(a, rng.random_range(0..=a));
+            }
+            let k = rng.random_range(2..=max_views.max(2));
+            vis.truncate(k);
+            for &c in &vis {
+                let mut p = cams[c].project(x).unwrap();
+                if rng.random::<f64>() < outliers {
+                    p = Vector2::new(rng.random_range(0.0..1920.0), rng.random_range(0.0..1080.0));
+                } else {
+                    p += Vector2::new(noise.sample(&mut rng), noise.sample(&mut rng));
+                }
+                p2d[[c, i, 0]] = p.x;
+                p2d[[c, i, 1]] = p.y;
+            }
+        }
+        p2d
+    }
+
+    fn random_points(n: usize, seed: u64) -> Vec<Vector3<f64>> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| {
+                Vector3::new(
+                    rng.random_range(-1.5..1.5),
+                    rng.random_range(-1.5..1.5),
+                    rng.random_range(0.0..1.5),
+                )
+            })
+            .collect()
+    }
+
+    fn perturb(cams: &[Camera], seed: u64, skip_first: bool) -> Vec<Camera> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let deg = std::f64::consts::PI / 180.0;
+        cams.iter()
+            .enumerate()
+            .map(|(j, c)| {
+                let mut c = c.clone();
+                if !(skip_first && j == 0) {
+                    let w = Vector3::new(
+                        rng.random_range(-2.0..2.0) * deg,
+                        rng.random_range(-2.0..2.0) * deg,
+                        rng.random_range(-2.0..2.0) * deg,
+                    );
+                    let dt = Vector3::new(
+                        rng.random_range(-0.05..0.05),
+                        rng.random_range(-0.05..0.05),
+                        rng.random_range(-0.05..0.05),
+                    );
+                    let centre = c.center() + dt;
+                    let r = rodrigues(&w) * c.rotation();
+                    c.set_extrinsics(rodrigues_inv(&r), -(r * centre));
+                }
+                c
+            })
+            .collect()
+    }
+
+    fn calibration(cams: Vec<Camera>) -> Calibration {
+        Calibration {
+            cameras: cams,
+            metadata: toml::Table::new(),
+        }
+    }
+
+    /// Camera centre errors (m) after the similarity that best aligns `got` to `truth`.
+    fn aligned_centre_errors(got: &[Camera], truth: &[Camera]) -> Vec<f64> {
+        let a: Vec<Vector3<f64>> = got.iter().map(Camera::center).collect();
+        let b: Vec<Vector3<f64>> = truth.iter().map(Camera::center).collect();
+        let (s, q, t) = similarity(&a, &b).unwrap();
+        a.iter()
+            .zip(&b)
+            .map(|(x, y)| (s * q * x + t - y).norm())
+            .collect()
+    }
+
+    #[test]
+    fn bundle_recovers_a_perturbed_rig() {
+        let truth = ring(12);
+        let pts = random_points(6000, 21);
+        let sigma = 0.5;
+        let p2d = observations(&truth, &pts, sigma, 4, 0.05, 22);
+        let start = perturb(&truth, 23, true);
+        let calib0 = calibration(start.clone());
+        let true_median = reprojection_median(&calibration(truth.clone()), p2d.view());
+        let plain = reprojection_median(&calib0, p2d.view());
+        assert!(plain > 5.0 * true_median, "perturbation too small: {plain}");
+        let params = BundleParams {
+            loss: Loss::Cauchy(2.0),
+            thresholds_px: vec![100.0, 30.0, 5.0],
+            ..Default::default()
+        };
+        let (out, rep) = bundle_adjust(&calib0, p2d.view(), &params, &|_, _| {}).unwrap();
+        println!("{rep:?}; true median {true_median}");
+        assert!((rep.median_before_px - plain).abs() < 1e-9);
+        // As good as the true calibration, and near the noise level.
+        assert!(rep.median_after_px < 1.05 * true_median + 0.02, "{rep:?}");
+        assert!(rep.median_after_px < 1.5 * sigma);
+        // Gauge: camera 0 is kept, and the distance between cameras 0 and 1.
+        assert!((out.cameras[0].rvec - start[0].rvec).norm() < 1e-12);
+        assert!((out.cameras[0].tvec - start[0].tvec).norm() < 1e-12);
+        let d = |c: &[Camera]| (c[1].center() - c[0].center()).norm();
+        assert!((d(&out.cameras) - d(&start)).abs() < 1e-9);
+        // Centres within 1 cm of the truth once the gauge is aligned.
+        let errs = aligned_centre_errors(&out.cameras, &truth);
+        let worst = errs.iter().copied().fold(0.0, f64::max);
+        assert!(worst < 0.01, "centre errors {errs:?}");
+        // Rotations within 0.05 degrees.
+        let a: Vec<Vector3<f64>> = out.cameras.iter().map(Camera::center).collect();
+        let b: Vec<Vector3<f64>> = truth.iter().map(Camera::center).collect();
+        let (_, q, _) = similarity(&a, &b).unwrap();
+        for (g, t) in out.cameras.iter().zip(&truth) {
+            let r = g.rotation() * q.transpose() * t.rotation().transpose();
+            let ang = rodrigues_inv(&r).norm().to_degrees();
+            assert!(ang < 0.05, "{} off by {ang} deg", g.name);
+        }
+    }
+
+    #[test]
+    fn bundle_refines_focal_and_distortion_without_fixed_camera() {
+        let truth = ring(12);
+        let pts = random_points(8000, 31);
+        let sigma = 0.5;
+        let p2d = observations(&truth, &pts, sigma, 5, 0.0, 32);
+        let mut start = perturb(&truth, 33, false);
+        for (j, c) in start.iter_mut().enumerate() {
+            let g = 1.0 + if j % 2 == 0 { 0.02 } else { -0.02 };
+            c.k[(0, 0)] *= g;
+            c.k[(1, 1)] *= g;
+            c.dist[0] += 0.02;
+        }
+        let calib0 = calibration(start.clone());
+        let true_median = reprojection_median(&calibration(truth.clone()), p2d.view());
+        let params = BundleParams {
+            refine_focal: true,
+            refine_k12: true,
+            fix_first_camera: false,
+            loss: Loss::Huber(2.0),
+            thresholds_px: vec![100.0, 10.0],
+            ..Default::default()
+        };
+        let (out, rep) = bundle_adjust(&calib0, p2d.view(), &params, &|_, _| {}).unwrap();
+        println!("{rep:?}; true median {true_median}");
+        assert!(rep.median_after_px < 1.05 * true_median + 0.02, "{rep:?}");
+        for (g, t) in out.cameras.iter().zip(&truth) {
+            let rel = (g.k[(0, 0)] / t.k[(0, 0)] - 1.0).abs();
+            assert!(rel < 0.003, "{}: focal off by {rel}", g.name);
+            assert!((g.k[(1, 1)] / g.k[(0, 0)] - 1.0).abs() < 1e-12);
+            assert!((g.dist[0] - t.dist[0]).abs() < 0.01, "{}: k1 {}", g.name, g.dist[0]);
+        }
+        let errs = aligned_centre_errors(&out.cameras, &truth);
+        let worst = errs.iter().copied().fold(0.0, f64::max);
+        assert!(worst < 0.01, "centre errors {errs:?}");
+        // Gauge without a fixed camera: the centroid of the centres is kept.
+        let centroid =
+            |c: &[Camera]| c.iter().map(Camera::center).sum::<Vector3<f64>>() / c.len() as f64;
+        assert!((centroid(&out.cameras) - centroid(&start)).norm() < 1e-9);
+    }
+
+    #[test]
+    fn bundle_rejects_bad_input() {
+        let cams = ring(3);
+        let calib = calibration(cams);
+        let p2d = Array3::<f64>::from_elem((2, 10, 2), f64::NAN);
+        assert!(bundle_adjust(&calib, p2d.view(), &BundleParams::default(), &|_, _| {}).is_err());
+        assert!(reprojection_median(&calib, p2d.view()).is_nan());
+        let p2d = Array3::<f64>::from_elem((3, 10, 2), f64::NAN);
+        assert!(bundle_adjust(&calib, p2d.view(), &BundleParams::default(), &|_, _| {}).is_err());
+    }
+
+    #[test]
+    fn bundle_quantiles() {
+        let mut v = vec![5.0, 1.0, 3.0, 2.0, 4.0];
+        assert_eq!(median_of(&mut v), 3.0);
+        let mut v = vec![4.0, 1.0, 3.0, 2.0];
+        assert_eq!(median_of(&mut v), 2.5);
+        let mut v: Vec<f64> = (0..=10).map(f64::from).collect();
+        assert!((quantile_of(&mut v, 0.9) - 9.0).abs() < 1e-12);
+        assert!(median_of(&mut []).is_nan());
+    }
+}

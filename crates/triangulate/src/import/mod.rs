@@ -1,0 +1,374 @@
+//! Importers for the files other capture tools write.
+//!
+//! | tool | reader | what |
+//! |---|---|---|
+//! | DeepLabCut | [`read_deeplabcut_csv`], [`read_deeplabcut_csv_individual`] | `analyze_videos` prediction CSV (single- and multi-animal) |
+//! | MMPose | [`read_mmpose_json`] | inferencer `--pred-out-dir` JSON, `topdown_demo_with_mmdet.py --save-predictions` JSON |
+//! | OpenPose | [`read_openpose_folder`], [`read_openpose_folder_pick`] | a `--write_json` folder, one `*_keypoints.json` per frame |
+//! | Pose2Sim | [`read_pose2sim_calibration`] | `Calib.toml` |
+//! | EasyMocap | [`read_easymocap_calibration`], [`read_easymocap_calibration_sized`] | `intri.yml` + `extri.yml` (OpenCV FileStorage YAML) |
+//!
+//! The 2D readers return [`Keypoints2d`]: one camera's `(F, J, 3)` array of `x, y, score`
+//! (pixels of the distorted image, score in `[0, 1]`) in `float32`, with `x = y = NaN` and
+//! `score = 0` where a joint is missing, and the tool's joint names. Row `f` is frame `f` as the
+//! tool numbers it (see each reader). [`map_joints`] then reorders the columns into an ipet
+//! skeleton's joint order, which is the layout of `keypoints2d/<camera>.npz`
+//! (`docs/FORMATS.md`); write it with `ipet_core::npz::NpzOut`.
+//!
+//! Across all readers: a score of exactly 0 (after clamping, for MMPose) means *missing*, so
+//! its `x, y` become NaN; any other non-finite number in a file is an error.
+//!
+//! Every error is a [`TriError::Input`] whose one-line message names the file, the place
+//! (line, column, key, frame, person) and what is wrong or what to do. [`map_joints`] returns
+//! [`TriError::Invalid`] (it reads no file).
+
+mod deeplabcut;
+mod easymocap;
+mod mmpose;
+mod opencv_yaml;
+mod openpose;
+mod pose2sim;
+
+pub use deeplabcut::{read_deeplabcut_csv, read_deeplabcut_csv_individual};
+pub use easymocap::{read_easymocap_calibration, read_easymocap_calibration_sized};
+pub use mmpose::read_mmpose_json;
+pub use openpose::{
+    read_openpose_folder, read_openpose_folder_pick, OpenPoseKind, OPENPOSE_BODY25_JOINTS,
+    OPENPOSE_COCO18_JOINTS,
+};
+pub use pose2sim::read_pose2sim_calibration;
+
+use crate::TriError;
+use ipet_core::Skeleton;
+use ndarray::Array3;
+use std::collections::HashMap;
+use std::path::Path;
+
+/// 2D keypoints of one camera, as read from another tool's files.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Keypoints2d {
+    /// Joint names in the file's order (one per column of `data`).
+    pub joints: Vec<String>,
+    /// `(F, J, 3)`: `x, y` (pixels, distorted image) and score in `[0, 1]`; `x = y = NaN` and
+    /// score 0 where missing.
+    pub data: Array3<f32>,
+}
+
+impl Keypoints2d {
+    /// All-missing keypoints: `frames` rows of NaN with score 0.
+    pub fn missing(joints: Vec<String>, frames: usize) -> Self {
+        let mut data = Array3::from_elem((frames, joints.len(), 3), f32::NAN);
+        data.slice_mut(ndarray::s![.., .., 2]).fill(0.0);
+        Self { joints, data }
+    }
+
+    /// Number of frames `F`.
+    pub fn frames(&self) -> usize {
+        self.data.shape()[0]
+    }
+
+    /// Number of joints `J`.
+    pub fn n_joints(&self) -> usize {
+        self.data.shape()[1]
+    }
+
+    /// Store one point; a score of 0 (or a non-finite x/y) stores it as missing.
+    pub(crate) fn set(&mut self, frame: usize, joint: usize, x: f64, y: f64, score: f64) {
+        if score > 0.0 && x.is_finite() && y.is_finite() {
+            self.data[[frame, joint, 0]] = x as f32;
+            self.data[[frame, joint, 1]] = y as f32;
+            self.data[[frame, joint, 2]] = score as f32;
+        } else {
+            self.data[[frame, joint, 0]] = f32::NAN;
+            self.data[[frame, joint, 1]] = f32::NAN;
+            self.data[[frame, joint, 2]] = 0.0;
+        }
+    }
+}
+
+/// Which detected instance (person / animal) of a frame to keep.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum InstancePick {
+    /// The instance with the highest mean keypoint score (ties: the first). This is a
+    /// per-frame choice, not tracking: with several subjects in view it can switch between
+    /// them from frame to frame.
+    #[default]
+    HighestScore,
+    /// The instance at this position in the frame's list; frames with fewer instances are
+    /// all missing.
+    Index(usize),
+}
+
+impl InstancePick {
+    /// Pick among instances given their mean scores; `None` if there is nothing to pick.
+    pub(crate) fn choose(self, mean_scores: &[f64]) -> Option<usize> {
+        match self {
+            InstancePick::Index(i) => (i < mean_scores.len()).then_some(i),
+            InstancePick::HighestScore => {
+                let mut best: Option<usize> = None;
+                for (i, &s) in mean_scores.iter().enumerate() {
+                    match best {
+                        Some(b) if mean_scores[b] >= s => {}
+                        _ => best = Some(i),
+                    }
+                }
+                best
+            }
+        }
+    }
+}
+
+/// Reorder (and select) the columns of `kp` into `skeleton`'s joint order: `(F, S, 3)` with
+/// `S = skeleton.len()`; skeleton joints without a source are missing (NaN, score 0).
+///
+/// Without `mapping`, a source joint goes to the skeleton joint of the same name (exact,
+/// case-sensitive). With `mapping` (source name → skeleton name), exactly the mapped joints
+/// are used and names are not matched otherwise; every key must be a joint of `kp` and every
+/// value a joint of `skeleton`. Errors: no joint matches, a mapping entry names an unknown
+/// joint, or two sources land on one skeleton joint.
+///
+/// For the dog, note [`animalpose_to_dog_mapping`]: MMPose's AnimalPose names and ipet's
+/// Table 7 names differ for the middle leg joints.
+pub fn map_joints(
+    kp: &Keypoints2d,
+    skeleton: &Skeleton,
+    mapping: Option<&HashMap<String, String>>,
+) -> Result<Array3<f32>, TriError> {
+    let mut source_of: Vec<Option<usize>> = vec![None; skeleton.len()];
+    let mut assign = |src: usize, target: usize| -> Result<(), TriError> {
+        if let Some(prev) = source_of[target] {
+            return Err(TriError::Invalid(format!(
+                "source joints `{}` and `{}` both map to skeleton joint `{}`; map each skeleton \
+                 joint from one source only",
+                kp.joints[prev], kp.joints[src], skeleton.joints[target]
+            )));
+        }
+        source_of[target] = Some(src);
+        Ok(())
+    };
+    match mapping {
+        None => {
+            for (s, name) in kp.joints.iter().enumerate() {
+                if let Some(t) = skeleton.index_of(name) {
+                    assign(s, t)?;
+                }
+            }
+        }
+        Some(m) => {
+            let mut entries: Vec<(&String, &String)> = m.iter().collect();
+            entries.sort();
+            for (src, dst) in entries {
+                let s = kp.joints.iter().position(|j| j == src).ok_or_else(|| {
+                    TriError::Invalid(format!(
+                        "joint mapping: source joint `{src}` is not in the keypoints (they have {}); \
+                         fix the mapping's key",
+                        name_list(&kp.joints)
+                    ))
+                })?;
+                let t = skeleton.index_of(dst).ok_or_else(|| {
+                    TriError::Invalid(format!(
+                        "joint mapping: `{src}` -> `{dst}`, but skeleton `{}` has no joint `{dst}` \
+                         (it has {}); fix the mapping's value",
+                        skeleton.name,
+                        name_list(&skeleton.joints)
+                    ))
+                })?;
+                assign(s, t)?;
+            }
+        }
+    }
+    if source_of.iter().all(Option::is_none) {
+        let how = if mapping.is_some() {
+            "the joint mapping is empty"
+        } else {
+            "pass a joint mapping (source name -> skeleton name)"
+        };
+        return Err(TriError::Invalid(format!(
+            "none of the {} source joints ({}) matches a joint of skeleton `{}` ({}); {how}",
+            kp.joints.len(),
+            name_list(&kp.joints),
+            skeleton.name,
+            name_list(&skeleton.joints)
+        )));
+    }
+    let frames = kp.frames();
+    let mut out = Array3::from_elem((frames, skeleton.len(), 3), f32::NAN);
+    out.slice_mut(ndarray::s![.., .., 2]).fill(0.0);
+    for (t, src) in source_of.iter().enumerate() {
+        if let Some(s) = *src {
+            out.slice_mut(ndarray::s![.., t, ..])
+                .assign(&kp.data.slice(ndarray::s![.., s, ..]));
+        }
+    }
+    Ok(out)
+}
+
+/// MMPose's AnimalPose keypoint names (`configs/_base_/datasets/animalpose.py`), in its order.
+pub const MMPOSE_ANIMALPOSE_JOINTS: [&str; 20] = [
+    "L_Eye", "R_Eye", "L_EarBase", "R_EarBase", "Nose", "Throat", "TailBase", "Withers",
+    "L_F_Elbow", "R_F_Elbow", "L_B_Elbow", "R_B_Elbow", "L_F_Knee", "R_F_Knee", "L_B_Knee",
+    "R_B_Knee", "L_F_Paw", "R_F_Paw", "L_B_Paw", "R_B_Paw",
+];
+
+/// A mapping for [`map_joints`] from MMPose's AnimalPose names to ipet's dog skeleton **by
+/// position**: index `i` of [`MMPOSE_ANIMALPOSE_JOINTS`] goes to index `i` of
+/// `ipet_core::skeleton::DOG_JOINTS`.
+///
+/// The two lists agree except at indices 8-15: MMPose names the joints linked to the throat
+/// and tail base (8-11) `*_Elbow` and the next ones down (12-15) `*_Knee`; ipet's Table 7 names
+/// 8-11 `*_Knee` (parent Throat / TailBase) and 12-15 `*_Elbow`. Matching those by name would
+/// put each upper leg joint of an MMPose model on ipet's middle one; this mapping keeps the
+/// tree (`L_F_Elbow` → `L_F_Knee`, `L_F_Knee` → `L_F_Elbow`, ...).
+pub fn animalpose_to_dog_mapping() -> HashMap<String, String> {
+    MMPOSE_ANIMALPOSE_JOINTS
+        .iter()
+        .zip(ipet_core::skeleton::DOG_JOINTS.iter())
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+        .collect()
+}
+
+/// `a, b, c, ... (N in all)` for error messages, at most 8 names.
+pub(crate) fn name_list(names: &[String]) -> String {
+    let shown: Vec<String> = names.iter().take(8).map(|n| format!("`{n}`")).collect();
+    if names.len() > 8 {
+        format!("{}, ... ({} in all)", shown.join(", "), names.len())
+    } else if names.is_empty() {
+        "none".into()
+    } else {
+        shown.join(", ")
+    }
+}
+
+/// A [`TriError::Input`] about `path`.
+pub(crate) fn input_err(path: &Path, message: impl Into<String>) -> TriError {
+    TriError::Input {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+/// Read a UTF-8 text file; errors name the file.
+pub(crate) fn read_text(path: &Path) -> Result<String, TriError> {
+    let bytes = std::fs::read(path).map_err(|e| input_err(path, format!("cannot read: {e}")))?;
+    let mut text = String::from_utf8(bytes).map_err(|e| {
+        input_err(
+            path,
+            format!("not UTF-8 text (byte {}); save it as UTF-8", e.utf8_error().valid_up_to()),
+        )
+    })?;
+    if text.starts_with('\u{feff}') {
+        text.remove(0);
+    }
+    Ok(text)
+}
+
+/// Collapse a multi-line parser message into one line.
+pub(crate) fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// 1-based line number of a byte offset.
+pub(crate) fn line_of(text: &str, offset: usize) -> usize {
+    text.as_bytes()[..offset.min(text.len())]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
+        + 1
+}
+
+#[cfg(test)]
+pub(crate) mod test_util {
+    use std::path::PathBuf;
+
+    /// Path of a fixture under `tests/fixtures/import/`.
+    pub fn fixture(name: &str) -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/import")
+            .join(name)
+    }
+
+    /// Assert two f32 arrays are equal, NaN matching NaN.
+    pub fn assert_same(a: &[f32], b: &[f32]) {
+        assert_eq!(a.len(), b.len(), "{a:?} vs {b:?}");
+        for (x, y) in a.iter().zip(b) {
+            assert!(
+                (x.is_nan() && y.is_nan()) || x == y,
+                "{a:?} vs {b:?}"
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_util::*;
+    use super::*;
+
+    fn kp(names: &[&str]) -> Keypoints2d {
+        let mut k = Keypoints2d::missing(names.iter().map(|s| s.to_string()).collect(), 2);
+        for j in 0..names.len() {
+            k.set(0, j, j as f64, 10.0 + j as f64, 0.5);
+        }
+        k
+    }
+
+    #[test]
+    fn import_pick_highest_and_index() {
+        assert_eq!(InstancePick::HighestScore.choose(&[0.2, 0.7, 0.7]), Some(1));
+        assert_eq!(InstancePick::HighestScore.choose(&[]), None);
+        assert_eq!(InstancePick::Index(2).choose(&[0.2, 0.7]), None);
+        assert_eq!(InstancePick::Index(1).choose(&[0.2, 0.7]), Some(1));
+    }
+
+    #[test]
+    fn import_map_joints_by_name_and_mapping() {
+        let sk = Skeleton::dog();
+        let k = kp(&["Nose", "Tail_end", "Withers", "L_Eye"]);
+        let m = map_joints(&k, &sk, None).unwrap();
+        assert_eq!(m.shape(), &[2, 20, 3]);
+        assert_same(m.slice(ndarray::s![0, 4, ..]).as_slice().unwrap(), &[0.0, 10.0, 0.5]);
+        assert_same(m.slice(ndarray::s![0, 7, ..]).as_slice().unwrap(), &[2.0, 12.0, 0.5]);
+        assert_same(m.slice(ndarray::s![0, 0, ..]).as_slice().unwrap(), &[3.0, 13.0, 0.5]);
+        assert_same(m.slice(ndarray::s![0, 1, ..]).as_slice().unwrap(), &[f32::NAN, f32::NAN, 0.0]);
+        assert_same(m.slice(ndarray::s![1, 4, ..]).as_slice().unwrap(), &[f32::NAN, f32::NAN, 0.0]);
+
+        // An explicit mapping uses only its entries.
+        let map: HashMap<String, String> =
+            [("Tail_end".to_string(), "TailBase".to_string())].into_iter().collect();
+        let m = map_joints(&k, &sk, Some(&map)).unwrap();
+        assert_same(m.slice(ndarray::s![0, 6, ..]).as_slice().unwrap(), &[1.0, 11.0, 0.5]);
+        assert!(m[[0, 4, 0]].is_nan());
+
+        let e = map_joints(&kp(&["nose", "tail"]), &sk, None).unwrap_err().to_string();
+        assert!(e.starts_with("none of the 2 source joints (`nose`, `tail`) matches a joint of skeleton `dog`"), "{e}");
+        assert!(e.ends_with("pass a joint mapping (source name -> skeleton name)"), "{e}");
+        let bad: HashMap<String, String> =
+            [("Nose".to_string(), "Snout".to_string())].into_iter().collect();
+        let e = map_joints(&k, &sk, Some(&bad)).unwrap_err().to_string();
+        assert!(e.starts_with("joint mapping: `Nose` -> `Snout`, but skeleton `dog` has no joint `Snout`"), "{e}");
+        let dup: HashMap<String, String> = [
+            ("Nose".to_string(), "Withers".to_string()),
+            ("Withers".to_string(), "Withers".to_string()),
+        ]
+        .into_iter()
+        .collect();
+        let e = map_joints(&k, &sk, Some(&dup)).unwrap_err().to_string();
+        assert!(e.contains("both map to skeleton joint `Withers`"), "{e}");
+        assert!(!e.contains('\n'));
+    }
+
+    #[test]
+    fn import_animalpose_mapping_swaps_only_middle_leg_joints() {
+        let m = animalpose_to_dog_mapping();
+        assert_eq!(m.len(), 20);
+        assert_eq!(m["L_F_Elbow"], "L_F_Knee");
+        assert_eq!(m["R_B_Knee"], "R_B_Elbow");
+        assert_eq!(m["Withers"], "Withers");
+        let same = m.iter().filter(|(a, b)| a == b).count();
+        assert_eq!(same, 12);
+        // The MMPose tree (Throat - L_F_Elbow) lands on ipet's bone (Throat - L_F_Knee).
+        let sk = Skeleton::dog();
+        let knee = sk.index_of(&m["L_F_Elbow"]).unwrap();
+        assert_eq!(sk.parents[knee], sk.index_of("Throat"));
+    }
+}

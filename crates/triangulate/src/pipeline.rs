@@ -1,0 +1,403 @@
+//! The `ipet triangulate` pipeline on a session folder: read, mask, triangulate, smooth,
+//! refine, write, report.
+
+use crate::refine::{estimate_bone_lengths, refine, RefineInput, RefineParams};
+use crate::robust::{drop_masked, triangulate_clip, RobustParams};
+use crate::rts::{rts_smooth, MotionModel, RtsParams};
+use crate::track::Track3d;
+use crate::TriError;
+use ipet_core::npz::{NpzIn, NpzOut};
+use ipet_core::session::{SessionInfo, SessionPaths};
+use ipet_core::{Calibration, Skeleton};
+use ndarray::{Array1, Array3};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// A pipeline stage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Stage {
+    /// Confidence-weighted DLT over every view.
+    Dlt,
+    /// Outlier-view rejection + inlier refit.
+    Robust,
+    /// RTS smoother.
+    Rts,
+    /// Skeletal refinement.
+    Refine,
+}
+
+impl Stage {
+    /// Parse `dlt`, `robust`, `rts`, `refine`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s.trim() {
+            "dlt" => Some(Stage::Dlt),
+            "robust" => Some(Stage::Robust),
+            "rts" => Some(Stage::Rts),
+            "refine" => Some(Stage::Refine),
+            _ => None,
+        }
+    }
+    /// Name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Stage::Dlt => "dlt",
+            Stage::Robust => "robust",
+            Stage::Rts => "rts",
+            Stage::Refine => "refine",
+        }
+    }
+}
+
+/// Everything the pipeline needs to know.
+#[derive(Debug, Clone)]
+pub struct PipelineParams {
+    /// Stages to run, in pipeline order (dlt, robust, rts, refine).
+    pub stages: Vec<Stage>,
+    pub robust: RobustParams,
+    pub rts: RtsParams,
+    pub refine: RefineParams,
+    /// Drop dog detections inside human masks (only for the dog skeleton).
+    pub use_masks: bool,
+}
+
+impl Default for PipelineParams {
+    fn default() -> Self {
+        Self {
+            stages: vec![Stage::Robust, Stage::Rts, Stage::Refine],
+            robust: RobustParams::default(),
+            rts: RtsParams::default(),
+            refine: RefineParams::default(),
+            use_masks: true,
+        }
+    }
+}
+
+/// Error statistics against ground truth (mm).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorStats {
+    pub mean_mm: f64,
+    pub median_mm: f64,
+    pub p95_mm: f64,
+    /// Fraction of ground-truth (frame, joint) entries with an estimate.
+    pub coverage: f64,
+}
+
+/// Per-stage outcome.
+#[derive(Debug, Clone)]
+pub struct StageResult {
+    pub stage: Stage,
+    pub seconds: f64,
+    pub gt: Option<ErrorStats>,
+    pub mean_reprojection_px: f64,
+}
+
+/// Outcome of one session.
+#[derive(Debug, Clone)]
+pub struct SessionResult {
+    pub session: PathBuf,
+    pub skeleton: String,
+    pub frames: usize,
+    pub cameras: usize,
+    pub masked: usize,
+    pub stages: Vec<StageResult>,
+    pub out: PathBuf,
+    pub track: Track3d,
+    pub bone_lengths: Vec<f32>,
+}
+
+/// Key in `keypoints2d/*.npz` and ground truth file/key for a skeleton.
+fn keys_for(skeleton: &Skeleton) -> (&str, Option<(&'static str, &'static str)>) {
+    match skeleton.name.as_str() {
+        "dog" => ("dog", Some(("dog.npz", "keypoints"))),
+        "body" => ("body", Some(("human.npz", "joints"))),
+        "hands" => ("hands", Some(("human.npz", "hands"))),
+        other => (other, None),
+    }
+}
+
+/// Compare with ground truth: per (frame, joint) Euclidean error over entries where both exist.
+pub fn error_stats(est: &Array3<f32>, gt: &Array3<f32>) -> ErrorStats {
+    let mut e = Vec::new();
+    let mut total = 0usize;
+    let frames = est.shape()[0].min(gt.shape()[0]);
+    let joints = est.shape()[1].min(gt.shape()[1]);
+    for f in 0..frames {
+        for j in 0..joints {
+            if !gt[[f, j, 0]].is_finite() {
+                continue;
+            }
+            total += 1;
+            if est[[f, j, 0]].is_finite() {
+                let d: f32 = (0..3).map(|a| (est[[f, j, a]] - gt[[f, j, a]]).powi(2)).sum::<f32>().sqrt();
+                e.push(d as f64 * 1000.0);
+            }
+        }
+    }
+    let coverage = e.len() as f64 / total.max(1) as f64;
+    if e.is_empty() {
+        return ErrorStats {
+            mean_mm: f64::NAN,
+            median_mm: f64::NAN,
+            p95_mm: f64::NAN,
+            coverage,
+        };
+    }
+    e.sort_by(f64::total_cmp);
+    let q = |p: f64| e[((e.len() - 1) as f64 * p).round() as usize];
+    ErrorStats {
+        mean_mm: e.iter().sum::<f64>() / e.len() as f64,
+        median_mm: q(0.5),
+        p95_mm: q(0.95),
+        coverage,
+    }
+}
+
+fn mean_finite(a: &ndarray::Array2<f32>) -> f64 {
+    let (s, n) = a
+        .iter()
+        .filter(|x| x.is_finite())
+        .fold((0.0, 0usize), |(s, n), &x| (s + x as f64, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        s / n as f64
+    }
+}
+
+/// Load a session's calibration and the 2D detections of `skeleton` (masked when asked).
+pub fn load_inputs(
+    dir: &Path,
+    skeleton: &Skeleton,
+    use_masks: bool,
+) -> Result<(SessionInfo, Calibration, Vec<Array3<f32>>, usize), TriError> {
+    let paths = SessionPaths::new(dir);
+    let st = paths.session_toml();
+    if !st.exists() {
+        return Err(TriError::Input {
+            path: st,
+            message: "not found; pass a session folder (sessions/<id>/) or use --all <dataset>".into(),
+        });
+    }
+    let info = SessionInfo::read(&st)?;
+    let calib = Calibration::read(&paths.calibration())?;
+    let (key, _) = keys_for(skeleton);
+    let mut dets = Vec::with_capacity(info.cameras.len());
+    let mut masked = 0usize;
+    let mut cams = Vec::with_capacity(info.cameras.len());
+    for name in &info.cameras {
+        let Some(ci) = calib.index_of(name) else {
+            return Err(TriError::Input {
+                path: paths.calibration(),
+                message: format!("has no camera `{name}` (listed in session.toml); recalibrate or fix the names"),
+            });
+        };
+        cams.push(calib.cameras[ci].clone());
+        let p = paths.keypoints2d(name);
+        if !p.exists() {
+            return Err(TriError::Input {
+                path: p,
+                message: "missing: every camera in session.toml needs its 2D keypoints file".into(),
+            });
+        }
+        let a = NpzIn::open(&p)?.f32(key, &[Some(info.frames), Some(skeleton.len()), Some(3)])?;
+        let mut a = a.into_dimensionality::<ndarray::Ix3>().map_err(|e| TriError::Invalid(e.to_string()))?;
+        if use_masks && skeleton.name == "dog" {
+            let mp = paths.mask(name);
+            if mp.exists() {
+                let mut z = NpzIn::open(&mp)?;
+                let m = z.read::<u8>("mask", &[Some(info.frames), None, None])?;
+                let scale = z.read::<i32>("scale", &[Some(1)])?;
+                let m = m.into_dimensionality::<ndarray::Ix3>().map_err(|e| TriError::Invalid(e.to_string()))?;
+                masked += drop_masked(&mut a, &m.view(), scale[[0]].max(1) as u32);
+            }
+        }
+        dets.push(a);
+    }
+    let calib = Calibration {
+        cameras: cams,
+        metadata: calib.metadata,
+    };
+    Ok((info, calib, dets, masked))
+}
+
+/// Run the pipeline on one session and write `<out>` (npz), `<out>.csv` and `<out>_report.toml`.
+pub fn run_session(
+    dir: &Path,
+    skeleton: &Skeleton,
+    params: &PipelineParams,
+    out: Option<&Path>,
+) -> Result<SessionResult, TriError> {
+    let (info, calib, dets, masked) = load_inputs(dir, skeleton, params.use_masks)?;
+    let views: Vec<_> = dets.iter().map(|d| d.view()).collect();
+    let (_, gt_key) = keys_for(skeleton);
+    let gt = match gt_key {
+        Some((file, key)) => {
+            let p = SessionPaths::new(dir).gt(file);
+            if p.exists() {
+                let a = NpzIn::open(&p)?.f32(key, &[Some(info.frames), Some(skeleton.len()), Some(3)])?;
+                Some(a.into_dimensionality::<ndarray::Ix3>().map_err(|e| TriError::Invalid(e.to_string()))?)
+            } else {
+                None
+            }
+        }
+        None => None,
+    };
+    let mut results = Vec::new();
+    let mut track: Option<Track3d> = None;
+    let record = |stage: Stage, t: &Track3d, secs: f64, results: &mut Vec<StageResult>| {
+        results.push(StageResult {
+            stage,
+            seconds: secs,
+            gt: gt.as_ref().map(|g| error_stats(&t.points, g)),
+            mean_reprojection_px: mean_finite(&t.error),
+        });
+    };
+    for &stage in &params.stages {
+        let t0 = Instant::now();
+        let next = match stage {
+            Stage::Dlt => triangulate_clip(
+                &calib.cameras,
+                &views,
+                &RobustParams {
+                    reject: false,
+                    ..params.robust.clone()
+                },
+            ),
+            Stage::Robust => triangulate_clip(&calib.cameras, &views, &params.robust),
+            Stage::Rts => {
+                let base = track.as_ref().ok_or_else(|| TriError::Invalid("stage rts needs dlt or robust before it".into()))?;
+                rts_smooth(base, info.fps, &params.rts)
+            }
+            Stage::Refine => {
+                let base = track.as_ref().ok_or_else(|| TriError::Invalid("stage refine needs dlt or robust before it".into()))?;
+                let local: Vec<_> = dets.iter().map(|d| d.view()).collect();
+                let input = RefineInput {
+                    cameras: &calib.cameras,
+                    observations: &local,
+                    skeleton,
+                    init: base,
+                    fps: info.fps,
+                };
+                refine(&input, &params.refine).track
+            }
+        };
+        record(stage, &next, t0.elapsed().as_secs_f64(), &mut results);
+        track = Some(next);
+    }
+    let track = track.ok_or_else(|| TriError::Invalid("no stage to run (--stages is empty)".into()))?;
+    let bone_lengths = estimate_bone_lengths(&track, skeleton);
+    let out = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| dir.join("triangulated").join(format!("{}.npz", skeleton.name)));
+    write_outputs(&out, &track, &bone_lengths, skeleton, &calib)?;
+    let res = SessionResult {
+        session: dir.to_path_buf(),
+        skeleton: skeleton.name.clone(),
+        frames: info.frames,
+        cameras: calib.len(),
+        masked,
+        stages: results,
+        out: out.clone(),
+        track,
+        bone_lengths,
+    };
+    ipet_core::fsutil::write_string_atomic(&with_suffix(&out, "_report.toml"), &report_toml(&res))?;
+    Ok(res)
+}
+
+fn with_suffix(p: &Path, suffix: &str) -> PathBuf {
+    let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    p.with_file_name(format!("{stem}{suffix}"))
+}
+
+/// Write the npz (keys `points, error, n_views, score, variance, used, bone_lengths`) and the
+/// anipose-compatible CSV next to it.
+pub fn write_outputs(
+    out: &Path,
+    t: &Track3d,
+    bone_lengths: &[f32],
+    skeleton: &Skeleton,
+    calib: &Calibration,
+) -> Result<(), TriError> {
+    let mut z = NpzOut::new();
+    z.add("points", t.points.clone())
+        .add("error", t.error.clone())
+        .add("n_views", t.n_views.clone())
+        .add("score", t.score.clone())
+        .add("variance", t.variance.clone())
+        .add("used", t.used.clone())
+        .add("bone_lengths", Array1::from(bone_lengths.to_vec()));
+    z.write(out)?;
+    let _ = calib;
+    let mut csv = String::new();
+    let mut head: Vec<String> = Vec::new();
+    for j in &skeleton.joints {
+        for s in ["x", "y", "z", "error", "ncams", "score"] {
+            head.push(format!("{j}_{s}"));
+        }
+    }
+    head.push("fnum".into());
+    csv.push_str(&head.join(","));
+    csv.push('\n');
+    for f in 0..t.frames() {
+        let mut row: Vec<String> = Vec::with_capacity(head.len());
+        for j in 0..t.joints() {
+            let fmt = |v: f32| if v.is_finite() { format!("{v}") } else { String::new() };
+            row.push(fmt(t.points[[f, j, 0]]));
+            row.push(fmt(t.points[[f, j, 1]]));
+            row.push(fmt(t.points[[f, j, 2]]));
+            row.push(fmt(t.error[[f, j]]));
+            row.push(t.n_views[[f, j]].to_string());
+            row.push(fmt(t.score[[f, j]]));
+        }
+        row.push(f.to_string());
+        csv.push_str(&row.join(","));
+        csv.push('\n');
+    }
+    ipet_core::fsutil::write_string_atomic(&out.with_extension("csv"), &csv)?;
+    Ok(())
+}
+
+fn report_toml(r: &SessionResult) -> String {
+    let mut s = format!(
+        "# ipet triangulate report\nsession = {:?}\nskeleton = {:?}\nframes = {}\ncameras = {}\nmasked_detections = {}\noutput = {:?}\n\n",
+        r.session.display().to_string(),
+        r.skeleton,
+        r.frames,
+        r.cameras,
+        r.masked,
+        r.out.display().to_string()
+    );
+    for st in &r.stages {
+        s.push_str(&format!(
+            "[[stage]]\nname = \"{}\"\nseconds = {:.4}\nmean_reprojection_px = {:.3}\n",
+            st.stage.as_str(),
+            st.seconds,
+            st.mean_reprojection_px
+        ));
+        if let Some(g) = st.gt {
+            s.push_str(&format!(
+                "mpjpe_mean_mm = {:.3}\nmpjpe_median_mm = {:.3}\nmpjpe_p95_mm = {:.3}\ncoverage = {:.4}\n",
+                g.mean_mm, g.median_mm, g.p95_mm, g.coverage
+            ));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Parse `--shard i/n` (0-based i).
+pub fn parse_shard(s: &str) -> Option<(usize, usize)> {
+    let (a, b) = s.split_once('/')?;
+    let (i, n) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
+    (n > 0 && i < n).then_some((i, n))
+}
+
+/// Default motion model by name.
+pub fn parse_model(s: &str) -> Option<MotionModel> {
+    match s {
+        "cv" | "velocity" | "constant-velocity" => Some(MotionModel::ConstantVelocity),
+        "ca" | "acceleration" | "constant-acceleration" => Some(MotionModel::ConstantAcceleration),
+        _ => None,
+    }
+}

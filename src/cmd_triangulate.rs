@@ -1,0 +1,133 @@
+//! `ipet triangulate`.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use ipet_core::session::DatasetInfo;
+use ipet_core::Skeleton;
+use rayon::prelude::*;
+use std::path::PathBuf;
+use triangulate::pipeline::{parse_model, parse_shard, run_session, PipelineParams, SessionResult, Stage};
+
+#[derive(Args, Debug)]
+pub struct TriangulateArgs {
+    /// Session folder (sessions/<id>/); with --all, a dataset folder.
+    pub path: PathBuf,
+    /// Skeleton: dog, body, hands, or a skeleton TOML file.
+    #[arg(long, default_value = "dog")]
+    pub skeleton: String,
+    /// Stages in order, comma separated: dlt, robust, rts, refine.
+    #[arg(long, default_value = "robust,rts,refine")]
+    pub stages: String,
+    /// Output npz (default <session>/triangulated/<skeleton>.npz; CSV and report beside it).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Treat PATH as a dataset and process every session in dataset.toml.
+    #[arg(long)]
+    pub all: bool,
+    /// Process only shard i of n (0-based, e.g. 3/16) of the dataset's sessions (Slurm arrays).
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// Robust inlier threshold in pixels.
+    #[arg(long, default_value_t = 12.0)]
+    pub threshold: f64,
+    /// RTS motion model: cv (constant velocity) or ca (constant acceleration).
+    #[arg(long, default_value = "cv")]
+    pub motion: String,
+    /// Longest gap (frames) the smoother predicts through; longer gaps are NaN.
+    #[arg(long, default_value_t = 15)]
+    pub max_gap: usize,
+    /// Do not drop dog keypoints that fall inside the human masks.
+    #[arg(long)]
+    pub no_masks: bool,
+}
+
+pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
+    let skeleton = Skeleton::builtin_or_file(&a.skeleton)?;
+    let mut params = PipelineParams::default();
+    params.stages = a
+        .stages
+        .split(',')
+        .filter(|s| !s.trim().is_empty())
+        .map(|s| Stage::parse(s).with_context(|| format!("--stages: unknown stage `{s}` (use dlt, robust, rts, refine)")))
+        .collect::<Result<_>>()?;
+    if params.stages.is_empty() {
+        bail!("--stages is empty; use e.g. --stages robust,rts,refine");
+    }
+    params.robust.threshold_px = a.threshold;
+    params.rts.model = parse_model(&a.motion).with_context(|| format!("--motion `{}`: use cv or ca", a.motion))?;
+    params.rts.max_gap = a.max_gap;
+    params.use_masks = !a.no_masks;
+    let sessions: Vec<PathBuf> = if a.all {
+        let ds = a.path.join("dataset.toml");
+        let info = DatasetInfo::read(&ds)?;
+        let mut ids: Vec<String> = info.sessions.into_iter().map(|s| s.id).collect();
+        if let Some(sh) = &a.shard {
+            let (i, n) = parse_shard(sh).with_context(|| format!("--shard `{sh}`: expected I/N with 0 <= I < N"))?;
+            ids = ids.into_iter().enumerate().filter(|(k, _)| k % n == i).map(|(_, s)| s).collect();
+        }
+        if a.out.is_some() {
+            bail!("--out cannot be used with --all (each session writes into its own folder)");
+        }
+        ids.into_iter().map(|id| a.path.join("sessions").join(id)).collect()
+    } else {
+        if a.shard.is_some() {
+            bail!("--shard needs --all");
+        }
+        vec![a.path.clone()]
+    };
+    let bar = if quiet || sessions.len() < 2 {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::new(sessions.len() as u64);
+        b.set_style(
+            ProgressStyle::with_template("{spinner} triangulate [{bar:30}] {pos}/{len} sessions ({elapsed}, eta {eta})")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        b
+    };
+    let results: Vec<Result<SessionResult>> = sessions
+        .par_iter()
+        .map(|s| {
+            let r = run_session(s, &skeleton, &params, a.out.as_deref()).map_err(anyhow::Error::from);
+            bar.inc(1);
+            r
+        })
+        .collect();
+    bar.finish_and_clear();
+    for r in results {
+        let r = r?;
+        if !quiet {
+            print_result(&r);
+        }
+    }
+    Ok(())
+}
+
+fn print_result(r: &SessionResult) {
+    println!(
+        "{}: {} frames, {} cameras, {} detections dropped by human masks -> {}",
+        r.session.display(),
+        r.frames,
+        r.cameras,
+        r.masked,
+        r.out.display()
+    );
+    println!("  {:<8} {:>9} {:>11} {:>11} {:>10} {:>9} {:>9}", "stage", "time s", "mean mm", "median mm", "p95 mm", "coverage", "reproj px");
+    for s in &r.stages {
+        match s.gt {
+            Some(g) => println!(
+                "  {:<8} {:>9.3} {:>11.2} {:>11.2} {:>10.2} {:>8.1}% {:>9.2}",
+                s.stage.as_str(),
+                s.seconds,
+                g.mean_mm,
+                g.median_mm,
+                g.p95_mm,
+                100.0 * g.coverage,
+                s.mean_reprojection_px
+            ),
+            None => println!("  {:<8} {:>9.3} {:>11} {:>11} {:>10} {:>9} {:>9.2}", s.stage.as_str(), s.seconds, "-", "-", "-", "-", s.mean_reprojection_px),
+        }
+    }
+}
