@@ -1154,14 +1154,14 @@ mod tests {
 
     /// A simulated dog (synth), its 2D observations with 2 px noise in all cameras (NaN outside
     /// the image), and a noisy init (ground truth + 2 cm per coordinate).
-    struct Scene {
-        cams: Vec<Camera>,
-        gt: Array3<f64>,
-        obs: Vec<Array3<f32>>,
-        init: Track3d,
+    pub(super) struct Scene {
+        pub(super) cams: Vec<Camera>,
+        pub(super) gt: Array3<f64>,
+        pub(super) obs: Vec<Array3<f32>>,
+        pub(super) init: Track3d,
     }
 
-    fn scene(frames: usize, seed: u64) -> Scene {
+    pub(super) fn scene(frames: usize, seed: u64) -> Scene {
         let dogs = synth::population::dogs(1);
         let dog = &dogs[6];
         let humans = synth::population::humans(1);
@@ -1220,7 +1220,7 @@ mod tests {
         }
     }
 
-    fn run(s: &Scene, init: &Track3d, obs: &[Array3<f32>], params: &RefineParams) -> Refined {
+    pub(super) fn run(s: &Scene, init: &Track3d, obs: &[Array3<f32>], params: &RefineParams) -> Refined {
         let views: Vec<ArrayView3<f32>> = obs.iter().map(|o| o.view()).collect();
         let sk = Skeleton::dog();
         let input = RefineInput {
@@ -1241,7 +1241,7 @@ mod tests {
             .sqrt()
     }
 
-    fn mpjpe(t: &Track3d, gt: &Array3<f64>) -> f64 {
+    pub(super) fn mpjpe(t: &Track3d, gt: &Array3<f64>) -> f64 {
         let (mut s, mut n) = (0.0, 0);
         for f in 0..t.frames() {
             for j in 0..t.joints() {
@@ -1569,6 +1569,44 @@ mod tests {
             for j in 0..20 {
                 assert!(r.track.has(f, j));
             }
+        }
+    }
+}
+#[cfg(test)]
+mod tests_access {
+    pub(super) use super::tests::{scene, run, mpjpe};
+}
+#[cfg(test)]
+mod scratch {
+    use super::tests_access::*;
+    use super::*;
+    #[test]
+    #[ignore]
+    fn scratch_timing() {
+        for frames in [600usize, 2400] {
+            let s = scene(frames, 21);
+            for _ in 0..2 {
+                let t0 = std::time::Instant::now();
+                let r = run(&s, &s.init, &s.obs, &RefineParams::default());
+                let dt = t0.elapsed().as_secs_f64();
+                println!("{frames} frames: {:.3} s = {:.0} frames/s, mpjpe {:.2} mm", dt, frames as f64 / dt, mpjpe(&r.track, &s.gt) * 1e3);
+            }
+            // diagnostics: per-frame max accel error and gt accel
+            let r = run(&s, &s.init, &s.obs, &RefineParams::default());
+            let mut worst = Vec::new();
+            for f in 1..frames - 1 {
+                for j in 0..20 {
+                    let mut e2 = 0.0; let mut g2 = 0.0;
+                    for a in 0..3 {
+                        let x = |g: usize| r.track.points[[g, j, a]] as f64 - s.gt[[g, j, a]];
+                        e2 += (x(f + 1) - 2.0 * x(f) + x(f - 1)).powi(2);
+                        g2 += (s.gt[[f+1,j,a]] - 2.0*s.gt[[f,j,a]] + s.gt[[f-1,j,a]]).powi(2);
+                    }
+                    worst.push((e2.sqrt(), g2.sqrt(), f, j, r.track.n_views[[f, j]]));
+                }
+            }
+            worst.sort_by(|a, b| b.0.total_cmp(&a.0));
+            for w in worst.iter().take(8) { println!("acc err {:.1} mm gt acc {:.1} mm f {} j {} views {}", w.0*1e3, w.1*1e3, w.2, w.3, w.4); }
         }
     }
 }

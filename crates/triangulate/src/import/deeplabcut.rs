@@ -35,7 +35,10 @@ pub fn read_deeplabcut_csv(path: &Path) -> Result<Keypoints2d, TriError> {
 }
 
 /// Read one individual (its name in the `individuals` row) of a multi-animal DeepLabCut CSV.
-pub fn read_deeplabcut_csv_individual(path: &Path, individual: &str) -> Result<Keypoints2d, TriError> {
+pub fn read_deeplabcut_csv_individual(
+    path: &Path,
+    individual: &str,
+) -> Result<Keypoints2d, TriError> {
     read(path, Some(individual))
 }
 
@@ -55,7 +58,12 @@ fn split_csv(line: &str) -> Result<Vec<String>, String> {
                     }
                     Some('"') => break,
                     Some(c) => cell.push(c),
-                    None => return Err(format!("cell {} has an unterminated quote", cells.len() + 1)),
+                    None => {
+                        return Err(format!(
+                            "cell {} has an unterminated quote",
+                            cells.len() + 1
+                        ))
+                    }
                 }
             }
             match chars.next() {
@@ -97,8 +105,12 @@ fn number(cell: &str) -> Result<f64, String> {
     }
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
-        Ok(_) => Err(format!("`{s}` is not finite; leave the cell empty for a missing value")),
-        Err(_) => Err(format!("`{s}` is not a number; fix it or leave the cell empty")),
+        Ok(_) => Err(format!(
+            "`{s}` is not finite; leave the cell empty for a missing value"
+        )),
+        Err(_) => Err(format!(
+            "`{s}` is not a number; fix it or leave the cell empty"
+        )),
     }
 }
 
@@ -130,7 +142,11 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, TriError> {
         let cells = split_csv(l).map_err(|m| err(n, m))?;
         let first = cells[0].trim();
         if !expect.contains(&first) {
-            let what = expect.iter().map(|e| format!("`{e}`")).collect::<Vec<_>>().join(" or ");
+            let what = expect
+                .iter()
+                .map(|e| format!("`{e}`"))
+                .collect::<Vec<_>>()
+                .join(" or ");
             let hint = if expect[0] == "scorer" {
                 "; is this a DeepLabCut prediction CSV (analyze_videos with save_as_csv=True)?"
             } else {
@@ -138,7 +154,10 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, TriError> {
             };
             return Err(err(
                 n,
-                format!("expected the {what} header row, found `{}`{hint}", short(first)),
+                format!(
+                    "expected the {what} header row, found `{}`{hint}",
+                    short(first)
+                ),
             ));
         }
         Ok((n, cells))
@@ -166,18 +185,33 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, TriError> {
     let mut individuals: Option<Vec<String>> = None;
     if row[0].trim() == "individuals" {
         if row.len() != width {
-            return Err(err(n, format!("{} cells, expected {width} as in the scorer row", row.len())));
+            return Err(err(
+                n,
+                format!("{} cells, expected {width} as in the scorer row", row.len()),
+            ));
         }
         individuals = Some(row.iter().map(|c| c.trim().to_string()).collect());
         (n, row) = header(&["bodyparts"])?;
     }
     let (nb, bodyparts) = (n, row);
     if bodyparts.len() != width {
-        return Err(err(nb, format!("{} cells, expected {width} as in the scorer row", bodyparts.len())));
+        return Err(err(
+            nb,
+            format!(
+                "{} cells, expected {width} as in the scorer row",
+                bodyparts.len()
+            ),
+        ));
     }
     let (nc, coords) = header(&["coords"])?;
     if coords.len() != width {
-        return Err(err(nc, format!("{} cells, expected {width} as in the scorer row", coords.len())));
+        return Err(err(
+            nc,
+            format!(
+                "{} cells, expected {width} as in the scorer row",
+                coords.len()
+            ),
+        ));
     }
 
     // Group the columns: (individual, parts) in column order.
@@ -237,10 +271,20 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, TriError> {
         if groups[gi].1.iter().any(|p| p.name == bp) {
             return Err(err(
                 nb,
-                format!("bodypart `{bp}` appears twice{}", if ind.is_empty() { String::new() } else { format!(" for individual `{ind}`") }),
+                format!(
+                    "bodypart `{bp}` appears twice{}",
+                    if ind.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" for individual `{ind}`")
+                    }
+                ),
             ));
         }
-        groups[gi].1.push(Part { name: bp.to_string(), col });
+        groups[gi].1.push(Part {
+            name: bp.to_string(),
+            col,
+        });
     }
     let parts = match (want, &individuals) {
         (None, _) => &groups[0].1,
@@ -271,17 +315,28 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, TriError> {
     for (ln, l) in lines {
         let cells = split_csv(l).map_err(|m| err(ln, m))?;
         if cells.len() != width {
-            return Err(err(ln, format!("{} cells, expected {width} as in the header", cells.len())));
+            return Err(err(
+                ln,
+                format!("{} cells, expected {width} as in the header", cells.len()),
+            ));
         }
         let idx = cells[0].trim();
         let frame: usize = idx.parse().map_err(|_| {
-            err(ln, format!("column 1: frame index `{}` is not a non-negative integer", short(idx)))
+            err(
+                ln,
+                format!(
+                    "column 1: frame index `{}` is not a non-negative integer",
+                    short(idx)
+                ),
+            )
         })?;
         if let Some((prev, _)) = rows.last() {
             if frame <= *prev {
                 return Err(err(
                     ln,
-                    format!("frame index {frame} after {prev}; rows must be in increasing frame order"),
+                    format!(
+                        "frame index {frame} after {prev}; rows must be in increasing frame order"
+                    ),
                 ));
             }
         }
@@ -290,8 +345,9 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, TriError> {
             let mut v = [0.0; 3];
             for (k, coord) in ["x", "y", "likelihood"].iter().enumerate() {
                 let c = p.col + k;
-                v[k] = number(&cells[c])
-                    .map_err(|m| err(ln, format!("column {} (`{}` {coord}): {m}", c + 1, p.name)))?;
+                v[k] = number(&cells[c]).map_err(|m| {
+                    err(ln, format!("column {} (`{}` {coord}): {m}", c + 1, p.name))
+                })?;
             }
             let [x, y, lik] = v;
             if x.is_finite() && y.is_finite() {
@@ -368,9 +424,14 @@ mod tests {
         assert_eq!(kp.joints, vec!["Nose", "L_Eye", "Withers"]);
         assert_eq!(kp.data.shape(), &[4, 3, 3]);
         let d = &kp.data;
-        assert_same(d.slice(s![0, .., ..]).iter().copied().collect::<Vec<_>>().as_slice(), &[
-            101.5, 200.25, 0.9375, 95.0, 190.5, 0.875, 300.0, 150.0, 0.5,
-        ]);
+        assert_same(
+            d.slice(s![0, .., ..])
+                .iter()
+                .copied()
+                .collect::<Vec<_>>()
+                .as_slice(),
+            &[101.5, 200.25, 0.9375, 95.0, 190.5, 0.875, 300.0, 150.0, 0.5],
+        );
         // Empty L_Eye cells in frame 1.
         assert_same(&d.slice(s![1, 1, ..]).to_vec(), &[NAN, NAN, 0.0]);
         assert_same(&d.slice(s![1, 2, ..]).to_vec(), &[301.0, 151.0, 0.25]);
@@ -390,23 +451,46 @@ mod tests {
         let first = read_deeplabcut_csv(&path).unwrap();
         assert_eq!(first.joints, vec!["Nose", "Withers"]);
         assert_eq!(first.data.shape(), &[3, 2, 3]);
-        assert_same(&first.data.slice(s![0, 0, ..]).to_vec(), &[10.5, 20.5, 0.75]);
+        assert_same(
+            &first.data.slice(s![0, 0, ..]).to_vec(),
+            &[10.5, 20.5, 0.75],
+        );
         assert_same(&first.data.slice(s![2, 1, ..]).to_vec(), &[35.0, 45.0, 0.5]);
         let dog2 = read_deeplabcut_csv_individual(&path, "dog2").unwrap();
         assert_eq!(dog2.joints, vec!["Nose", "Withers"]);
-        assert_same(&dog2.data.slice(s![0, 1, ..]).to_vec(), &[530.0, 540.0, 0.625]);
+        assert_same(
+            &dog2.data.slice(s![0, 1, ..]).to_vec(),
+            &[530.0, 540.0, 0.625],
+        );
         // dog2 is not detected in frame 1 (all cells empty).
-        assert_same(&dog2.data.slice(s![1, .., ..]).iter().copied().collect::<Vec<_>>(), &[
-            NAN, NAN, 0.0, NAN, NAN, 0.0,
-        ]);
-        assert_same(&dog2.data.slice(s![2, 0, ..]).to_vec(), &[512.0, 522.0, 0.875]);
+        assert_same(
+            &dog2
+                .data
+                .slice(s![1, .., ..])
+                .iter()
+                .copied()
+                .collect::<Vec<_>>(),
+            &[NAN, NAN, 0.0, NAN, NAN, 0.0],
+        );
+        assert_same(
+            &dog2.data.slice(s![2, 0, ..]).to_vec(),
+            &[512.0, 522.0, 0.875],
+        );
         let single = read_deeplabcut_csv_individual(&path, "single").unwrap();
         assert_eq!(single.joints, vec!["ball"]);
-        assert_same(&single.data.slice(s![1, 0, ..]).to_vec(), &[700.0, 710.0, 0.5]);
-        let e = read_deeplabcut_csv_individual(&path, "dog3").unwrap_err().to_string();
+        assert_same(
+            &single.data.slice(s![1, 0, ..]).to_vec(),
+            &[700.0, 710.0, 0.5],
+        );
+        let e = read_deeplabcut_csv_individual(&path, "dog3")
+            .unwrap_err()
+            .to_string();
         assert_eq!(
             e,
-            format!("{}: no individual `dog3`; the file has `dog1`, `dog2`, `single`", path.display())
+            format!(
+                "{}: no individual `dog3`; the file has `dog1`, `dog2`, `single`",
+                path.display()
+            )
         );
         let e = read_deeplabcut_csv_individual(&fixture("dlc_single.csv"), "dog1")
             .unwrap_err()
@@ -417,7 +501,10 @@ mod tests {
     #[test]
     fn import_dlc_animalpose_names_map_to_dog() {
         let kp = read_deeplabcut_csv(&fixture("dlc_animalpose.csv")).unwrap();
-        assert_eq!(kp.joints, vec!["Withers", "Nose", "L_F_Paw", "TailBase", "tail_tip"]);
+        assert_eq!(
+            kp.joints,
+            vec!["Withers", "Nose", "L_F_Paw", "TailBase", "tail_tip"]
+        );
         let dog = ipet_core::Skeleton::dog();
         let m = map_joints(&kp, &dog, None).unwrap();
         assert_eq!(m.shape(), &[2, 20, 3]);
@@ -429,9 +516,10 @@ mod tests {
         assert_same(&m.slice(s![1, 7, ..]).to_vec(), &[401.0, 301.0, 0.5]);
         // Every other dog joint is missing, in both frames.
         for j in [0, 1, 2, 3, 5, 8, 9, 10, 11, 12, 13, 14, 15, 17, 18, 19] {
-            assert_same(&m.slice(s![.., j, ..]).iter().copied().collect::<Vec<_>>(), &[
-                NAN, NAN, 0.0, NAN, NAN, 0.0,
-            ]);
+            assert_same(
+                &m.slice(s![.., j, ..]).iter().copied().collect::<Vec<_>>(),
+                &[NAN, NAN, 0.0, NAN, NAN, 0.0],
+            );
         }
         let _ = InstancePick::HighestScore;
     }
@@ -466,7 +554,7 @@ mod tests {
             (good.replace("301.0,151.0,0.25", "301.0,151.0"), "line 5: 9 cells, expected 10 as in the header"),
             (good.replace("301.0,151.0,0.25", "301.0,151.0,"), "line 5: column 10 (`Withers` likelihood): empty, but x and y are given; a detected point needs a likelihood"),
             (good.replace("301.0,151.0,0.25", "301.0,151.0,1.5"), "line 5: column 10 (`Withers` likelihood): 1.5 is outside [0, 1]"),
-            (good.replace("x,y,likelihood\n", "x,y,likelihood\n\nabc,"), "line 5: column 1: frame index `abc0` is not a non-negative integer"),
+            (good.replace("x,y,likelihood\n", "x,y,likelihood\n\nabc"), "line 5: column 1: frame index `abc0` is not a non-negative integer"),
             (good.replacen("x,y,likelihood", "x,likelihood,y", 1), "line 3: columns 2-4 (`Nose`): coords `x, likelihood, y`, expected `x, y, likelihood`"),
         ];
         for (i, (text, msg)) in cases.iter().enumerate() {
@@ -480,7 +568,10 @@ mod tests {
 
     #[test]
     fn import_dlc_csv_quotes_and_crlf() {
-        assert_eq!(split_csv("a,\"b,c\",\"d\"\"e\",").unwrap(), vec!["a", "b,c", "d\"e", ""]);
+        assert_eq!(
+            split_csv("a,\"b,c\",\"d\"\"e\",").unwrap(),
+            vec!["a", "b,c", "d\"e", ""]
+        );
         assert!(split_csv("a,\"b").is_err());
         let dir = tempfile::tempdir().unwrap();
         let good = std::fs::read_to_string(fixture("dlc_single.csv")).unwrap();

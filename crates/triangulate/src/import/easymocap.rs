@@ -85,7 +85,10 @@ pub fn read_easymocap_calibration_sized(
     let mut estimated: Vec<toml::Value> = Vec::new();
     for (i, name) in names.iter().enumerate() {
         if names[..i].contains(name) {
-            return Err(input_err(intri, format!("`names`: camera `{name}` is listed twice")));
+            return Err(input_err(
+                intri,
+                format!("`names`: camera `{name}` is listed twice"),
+            ));
         }
         let k = mat(&idoc, intri, &format!("K_{name}"), &[(3, 3)])?
             .ok_or_else(|| missing(intri, &format!("K_{name}"), name))?;
@@ -169,14 +172,20 @@ pub fn read_easymocap_calibration_sized(
             (None, None) => {
                 return Err(input_err(
                     extri,
-                    format!("no `R_{name}` or `Rot_{name}` for camera `{name}` listed in {}", intri.display()),
+                    format!(
+                        "no `R_{name}` or `Rot_{name}` for camera `{name}` listed in {}",
+                        intri.display()
+                    ),
                 ))
             }
         };
         let t = mat(&edoc, extri, &format!("T_{name}"), &[(3, 1), (1, 3)])?.ok_or_else(|| {
             input_err(
                 extri,
-                format!("no `T_{name}` for camera `{name}` listed in {}", intri.display()),
+                format!(
+                    "no `T_{name}` for camera `{name}` listed in {}",
+                    intri.display()
+                ),
             )
         })?;
         cameras.push(Camera::new(
@@ -189,7 +198,10 @@ pub fn read_easymocap_calibration_sized(
         ));
     }
     let mut metadata = toml::Table::new();
-    metadata.insert("imported_from".into(), toml::Value::String("easymocap".into()));
+    metadata.insert(
+        "imported_from".into(),
+        toml::Value::String("easymocap".into()),
+    );
     if !estimated.is_empty() {
         metadata.insert("size_estimated".into(), toml::Value::Array(estimated));
     }
@@ -197,11 +209,19 @@ pub fn read_easymocap_calibration_sized(
 }
 
 fn missing(path: &Path, key: &str, name: &str) -> TriError {
-    input_err(path, format!("no `{key}` for camera `{name}` listed in `names`"))
+    input_err(
+        path,
+        format!("no `{key}` for camera `{name}` listed in `names`"),
+    )
 }
 
 /// A matrix entry `(line, row-major data)`; `shapes` empty = any shape.
-fn mat(doc: &Doc, path: &Path, key: &str, shapes: &[(usize, usize)]) -> Result<Option<(usize, Vec<f64>)>, TriError> {
+fn mat(
+    doc: &Doc,
+    path: &Path,
+    key: &str,
+    shapes: &[(usize, usize)],
+) -> Result<Option<(usize, Vec<f64>)>, TriError> {
     let Some(e) = doc.get(key) else {
         return Ok(None);
     };
@@ -233,7 +253,9 @@ fn distortion(path: &Path, key: &str, (line, d): &(usize, Vec<f64>)) -> Result<[
     if n < 4 {
         return Err(input_err(
             path,
-            format!("line {line}: `{key}` has {n} coefficients; expected 4 or 5 (k1 k2 p1 p2 [k3])"),
+            format!(
+                "line {line}: `{key}` has {n} coefficients; expected 4 or 5 (k1 k2 p1 p2 [k3])"
+            ),
         ));
     }
     if d.iter().skip(5).any(|&v| v != 0.0) {
@@ -261,7 +283,10 @@ fn whole(doc: &Doc, path: &Path, key: &str) -> Result<Option<u32>, TriError> {
         Some(v) if v >= 1.0 && v.fract() == 0.0 && v <= u32::MAX as f64 => Ok(Some(v as u32)),
         _ => Err(input_err(
             path,
-            format!("line {}: `{key}` must be a positive whole number of pixels", e.line),
+            format!(
+                "line {}: `{key}` must be a positive whole number of pixels",
+                e.line
+            ),
         )),
     }
 }
@@ -272,7 +297,11 @@ mod tests {
     use super::*;
 
     fn load() -> Calibration {
-        read_easymocap_calibration(&fixture("easymocap_intri.yml"), &fixture("easymocap_extri.yml")).unwrap()
+        read_easymocap_calibration(
+            &fixture("easymocap_intri.yml"),
+            &fixture("easymocap_extri.yml"),
+        )
+        .unwrap()
     }
 
     #[test]
@@ -281,16 +310,31 @@ mod tests {
         assert_eq!(c.names(), vec!["01", "02"]);
         let a = &c.cameras[0];
         assert_eq!(a.size, [1920, 1080]); // from W_01 / H_01
-        assert_eq!(a.k, Matrix3::new(1150.0, 0.0, 959.5, 0.0, 1151.5, 539.5, 0.0, 0.0, 1.0));
+        assert_eq!(
+            a.k,
+            Matrix3::new(1150.0, 0.0, 959.5, 0.0, 1151.5, 539.5, 0.0, 0.0, 1.0)
+        );
         assert_eq!(a.dist, [-0.12, 0.05, 0.0008, -0.0005, 0.0]);
         assert_eq!(a.rvec, Vector3::new(1.2, -0.9, 0.3)); // R_01 wins over Rot_01
         assert_eq!(a.tvec, Vector3::new(0.1, 0.3, 4.2));
         let b = &c.cameras[1];
         assert_eq!(b.size, [1088, 1920]); // estimated: 2 * 543.5 + 1, 2 * 959.5 + 1
         assert_eq!(b.dist, [0.01, -0.02, 0.0, 0.0, 0.003]); // 5x1
-        assert!((b.rvec - Vector3::new(-0.4, 2.1, 0.2)).norm() < 1e-8, "{}", b.rvec);
+        assert!(
+            (b.rvec - Vector3::new(-0.4, 2.1, 0.2)).norm() < 1e-8,
+            "{}",
+            b.rvec
+        );
         assert_eq!(b.tvec, Vector3::new(-0.5, 0.2, 3.9));
-        assert_eq!(c.metadata.get("size_estimated").unwrap().as_array().unwrap().len(), 1);
+        assert_eq!(
+            c.metadata
+                .get("size_estimated")
+                .unwrap()
+                .as_array()
+                .unwrap()
+                .len(),
+            1
+        );
         let sized = read_easymocap_calibration_sized(
             &fixture("easymocap_intri.yml"),
             &fixture("easymocap_extri.yml"),
@@ -319,8 +363,16 @@ mod tests {
     #[test]
     fn import_easymocap_errors_name_file_and_line() {
         let bad = fixture("easymocap_bad_intri.yml");
-        let e = read_easymocap_calibration(&bad, &fixture("easymocap_extri.yml")).unwrap_err().to_string();
-        assert_eq!(e, format!("{}: line 18: `K_02`: data has 8 numbers, but rows x cols = 3 x 3 = 9", bad.display()));
+        let e = read_easymocap_calibration(&bad, &fixture("easymocap_extri.yml"))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            format!(
+                "{}: line 18: `K_02`: data has 8 numbers, but rows x cols = 3 x 3 = 9",
+                bad.display()
+            )
+        );
 
         let intri = std::fs::read_to_string(fixture("easymocap_intri.yml")).unwrap();
         let extri = std::fs::read_to_string(fixture("easymocap_extri.yml")).unwrap();
@@ -329,7 +381,9 @@ mod tests {
         let run = |i: &str, x: &str| {
             std::fs::write(&ip, i).unwrap();
             std::fs::write(&ep, x).unwrap();
-            read_easymocap_calibration(&ip, &ep).unwrap_err().to_string()
+            read_easymocap_calibration(&ip, &ep)
+                .unwrap_err()
+                .to_string()
         };
         let k2x3 = intri.replacen(
             "  rows: 3\r\n  cols: 3\r\n  dt: d\r\n  data: [1400.000000, 0.000000, 543.500000, 0.000000, 1400.000000, 959.500000, 0.000000, 0.000000, 1.000000]",
@@ -337,22 +391,53 @@ mod tests {
             1,
         );
         assert_ne!(k2x3, intri);
-        assert_eq!(run(&k2x3, &extri), format!("{}: line 18: `K_02` must be a 3x3 matrix, found 2x3", ip.display()));
+        assert_eq!(
+            run(&k2x3, &extri),
+            format!(
+                "{}: line 18: `K_02` must be a 3x3 matrix, found 2x3",
+                ip.display()
+            )
+        );
         assert_eq!(
             run(&intri.replacen("dist_02", "distortion_02", 1), &extri),
-            format!("{}: no `dist_02` for camera `02` listed in `names`", ip.display())
+            format!(
+                "{}: no `dist_02` for camera `02` listed in `names`",
+                ip.display()
+            )
         );
         assert_eq!(
             run(&intri, &extri.replacen("T_02", "X_02", 1)),
-            format!("{}: no `T_02` for camera `02` listed in {}", ep.display(), ip.display())
+            format!(
+                "{}: no `T_02` for camera `02` listed in {}",
+                ep.display(),
+                ip.display()
+            )
         );
         let wrong_rot = extri.replacen("0.631184", "0.731184", 1);
         assert_ne!(wrong_rot, extri);
         let e = run(&intri, &wrong_rot);
-        assert!(e.starts_with(&format!("{}: line 11: `Rot_01` differs from the rotation of `R_01` by up to 1.000e-1", ep.display())), "{e}");
+        assert!(
+            e.starts_with(&format!(
+                "{}: line 11: `Rot_01` differs from the rotation of `R_01` by up to 1.000e-1",
+                ep.display()
+            )),
+            "{e}"
+        );
         let e = run(&intri.replacen("%YAML:1.0", "%YAML 2", 1), &extri);
-        assert!(e.starts_with(&format!("{}: line 1: expected the header `%YAML:1.0`", ip.display())), "{e}");
+        assert!(
+            e.starts_with(&format!(
+                "{}: line 1: expected the header `%YAML:1.0`",
+                ip.display()
+            )),
+            "{e}"
+        );
         let e = run(&intri.replacen("W_01: 1920", "W_01: 1920.5", 1), &extri);
-        assert_eq!(e, format!("{}: line 17: `W_01` must be a positive whole number of pixels", ip.display()));
+        assert_eq!(
+            e,
+            format!(
+                "{}: line 17: `W_01` must be a positive whole number of pixels",
+                ip.display()
+            )
+        );
     }
 }

@@ -35,8 +35,12 @@ use std::path::Path;
 /// Read an MMPose prediction JSON, keeping one instance per frame.
 pub fn read_mmpose_json(path: &Path, instance: InstancePick) -> Result<Keypoints2d, TriError> {
     let text = read_text(path)?;
-    let root: Value = serde_json::from_str(&text)
-        .map_err(|e| input_err(path, format!("malformed JSON: {}", one_line(&e.to_string()))))?;
+    let root: Value = serde_json::from_str(&text).map_err(|e| {
+        input_err(
+            path,
+            format!("malformed JSON: {}", one_line(&e.to_string())),
+        )
+    })?;
     let err = |m: String| input_err(path, m);
 
     let (list, names): (&Value, Option<Vec<String>>) = match &root {
@@ -78,11 +82,16 @@ pub fn read_mmpose_json(path: &Path, instance: InstancePick) -> Result<Keypoints
                 let mut first_id: Option<i64> = None;
                 for (i, item) in items.iter().enumerate() {
                     let o = item.as_object().ok_or_else(|| {
-                        err(format!("entry {i}: expected a frame {{\"frame_id\", \"instances\"}}"))
+                        err(format!(
+                            "entry {i}: expected a frame {{\"frame_id\", \"instances\"}}"
+                        ))
                     })?;
-                    let inst = o.get("instances").and_then(Value::as_array).ok_or_else(|| {
-                        err(format!("entry {i}: `instances` is missing or not a list"))
-                    })?;
+                    let inst = o
+                        .get("instances")
+                        .and_then(Value::as_array)
+                        .ok_or_else(|| {
+                            err(format!("entry {i}: `instances` is missing or not a list"))
+                        })?;
                     let label = match o.get("frame_id") {
                         None => format!("entry {i}"),
                         Some(v) => {
@@ -128,7 +137,11 @@ pub fn read_mmpose_json(path: &Path, instance: InstancePick) -> Result<Keypoints
             match n_joints {
                 None => n_joints = Some(j),
                 Some(n) if n != j => {
-                    let from = if names.is_some() { "`meta_info` names" } else { "the first instance has" };
+                    let from = if names.is_some() {
+                        "`meta_info` names"
+                    } else {
+                        "the first instance has"
+                    };
                     return Err(err(format!("{place}: {j} keypoints, but {from} {n}")));
                 }
                 Some(_) => {}
@@ -148,7 +161,13 @@ pub fn read_mmpose_json(path: &Path, instance: InstancePick) -> Result<Keypoints
     for (f, insts) in parsed.iter().enumerate() {
         let means: Vec<f64> = insts
             .iter()
-            .map(|(_, s)| if s.is_empty() { 0.0 } else { s.iter().sum::<f64>() / s.len() as f64 })
+            .map(|(_, s)| {
+                if s.is_empty() {
+                    0.0
+                } else {
+                    s.iter().sum::<f64>() / s.len() as f64
+                }
+            })
             .collect();
         if let Some(k) = instance.choose(&means) {
             let (pts, scores) = &insts[k];
@@ -161,7 +180,9 @@ pub fn read_mmpose_json(path: &Path, instance: InstancePick) -> Result<Keypoints
 }
 
 fn parse_instance(v: &Value) -> Result<(Vec<[f64; 2]>, Vec<f64>), String> {
-    let o = v.as_object().ok_or("expected an object with `keypoints` and `keypoint_scores`")?;
+    let o = v
+        .as_object()
+        .ok_or("expected an object with `keypoints` and `keypoint_scores`")?;
     let kps = o
         .get("keypoints")
         .and_then(Value::as_array)
@@ -186,8 +207,15 @@ fn parse_instance(v: &Value) -> Result<(Vec<[f64; 2]>, Vec<f64>), String> {
             .as_array()
             .ok_or_else(|| format!("keypoints[{i}] is not a list [x, y]"))?;
         if a.len() != 2 {
-            let hint = if a.len() == 3 { " (3D predictions are not read as 2D keypoints)" } else { "" };
-            return Err(format!("keypoints[{i}] has {} values, expected [x, y]{hint}", a.len()));
+            let hint = if a.len() == 3 {
+                " (3D predictions are not read as 2D keypoints)"
+            } else {
+                ""
+            };
+            return Err(format!(
+                "keypoints[{i}] has {} values, expected [x, y]{hint}",
+                a.len()
+            ));
         }
         let x = num(&a[0]).ok_or_else(|| format!("keypoints[{i}][0] is not a number"))?;
         let y = num(&a[1]).ok_or_else(|| format!("keypoints[{i}][1] is not a number"))?;
@@ -211,7 +239,9 @@ fn meta_names(meta: &Value) -> Result<Option<Vec<String>>, String> {
     };
     let mut names: Vec<Option<String>>;
     if let Some(id2name) = m.get("keypoint_id2name") {
-        let o = id2name.as_object().ok_or("`keypoint_id2name` must be an object")?;
+        let o = id2name
+            .as_object()
+            .ok_or("`keypoint_id2name` must be an object")?;
         names = vec![None; o.len()];
         for (k, v) in o {
             let i: usize = k
@@ -220,21 +250,24 @@ fn meta_names(meta: &Value) -> Result<Option<Vec<String>>, String> {
             let n = v
                 .as_str()
                 .ok_or_else(|| format!("`keypoint_id2name.{k}` is not a string"))?;
-            let slot = names
-                .get_mut(i)
-                .ok_or_else(|| format!("`keypoint_id2name` index {i} out of range 0..{}", o.len()))?;
+            let slot = names.get_mut(i).ok_or_else(|| {
+                format!("`keypoint_id2name` index {i} out of range 0..{}", o.len())
+            })?;
             *slot = Some(n.to_string());
         }
     } else if let Some(name2id) = m.get("keypoint_name2id") {
-        let o = name2id.as_object().ok_or("`keypoint_name2id` must be an object")?;
+        let o = name2id
+            .as_object()
+            .ok_or("`keypoint_name2id` must be an object")?;
         names = vec![None; o.len()];
         for (n, v) in o {
             let i = v
                 .as_u64()
-                .ok_or_else(|| format!("`keypoint_name2id.{n}` is not an index"))? as usize;
-            let slot = names
-                .get_mut(i)
-                .ok_or_else(|| format!("`keypoint_name2id.{n}` = {i} out of range 0..{}", o.len()))?;
+                .ok_or_else(|| format!("`keypoint_name2id.{n}` is not an index"))?
+                as usize;
+            let slot = names.get_mut(i).ok_or_else(|| {
+                format!("`keypoint_name2id.{n}` = {i} out of range 0..{}", o.len())
+            })?;
             if slot.is_some() {
                 return Err(format!("`keypoint_name2id` gives index {i} twice"));
             }
@@ -250,7 +283,10 @@ fn meta_names(meta: &Value) -> Result<Option<Vec<String>>, String> {
         .collect::<Result<_, _>>()?;
     if let Some(n) = m.get("num_keypoints").and_then(Value::as_u64) {
         if n as usize != names.len() {
-            return Err(format!("num_keypoints is {n} but {} keypoint names are given", names.len()));
+            return Err(format!(
+                "num_keypoints is {n} but {} keypoint names are given",
+                names.len()
+            ));
         }
     }
     Ok(Some(names))
@@ -271,43 +307,81 @@ mod tests {
         assert_eq!(kp.joints, vec!["0", "1", "2", "3"]);
         assert_eq!(kp.data.shape(), &[3, 4, 3]);
         // Frame 0: instance 0 wins (mean 0.75 vs 0.25).
-        assert_same(&kp.data.slice(s![0, .., ..]).iter().copied().collect::<Vec<_>>(), &[
-            100.0, 200.0, 0.5, 110.0, 210.0, 1.0, 120.0, 220.0, 0.75, 130.0, 230.0, 0.75,
-        ]);
+        assert_same(
+            &kp.data
+                .slice(s![0, .., ..])
+                .iter()
+                .copied()
+                .collect::<Vec<_>>(),
+            &[
+                100.0, 200.0, 0.5, 110.0, 210.0, 1.0, 120.0, 220.0, 0.75, 130.0, 230.0, 0.75,
+            ],
+        );
         // Frame 1: instance 1 wins; its score 1.25 clamps to 1, its score 0 is missing.
-        assert_same(&kp.data.slice(s![1, .., ..]).iter().copied().collect::<Vec<_>>(), &[
-            501.0, 601.0, 1.0, 511.0, 611.0, 0.875, NAN, NAN, 0.0, 531.0, 631.0, 0.5,
-        ]);
+        assert_same(
+            &kp.data
+                .slice(s![1, .., ..])
+                .iter()
+                .copied()
+                .collect::<Vec<_>>(),
+            &[
+                501.0, 601.0, 1.0, 511.0, 611.0, 0.875, NAN, NAN, 0.0, 531.0, 631.0, 0.5,
+            ],
+        );
         // Frame 2: no instances.
-        assert_same(&kp.data.slice(s![2, .., ..]).iter().copied().collect::<Vec<_>>(), &[
-            NAN, NAN, 0.0, NAN, NAN, 0.0, NAN, NAN, 0.0, NAN, NAN, 0.0,
-        ]);
+        assert_same(
+            &kp.data
+                .slice(s![2, .., ..])
+                .iter()
+                .copied()
+                .collect::<Vec<_>>(),
+            &[NAN, NAN, 0.0, NAN, NAN, 0.0, NAN, NAN, 0.0, NAN, NAN, 0.0],
+        );
         let second = read_mmpose_json(&p, InstancePick::Index(1)).unwrap();
-        assert_same(&second.data.slice(s![0, 0, ..]).to_vec(), &[500.0, 600.0, 0.25]);
-        assert_same(&second.data.slice(s![1, 0, ..]).to_vec(), &[501.0, 601.0, 1.0]);
+        assert_same(
+            &second.data.slice(s![0, 0, ..]).to_vec(),
+            &[500.0, 600.0, 0.25],
+        );
+        assert_same(
+            &second.data.slice(s![1, 0, ..]).to_vec(),
+            &[501.0, 601.0, 1.0],
+        );
         let first = read_mmpose_json(&p, InstancePick::Index(0)).unwrap();
-        assert_same(&first.data.slice(s![1, 0, ..]).to_vec(), &[101.0, 201.0, 0.5]);
+        assert_same(
+            &first.data.slice(s![1, 0, ..]).to_vec(),
+            &[101.0, 201.0, 0.5],
+        );
         let none = read_mmpose_json(&p, InstancePick::Index(2)).unwrap();
         assert!(none.data.slice(s![.., .., 0]).iter().all(|v| v.is_nan()));
     }
 
     #[test]
     fn import_mmpose_topdown_demo_names_and_frame_ids() {
-        let kp = read_mmpose_json(&fixture("mmpose_topdown.json"), InstancePick::HighestScore).unwrap();
+        let kp =
+            read_mmpose_json(&fixture("mmpose_topdown.json"), InstancePick::HighestScore).unwrap();
         assert_eq!(kp.joints, vec!["Nose", "Withers", "TailBase"]);
         assert_eq!(kp.data.shape(), &[2, 3, 3]);
-        assert_same(&kp.data.slice(s![0, .., ..]).iter().copied().collect::<Vec<_>>(), &[
-            640.5, 360.25, 0.875, 600.0, 330.0, 0.625, 520.0, 335.0, 0.5,
-        ]);
+        assert_same(
+            &kp.data
+                .slice(s![0, .., ..])
+                .iter()
+                .copied()
+                .collect::<Vec<_>>(),
+            &[640.5, 360.25, 0.875, 600.0, 330.0, 0.625, 520.0, 335.0, 0.5],
+        );
         assert!(kp.data.slice(s![1, .., 0]).iter().all(|v| v.is_nan()));
         assert!(kp.data.slice(s![1, .., 2]).iter().all(|v| *v == 0.0));
     }
 
     #[test]
     fn import_mmpose_single_image_forms() {
-        let a = read_mmpose_json(&fixture("mmpose_image.json"), InstancePick::HighestScore).unwrap();
+        let a =
+            read_mmpose_json(&fixture("mmpose_image.json"), InstancePick::HighestScore).unwrap();
         assert_eq!(a.data.shape(), &[1, 2, 3]);
-        assert_same(&a.data.as_slice().unwrap().to_vec(), &[12.0, 13.0, 0.75, 14.0, 15.0, 0.75]);
+        assert_same(
+            &a.data.as_slice().unwrap().to_vec(),
+            &[12.0, 13.0, 0.75, 14.0, 15.0, 0.75],
+        );
         let dir = tempfile::tempdir().unwrap();
         let text = std::fs::read_to_string(fixture("mmpose_image.json")).unwrap();
         let p = dir.path().join("one.json");
@@ -328,12 +402,14 @@ mod tests {
             (good.replacen("\"frame_id\": 0", "\"frame_id\": 5", 1), "entry 0: frame_id 5; expected 0 (inferencer) or 1 (top-down demo): the file must start at the video's first frame"),
             ("{\"predictions\": []}".to_string(), "not an MMPose prediction file: expected a list of frames {\"frame_id\", \"instances\"}, a list of instances, {\"instances\": [...]} or {\"meta_info\", \"instance_info\"}"),
             ("[{\"frame_id\": 0, \"instances\": []}]".to_string(), "no instance in any frame and no `meta_info`, so the number of keypoints is unknown"),
-            ("[{\"keypoints\": [[1, 2]], \"keypoint_scores\": [0.5]},]".to_string(), "malformed JSON: trailing comma at line 1 column 55"),
+            ("[{\"keypoints\": [[1, 2]], \"keypoint_scores\": [0.5]},]".to_string(), "malformed JSON: trailing comma at line 1 column 52"),
         ];
         for (i, (text, msg)) in cases.iter().enumerate() {
             let p = dir.path().join(format!("bad{i}.json"));
             std::fs::write(&p, text).unwrap();
-            let e = read_mmpose_json(&p, InstancePick::HighestScore).unwrap_err().to_string();
+            let e = read_mmpose_json(&p, InstancePick::HighestScore)
+                .unwrap_err()
+                .to_string();
             assert_eq!(e, format!("{}: {msg}", p.display()), "case {i}");
         }
     }

@@ -205,9 +205,26 @@ pub fn map_joints(
 
 /// MMPose's AnimalPose keypoint names (`configs/_base_/datasets/animalpose.py`), in its order.
 pub const MMPOSE_ANIMALPOSE_JOINTS: [&str; 20] = [
-    "L_Eye", "R_Eye", "L_EarBase", "R_EarBase", "Nose", "Throat", "TailBase", "Withers",
-    "L_F_Elbow", "R_F_Elbow", "L_B_Elbow", "R_B_Elbow", "L_F_Knee", "R_F_Knee", "L_B_Knee",
-    "R_B_Knee", "L_F_Paw", "R_F_Paw", "L_B_Paw", "R_B_Paw",
+    "L_Eye",
+    "R_Eye",
+    "L_EarBase",
+    "R_EarBase",
+    "Nose",
+    "Throat",
+    "TailBase",
+    "Withers",
+    "L_F_Elbow",
+    "R_F_Elbow",
+    "L_B_Elbow",
+    "R_B_Elbow",
+    "L_F_Knee",
+    "R_F_Knee",
+    "L_B_Knee",
+    "R_B_Knee",
+    "L_F_Paw",
+    "R_F_Paw",
+    "L_B_Paw",
+    "R_B_Paw",
 ];
 
 /// A mapping for [`map_joints`] from MMPose's AnimalPose names to ipet's dog skeleton **by
@@ -253,7 +270,10 @@ pub(crate) fn read_text(path: &Path) -> Result<String, TriError> {
     let mut text = String::from_utf8(bytes).map_err(|e| {
         input_err(
             path,
-            format!("not UTF-8 text (byte {}); save it as UTF-8", e.utf8_error().valid_up_to()),
+            format!(
+                "not UTF-8 text (byte {}); save it as UTF-8",
+                e.utf8_error().valid_up_to()
+            ),
         )
     })?;
     if text.starts_with('\u{feff}') {
@@ -291,10 +311,7 @@ pub(crate) mod test_util {
     pub fn assert_same(a: &[f32], b: &[f32]) {
         assert_eq!(a.len(), b.len(), "{a:?} vs {b:?}");
         for (x, y) in a.iter().zip(b) {
-            assert!(
-                (x.is_nan() && y.is_nan()) || x == y,
-                "{a:?} vs {b:?}"
-            );
+            assert!((x.is_nan() && y.is_nan()) || x == y, "{a:?} vs {b:?}");
         }
     }
 }
@@ -326,26 +343,61 @@ mod tests {
         let k = kp(&["Nose", "Tail_end", "Withers", "L_Eye"]);
         let m = map_joints(&k, &sk, None).unwrap();
         assert_eq!(m.shape(), &[2, 20, 3]);
-        assert_same(m.slice(ndarray::s![0, 4, ..]).as_slice().unwrap(), &[0.0, 10.0, 0.5]);
-        assert_same(m.slice(ndarray::s![0, 7, ..]).as_slice().unwrap(), &[2.0, 12.0, 0.5]);
-        assert_same(m.slice(ndarray::s![0, 0, ..]).as_slice().unwrap(), &[3.0, 13.0, 0.5]);
-        assert_same(m.slice(ndarray::s![0, 1, ..]).as_slice().unwrap(), &[f32::NAN, f32::NAN, 0.0]);
-        assert_same(m.slice(ndarray::s![1, 4, ..]).as_slice().unwrap(), &[f32::NAN, f32::NAN, 0.0]);
+        assert_same(
+            m.slice(ndarray::s![0, 4, ..]).as_slice().unwrap(),
+            &[0.0, 10.0, 0.5],
+        );
+        assert_same(
+            m.slice(ndarray::s![0, 7, ..]).as_slice().unwrap(),
+            &[2.0, 12.0, 0.5],
+        );
+        assert_same(
+            m.slice(ndarray::s![0, 0, ..]).as_slice().unwrap(),
+            &[3.0, 13.0, 0.5],
+        );
+        assert_same(
+            m.slice(ndarray::s![0, 1, ..]).as_slice().unwrap(),
+            &[f32::NAN, f32::NAN, 0.0],
+        );
+        assert_same(
+            m.slice(ndarray::s![1, 4, ..]).as_slice().unwrap(),
+            &[f32::NAN, f32::NAN, 0.0],
+        );
 
         // An explicit mapping uses only its entries.
-        let map: HashMap<String, String> =
-            [("Tail_end".to_string(), "TailBase".to_string())].into_iter().collect();
+        let map: HashMap<String, String> = [("Tail_end".to_string(), "TailBase".to_string())]
+            .into_iter()
+            .collect();
         let m = map_joints(&k, &sk, Some(&map)).unwrap();
-        assert_same(m.slice(ndarray::s![0, 6, ..]).as_slice().unwrap(), &[1.0, 11.0, 0.5]);
+        assert_same(
+            m.slice(ndarray::s![0, 6, ..]).as_slice().unwrap(),
+            &[1.0, 11.0, 0.5],
+        );
         assert!(m[[0, 4, 0]].is_nan());
 
-        let e = map_joints(&kp(&["nose", "tail"]), &sk, None).unwrap_err().to_string();
-        assert!(e.starts_with("none of the 2 source joints (`nose`, `tail`) matches a joint of skeleton `dog`"), "{e}");
-        assert!(e.ends_with("pass a joint mapping (source name -> skeleton name)"), "{e}");
-        let bad: HashMap<String, String> =
-            [("Nose".to_string(), "Snout".to_string())].into_iter().collect();
+        let e = map_joints(&kp(&["nose", "tail"]), &sk, None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with(
+                "none of the 2 source joints (`nose`, `tail`) matches a joint of skeleton `dog`"
+            ),
+            "{e}"
+        );
+        assert!(
+            e.ends_with("pass a joint mapping (source name -> skeleton name)"),
+            "{e}"
+        );
+        let bad: HashMap<String, String> = [("Nose".to_string(), "Snout".to_string())]
+            .into_iter()
+            .collect();
         let e = map_joints(&k, &sk, Some(&bad)).unwrap_err().to_string();
-        assert!(e.starts_with("joint mapping: `Nose` -> `Snout`, but skeleton `dog` has no joint `Snout`"), "{e}");
+        assert!(
+            e.starts_with(
+                "joint mapping: `Nose` -> `Snout`, but skeleton `dog` has no joint `Snout`"
+            ),
+            "{e}"
+        );
         let dup: HashMap<String, String> = [
             ("Nose".to_string(), "Withers".to_string()),
             ("Withers".to_string(), "Withers".to_string()),

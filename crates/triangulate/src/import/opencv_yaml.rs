@@ -28,7 +28,11 @@ use std::path::Path;
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum Node {
     /// `!!opencv-matrix`, row-major.
-    Matrix { rows: usize, cols: usize, data: Vec<f64> },
+    Matrix {
+        rows: usize,
+        cols: usize,
+        data: Vec<f64>,
+    },
     /// A scalar, as text (quotes removed).
     Scalar(String),
     /// A list of scalars.
@@ -73,7 +77,10 @@ pub(crate) fn parse(text: &str, path: &Path) -> Result<Doc, TriError> {
             continue;
         }
         if body.starts_with('\t') {
-            return Err(err(i + 1, "tab in the indentation; YAML indents with spaces".into()));
+            return Err(err(
+                i + 1,
+                "tab in the indentation; YAML indents with spaces".into(),
+            ));
         }
         lines.push(Line {
             no: i + 1,
@@ -89,16 +96,19 @@ pub(crate) fn parse(text: &str, path: &Path) -> Result<Doc, TriError> {
         {
             pos += 1
         }
-        Some(l) => {
-            return Err(err(
-                l.no,
-                format!(
-                    "expected the header `%YAML:1.0` of an OpenCV FileStorage YAML file, found `{}`",
-                    short(l.text)
-                ),
+        Some(l) => return Err(err(
+            l.no,
+            format!(
+                "expected the header `%YAML:1.0` of an OpenCV FileStorage YAML file, found `{}`",
+                short(l.text)
+            ),
+        )),
+        None => {
+            return Err(input_err(
+                path,
+                "empty file; expected OpenCV FileStorage YAML (`%YAML:1.0`)",
             ))
         }
-        None => return Err(input_err(path, "empty file; expected OpenCV FileStorage YAML (`%YAML:1.0`)")),
     }
     if lines.get(pos).is_some_and(|l| l.text == "---") {
         pos += 1;
@@ -113,10 +123,16 @@ pub(crate) fn parse(text: &str, path: &Path) -> Result<Doc, TriError> {
             ));
         }
         if l.text == "---" || l.text.starts_with("%YAML") {
-            return Err(err(l.no, "a second YAML document; one document per file".into()));
+            return Err(err(
+                l.no,
+                "a second YAML document; one document per file".into(),
+            ));
         }
         let (key, rest) = split_key(l.text).ok_or_else(|| {
-            err(l.no, format!("expected `key: value`, found `{}`", short(l.text)))
+            err(
+                l.no,
+                format!("expected `key: value`, found `{}`", short(l.text)),
+            )
         })?;
         if let Some(prev) = entries.iter().find(|e| e.key == key) {
             return Err(err(
@@ -128,7 +144,13 @@ pub(crate) fn parse(text: &str, path: &Path) -> Result<Doc, TriError> {
         pos += 1;
         let value = if let Some(tag_rest) = rest.strip_prefix("!!opencv-matrix") {
             if !tag_rest.trim().is_empty() {
-                return Err(err(no, format!("unexpected `{}` after !!opencv-matrix", short(tag_rest.trim()))));
+                return Err(err(
+                    no,
+                    format!(
+                        "unexpected `{}` after !!opencv-matrix",
+                        short(tag_rest.trim())
+                    ),
+                ));
             }
             matrix(&lines, &mut pos, key, no, &err)?
         } else if rest.is_empty() {
@@ -136,7 +158,13 @@ pub(crate) fn parse(text: &str, path: &Path) -> Result<Doc, TriError> {
         } else if rest.starts_with('[') {
             let items = flow(&lines, &mut pos, no, rest, &err)?;
             Node::List(items.into_iter().map(|(s, _)| s).collect())
-        } else if rest.starts_with('{') || rest.starts_with("!!") || rest.starts_with('&') || rest.starts_with('*') || rest.starts_with('|') || rest.starts_with('>') {
+        } else if rest.starts_with('{')
+            || rest.starts_with("!!")
+            || rest.starts_with('&')
+            || rest.starts_with('*')
+            || rest.starts_with('|')
+            || rest.starts_with('>')
+        {
             return Err(err(
                 no,
                 format!(
@@ -155,7 +183,11 @@ pub(crate) fn parse(text: &str, path: &Path) -> Result<Doc, TriError> {
                 ));
             }
         }
-        entries.push(Entry { key: key.to_string(), line: no, value });
+        entries.push(Entry {
+            key: key.to_string(),
+            line: no,
+            value,
+        });
     }
     Ok(Doc { entries })
 }
@@ -165,7 +197,9 @@ fn split_key(text: &str) -> Option<(&str, &str)> {
     let colon = text.find(':')?;
     let (key, rest) = (&text[..colon], &text[colon + 1..]);
     if key.is_empty()
-        || !key.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'))
+        || !key
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'))
         || !(rest.is_empty() || rest.starts_with(' '))
     {
         return None;
@@ -175,7 +209,13 @@ fn split_key(text: &str) -> Option<(&str, &str)> {
 
 type ErrFn<'a> = dyn Fn(usize, String) -> TriError + 'a;
 
-fn matrix(lines: &[Line], pos: &mut usize, key: &str, no: usize, err: &ErrFn) -> Result<Node, TriError> {
+fn matrix(
+    lines: &[Line],
+    pos: &mut usize,
+    key: &str,
+    no: usize,
+    err: &ErrFn,
+) -> Result<Node, TriError> {
     let mut rows: Option<usize> = None;
     let mut cols: Option<usize> = None;
     let mut dt: Option<String> = None;
@@ -185,18 +225,25 @@ fn matrix(lines: &[Line], pos: &mut usize, key: &str, no: usize, err: &ErrFn) ->
             break;
         }
         let (sub, rest) = split_key(l.text).ok_or_else(|| {
-            err(l.no, format!("`{key}`: expected `rows:`, `cols:`, `dt:` or `data:`, found `{}`", short(l.text)))
+            err(
+                l.no,
+                format!(
+                    "`{key}`: expected `rows:`, `cols:`, `dt:` or `data:`, found `{}`",
+                    short(l.text)
+                ),
+            )
         })?;
         let line_no = l.no;
         *pos += 1;
         let dup = || err(line_no, format!("`{key}`: `{sub}` appears twice"));
         match sub {
             "rows" | "cols" => {
-                let n: usize = rest
-                    .parse()
-                    .ok()
-                    .filter(|&n| n >= 1)
-                    .ok_or_else(|| err(line_no, format!("`{key}`: {sub} `{}` is not a positive integer", short(rest))))?;
+                let n: usize = rest.parse().ok().filter(|&n| n >= 1).ok_or_else(|| {
+                    err(
+                        line_no,
+                        format!("`{key}`: {sub} `{}` is not a positive integer", short(rest)),
+                    )
+                })?;
                 let slot = if sub == "rows" { &mut rows } else { &mut cols };
                 if slot.replace(n).is_some() {
                     return Err(dup());
@@ -207,7 +254,10 @@ fn matrix(lines: &[Line], pos: &mut usize, key: &str, no: usize, err: &ErrFn) ->
                 if !matches!(t, "u" | "c" | "w" | "s" | "i" | "f" | "d") {
                     return Err(err(
                         line_no,
-                        format!("`{key}`: dt `{}` is not a single-channel type (u c w s i f d)", short(rest)),
+                        format!(
+                            "`{key}`: dt `{}` is not a single-channel type (u c w s i f d)",
+                            short(rest)
+                        ),
                     ));
                 }
                 if dt.replace(t.to_string()).is_some() {
@@ -216,7 +266,10 @@ fn matrix(lines: &[Line], pos: &mut usize, key: &str, no: usize, err: &ErrFn) ->
             }
             "data" => {
                 if !rest.starts_with('[') {
-                    return Err(err(line_no, format!("`{key}`: data must be a list `[ ... ]`")));
+                    return Err(err(
+                        line_no,
+                        format!("`{key}`: data must be a list `[ ... ]`"),
+                    ));
                 }
                 let items = flow(lines, pos, line_no, rest, err)?;
                 if data.replace(items).is_some() {
@@ -226,7 +279,9 @@ fn matrix(lines: &[Line], pos: &mut usize, key: &str, no: usize, err: &ErrFn) ->
             other => {
                 return Err(err(
                     line_no,
-                    format!("`{key}`: unknown matrix field `{other}` (expected rows, cols, dt, data)"),
+                    format!(
+                        "`{key}`: unknown matrix field `{other}` (expected rows, cols, dt, data)"
+                    ),
                 ))
             }
         }
@@ -252,19 +307,38 @@ fn matrix(lines: &[Line], pos: &mut usize, key: &str, no: usize, err: &ErrFn) ->
             .parse()
             .ok()
             .filter(|v: &f64| v.is_finite())
-            .ok_or_else(|| err(*l, format!("`{key}`: data[{i}] `{}` is not a finite number", short(s))))?;
+            .ok_or_else(|| {
+                err(
+                    *l,
+                    format!("`{key}`: data[{i}] `{}` is not a finite number", short(s)),
+                )
+            })?;
         vals.push(v);
     }
-    Ok(Node::Matrix { rows, cols, data: vals })
+    Ok(Node::Matrix {
+        rows,
+        cols,
+        data: vals,
+    })
 }
 
-fn block_list(lines: &[Line], pos: &mut usize, key: &str, no: usize, err: &ErrFn) -> Result<Node, TriError> {
+fn block_list(
+    lines: &[Line],
+    pos: &mut usize,
+    key: &str,
+    no: usize,
+    err: &ErrFn,
+) -> Result<Node, TriError> {
     let mut items = Vec::new();
     while let Some(l) = lines.get(*pos) {
         if l.indent == 0 {
             break;
         }
-        let Some(item) = l.text.strip_prefix('-').filter(|r| r.is_empty() || r.starts_with(' ')) else {
+        let Some(item) = l
+            .text
+            .strip_prefix('-')
+            .filter(|r| r.is_empty() || r.starts_with(' '))
+        else {
             return Err(err(
                 l.no,
                 format!("`{key}`: expected a list item `- value`; nested mappings are not read"),
@@ -281,7 +355,13 @@ fn block_list(lines: &[Line], pos: &mut usize, key: &str, no: usize, err: &ErrFn
 
 /// The items of a flow list starting at `first` (which begins with `[`), continuing over the
 /// following indented lines up to the closing `]`; each item with its line.
-fn flow(lines: &[Line], pos: &mut usize, no: usize, first: &str, err: &ErrFn) -> Result<Vec<(String, usize)>, TriError> {
+fn flow(
+    lines: &[Line],
+    pos: &mut usize,
+    no: usize,
+    first: &str,
+    err: &ErrFn,
+) -> Result<Vec<(String, usize)>, TriError> {
     let mut items: Vec<(String, usize)> = Vec::new();
     let mut cur = String::new();
     let mut cur_line = no;
@@ -319,7 +399,10 @@ fn flow(lines: &[Line], pos: &mut usize, no: usize, first: &str, err: &ErrFn) ->
                     if c == ']' {
                         let after = text[i + 1..].trim();
                         if !after.is_empty() {
-                            return Err(err(line_no, format!("unexpected `{}` after `]`", short(after))));
+                            return Err(err(
+                                line_no,
+                                format!("unexpected `{}` after `]`", short(after)),
+                            ));
                         }
                         return Ok(items);
                     }
@@ -336,7 +419,10 @@ fn flow(lines: &[Line], pos: &mut usize, no: usize, first: &str, err: &ErrFn) ->
             }
         }
         if quote.is_some() {
-            return Err(err(line_no, "a quoted string does not end on its line".into()));
+            return Err(err(
+                line_no,
+                "a quoted string does not end on its line".into(),
+            ));
         }
         cur.push(' ');
         match lines.get(*pos) {
@@ -393,7 +479,10 @@ fn scalar(s: &str) -> Result<String, String> {
         }
         Err(format!("unterminated string `{}`", short(s)))
     } else if s.contains(": ") || s.starts_with("- ") {
-        Err(format!("`{}` is outside the YAML subset read here", short(s)))
+        Err(format!(
+            "`{}` is outside the YAML subset read here",
+            short(s)
+        ))
     } else {
         Ok(s.to_string())
     }
@@ -421,18 +510,35 @@ mod tests {
         let cv = "%YAML:1.0\n---\nnames:\n   - \"01\"\n   - '0''2'\nK_01: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1.1519e+03, 0., 9.5950e+02, 0., 1.1519e+03,\n       5.3950e+02, 0., 0., 1. ]\n# comment\n\nH_01: 1080\nflow: [ a, \"b, c\" ]\n";
         let d = p(cv).unwrap();
         assert_eq!(d.entries.len(), 4);
-        assert_eq!(d.get("names").unwrap().value, Node::List(vec!["01".into(), "0'2".into()]));
+        assert_eq!(
+            d.get("names").unwrap().value,
+            Node::List(vec!["01".into(), "0'2".into()])
+        );
         assert_eq!(
             d.get("K_01").unwrap().value,
-            Node::Matrix { rows: 3, cols: 3, data: vec![1151.9, 0.0, 959.5, 0.0, 1151.9, 539.5, 0.0, 0.0, 1.0] }
+            Node::Matrix {
+                rows: 3,
+                cols: 3,
+                data: vec![1151.9, 0.0, 959.5, 0.0, 1151.9, 539.5, 0.0, 0.0, 1.0]
+            }
         );
         assert_eq!(d.get("K_01").unwrap().line, 6);
         assert_eq!(d.get("H_01").unwrap().value, Node::Scalar("1080".into()));
-        assert_eq!(d.get("flow").unwrap().value, Node::List(vec!["a".into(), "b, c".into()]));
+        assert_eq!(
+            d.get("flow").unwrap().value,
+            Node::List(vec!["a".into(), "b, c".into()])
+        );
         // EasyMocap's own writer: CRLF, 2-space indent.
         let em = "%YAML:1.0\r\n---\r\nR_1: !!opencv-matrix\r\n  rows: 3\r\n  cols: 1\r\n  dt: d\r\n  data: [0.100000, -0.200000, 0.300000]\r\n";
         let d = p(em).unwrap();
-        assert_eq!(d.get("R_1").unwrap().value, Node::Matrix { rows: 3, cols: 1, data: vec![0.1, -0.2, 0.3] });
+        assert_eq!(
+            d.get("R_1").unwrap().value,
+            Node::Matrix {
+                rows: 3,
+                cols: 1,
+                data: vec![0.1, -0.2, 0.3]
+            }
+        );
     }
 
     #[test]

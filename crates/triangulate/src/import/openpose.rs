@@ -34,22 +34,78 @@ use std::path::{Path, PathBuf};
 
 /// OpenPose BODY_25 keypoint names in model order.
 pub const OPENPOSE_BODY25_JOINTS: [&str; 25] = [
-    "Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "MidHip",
-    "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar",
-    "LBigToe", "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel",
+    "Nose",
+    "Neck",
+    "RShoulder",
+    "RElbow",
+    "RWrist",
+    "LShoulder",
+    "LElbow",
+    "LWrist",
+    "MidHip",
+    "RHip",
+    "RKnee",
+    "RAnkle",
+    "LHip",
+    "LKnee",
+    "LAnkle",
+    "REye",
+    "LEye",
+    "REar",
+    "LEar",
+    "LBigToe",
+    "LSmallToe",
+    "LHeel",
+    "RBigToe",
+    "RSmallToe",
+    "RHeel",
 ];
 
 /// OpenPose COCO (18 keypoints) names in model order.
 pub const OPENPOSE_COCO18_JOINTS: [&str; 18] = [
-    "Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "RHip",
-    "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar",
+    "Nose",
+    "Neck",
+    "RShoulder",
+    "RElbow",
+    "RWrist",
+    "LShoulder",
+    "LElbow",
+    "LWrist",
+    "RHip",
+    "RKnee",
+    "RAnkle",
+    "LHip",
+    "LKnee",
+    "LAnkle",
+    "REye",
+    "LEye",
+    "REar",
+    "LEar",
 ];
 
 /// OpenPose hand keypoints 0..20 as MANO joint names (without the side prefix).
 const HAND_AS_MANO: [&str; 21] = [
-    "wrist", "thumb1", "thumb2", "thumb3", "thumb_tip", "index1", "index2", "index3", "index_tip",
-    "middle1", "middle2", "middle3", "middle_tip", "ring1", "ring2", "ring3", "ring_tip",
-    "pinky1", "pinky2", "pinky3", "pinky_tip",
+    "wrist",
+    "thumb1",
+    "thumb2",
+    "thumb3",
+    "thumb_tip",
+    "index1",
+    "index2",
+    "index3",
+    "index_tip",
+    "middle1",
+    "middle2",
+    "middle3",
+    "middle_tip",
+    "ring1",
+    "ring2",
+    "ring3",
+    "ring_tip",
+    "pinky1",
+    "pinky2",
+    "pinky3",
+    "pinky_tip",
 ];
 
 /// Which OpenPose array to read.
@@ -149,7 +205,10 @@ pub fn read_openpose_folder_pick(
         let f = *frame as usize;
         let text = read_text(path)?;
         let root: Value = serde_json::from_str(&text).map_err(|e| {
-            input_err(path, format!("malformed JSON: {}", one_line(&e.to_string())))
+            input_err(
+                path,
+                format!("malformed JSON: {}", one_line(&e.to_string())),
+            )
         })?;
         let people = root
             .get("people")
@@ -157,9 +216,12 @@ pub fn read_openpose_folder_pick(
             .ok_or_else(|| input_err(path, "no `people` list; is this an OpenPose JSON file?"))?;
         let mut arrays: Vec<Vec<f64>> = Vec::with_capacity(people.len());
         for (pi, person) in people.iter().enumerate() {
-            let arr = person.get(kind.key()).and_then(Value::as_array).ok_or_else(|| {
-                input_err(path, format!("people[{pi}]: no `{}` list", kind.key()))
-            })?;
+            let arr = person
+                .get(kind.key())
+                .and_then(Value::as_array)
+                .ok_or_else(|| {
+                    input_err(path, format!("people[{pi}]: no `{}` list", kind.key()))
+                })?;
             if arr.len() != 3 * j {
                 return Err(input_err(
                     path,
@@ -176,7 +238,10 @@ pub fn read_openpose_folder_pick(
             let mut vals = Vec::with_capacity(arr.len());
             for (i, v) in arr.iter().enumerate() {
                 let x = v.as_f64().filter(|x| x.is_finite()).ok_or_else(|| {
-                    input_err(path, format!("people[{pi}].{}[{i}] is not a number", kind.key()))
+                    input_err(
+                        path,
+                        format!("people[{pi}].{}[{i}] is not a number", kind.key()),
+                    )
                 })?;
                 vals.push(x);
             }
@@ -267,13 +332,15 @@ fn frame_files(dir: &Path) -> Result<Vec<(u64, PathBuf)>, TriError> {
 }
 
 fn file_name(p: &Path) -> String {
-    p.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+    p.file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
 }
 
 #[cfg(test)]
 mod tests {
-    use super::super::test_util::*;
     use super::super::map_joints;
+    use super::super::test_util::*;
     use super::*;
     use ndarray::s;
 
@@ -287,7 +354,10 @@ mod tests {
         assert_eq!(kp.joints[8], "MidHip");
         assert_eq!(kp.data.shape(), &[3, 25, 3]);
         // Frame 0, people[0]: Nose, Neck, and MidHip; c = 0 elsewhere.
-        assert_same(&kp.data.slice(s![0, 0, ..]).to_vec(), &[320.5, 100.25, 0.875]);
+        assert_same(
+            &kp.data.slice(s![0, 0, ..]).to_vec(),
+            &[320.5, 100.25, 0.875],
+        );
         assert_same(&kp.data.slice(s![0, 1, ..]).to_vec(), &[321.0, 140.0, 0.75]);
         assert_same(&kp.data.slice(s![0, 8, ..]).to_vec(), &[322.0, 260.0, 0.5]);
         assert_same(&kp.data.slice(s![0, 2, ..]).to_vec(), &[NAN, NAN, 0.0]);
@@ -296,14 +366,38 @@ mod tests {
         assert!(kp.data.slice(s![1, .., 2]).iter().all(|v| *v == 0.0));
         // Frame 2: people[0] is the low-confidence one.
         assert_same(&kp.data.slice(s![2, 0, ..]).to_vec(), &[10.0, 20.0, 0.125]);
-        let finite = kp.data.slice(s![.., .., 0]).iter().filter(|v| v.is_finite()).count();
+        let finite = kp
+            .data
+            .slice(s![.., .., 0])
+            .iter()
+            .filter(|v| v.is_finite())
+            .count();
         assert_eq!(finite, 3 + 1);
         // Highest mean confidence picks people[1] in frame 2.
-        let best = read_openpose_folder_pick(&dir, OpenPoseKind::Body25, InstancePick::HighestScore).unwrap();
-        assert_same(&best.data.slice(s![2, 0, ..]).to_vec(), &[330.0, 105.0, 1.0]);
-        assert_same(&best.data.slice(s![2, 1, ..]).to_vec(), &[331.0, 145.0, 0.5]);
-        assert_same(&best.data.slice(s![0, .., ..]).iter().copied().collect::<Vec<_>>(),
-            &kp.data.slice(s![0, .., ..]).iter().copied().collect::<Vec<_>>());
+        let best =
+            read_openpose_folder_pick(&dir, OpenPoseKind::Body25, InstancePick::HighestScore)
+                .unwrap();
+        assert_same(
+            &best.data.slice(s![2, 0, ..]).to_vec(),
+            &[330.0, 105.0, 1.0],
+        );
+        assert_same(
+            &best.data.slice(s![2, 1, ..]).to_vec(),
+            &[331.0, 145.0, 0.5],
+        );
+        assert_same(
+            &best
+                .data
+                .slice(s![0, .., ..])
+                .iter()
+                .copied()
+                .collect::<Vec<_>>(),
+            &kp.data
+                .slice(s![0, .., ..])
+                .iter()
+                .copied()
+                .collect::<Vec<_>>(),
+        );
     }
 
     #[test]
@@ -321,13 +415,18 @@ mod tests {
         let wrist = hands.index_of("right_wrist").unwrap();
         let index_tip = hands.index_of("right_index_tip").unwrap();
         assert_same(&m.slice(s![0, wrist, ..]).to_vec(), &[400.0, 300.0, 0.75]);
-        assert_same(&m.slice(s![0, index_tip, ..]).to_vec(), &[410.0, 280.0, 0.5]);
+        assert_same(
+            &m.slice(s![0, index_tip, ..]).to_vec(),
+            &[410.0, 280.0, 0.5],
+        );
         assert!(m.slice(s![.., 0..21, 0]).iter().all(|v| v.is_nan()));
         // Every OpenPose hand name is a joint of ipet's hands skeleton.
         for n in OpenPoseKind::HandLeft.joint_names() {
             assert!(hands.index_of(&n).is_some(), "{n}");
         }
-        let e = read_openpose_folder(&dir, OpenPoseKind::Face).unwrap_err().to_string();
+        let e = read_openpose_folder(&dir, OpenPoseKind::Face)
+            .unwrap_err()
+            .to_string();
         let f = dir.join("cam1_000000000000_keypoints.json");
         assert_eq!(e, format!("{}: people[0].face_keypoints_2d: 0 numbers, expected 210 (70 face keypoints x 3); OpenPose did not detect faces: run it with --face", f.display()));
     }
@@ -335,7 +434,9 @@ mod tests {
     #[test]
     fn import_openpose_errors_name_the_frame_file() {
         let dir = fixture("openpose_bad");
-        let e = read_openpose_folder(&dir, OpenPoseKind::Body25).unwrap_err().to_string();
+        let e = read_openpose_folder(&dir, OpenPoseKind::Body25)
+            .unwrap_err()
+            .to_string();
         let f = dir.join("cam2_000000000001_keypoints.json");
         assert_eq!(
             e,
@@ -346,18 +447,48 @@ mod tests {
             )
         );
         let tmp = tempfile::tempdir().unwrap();
-        let e = read_openpose_folder(tmp.path(), OpenPoseKind::Body25).unwrap_err().to_string();
+        let e = read_openpose_folder(tmp.path(), OpenPoseKind::Body25)
+            .unwrap_err()
+            .to_string();
         assert_eq!(
             e,
-            format!("{}: no *_keypoints.json files; is this an OpenPose --write_json folder?", tmp.path().display())
+            format!(
+                "{}: no *_keypoints.json files; is this an OpenPose --write_json folder?",
+                tmp.path().display()
+            )
         );
-        std::fs::write(tmp.path().join("a_000000000000_keypoints.json"), "{\"people\": []}").unwrap();
-        std::fs::write(tmp.path().join("b_000000000001_keypoints.json"), "{\"people\": []}").unwrap();
-        let e = read_openpose_folder(tmp.path(), OpenPoseKind::Body25).unwrap_err().to_string();
-        assert!(e.contains("files of different recordings (`a_...` and `b_...`)"), "{e}");
+        std::fs::write(
+            tmp.path().join("a_000000000000_keypoints.json"),
+            "{\"people\": []}",
+        )
+        .unwrap();
+        std::fs::write(
+            tmp.path().join("b_000000000001_keypoints.json"),
+            "{\"people\": []}",
+        )
+        .unwrap();
+        let e = read_openpose_folder(tmp.path(), OpenPoseKind::Body25)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("files of different recordings (`a_...` and `b_...`)"),
+            "{e}"
+        );
         std::fs::remove_file(tmp.path().join("b_000000000001_keypoints.json")).unwrap();
-        std::fs::write(tmp.path().join("a_000000000003_keypoints.json"), "{\"people\": [}").unwrap();
-        let e = read_openpose_folder(tmp.path(), OpenPoseKind::Body25).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}: malformed JSON: ", tmp.path().join("a_000000000003_keypoints.json").display())), "{e}");
+        std::fs::write(
+            tmp.path().join("a_000000000003_keypoints.json"),
+            "{\"people\": [}",
+        )
+        .unwrap();
+        let e = read_openpose_folder(tmp.path(), OpenPoseKind::Body25)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with(&format!(
+                "{}: malformed JSON: ",
+                tmp.path().join("a_000000000003_keypoints.json").display()
+            )),
+            "{e}"
+        );
     }
 }

@@ -31,11 +31,19 @@ use std::path::Path;
 /// Read a Pose2Sim `Calib.toml`.
 pub fn read_pose2sim_calibration(path: &Path) -> Result<Calibration, TriError> {
     let text = read_text(path)?;
-    let table: toml::Table = toml::from_str(&text)
-        .map_err(|e| input_err(path, format!("malformed TOML: {}", one_line(&e.to_string()))))?;
+    let table: toml::Table = toml::from_str(&text).map_err(|e| {
+        input_err(
+            path,
+            format!("malformed TOML: {}", one_line(&e.to_string())),
+        )
+    })?;
     // Order and line numbers of the tables and their fields, from the spans.
-    let spanned = toml::de::DeTable::parse(&text)
-        .map_err(|e| input_err(path, format!("malformed TOML: {}", one_line(&e.to_string()))))?;
+    let spanned = toml::de::DeTable::parse(&text).map_err(|e| {
+        input_err(
+            path,
+            format!("malformed TOML: {}", one_line(&e.to_string())),
+        )
+    })?;
     // (byte offset, table key, [(field, line)])
     type Located = (usize, String, Vec<(String, usize)>);
     let mut order: Vec<Located> = Vec::new();
@@ -56,7 +64,10 @@ pub fn read_pose2sim_calibration(path: &Path) -> Result<Calibration, TriError> {
     for (start, key, fields) in &order {
         let line = line_of(&text, *start);
         let value = table.get(key.as_str()).ok_or_else(|| {
-            input_err(path, format!("line {line}: key `{key}` could not be read back"))
+            input_err(
+                path,
+                format!("line {line}: key `{key}` could not be read back"),
+            )
         })?;
         if key == "metadata" {
             metadata = value.as_table().cloned().ok_or_else(|| {
@@ -74,7 +85,8 @@ pub fn read_pose2sim_calibration(path: &Path) -> Result<Calibration, TriError> {
             )
         })?;
         let at = |field: &str| -> String {
-            match fields.iter().find(|(f, _)| f == field) {
+            let base = field.split('[').next().unwrap_or(field);
+            match fields.iter().find(|(f, _)| f == base) {
                 Some((_, l)) => format!("line {l}, `{key}.{field}`"),
                 None => format!("table [{key}] (line {line}), `{field}`"),
             }
@@ -100,14 +112,20 @@ pub fn read_pose2sim_calibration(path: &Path) -> Result<Calibration, TriError> {
     Ok(Calibration { cameras, metadata })
 }
 
-fn numbers(v: Option<&toml::Value>, len: &[usize], at: &str) -> Result<Vec<f64>, String> {
+fn numbers(
+    v: Option<&toml::Value>,
+    len: &[usize],
+    at: &dyn Fn(&str) -> String,
+    field: &str,
+) -> Result<Vec<f64>, String> {
     let arr = v
         .and_then(|v| v.as_array())
-        .ok_or_else(|| format!("{at}: missing or not an array"))?;
+        .ok_or_else(|| format!("{}: missing or not an array", at(field)))?;
     if !len.contains(&arr.len()) {
         let want: Vec<String> = len.iter().map(|l| l.to_string()).collect();
         return Err(format!(
-            "{at}: expected {} numbers, found {}",
+            "{}: expected {} numbers, found {}",
+            at(field),
             want.join(" or "),
             arr.len()
         ));
@@ -118,12 +136,15 @@ fn numbers(v: Option<&toml::Value>, len: &[usize], at: &str) -> Result<Vec<f64>,
             let f = match x {
                 toml::Value::Float(f) => *f,
                 toml::Value::Integer(n) => *n as f64,
-                _ => return Err(format!("{at}[{i}]: not a number")),
+                _ => return Err(format!("{}: not a number", at(&format!("{field}[{i}]")))),
             };
             if f.is_finite() {
                 Ok(f)
             } else {
-                Err(format!("{at}[{i}]: {f} is not finite; recalibrate or fix the value"))
+                Err(format!(
+                    "{}: {f} is not finite; recalibrate or fix the value",
+                    at(&format!("{field}[{i}]"))
+                ))
             }
         })
         .collect()
@@ -147,8 +168,11 @@ fn parse_camera(key: &str, t: &toml::Table, at: &dyn Fn(&str) -> String) -> Resu
         Some(toml::Value::Integer(i)) => i.to_string(),
         Some(_) => return Err(format!("{}: must be a string", at("name"))),
     };
-    let size = numbers(t.get("size"), &[2], &at("size"))?;
-    if size.iter().any(|&s| s < 1.0 || s.fract() != 0.0 || s > u32::MAX as f64) {
+    let size = numbers(t.get("size"), &[2], at, "size")?;
+    if size
+        .iter()
+        .any(|&s| s < 1.0 || s.fract() != 0.0 || s > u32::MAX as f64)
+    {
         return Err(format!(
             "{}: [{}, {}] must be two positive whole numbers [width, height]",
             at("size"),
@@ -160,19 +184,24 @@ fn parse_camera(key: &str, t: &toml::Table, at: &dyn Fn(&str) -> String) -> Resu
         .get("matrix")
         .and_then(|v| v.as_array())
         .filter(|a| a.len() == 3)
-        .ok_or_else(|| format!("{}: must be a 3x3 array [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]", at("matrix")))?;
+        .ok_or_else(|| {
+            format!(
+                "{}: must be a 3x3 array [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]",
+                at("matrix")
+            )
+        })?;
     let mut k = Matrix3::zeros();
     for (r, row) in rows.iter().enumerate() {
-        let vals = numbers(Some(row), &[3], &format!("{}[{r}]", at("matrix")))?;
+        let vals = numbers(Some(row), &[3], at, &format!("matrix[{r}]"))?;
         for (c, v) in vals.into_iter().enumerate() {
             k[(r, c)] = v;
         }
     }
     check_k(&k).map_err(|m| format!("{}: {m}", at("matrix")))?;
-    let d = numbers(t.get("distortions"), &[4, 5], &at("distortions"))?;
+    let d = numbers(t.get("distortions"), &[4, 5], at, "distortions")?;
     let dist = [d[0], d[1], d[2], d[3], d.get(4).copied().unwrap_or(0.0)];
-    let r = numbers(t.get("rotation"), &[3], &at("rotation"))?;
-    let tr = numbers(t.get("translation"), &[3], &at("translation"))?;
+    let r = numbers(t.get("rotation"), &[3], at, "rotation")?;
+    let tr = numbers(t.get("translation"), &[3], at, "translation")?;
     Ok(Camera::new(
         name,
         [size[0] as u32, size[1] as u32],
@@ -210,15 +239,24 @@ mod tests {
         assert_eq!(c.names(), vec!["cam_02", "cam_01"]);
         let a = &c.cameras[1];
         assert_eq!(a.size, [1920, 1080]);
-        assert_eq!(a.k, Matrix3::new(1150.0, 0.0, 959.5, 0.0, 1151.5, 539.5, 0.0, 0.0, 1.0));
+        assert_eq!(
+            a.k,
+            Matrix3::new(1150.0, 0.0, 959.5, 0.0, 1151.5, 539.5, 0.0, 0.0, 1.0)
+        );
         assert_eq!(a.dist, [-0.12, 0.05, 0.0008, -0.0005, 0.0]);
         assert_eq!(a.rvec, Vector3::new(1.2, -0.9, 0.3));
         assert_eq!(a.tvec, Vector3::new(0.1, 0.3, 4.2));
         let b = &c.cameras[0];
         assert_eq!(b.size, [1088, 1920]);
         assert_eq!(b.dist, [0.01, -0.02, 0.0, 0.0, 0.003]);
-        assert_eq!(c.metadata.get("error").and_then(|v| v.as_float()), Some(0.25));
-        assert_eq!(c.metadata.get("adjusted").and_then(|v| v.as_bool()), Some(false));
+        assert_eq!(
+            c.metadata.get("error").and_then(|v| v.as_float()),
+            Some(0.25)
+        );
+        assert_eq!(
+            c.metadata.get("adjusted").and_then(|v| v.as_bool()),
+            Some(false)
+        );
     }
 
     #[test]
@@ -257,7 +295,10 @@ mod tests {
         let p = dir.path().join("broken.toml");
         std::fs::write(&p, "[cam_01\nname = 1\n").unwrap();
         let e = read_pose2sim_calibration(&p).unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}: malformed TOML: ", p.display())), "{e}");
+        assert!(
+            e.starts_with(&format!("{}: malformed TOML: ", p.display())),
+            "{e}"
+        );
         assert!(!e.contains('\n'));
     }
 }
