@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use synth::generate::{generate_dataset, DatasetSummary, SynthConfig};
 
+mod cmd_import;
 mod cmd_triangulate;
 
 #[derive(Parser, Debug)]
@@ -49,6 +50,10 @@ enum Cmd {
     /// occlusion, RTS smoothing, skeletal refinement (bone length, symmetry, smoothness).
     #[command(after_help = "Examples:\n  ipet triangulate data/sessions/s0001                       # dog, stages robust,rts,refine\n  ipet triangulate data/sessions/s0001 --skeleton body --stages dlt,robust\n  ipet triangulate data --all --shard 3/16                   # one Slurm array task\n  ipet triangulate data/sessions/s0001 --skeleton my_mouse.toml --out mouse3d.npz")]
     Triangulate(cmd_triangulate::TriangulateArgs),
+    /// Build a session folder from DeepLabCut / MMPose / OpenPose keypoints and an anipose,
+    /// Pose2Sim or EasyMocap calibration, ready for `ipet triangulate`.
+    #[command(after_help = "Examples:\n  ipet import mydata/sessions/day1 --calibration calibration.toml --format dlc cam1=cam1DLC.csv cam2=cam2DLC.csv\n  ipet import s1 --calibration Calib.toml --format mmpose --joint-map animalpose --fps 30 c1=c1.json c2=c2.json\n  ipet import s1 --calibration intri.yml --extri extri.yml --format openpose --skeleton body 01=out/01 02=out/02")]
+    Import(cmd_import::ImportArgs),
 }
 
 #[derive(Args, Debug)]
@@ -109,6 +114,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Synth(a) => synth_cmd(a, cli.quiet, cli.verbose),
         Cmd::Check(a) => check_cmd(a, cli.quiet),
         Cmd::Triangulate(a) => cmd_triangulate::run(a, cli.quiet),
+        Cmd::Import(a) => cmd_import::run(a, cli.quiet),
     }
 }
 

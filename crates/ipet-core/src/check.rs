@@ -85,7 +85,19 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
         }
         let mut z = NpzIn::open(&p)?;
         let mut detected = [0.0; 3];
+        let present = z.keys()?;
+        if !KEYPOINTS2D_KEYS.iter().any(|(k, _)| present.iter().any(|p| p == k)) {
+            return Err(CoreError::array(
+                &p,
+                "dog",
+                format!("none of `dog`, `body`, `hands` found (keys present: {})", present.join(", ")),
+            ));
+        }
         for (g, (key, j)) in KEYPOINTS2D_KEYS.iter().enumerate() {
+            if !present.iter().any(|p| p == key) {
+                detected[g] = f64::NAN;
+                continue;
+            }
             let a = z.f32(key, &[Some(info.frames), Some(*j), Some(3)])?;
             let mut n = 0usize;
             for (fi, row) in a.outer_iter().enumerate() {
@@ -127,27 +139,35 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
             mask,
         });
     }
-    let ap = dir.join(&info.audio.file);
-    let audio_seconds = if ap.exists() {
-        let r = hound::WavReader::open(&ap).map_err(|e| {
-            CoreError::Invalid(format!("{}: not a readable WAV file ({e})", ap.display()))
-        })?;
-        let spec = r.spec();
-        if spec.sample_rate != info.audio.sample_rate {
+    let audio_seconds = match &info.audio {
+        Some(audio) if dir.join(&audio.file).exists() => {
+            let ap = dir.join(&audio.file);
+            let r = hound::WavReader::open(&ap).map_err(|e| {
+                CoreError::Invalid(format!("{}: not a readable WAV file ({e})", ap.display()))
+            })?;
+            let spec = r.spec();
+            if spec.sample_rate != audio.sample_rate {
+                return Err(CoreError::field(
+                    &st,
+                    "audio.sample_rate",
+                    format!(
+                        "{} Hz but {} is {} Hz",
+                        audio.sample_rate,
+                        ap.display(),
+                        spec.sample_rate
+                    ),
+                ));
+            }
+            Some(r.duration() as f64 / spec.sample_rate as f64)
+        }
+        Some(audio) => {
             return Err(CoreError::field(
                 &st,
-                "audio.sample_rate",
-                format!(
-                    "{} Hz but {} is {} Hz",
-                    info.audio.sample_rate,
-                    ap.display(),
-                    spec.sample_rate
-                ),
-            ));
+                "audio.file",
+                format!("{} does not exist; remove the [audio] table or add the file", dir.join(&audio.file).display()),
+            ))
         }
-        Some(r.duration() as f64 / spec.sample_rate as f64)
-    } else {
-        None
+        None => None,
     };
     Ok(SessionCheck {
         info,

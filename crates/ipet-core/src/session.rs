@@ -96,8 +96,9 @@ pub struct SessionInfo {
     pub dog: String,
     /// Human id.
     pub human: String,
-    /// Interaction category.
-    pub category: Category,
+    /// Interaction category (absent for imported real data without one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub category: Option<Category>,
     /// Frames per second of every per-frame array.
     pub fps: f64,
     /// Number of frames.
@@ -106,8 +107,9 @@ pub struct SessionInfo {
     pub cameras: Vec<String>,
     /// English caption of the verbal actions.
     pub caption: String,
-    /// Audio track.
-    pub audio: AudioInfo,
+    /// Audio track (absent when the session has no audio).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub audio: Option<AudioInfo>,
     /// Commands in time order.
     #[serde(default)]
     pub commands: Vec<Command>,

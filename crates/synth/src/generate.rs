@@ -284,7 +284,7 @@ pub fn write_session(
         id: plan.id.clone(),
         dog: dog.info.id.clone(),
         human: human.info.id.clone(),
-        category: plan.category,
+        category: Some(plan.category),
         fps: cfg.fps,
         frames,
         cameras: sim
@@ -294,10 +294,10 @@ pub fn write_session(
             .map(|s| s.to_string())
             .collect(),
         caption: sim.script.caption.clone(),
-        audio: AudioInfo {
+        audio: Some(AudioInfo {
             file: "audio.wav".into(),
             sample_rate: audio::SAMPLE_RATE,
-        },
+        }),
         commands: sim
             .script
             .commands

@@ -19,7 +19,7 @@
 //!   each observation by `rho'(|r|^2 / s^2)`, so the normal equations have the gradient of the
 //!   robust cost.
 //! - **Analytic Jacobians** ([`projection_jacobians`]): the rotation is updated on the left,
-//!   `R <- exp([w]x) R`, the translation additively, the focal length as `fx += df` with `fy` and
+//!   `R <- exp([w]x) R` (about the camera centre), the centre additively, the focal length as `fx += df` with `fy` and
 //!   the skew scaled by the same factor (the aspect ratio is kept), `k1`, `k2` additively.
 //! - **Schur complement**: every point's 3x3 block is eliminated (rayon over chunks of points)
 //!   into the dense reduced camera system (6-9 parameters per camera, about 100 unknowns for
@@ -198,8 +198,7 @@ fn jac<const N: usize>(
     k12: bool,
 ) -> Option<(Vector2<f64>, SMatrix<f64, 2, N>, Matrix2x3<f64>)> {
     let r = cam.rotation();
-    let rx = r * x;
-    let c = rx + cam.tvec;
+    let c = r * x + cam.tvec;
     if c.z <= 1e-12 {
         return None;
     }
@@ -213,12 +212,12 @@ fn jac<const N: usize>(
     let a = kk * cam.distort_jacobian(n) * dn_dc;
     let dp = a * r;
     let mut jc = SMatrix::<f64, 2, N>::zeros();
-    // c(w) = exp([w]x) R x + t  =>  dc/dw = -[R x]x.
-    let jw = -(a * skew(&rx));
+    // c(w, C) = exp([w]x) R (x - C)  =>  dc/dw = -[c]x, dc/dC = -R.
+    let jw = -(a * skew(&c));
     for row in 0..2 {
         for col in 0..3 {
             jc[(row, col)] = jw[(row, col)];
-            jc[(row, col + 3)] = a[(row, col)];
+            jc[(row, col + 3)] = -dp[(row, col)];
         }
     }
     let mut col = 6;
@@ -240,7 +239,7 @@ fn jac<const N: usize>(
 }
 
 /// Projection of world point `x` by `cam` and its Jacobians: with respect to the camera's
-/// update parameters `[w (3, rad), dt (3, world units), df (px, if refine_focal), dk1, dk2 (if
+/// update parameters `[w (3, rad), dC (3, world units), df (px, if refine_focal), dk1, dk2 (if
 /// refine_k12)]` as applied by [`apply_camera_update`] (a 2 x
 /// [`camera_param_count`] matrix), and with respect to the world point (2 x 3). `None` for a
 /// point behind the camera.
@@ -262,16 +261,17 @@ pub fn projection_jacobians(
 }
 
 /// Apply an update `delta` (laid out as in [`projection_jacobians`]; missing trailing entries
-/// count as zero) to a camera: `R <- exp([w]x) R`, `t <- t + dt`, `fx <- fx + df` with `fy` and
+/// count as zero) to a camera: `R <- exp([w]x) R` (a rotation about the camera centre),
+/// centre `C <- C + dC` (so `t <- -R C`), `fx <- fx + df` with `fy` and
 /// the skew scaled by the same factor (kept within a factor 2 per step), `k1 += dk1`,
 /// `k2 += dk2`.
 pub fn apply_camera_update(cam: &mut Camera, delta: &[f64], refine_focal: bool, refine_k12: bool) {
     let at = |i: usize| delta.get(i).copied().unwrap_or(0.0);
     let w = Vector3::new(at(0), at(1), at(2));
-    let rot = rodrigues(&w) * cam.rotation();
-    let rvec = rodrigues_inv(&rot);
-    let tvec = cam.tvec + Vector3::new(at(3), at(4), at(5));
-    cam.set_extrinsics(rvec, tvec);
+    let centre = cam.center() + Vector3::new(at(3), at(4), at(5));
+    let rvec = rodrigues_inv(&(rodrigues(&w) * cam.rotation()));
+    let rot = rodrigues(&rvec);
+    cam.set_extrinsics(rvec, -(rot * centre));
     let mut col = 6;
     if refine_focal {
         let fx = cam.k[(0, 0)];
@@ -430,6 +430,66 @@ impl Index {
             m += n - first[j];
         }
         Self { first, base, m }
+    }
+
+    /// The camera-parameter directions along which the cost is exactly flat (the gauge),
+    /// normalised: with camera 0 fixed, scaling the rig about its centre; otherwise a
+    /// rotation (3), translation (3) and scaling (1) of the world.
+    fn gauge_directions(&self, cams: &[Camera], n: usize) -> Vec<DVector<f64>> {
+        // Per camera (w, dC) of an infinitesimal world motion X' = X + [psi]x X + tau + sigma X:
+        // R' = R (I - [psi]x) so w = -R psi; dC = psi x C + tau + sigma C.
+        let mut dirs: Vec<Vec<[f64; 6]>> = Vec::new();
+        let fixed = self.first.first().is_some_and(|&f| f >= 6);
+        if fixed {
+            // Scaling about camera 0's centre c0: tau = -sigma c0.
+            let c0 = cams[0].center();
+            dirs.push(
+                cams.iter()
+                    .map(|c| {
+                        let dc = c.center() - c0;
+                        [0.0, 0.0, 0.0, dc.x, dc.y, dc.z]
+                    })
+                    .collect(),
+            );
+        } else {
+            for k in 0..3 {
+                let e = Vector3::ith(k, 1.0);
+                dirs.push(
+                    cams.iter()
+                        .map(|c| {
+                            let w = -(c.rotation() * e);
+                            let dc = e.cross(&c.center());
+                            [w.x, w.y, w.z, dc.x, dc.y, dc.z]
+                        })
+                        .collect(),
+                );
+                dirs.push(
+                    cams.iter()
+                        .map(|_| [0.0, 0.0, 0.0, e.x, e.y, e.z])
+                        .collect(),
+                );
+            }
+            dirs.push(
+                cams.iter()
+                    .map(|c| {
+                        let dc = c.center();
+                        [0.0, 0.0, 0.0, dc.x, dc.y, dc.z]
+                    })
+                    .collect(),
+            );
+        }
+        dirs.into_iter()
+            .filter_map(|d| {
+                let mut v = DVector::<f64>::zeros(self.m);
+                for (j, dj) in d.iter().enumerate() {
+                    for (p, &val) in dj.iter().enumerate().take(n.min(6)).skip(self.first[j]) {
+                        v[self.base[j] + p - self.first[j]] = val;
+                    }
+                }
+                let norm = v.norm();
+                (norm > 1e-12).then(|| v / norm)
+            })
+            .collect()
     }
 
     /// Per-camera update vectors (zeros at fixed slots) from the global solution.
@@ -672,9 +732,16 @@ impl Lm<'_> {
         let mut it = 0;
         while it < max_iterations {
             it += 1;
+            let gauge = self.index.gauge_directions(cams, N);
             let (mut s, b, du, cost) = self.reduced::<N>(cams, xs, lambda);
             for (a, d) in du.iter().enumerate() {
                 s[(a, a)] += lambda * d.max(1e-9);
+            }
+            // Gauge: a penalty on the flat directions keeps the step out of them (exactly so
+            // without damping, as the reduced gradient is orthogonal to them).
+            let kappa = s.trace() / s.nrows().max(1) as f64;
+            for z in &gauge {
+                s.ger(kappa, z, z, 1.0);
             }
             let Some(chol) = s.cholesky() else {
                 lambda *= 10.0;

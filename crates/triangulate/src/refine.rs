@@ -55,8 +55,9 @@
 use crate::track::Track3d;
 use crate::TriError;
 use ipet_core::{Camera, Skeleton};
-use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
-use ndarray::{Array3, ArrayView3};
+use nalgebra::{Matrix3, Vector2, Vector3};
+use ndarray::linalg::{general_mat_mul, general_mat_vec_mul};
+use ndarray::{Array1, Array2, Array3, ArrayView1, ArrayView3};
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -578,11 +579,11 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
 
     /// The constant off-diagonal bands of the smoothness term: `d1[t]` the diagonal of the
     /// block (t, t−1), `d2[t]` of (t, t−2).
-    fn smooth_bands(&self) -> (Vec<DVector<f64>>, Vec<DVector<f64>>) {
+    fn smooth_bands(&self) -> (Vec<Array1<f64>>, Vec<Array1<f64>>) {
         let n = self.n();
         let s2 = self.ctx.s2;
-        let mut d1 = vec![DVector::zeros(n); self.frames];
-        let mut d2 = vec![DVector::zeros(n); self.frames];
+        let mut d1 = vec![Array1::zeros(n); self.frames];
+        let mut d2 = vec![Array1::zeros(n); self.frames];
         for t in 1..self.frames.saturating_sub(1) {
             for j in 0..self.ctx.joints {
                 if self.sup3(t - 1, j) && self.sup3(t, j) && self.sup3(t + 1, j) {
@@ -599,7 +600,7 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
 
     /// Gauss–Newton normal equations at `x`: diagonal blocks `h[t]` and gradient `g`
     /// (`E ≈ E(x) + 2 gᵀδ + δᵀ H δ`). Non-variables get an identity row and zero gradient.
-    fn linearize(&self, x: &[f64], h: &mut [DMatrix<f64>], g: &mut [f64]) {
+    fn linearize(&self, x: &[f64], h: &mut [Array2<f64>], g: &mut [f64]) {
         let ctx = self.ctx;
         let jn = ctx.joints;
         let s2 = ctx.s2;
@@ -644,7 +645,7 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                     let d = self.pt(x, centre + 1, j) - 2.0 * self.pt(x, centre, j)
                         + self.pt(x, centre - 1, j);
                     for a in 0..3 {
-                        ht[(3 * j + a, 3 * j + a)] += s2 * coef * coef;
+                        ht[[3 * j + a, 3 * j + a]] += s2 * coef * coef;
                         gt[3 * j + a] += s2 * coef * d[a];
                     }
                 }
@@ -700,7 +701,7 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                         let i = 3 * j + a;
                         ht.column_mut(i).fill(0.0);
                         ht.row_mut(i).fill(0.0);
-                        ht[(i, i)] = 1.0;
+                        ht[[i, i]] = 1.0;
                         gt[i] = 0.0;
                     }
                 }
@@ -716,7 +717,8 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
         }
         let n = self.n();
         let (d1, d2) = self.smooth_bands();
-        let mut h = vec![DMatrix::<f64>::zeros(n, n); self.frames];
+        let mut h = vec![Array2::<f64>::zeros((n, n)); self.frames];
+        let mut chol = BandedCholesky::default();
         let mut g = vec![0.0; self.frames * n];
         let mut e = self.energy(x);
         let mut lambda = LM_LAMBDA0;
@@ -729,10 +731,10 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                     break 'outer;
                 }
                 factorizations += 1;
-                let Some(chol) = BandedCholesky::factor(&h, &d1, &d2, lambda) else {
+                if !chol.factor(&h, &d1, &d2, lambda) {
                     lambda *= 10.0;
                     continue;
-                };
+                }
                 let neg: Vec<f64> = g.iter().map(|v| -v).collect();
                 let step = chol.solve(&neg);
                 let mut xn = x.clone();
@@ -742,6 +744,7 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                     }
                 }
                 let en = self.energy(&xn);
+                if std::env::var("DBG_LM").is_ok() { eprintln!("DBG lm it fact {factorizations} lambda {lambda:.1e} e {e:.6e} en {en:.6e}"); }
                 if en.is_finite() && en <= e {
                     let rel = (e - en) / e.max(f64::MIN_POSITIVE);
                     *x = xn;
@@ -759,10 +762,10 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
 }
 
 /// Add the 3x3 `m` to the block of points (a, b) of a frame block.
-fn add_block(h: &mut DMatrix<f64>, a: usize, b: usize, m: &Matrix3<f64>) {
+fn add_block(h: &mut Array2<f64>, a: usize, b: usize, m: &Matrix3<f64>) {
     for r in 0..3 {
         for c in 0..3 {
-            h[(3 * a + r, 3 * b + c)] += m[(r, c)];
+            h[[3 * a + r, 3 * b + c]] += m[(r, c)];
         }
     }
 }
@@ -771,156 +774,181 @@ fn add_block(h: &mut DMatrix<f64>, a: usize, b: usize, m: &Matrix3<f64>) {
 /// diagonal blocks `H[t, t]` (n x n) and two off-diagonal block bands whose blocks
 /// `H[t, t−1]`, `H[t, t−2]` are diagonal (the structure of a per-coordinate temporal
 /// second-difference prior). `L` is lower block-banded with the same bandwidth; its
-/// off-diagonal blocks are dense. Cost `O(T n³)`.
-#[derive(Debug, Clone)]
+/// off-diagonal blocks are dense. Cost `O(T n³)`: per block row four n x n matrix products
+/// (matrixmultiply through ndarray), one n x n Cholesky and one triangular inverse. The buffers
+/// are kept between factorisations.
+#[derive(Debug, Clone, Default)]
 pub(crate) struct BandedCholesky {
     n: usize,
-    /// `(L[t, t])⁻ᵀ`, upper triangular.
-    mt: Vec<DMatrix<f64>>,
-    /// `L[t, t−1]` (zero for t = 0).
-    l1: Vec<DMatrix<f64>>,
-    /// `L[t, t−2]` (zero for t < 2).
-    l2: Vec<DMatrix<f64>>,
+    blocks: usize,
+    /// `(L[t, t])⁻ᵀ`, upper triangular, row-major.
+    mt: Vec<Array2<f64>>,
+    /// `L[t, t−1]` (unused for t = 0).
+    l1: Vec<Array2<f64>>,
+    /// `L[t, t−2]` (unused for t < 2).
+    l2: Vec<Array2<f64>>,
+    /// Scratch: the Schur complement of the current block and the L factor being inverted.
+    work: Array2<f64>,
+    fac: Array2<f64>,
 }
 
 impl BandedCholesky {
     /// Factor `H + λ · diag(H_ii + 1)`: `diag[t]` = `H[t, t]` (full symmetric), `d1[t]` the
     /// diagonal of `H[t, t−1]` (ignored for t = 0), `d2[t]` of `H[t, t−2]` (ignored for t < 2).
-    /// `None` if the matrix is not (numerically) positive definite.
+    /// Returns false if the matrix is not (numerically) positive definite.
     pub(crate) fn factor(
-        diag: &[DMatrix<f64>],
-        d1: &[DVector<f64>],
-        d2: &[DVector<f64>],
+        &mut self,
+        diag: &[Array2<f64>],
+        d1: &[Array1<f64>],
+        d2: &[Array1<f64>],
         lambda: f64,
-    ) -> Option<Self> {
+    ) -> bool {
         let tn = diag.len();
         let n = diag.first().map_or(0, |m| m.nrows());
-        let mut mt: Vec<DMatrix<f64>> = Vec::with_capacity(tn);
-        let mut l1: Vec<DMatrix<f64>> = Vec::with_capacity(tn);
-        let mut l2: Vec<DMatrix<f64>> = Vec::with_capacity(tn);
+        if self.n != n || self.mt.len() < tn {
+            let z = Array2::<f64>::zeros((n, n));
+            self.mt.resize(tn, z.clone());
+            self.l1.resize(tn, z.clone());
+            self.l2.resize(tn, z.clone());
+            for m in self.mt.iter_mut().chain(self.l1.iter_mut()).chain(self.l2.iter_mut()) {
+                if m.dim() != (n, n) {
+                    *m = z.clone();
+                }
+            }
+            self.work = z.clone();
+            self.fac = z;
+            self.n = n;
+        }
+        self.blocks = tn;
         for t in 0..tn {
-            let mut a = diag[t].clone();
+            self.work.assign(&diag[t]);
             if lambda > 0.0 {
                 for i in 0..n {
-                    a[(i, i)] += lambda * (a[(i, i)] + 1.0);
+                    let v = self.work[[i, i]];
+                    self.work[[i, i]] = v + lambda * (v + 1.0);
                 }
-            }
-            let b2 = if t >= 2 {
-                // L[t, t−2] = H[t, t−2] L[t−2, t−2]⁻ᵀ: rows of mt[t−2] scaled.
-                let m = &mt[t - 2];
-                let d = &d2[t];
-                DMatrix::from_fn(n, n, |i, k| d[i] * m[(i, k)])
-            } else {
-                DMatrix::zeros(n, n)
-            };
-            let b1 = if t >= 1 {
-                // L[t, t−1] = (H[t, t−1] − L[t, t−2] L[t−1, t−2]ᵀ) L[t−1, t−1]⁻ᵀ.
-                let mut w = DMatrix::from_diagonal(&d1[t]);
-                if t >= 2 {
-                    w.gemm(-1.0, &b2, &l1[t - 1].transpose(), 1.0);
-                }
-                &w * &mt[t - 1]
-            } else {
-                DMatrix::zeros(n, n)
-            };
-            if t >= 1 {
-                a.gemm(-1.0, &b1, &b1.transpose(), 1.0);
             }
             if t >= 2 {
-                a.gemm(-1.0, &b2, &b2.transpose(), 1.0);
+                // L[t, t−2] = H[t, t−2] L[t−2, t−2]⁻ᵀ: rows of mt[t−2] scaled.
+                let (head, tail) = self.l2.split_at_mut(t);
+                let _ = head;
+                let l2 = &mut tail[0];
+                l2.assign(&self.mt[t - 2]);
+                for (mut row, &d) in l2.rows_mut().into_iter().zip(d2[t].iter()) {
+                    row *= d;
+                }
             }
-            cholesky_in_place(&mut a)?;
-            mt.push(lower_inverse(&a).transpose());
-            l1.push(b1);
-            l2.push(b2);
+            if t >= 1 {
+                // L[t, t−1] = (H[t, t−1] − L[t, t−2] L[t−1, t−2]ᵀ) L[t−1, t−1]⁻ᵀ.
+                let mut w = Array2::<f64>::from_diag(&d1[t]);
+                if t >= 2 {
+                    general_mat_mul(-1.0, &self.l2[t], &self.l1[t - 1].t(), 1.0, &mut w);
+                }
+                let (head, tail) = self.l1.split_at_mut(t);
+                let _ = head;
+                general_mat_mul(1.0, &w, &self.mt[t - 1], 0.0, &mut tail[0]);
+                let l1 = &self.l1[t];
+                general_mat_mul(-1.0, l1, &l1.t(), 1.0, &mut self.work);
+            }
+            if t >= 2 {
+                let l2 = &self.l2[t];
+                general_mat_mul(-1.0, l2, &l2.t(), 1.0, &mut self.work);
+            }
+            // The buffers are row-major; the kernels work column-major, i.e. on the transpose.
+            // `work` is symmetric, so its column-major Cholesky factor L, read row-major, is Lᵀ,
+            // and the column-major inverse of L, read row-major, is L⁻ᵀ.
+            let (Some(ws), Some(fs)) = (self.work.as_slice_mut(), self.mt[t].as_slice_mut()) else {
+                return false;
+            };
+            if cholesky_in_place(ws, n).is_none() {
+                return false;
+            }
+            lower_inverse(ws, fs, n);
         }
-        Some(Self { n, mt, l1, l2 })
+        true
     }
 
-    /// Solve `H x = b` (`b` frame-major, `T · n` values).
+    /// Solve `H x = b` (`b` frame-major, `T · n` values) with the last successful factorisation.
     pub(crate) fn solve(&self, b: &[f64]) -> Vec<f64> {
-        let (tn, n) = (self.mt.len(), self.n);
-        let mut y: Vec<DVector<f64>> = Vec::with_capacity(tn);
+        let (tn, n) = (self.blocks, self.n);
+        let mut y: Vec<Array1<f64>> = Vec::with_capacity(tn);
+        let mut v = Array1::<f64>::zeros(n);
         for t in 0..tn {
-            let mut v = DVector::from_column_slice(&b[t * n..(t + 1) * n]);
+            v.assign(&ArrayView1::from(&b[t * n..(t + 1) * n]));
             if t >= 1 {
-                v.gemv(-1.0, &self.l1[t], &y[t - 1], 1.0);
+                general_mat_vec_mul(-1.0, &self.l1[t], &y[t - 1], 1.0, &mut v);
             }
             if t >= 2 {
-                v.gemv(-1.0, &self.l2[t], &y[t - 2], 1.0);
+                general_mat_vec_mul(-1.0, &self.l2[t], &y[t - 2], 1.0, &mut v);
             }
-            y.push(self.mt[t].tr_mul(&v));
+            let mut yt = Array1::<f64>::zeros(n);
+            general_mat_vec_mul(1.0, &self.mt[t].t(), &v, 0.0, &mut yt);
+            y.push(yt);
         }
-        let mut x: Vec<DVector<f64>> = vec![DVector::zeros(n); tn];
+        let mut x: Vec<Array1<f64>> = vec![Array1::zeros(n); tn];
         for t in (0..tn).rev() {
-            let mut v = y[t].clone();
+            v.assign(&y[t]);
             if t + 1 < tn {
-                v.gemv_tr(-1.0, &self.l1[t + 1], &x[t + 1], 1.0);
+                general_mat_vec_mul(-1.0, &self.l1[t + 1].t(), &x[t + 1], 1.0, &mut v);
             }
             if t + 2 < tn {
-                v.gemv_tr(-1.0, &self.l2[t + 2], &x[t + 2], 1.0);
+                general_mat_vec_mul(-1.0, &self.l2[t + 2].t(), &x[t + 2], 1.0, &mut v);
             }
-            x[t] = &self.mt[t] * v;
+            general_mat_vec_mul(1.0, &self.mt[t], &v, 0.0, &mut x[t]);
         }
         x.iter().flat_map(|v| v.iter().copied()).collect()
     }
 }
 
-/// In-place lower Cholesky of a symmetric positive definite matrix (column-major, left-looking;
-/// the strict upper triangle is zeroed). `None` if a pivot is not positive.
-fn cholesky_in_place(a: &mut DMatrix<f64>) -> Option<()> {
-    let n = a.nrows();
-    let s = a.as_mut_slice();
+/// In-place lower Cholesky of a symmetric positive definite n x n matrix stored column-major
+/// (left-looking; the strict upper triangle is zeroed). `None` if a pivot is not positive.
+fn cholesky_in_place(s: &mut [f64], n: usize) -> Option<()> {
     for j in 0..n {
         let (left, right) = s.split_at_mut(j * n);
-        let col = &mut right[..n];
+        let col = &mut right[j..n];
         for k in 0..j {
-            let ck = &left[k * n..(k + 1) * n];
-            let ljk = ck[j];
+            let ck = &left[k * n + j..(k + 1) * n];
+            let ljk = ck[0];
             if ljk != 0.0 {
-                for i in j..n {
-                    col[i] -= ck[i] * ljk;
+                for (c, &l) in col.iter_mut().zip(ck) {
+                    *c -= l * ljk;
                 }
             }
         }
-        let d = col[j];
+        let d = col[0];
         if !(d > 0.0 && d.is_finite()) {
             return None;
         }
         let d = d.sqrt();
-        col[j] = d;
+        col[0] = d;
         let inv = 1.0 / d;
-        for v in col.iter_mut().skip(j + 1) {
+        for v in col.iter_mut().skip(1) {
             *v *= inv;
         }
-        for v in col.iter_mut().take(j) {
+        for v in right[..j].iter_mut() {
             *v = 0.0;
         }
     }
     Some(())
 }
 
-/// Inverse of a lower-triangular matrix with a positive diagonal (column-major).
-fn lower_inverse(l: &DMatrix<f64>) -> DMatrix<f64> {
-    let n = l.nrows();
-    let ls = l.as_slice();
-    let mut m = DMatrix::<f64>::zeros(n, n);
-    let ms = m.as_mut_slice();
+/// `m` = inverse of the lower-triangular n x n `l` (both column-major, positive diagonal).
+fn lower_inverse(l: &[f64], m: &mut [f64], n: usize) {
+    m.iter_mut().for_each(|v| *v = 0.0);
     for j in 0..n {
-        let col = &mut ms[j * n..(j + 1) * n];
+        let col = &mut m[j * n..(j + 1) * n];
         col[j] = 1.0;
         for k in j..n {
-            let xk = col[k] / ls[k * n + k];
+            let lk = &l[k * n + k..(k + 1) * n];
+            let xk = col[k] / lk[0];
             col[k] = xk;
             if xk != 0.0 {
-                let lk = &ls[k * n..(k + 1) * n];
-                for i in k + 1..n {
-                    col[i] -= xk * lk[i];
+                for (c, &lv) in col[k + 1..].iter_mut().zip(&lk[1..]) {
+                    *c -= xk * lv;
                 }
             }
         }
     }
-    m
 }
 
 /// Refine `input.init` by minimising the energy of the module documentation, chunk by chunk in
@@ -947,6 +975,7 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
         f64::INFINITY
     };
 
+    let dbg_start = std::time::Instant::now();
     // Per-point polish of the reprojection term.
     let polished: Vec<Vec<Option<Vector3<f64>>>> = (0..frames)
         .into_par_iter()
@@ -973,6 +1002,7 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
             }
         }
     }
+    let dbg_t0 = std::time::Instant::now();
     let lengths = estimate_bone_lengths(&polished_track, input.skeleton);
     let max_gap = (MAX_FILL_GAP_S * input.fps).ceil() as usize;
     fill_missing(&mut start, input.skeleton, max_gap);
@@ -1030,6 +1060,7 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
         })
         .collect();
 
+    let dbg_t1 = std::time::Instant::now();
     // Stitch with linear ramps over the overlaps.
     let ramp = params.overlap.min(params.chunk / 2) as f64 + 1.0;
     let mut acc = Array3::<f64>::zeros((frames, joints, 3));
@@ -1102,6 +1133,7 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
         }
     }
     let bone_lengths = estimate_bone_lengths(&track, input.skeleton);
+    if std::env::var("DBG_T").is_ok() { eprintln!("DBG start {:?} polish {:?} solve {:?} rest {:?}", dbg_start.elapsed(), dbg_t0 - dbg_start, dbg_t1 - dbg_t0, dbg_t1.elapsed()); }
     Refined {
         track,
         bone_lengths,
@@ -1112,6 +1144,7 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
 mod tests {
     use super::*;
     use ipet_core::session::Category;
+    use nalgebra::{DMatrix, DVector};
     use nalgebra::Vector2;
     use ndarray::Array3;
     use rand::{Rng, SeedableRng};
@@ -1290,19 +1323,23 @@ mod tests {
     fn banded_cholesky_matches_dense_solve() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         for &(tn, n) in &[(1usize, 4usize), (2, 5), (9, 6), (17, 3)] {
-            let diag: Vec<DMatrix<f64>> = (0..tn)
+            let diag: Vec<Array2<f64>> = (0..tn)
                 .map(|_| {
-                    let g = DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0));
-                    &g * g.transpose() + DMatrix::identity(n, n) * (2.0 * n as f64 + 6.0)
+                    let g = Array2::from_shape_fn((n, n), |_| rng.random_range(-1.0..1.0));
+                    g.dot(&g.t()) + Array2::<f64>::eye(n) * (2.0 * n as f64 + 6.0)
                 })
                 .collect();
-            let d1: Vec<DVector<f64>> =
-                (0..tn).map(|_| DVector::from_fn(n, |_, _| rng.random_range(-2.0..2.0))).collect();
-            let d2: Vec<DVector<f64>> =
-                (0..tn).map(|_| DVector::from_fn(n, |_, _| rng.random_range(-1.0..1.0))).collect();
+            let d1: Vec<Array1<f64>> =
+                (0..tn).map(|_| Array1::from_shape_fn(n, |_| rng.random_range(-2.0..2.0))).collect();
+            let d2: Vec<Array1<f64>> =
+                (0..tn).map(|_| Array1::from_shape_fn(n, |_| rng.random_range(-1.0..1.0))).collect();
             let mut dense = DMatrix::<f64>::zeros(tn * n, tn * n);
             for t in 0..tn {
-                dense.view_mut((t * n, t * n), (n, n)).copy_from(&diag[t]);
+                for i in 0..n {
+                    for k in 0..n {
+                        dense[(t * n + i, t * n + k)] = diag[t][[i, k]];
+                    }
+                }
                 for i in 0..n {
                     if t >= 1 {
                         dense[(t * n + i, (t - 1) * n + i)] = d1[t][i];
@@ -1315,7 +1352,8 @@ mod tests {
                 }
             }
             let b: Vec<f64> = (0..tn * n).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let chol = BandedCholesky::factor(&diag, &d1, &d2, 0.0).unwrap();
+            let mut chol = BandedCholesky::default();
+            assert!(chol.factor(&diag, &d1, &d2, 0.0));
             let x = chol.solve(&b);
             let xd = dense.clone().cholesky().unwrap().solve(&DVector::from_column_slice(&b));
             let err = x.iter().zip(xd.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
@@ -1326,14 +1364,17 @@ mod tests {
             for i in 0..tn * n {
                 damped[(i, i)] += lambda * (dense[(i, i)] + 1.0);
             }
-            let x = BandedCholesky::factor(&diag, &d1, &d2, lambda).unwrap().solve(&b);
+            // The same factor object is reused (buffers kept).
+            assert!(chol.factor(&diag, &d1, &d2, lambda));
+            let x = chol.solve(&b);
             let xd = damped.cholesky().unwrap().solve(&DVector::from_column_slice(&b));
             let err = x.iter().zip(xd.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             assert!(err < 1e-10, "damped T={tn} n={n}: {err}");
         }
         // Not positive definite: refused.
-        let bad = vec![DMatrix::<f64>::from_diagonal_element(3, 3, -1.0)];
-        assert!(BandedCholesky::factor(&bad, &[DVector::zeros(3)], &[DVector::zeros(3)], 0.0).is_none());
+        let bad = vec![Array2::<f64>::eye(3) * -1.0];
+        let mut chol = BandedCholesky::default();
+        assert!(!chol.factor(&bad, &[Array1::zeros(3)], &[Array1::zeros(3)], 0.0));
     }
 
     #[test]
@@ -1608,5 +1649,30 @@ mod scratch {
             worst.sort_by(|a, b| b.0.total_cmp(&a.0));
             for w in worst.iter().take(8) { println!("acc err {:.1} mm gt acc {:.1} mm f {} j {} views {}", w.0*1e3, w.1*1e3, w.2, w.3, w.4); }
         }
+    }
+}
+#[cfg(test)]
+mod scratch2 {
+    use super::*;
+    #[test]
+    #[ignore]
+    fn scratch_factor_bench() {
+        let (tn, n) = (120usize, 60usize);
+        let diag: Vec<Array2<f64>> = (0..tn).map(|t| {
+            let g = Array2::from_shape_fn((n, n), |(i, k)| ((i * 7 + k * 13 + t) % 17) as f64 / 17.0 - 0.5);
+            g.dot(&g.t()) + Array2::<f64>::eye(n) * 200.0 }).collect();
+        let d1 = vec![Array1::from_elem(n, -2.0); tn];
+        let d2 = vec![Array1::from_elem(n, 1.0); tn];
+        let b = vec![1.0; tn * n];
+        let mut c = BandedCholesky::default();
+        let t0 = std::time::Instant::now();
+        let reps = 20;
+        let mut s = 0.0;
+        for _ in 0..reps { assert!(c.factor(&diag, &d1, &d2, 1e-4)); s += c.mt[5][[0,0]]; }
+        let tf = t0.elapsed().as_secs_f64() / (reps * tn) as f64;
+        let t0 = std::time::Instant::now();
+        for _ in 0..reps { let x = c.solve(&b); s += x[0]; }
+        let ts = t0.elapsed().as_secs_f64() / (reps * tn) as f64;
+        println!("factor {:.1} us/frame, solve {:.1} us/frame {s}", tf * 1e6, ts * 1e6);
     }
 }

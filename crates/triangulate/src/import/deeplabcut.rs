@@ -183,6 +183,7 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, TriError> {
     }
     let (mut n, mut row) = header(&["bodyparts", "individuals"])?;
     let mut individuals: Option<Vec<String>> = None;
+    let ni = n;
     if row[0].trim() == "individuals" {
         if row.len() != width {
             return Err(err(
@@ -247,10 +248,10 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, TriError> {
         let ind = match &individuals {
             Some(ind) => {
                 if ind[col + 1] != ind[col] || ind[col + 2] != ind[col] || ind[col].is_empty() {
-                    return Err(input_err(
-                        path,
+                    return Err(err(
+                        ni,
                         format!(
-                            "`individuals` row, columns {}-{}: names differ or are empty; each \
+                            "columns {}-{}: individual names differ or are empty; each \
                              bodypart's three columns belong to one individual",
                             col + 1,
                             col + 3

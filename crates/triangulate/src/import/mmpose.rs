@@ -379,7 +379,7 @@ mod tests {
             read_mmpose_json(&fixture("mmpose_image.json"), InstancePick::HighestScore).unwrap();
         assert_eq!(a.data.shape(), &[1, 2, 3]);
         assert_same(
-            &a.data.as_slice().unwrap().to_vec(),
+            a.data.as_slice().unwrap(),
             &[12.0, 13.0, 0.75, 14.0, 15.0, 0.75],
         );
         let dir = tempfile::tempdir().unwrap();

@@ -96,13 +96,15 @@ pub(crate) fn parse(text: &str, path: &Path) -> Result<Doc, TriError> {
         {
             pos += 1
         }
-        Some(l) => return Err(err(
-            l.no,
-            format!(
+        Some(l) => {
+            return Err(err(
+                l.no,
+                format!(
                 "expected the header `%YAML:1.0` of an OpenCV FileStorage YAML file, found `{}`",
                 short(l.text)
             ),
-        )),
+            ))
+        }
         None => {
             return Err(input_err(
                 path,

@@ -13,9 +13,9 @@
 //!   missing (and a folder whose numbers start at 1 has an all-missing row 0). All files share
 //!   one prefix (one camera per folder).
 //! - Arrays: the flat `[x, y, c] * J` array of the [`OpenPoseKind`]; `c == 0` is a missing
-//!   point. An empty array means OpenPose did not compute that part (`--hand` / `--face` not
-//!   given) and is an error; any other length than `3 J` is an error naming the file and
-//!   person. Every person's array is checked.
+//!   point; `c` is clamped to `[0, 1]`. An empty array means OpenPose did not compute that
+//!   part (`--hand` / `--face` not given) and is an error; any other length than `3 J` is an
+//!   error naming the file and person. Every person's array is checked.
 //! - People: [`read_openpose_folder`] keeps `people[0]`; [`read_openpose_folder_pick`] takes an
 //!   [`InstancePick`] (`HighestScore` = highest mean `c` over the kind's array). A frame with
 //!   no people is all missing.
@@ -245,18 +245,6 @@ pub fn read_openpose_folder_pick(
                 })?;
                 vals.push(x);
             }
-            for (k, c) in vals.iter().skip(2).step_by(3).enumerate() {
-                if !(0.0..=1.0).contains(c) {
-                    return Err(input_err(
-                        path,
-                        format!(
-                            "people[{pi}].{}[{}]: confidence {c} is outside [0, 1] (keypoint {k})",
-                            kind.key(),
-                            3 * k + 2
-                        ),
-                    ));
-                }
-            }
             arrays.push(vals);
         }
         let means: Vec<f64> = arrays
@@ -265,7 +253,7 @@ pub fn read_openpose_folder_pick(
             .collect();
         if let Some(p) = pick.choose(&means) {
             for (jj, xyc) in arrays[p].chunks_exact(3).enumerate() {
-                kp.set(f, jj, xyc[0], xyc[1], xyc[2]);
+                kp.set(f, jj, xyc[0], xyc[1], xyc[2].clamp(0.0, 1.0));
             }
         }
     }
