@@ -12,7 +12,7 @@ CARGO     ?= cargo
 DEMO_OUT  ?= demo-out
 IPET      := target/release/ipet
 
-.PHONY: all setup setup-system setup-python build test test-rust test-python demo lint fmt clean bench-synth
+.PHONY: all setup setup-system setup-python build test test-rust test-python demo lint fmt clean bench-synth bench-triangulate
 
 all: build
 
@@ -62,12 +62,18 @@ demo: setup build
 	@rm -rf $(DEMO_OUT)
 	$(IPET) synth --out $(DEMO_OUT)/dataset --sessions 2 --seconds 10 --seed 1
 	@echo
+	$(IPET) triangulate $(DEMO_OUT)/dataset/sessions/s0001 --stages dlt,robust,rts,refine
+	@echo
 	@echo "demo outputs:"
-	@echo "  dataset      $(DEMO_OUT)/dataset/dataset.toml"
-	@echo "  sessions     $(DEMO_OUT)/dataset/sessions/<id>/ (session.toml, calibration.toml, keypoints2d/, masks/, audio.wav, gt/)"
+	@echo "  dataset        $(DEMO_OUT)/dataset/dataset.toml"
+	@echo "  sessions       $(DEMO_OUT)/dataset/sessions/<id>/ (session.toml, calibration.toml, keypoints2d/, masks/, audio.wav, gt/)"
+	@echo "  triangulation  $(DEMO_OUT)/dataset/sessions/s0001/triangulated/dog.npz, dog.csv, dog_report.toml"
 
 bench-synth: build
 	bash scripts/bench_synth.sh
+
+bench-triangulate: build
+	bash scripts/bench_triangulate.sh
 
 clean:
 	rm -rf target $(VENV) $(DEMO_OUT)

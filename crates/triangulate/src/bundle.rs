@@ -177,8 +177,10 @@ const FTOL: f64 = 1e-6;
 /// Points per parallel work unit.
 const CHUNK: usize = 2048;
 
-/// Observations behind a camera after a step cost as much as this pixel error.
-const BEHIND_PENALTY_PX: f64 = 1e4;
+/// Residuals beyond this many pixels, and observations behind their camera, all cost as much
+/// as this error and have weight zero: the cost stays continuous where a point crosses a
+/// camera's image plane (its projection diverging there).
+const CAP_PX: f64 = 1e4;
 
 /// Number of parameters per camera for the given refinement flags.
 pub fn camera_param_count(refine_focal: bool, refine_k12: bool) -> usize {
@@ -512,6 +514,8 @@ struct PointLin<const N: usize> {
     obs: Vec<(usize, SMatrix<f64, N, 3>, SVector<f64, N>, SMatrix<f64, N, N>)>,
     /// Damped point block, inverted.
     vinv: Matrix3<f64>,
+    /// Diagonal of the undamped point block (the damping's scale).
+    vdiag: Vector3<f64>,
     /// `Jp^T w r` summed.
     gp: Vector3<f64>,
     /// Robust cost at the linearisation point.
@@ -523,6 +527,8 @@ struct Acc {
     /// Row-major `m x m`, upper triangle.
     s: Vec<f64>,
     b: Vec<f64>,
+    /// Camera part of the gradient (before elimination).
+    g: Vec<f64>,
     du: Vec<f64>,
     cost: f64,
 }
@@ -537,7 +543,16 @@ struct Lm<'a> {
 
 impl Lm<'_> {
     fn behind_cost(&self) -> f64 {
-        self.loss.evaluate(BEHIND_PENALTY_PX * BEHIND_PENALTY_PX).0
+        self.loss.evaluate(CAP_PX * CAP_PX).0
+    }
+
+    /// Cost and weight of a squared residual, capped at [`CAP_PX`].
+    fn evaluate(&self, e2: f64) -> (f64, f64) {
+        if e2 < CAP_PX * CAP_PX {
+            self.loss.evaluate(e2)
+        } else {
+            (self.behind_cost(), 0.0)
+        }
     }
 
     /// Robust cost of point `i` at `x`.
@@ -545,7 +560,7 @@ impl Lm<'_> {
         self.tracks
             .range(i)
             .map(|k| match cams[self.tracks.cam[k]].project(x) {
-                Some(p) => self.loss.evaluate((p - self.tracks.px[k]).norm_squared()).0,
+                Some(p) => self.evaluate((p - self.tracks.px[k]).norm_squared()).0,
                 None => self.behind_cost(),
             })
             .sum()
@@ -571,7 +586,7 @@ impl Lm<'_> {
                 continue;
             };
             let r = px - self.tracks.px[k];
-            let (c, w) = self.loss.evaluate(r.norm_squared());
+            let (c, w) = self.evaluate(r.norm_squared());
             cost += c;
             let jpw = jp.transpose() * w;
             v += jpw * jp;
@@ -582,34 +597,36 @@ impl Lm<'_> {
         if obs.len() < 2 {
             return None;
         }
+        let vdiag = v.diagonal().map(|d| d.max(1e-12));
         let mut vd = v;
         for a in 0..3 {
-            vd[(a, a)] += lambda * v[(a, a)].max(1e-12);
+            vd[(a, a)] += lambda * vdiag[a];
         }
         let vinv = vd.try_inverse()?;
         Some(PointLin {
             obs,
             vinv,
+            vdiag,
             gp,
             cost,
         })
     }
 
     /// Reduced camera system at the current state: `S` (damped points eliminated, camera
-    /// blocks not yet damped), right-hand side `b`, the diagonal of the undamped camera
-    /// blocks `U` (for their damping), and the robust cost.
+    /// blocks not yet damped), right-hand side `b`, and the sums behind them.
     fn reduced<const N: usize>(
         &self,
         cams: &[Camera],
         xs: &[Vector3<f64>],
         lambda: f64,
-    ) -> (DMatrix<f64>, DVector<f64>, Vec<f64>, f64) {
+    ) -> (DMatrix<f64>, DVector<f64>, Acc) {
         let m = self.index.m;
         let np = xs.len();
         let nchunks = np.div_ceil(CHUNK);
         let zero = || Acc {
             s: vec![0.0; m * m],
             b: vec![0.0; m],
+            g: vec![0.0; m],
             du: vec![0.0; m],
             cost: 0.0,
         };
@@ -633,6 +650,7 @@ impl Lm<'_> {
         for b in &parts {
             acc.s.iter_mut().zip(&b.s).for_each(|(x, y)| *x += y);
             acc.b.iter_mut().zip(&b.b).for_each(|(x, y)| *x += y);
+            acc.g.iter_mut().zip(&b.g).for_each(|(x, y)| *x += y);
             acc.du.iter_mut().zip(&b.du).for_each(|(x, y)| *x += y);
             acc.cost += b.cost;
         }
@@ -642,12 +660,9 @@ impl Lm<'_> {
                 acc.s[r * m + c] = acc.s[c * m + r];
             }
         }
-        (
-            DMatrix::from_row_slice(m, m, &acc.s),
-            DVector::from_vec(acc.b),
-            acc.du,
-            acc.cost,
-        )
+        let s = DMatrix::from_row_slice(m, m, &acc.s);
+        let b = DVector::from_vec(std::mem::take(&mut acc.b));
+        (s, b, acc)
     }
 
     /// Add one point's Schur contribution to the upper triangle of `s` (row-major) and to `b`.
@@ -661,6 +676,7 @@ impl Lm<'_> {
             let ga = oa.2 - ys[ka] * lin.gp;
             for p in fa..N {
                 b[ba + p - fa] += ga[p];
+                acc.g[ba + p - fa] += oa.2[p];
                 acc.du[ba + p - fa] += oa.3[(p, p)];
             }
             for (kb, ob) in lin.obs.iter().enumerate().skip(ka) {
@@ -682,40 +698,43 @@ impl Lm<'_> {
         }
     }
 
-    /// Trial step: new cameras and points and their robust cost.
+    /// Trial step: new cameras and points, their robust cost, and the points' part of the
+    /// decrease predicted by the linear model, `sum(-2 gp.dX + 2 lambda dX.diag(V).dX)`.
     fn trial<const N: usize>(
         &self,
         cams: &[Camera],
         xs: &[Vector3<f64>],
         lambda: f64,
         dc: &DVector<f64>,
-    ) -> (Vec<Camera>, Vec<Vector3<f64>>, f64) {
+    ) -> (Vec<Camera>, Vec<Vector3<f64>>, f64, f64) {
         let deltas = self.index.split(N, dc);
         let mut new_cams = cams.to_vec();
         for (cam, d) in new_cams.iter_mut().zip(&deltas) {
             apply_camera_update(cam, d, self.focal, self.k12);
         }
-        let res: Vec<(Vector3<f64>, f64)> = (0..xs.len())
+        let res: Vec<(Vector3<f64>, f64, f64)> = (0..xs.len())
             .into_par_iter()
             .with_min_len(256)
             .map(|i| {
-                let x = match self.linearise::<N>(cams, i, &xs[i], lambda) {
+                let (x, pred) = match self.linearise::<N>(cams, i, &xs[i], lambda) {
                     Some(lin) => {
                         let mut rhs = lin.gp;
                         for o in &lin.obs {
                             let d = SVector::<f64, N>::from_column_slice(&deltas[o.0][..N]);
                             rhs += o.1.transpose() * d;
                         }
-                        xs[i] - lin.vinv * rhs
+                        let dx = -(lin.vinv * rhs);
+                        let damp = dx.component_mul(&lin.vdiag).dot(&dx);
+                        (xs[i] + dx, 2.0 * (lambda * damp - lin.gp.dot(&dx)))
                     }
-                    None => xs[i],
+                    None => (xs[i], 0.0),
                 };
-                let c = self.point_cost(&new_cams, i, &x);
-                (x, c)
+                (x, self.point_cost(&new_cams, i, &x), pred)
             })
             .collect();
         let cost = res.iter().map(|r| r.1).sum();
-        (new_cams, res.into_iter().map(|r| r.0).collect(), cost)
+        let pred = res.iter().map(|r| r.2).sum();
+        (new_cams, res.into_iter().map(|r| r.0).collect(), cost, pred)
     }
 
     /// One round of Levenberg-Marquardt; returns the iterations done.
@@ -729,13 +748,18 @@ impl Lm<'_> {
     ) -> usize {
         let nobs = self.tracks.cam.len().max(1) as f64;
         let mut lambda = 1e-4;
+        let mut nu = 2.0;
         let mut it = 0;
         while it < max_iterations {
             it += 1;
             let gauge = self.index.gauge_directions(cams, N);
-            let (mut s, b, du, cost) = self.reduced::<N>(cams, xs, lambda);
+            let tt = Instant::now();
+            let (mut s, b, acc) = self.reduced::<N>(cams, xs, lambda);
+            let t_red = tt.elapsed().as_secs_f64();
+            let cost = acc.cost;
+            let du: Vec<f64> = acc.du.iter().map(|d| d.max(1e-9)).collect();
             for (a, d) in du.iter().enumerate() {
-                s[(a, a)] += lambda * d.max(1e-9);
+                s[(a, a)] += lambda * d;
             }
             // Gauge: a penalty on the flat directions keeps the step out of them (exactly so
             // without damping, as the reduced gradient is orthogonal to them).
@@ -744,25 +768,36 @@ impl Lm<'_> {
                 s.ger(kappa, z, z, 1.0);
             }
             let Some(chol) = s.cholesky() else {
-                lambda *= 10.0;
+                lambda *= nu;
+                nu *= 2.0;
                 if lambda > 1e10 {
                     break;
                 }
                 continue;
             };
             let dc = -chol.solve(&b);
-            let (nc, nx, new_cost) = self.trial::<N>(cams, xs, lambda, &dc);
-            eprintln!("DBG it {it} lambda {lambda:.2e} cost {cost:.6e} new {new_cost:.6e} |dc| {:.3e}", dc.norm());
+            let t_sol = tt.elapsed().as_secs_f64();
+            let (nc, nx, new_cost, pred_points) = self.trial::<N>(cams, xs, lambda, &dc);
+            eprintln!("TIME red {t_red:.3} sol {:.3} trial {:.3}", t_sol - t_red, tt.elapsed().as_secs_f64() - t_sol);
+            let damp_c: f64 = dc.iter().zip(&du).map(|(d, u)| d * d * u).sum();
+            let grad_c: f64 = dc.iter().zip(&acc.g).map(|(d, g)| d * g).sum();
+            let pred = pred_points + 2.0 * (lambda * damp_c - grad_c);
+            // Gain ratio of the actual to the predicted decrease (Nielsen's damping update).
+            let rho = (cost - new_cost) / pred.max(1e-300);
+            eprintln!("DBG it {it} lambda {lambda:.2e} cost {cost:.6e} new {new_cost:.6e} rho {rho:.3} |dc| {:.3e}", dc.norm());
             if new_cost.is_finite() && new_cost < cost {
                 *cams = nc;
                 *xs = nx;
                 progress(iter_offset + it, (new_cost / nobs).sqrt());
-                lambda = (lambda / 3.0).max(1e-12);
+                lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+                lambda = lambda.max(1e-12);
+                nu = 2.0;
                 if (cost - new_cost) <= FTOL * cost {
                     break;
                 }
             } else {
-                lambda *= 10.0;
+                lambda *= nu;
+                nu *= 2.0;
                 if lambda > 1e10 {
                     break;
                 }

@@ -57,7 +57,7 @@ use crate::TriError;
 use ipet_core::{Camera, Skeleton};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use ndarray::linalg::{general_mat_mul, general_mat_vec_mul};
-use ndarray::{Array1, Array2, Array3, ArrayView1, ArrayView3};
+use ndarray::{s, Array1, Array2, Array3, ArrayView1, ArrayView2, ArrayView3, ArrayViewMut2, Axis};
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -78,7 +78,7 @@ const LM_LAMBDA0: f64 = 1e-4;
 const LM_LAMBDA_MIN: f64 = 1e-7;
 
 /// Iterations stop when the relative decrease of the energy falls below this.
-const LM_REL_TOL: f64 = 1e-9;
+const LM_REL_TOL: f64 = 1e-6;
 
 /// Parameters of [`refine`]. The defaults need no tuning for 60 fps capture with 2D keypoints of
 /// about 2 px noise; all weights are relative to `w_reproj` (the energy's unit is px²).
@@ -103,7 +103,8 @@ pub struct RefineParams {
     pub w_sym: f64,
     /// Levenberg–Marquardt iterations per chunk (each: one linearisation, then one banded
     /// factorisation, more if a step is rejected; at most `2 · iterations + 2` factorisations).
-    /// Default: 5 (starting from the polished init, the energy has converged to 1e-6 by then).
+    /// Default: 3 (starting from the polished init, the first iteration does nearly all of the
+    /// work: on the synthetic dog MPJPE is within 0.01 mm of its converged value after it).
     pub iterations: usize,
     /// Frames per chunk. Default: 120 (2 s at 60 fps); 0 means the whole clip in one chunk.
     pub chunk: usize,
@@ -120,7 +121,7 @@ impl Default for RefineParams {
             w_smooth: 0.2,
             w_bone: 4.0e4,
             w_sym: 2.0e4,
-            iterations: 5,
+            iterations: 3,
             chunk: 120,
             overlap: 20,
         }
@@ -220,9 +221,9 @@ pub fn estimate_bone_lengths(track: &Track3d, skeleton: &Skeleton) -> Vec<f32> {
     let joints = track.joints();
     let mut length = vec![f64::NAN; joints];
     let mut count = vec![0usize; joints];
-    for j in 0..joints.min(skeleton.len()) {
-        if skeleton.parents[j].is_none() {
-            length[j] = 0.0;
+    for (l, parent) in length.iter_mut().zip(&skeleton.parents) {
+        if parent.is_none() {
+            *l = 0.0;
         }
     }
     let mut buf = Vec::with_capacity(track.frames());
@@ -271,7 +272,7 @@ pub fn chunk_ranges(frames: usize, chunk: usize, overlap: usize) -> Vec<Range<us
         return Vec::new();
     }
     if chunk == 0 || chunk >= frames {
-        return vec![0..frames];
+        return std::iter::once(0..frames).collect();
     }
     let overlap = overlap.min(chunk / 2);
     let step = (chunk - overlap).max(1);
@@ -414,8 +415,8 @@ fn fill_missing(pts: &mut Array3<f64>, skeleton: &Skeleton, max_gap: usize) {
     // (b) Offsets from skeleton neighbours, repeated while points get filled.
     let sk_joints = skeleton.len().min(joints);
     let mut neighbours: Vec<Vec<usize>> = vec![Vec::new(); joints];
-    for j in 0..sk_joints {
-        if let Some(p) = skeleton.parents[j] {
+    for (j, parent) in skeleton.parents.iter().enumerate().take(sk_joints) {
+        if let Some(p) = *parent {
             if p < joints {
                 neighbours[j].push(p);
             }
@@ -744,7 +745,6 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                     }
                 }
                 let en = self.energy(&xn);
-                if std::env::var("DBG_LM").is_ok() { eprintln!("DBG lm it fact {factorizations} lambda {lambda:.1e} e {e:.6e} en {en:.6e}"); }
                 if en.is_finite() && en <= e {
                     let rel = (e - en) / e.max(f64::MIN_POSITIVE);
                     *x = xn;
@@ -854,16 +854,10 @@ impl BandedCholesky {
                 let l2 = &self.l2[t];
                 general_mat_mul(-1.0, l2, &l2.t(), 1.0, &mut self.work);
             }
-            // The buffers are row-major; the kernels work column-major, i.e. on the transpose.
-            // `work` is symmetric, so its column-major Cholesky factor L, read row-major, is Lᵀ,
-            // and the column-major inverse of L, read row-major, is L⁻ᵀ.
-            let (Some(ws), Some(fs)) = (self.work.as_slice_mut(), self.mt[t].as_slice_mut()) else {
-                return false;
-            };
-            if cholesky_in_place(ws, n).is_none() {
+            // work = L[t, t] L[t, t]ᵀ = Uᵀ U with U = L[t, t]ᵀ, so L[t, t]⁻ᵀ = U⁻¹.
+            if !upper_cholesky_inverse(self.work.view(), self.mt[t].view_mut()) {
                 return false;
             }
-            lower_inverse(ws, fs, n);
         }
         true
     }
@@ -898,6 +892,55 @@ impl BandedCholesky {
         }
         x.iter().flat_map(|v| v.iter().copied()).collect()
     }
+}
+
+/// Size up to which [`upper_cholesky_inverse`] uses the scalar kernels.
+const CHOLESKY_BLOCK: usize = 16;
+
+/// For a symmetric positive definite `a = Uᵀ U` (U upper triangular), write `U⁻¹` (upper
+/// triangular) into `out`. Recursive 2 x 2 blocking, so that most of the work is matrix
+/// products:
+/// `U12 = U11⁻ᵀ A12`, `U22ᵀ U22 = A22 − U12ᵀ U12`, `(U⁻¹)12 = −U11⁻¹ U12 U22⁻¹`.
+/// Returns false if `a` is not (numerically) positive definite.
+fn upper_cholesky_inverse(a: ArrayView2<f64>, mut out: ArrayViewMut2<f64>) -> bool {
+    let n = a.nrows();
+    if n <= CHOLESKY_BLOCK {
+        // Row-major symmetric `a` read column-major is `a`; its column-major Cholesky factor L,
+        // read row-major, is U = Lᵀ, and the column-major L⁻¹, read row-major, is U⁻¹.
+        let mut buf = a.to_owned();
+        let mut inv = Array2::<f64>::zeros((n, n));
+        let (Some(b), Some(m)) = (buf.as_slice_mut(), inv.as_slice_mut()) else {
+            return false;
+        };
+        if cholesky_in_place(b, n).is_none() {
+            return false;
+        }
+        lower_inverse(b, m, n);
+        out.assign(&inv);
+        return true;
+    }
+    let n1 = n / 2;
+    let a11 = a.slice(s![..n1, ..n1]);
+    let a12 = a.slice(s![..n1, n1..]);
+    let a22 = a.slice(s![n1.., n1..]);
+    let (top, bottom) = out.view_mut().split_at(Axis(0), n1);
+    let (mut o11, mut o12) = top.split_at(Axis(1), n1);
+    let (mut o21, mut o22) = bottom.split_at(Axis(1), n1);
+    if !upper_cholesky_inverse(a11, o11.view_mut()) {
+        return false;
+    }
+    let mut u12 = Array2::<f64>::zeros((n1, n - n1));
+    general_mat_mul(1.0, &o11.t(), &a12, 0.0, &mut u12);
+    let mut s22 = a22.to_owned();
+    general_mat_mul(-1.0, &u12.t(), &u12, 1.0, &mut s22);
+    if !upper_cholesky_inverse(s22.view(), o22.view_mut()) {
+        return false;
+    }
+    let mut tmp = Array2::<f64>::zeros((n1, n - n1));
+    general_mat_mul(1.0, &u12, &o22, 0.0, &mut tmp);
+    general_mat_mul(-1.0, &o11, &tmp, 0.0, &mut o12);
+    o21.fill(0.0);
+    true
 }
 
 /// In-place lower Cholesky of a symmetric positive definite n x n matrix stored column-major
@@ -975,7 +1018,6 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
         f64::INFINITY
     };
 
-    let dbg_start = std::time::Instant::now();
     // Per-point polish of the reprojection term.
     let polished: Vec<Vec<Option<Vector3<f64>>>> = (0..frames)
         .into_par_iter()
@@ -1002,7 +1044,6 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
             }
         }
     }
-    let dbg_t0 = std::time::Instant::now();
     let lengths = estimate_bone_lengths(&polished_track, input.skeleton);
     let max_gap = (MAX_FILL_GAP_S * input.fps).ceil() as usize;
     fill_missing(&mut start, input.skeleton, max_gap);
@@ -1060,7 +1101,6 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
         })
         .collect();
 
-    let dbg_t1 = std::time::Instant::now();
     // Stitch with linear ramps over the overlaps.
     let ramp = params.overlap.min(params.chunk / 2) as f64 + 1.0;
     let mut acc = Array3::<f64>::zeros((frames, joints, 3));
@@ -1133,7 +1173,6 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
         }
     }
     let bone_lengths = estimate_bone_lengths(&track, input.skeleton);
-    if std::env::var("DBG_T").is_ok() { eprintln!("DBG start {:?} polish {:?} solve {:?} rest {:?}", dbg_start.elapsed(), dbg_t0 - dbg_start, dbg_t1 - dbg_t0, dbg_t1.elapsed()); }
     Refined {
         track,
         bone_lengths,
@@ -1187,14 +1226,14 @@ mod tests {
 
     /// A simulated dog (synth), its 2D observations with 2 px noise in all cameras (NaN outside
     /// the image), and a noisy init (ground truth + 2 cm per coordinate).
-    pub(super) struct Scene {
-        pub(super) cams: Vec<Camera>,
-        pub(super) gt: Array3<f64>,
-        pub(super) obs: Vec<Array3<f32>>,
-        pub(super) init: Track3d,
+    struct Scene {
+        cams: Vec<Camera>,
+        gt: Array3<f64>,
+        obs: Vec<Array3<f32>>,
+        init: Track3d,
     }
 
-    pub(super) fn scene(frames: usize, seed: u64) -> Scene {
+    fn scene(frames: usize, seed: u64) -> Scene {
         let dogs = synth::population::dogs(1);
         let dog = &dogs[6];
         let humans = synth::population::humans(1);
@@ -1253,7 +1292,7 @@ mod tests {
         }
     }
 
-    pub(super) fn run(s: &Scene, init: &Track3d, obs: &[Array3<f32>], params: &RefineParams) -> Refined {
+    fn run(s: &Scene, init: &Track3d, obs: &[Array3<f32>], params: &RefineParams) -> Refined {
         let views: Vec<ArrayView3<f32>> = obs.iter().map(|o| o.view()).collect();
         let sk = Skeleton::dog();
         let input = RefineInput {
@@ -1274,7 +1313,7 @@ mod tests {
             .sqrt()
     }
 
-    pub(super) fn mpjpe(t: &Track3d, gt: &Array3<f64>) -> f64 {
+    fn mpjpe(t: &Track3d, gt: &Array3<f64>) -> f64 {
         let (mut s, mut n) = (0.0, 0);
         for f in 0..t.frames() {
             for j in 0..t.joints() {
@@ -1322,7 +1361,8 @@ mod tests {
     #[test]
     fn banded_cholesky_matches_dense_solve() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        for &(tn, n) in &[(1usize, 4usize), (2, 5), (9, 6), (17, 3)] {
+        // n > CHOLESKY_BLOCK exercises the recursive blocked kernel (60 = 20 joints).
+        for &(tn, n) in &[(1usize, 4usize), (2, 5), (9, 6), (17, 3), (4, 37), (5, 60)] {
             let diag: Vec<Array2<f64>> = (0..tn)
                 .map(|_| {
                     let g = Array2::from_shape_fn((n, n), |_| rng.random_range(-1.0..1.0));
@@ -1480,16 +1520,14 @@ mod tests {
         for (k, rg) in ranges.iter().enumerate() {
             for f in [rg.start, rg.end] {
                 if (k > 0 && f == rg.start) || (k + 1 < ranges.len() && f == rg.end) {
-                    for g in f.saturating_sub(2)..(f + 3).min(600) {
-                        seam[g] = true;
-                    }
+                    seam[f.saturating_sub(2)..(f + 3).min(600)].fill(true);
                 }
             }
         }
         let (mut max_seam, mut max_else): (f64, f64) = (0.0, 0.0);
-        for f in 1..599 {
+        for (f, &at_seam) in seam.iter().enumerate().take(599).skip(1) {
             let e = acc_err(&r.track, f);
-            if seam[f] {
+            if at_seam {
                 max_seam = max_seam.max(e);
             } else {
                 max_else = max_else.max(e);
@@ -1611,68 +1649,5 @@ mod tests {
                 assert!(r.track.has(f, j));
             }
         }
-    }
-}
-#[cfg(test)]
-mod tests_access {
-    pub(super) use super::tests::{scene, run, mpjpe};
-}
-#[cfg(test)]
-mod scratch {
-    use super::tests_access::*;
-    use super::*;
-    #[test]
-    #[ignore]
-    fn scratch_timing() {
-        for frames in [600usize, 2400] {
-            let s = scene(frames, 21);
-            for _ in 0..2 {
-                let t0 = std::time::Instant::now();
-                let r = run(&s, &s.init, &s.obs, &RefineParams::default());
-                let dt = t0.elapsed().as_secs_f64();
-                println!("{frames} frames: {:.3} s = {:.0} frames/s, mpjpe {:.2} mm", dt, frames as f64 / dt, mpjpe(&r.track, &s.gt) * 1e3);
-            }
-            // diagnostics: per-frame max accel error and gt accel
-            let r = run(&s, &s.init, &s.obs, &RefineParams::default());
-            let mut worst = Vec::new();
-            for f in 1..frames - 1 {
-                for j in 0..20 {
-                    let mut e2 = 0.0; let mut g2 = 0.0;
-                    for a in 0..3 {
-                        let x = |g: usize| r.track.points[[g, j, a]] as f64 - s.gt[[g, j, a]];
-                        e2 += (x(f + 1) - 2.0 * x(f) + x(f - 1)).powi(2);
-                        g2 += (s.gt[[f+1,j,a]] - 2.0*s.gt[[f,j,a]] + s.gt[[f-1,j,a]]).powi(2);
-                    }
-                    worst.push((e2.sqrt(), g2.sqrt(), f, j, r.track.n_views[[f, j]]));
-                }
-            }
-            worst.sort_by(|a, b| b.0.total_cmp(&a.0));
-            for w in worst.iter().take(8) { println!("acc err {:.1} mm gt acc {:.1} mm f {} j {} views {}", w.0*1e3, w.1*1e3, w.2, w.3, w.4); }
-        }
-    }
-}
-#[cfg(test)]
-mod scratch2 {
-    use super::*;
-    #[test]
-    #[ignore]
-    fn scratch_factor_bench() {
-        let (tn, n) = (120usize, 60usize);
-        let diag: Vec<Array2<f64>> = (0..tn).map(|t| {
-            let g = Array2::from_shape_fn((n, n), |(i, k)| ((i * 7 + k * 13 + t) % 17) as f64 / 17.0 - 0.5);
-            g.dot(&g.t()) + Array2::<f64>::eye(n) * 200.0 }).collect();
-        let d1 = vec![Array1::from_elem(n, -2.0); tn];
-        let d2 = vec![Array1::from_elem(n, 1.0); tn];
-        let b = vec![1.0; tn * n];
-        let mut c = BandedCholesky::default();
-        let t0 = std::time::Instant::now();
-        let reps = 20;
-        let mut s = 0.0;
-        for _ in 0..reps { assert!(c.factor(&diag, &d1, &d2, 1e-4)); s += c.mt[5][[0,0]]; }
-        let tf = t0.elapsed().as_secs_f64() / (reps * tn) as f64;
-        let t0 = std::time::Instant::now();
-        for _ in 0..reps { let x = c.solve(&b); s += x[0]; }
-        let ts = t0.elapsed().as_secs_f64() / (reps * tn) as f64;
-        println!("factor {:.1} us/frame, solve {:.1} us/frame {s}", tf * 1e6, ts * 1e6);
     }
 }

@@ -453,8 +453,8 @@ mod tests {
         let mut t = Track3d::empty(FRAMES, joints, 4);
         for (j, series) in gt.iter().enumerate() {
             for (f, p) in series.iter().enumerate() {
-                for a in 0..3 {
-                    t.points[[f, j, a]] = (p[a] + n.sample(&mut rng)) as f32;
+                for (a, &v) in p.iter().enumerate() {
+                    t.points[[f, j, a]] = (v + n.sample(&mut rng)) as f32;
                 }
                 t.variance[[f, j]] = (sigma * sigma) as f32;
                 t.error[[f, j]] = 1.5;
@@ -473,8 +473,8 @@ mod tests {
         let mut n = 0usize;
         for (j, series) in gt.iter().enumerate() {
             for f in frames.clone() {
-                for a in 0..3 {
-                    let d = t.points[[f, j, a]] as f64 - series[f][a];
+                for (a, &v) in series[f].iter().enumerate() {
+                    let d = t.points[[f, j, a]] as f64 - v;
                     s += d * d;
                 }
                 n += 1;
@@ -533,14 +533,14 @@ mod tests {
             let s = rts_smooth(&t, FPS, &params);
             let (mut sum, mut sum2, mut n, mut max_err) = (0.0, 0.0, 0usize, 0.0f64);
             for &(j, f0) in &short {
-                for f in f0..f0 + 10 {
+                for (f, g) in gt[j].iter().enumerate().skip(f0).take(10) {
                     assert!(s.has(f, j));
                     assert_eq!(s.n_views[[f, j]], 0);
                     assert_eq!(s.used[[f, j, 0]], 0);
                     assert!(s.error[[f, j]].is_nan());
                     assert!(s.variance[[f, j]] > s.variance[[f0 - 10, j]]);
                     let d2: f64 =
-                        (0..3).map(|a| (s.points[[f, j, a]] as f64 - gt[j][f][a]).powi(2)).sum();
+                        (0..3).map(|a| (s.points[[f, j, a]] as f64 - g[a]).powi(2)).sum();
                     sum += d2.sqrt();
                     sum2 += d2;
                     n += 1;
@@ -586,22 +586,22 @@ mod tests {
             if (300..305).contains(&f) {
                 continue; // a short gap is interpolated exactly too
             }
-            let p = line(f);
-            for a in 0..3 {
-                t.points[[f, 0, a]] = p[a] as f32;
+            for (a, &v) in line(f).iter().enumerate() {
+                t.points[[f, 0, a]] = v as f32;
             }
             t.variance[[f, 0]] = 1e-4;
         }
-        let s = rts_smooth(&t, FPS, &RtsParams::default());
-        let mut max_err: f64 = 0.0;
-        for f in 0..FRAMES {
-            let p = line(f);
-            for a in 0..3 {
-                max_err = max_err.max((s.points[[f, 0, a]] as f64 - p[a]).abs());
+        for params in [RtsParams::default(), RtsParams::constant_acceleration()] {
+            let s = rts_smooth(&t, FPS, &params);
+            let mut max_err: f64 = 0.0;
+            for f in 0..FRAMES {
+                for (a, &v) in line(f).iter().enumerate() {
+                    max_err = max_err.max((s.points[[f, 0, a]] as f64 - v).abs());
+                }
             }
+            println!("{:?}: constant-velocity line max error {max_err:.3e} m", params.model);
+            assert!(max_err < 1e-6, "{:?}: {max_err}", params.model);
         }
-        println!("CV line max error {max_err:.3e} m");
-        assert!(max_err < 1e-6, "{max_err}");
     }
 
     #[test]
