@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use synth::generate::{generate_dataset, DatasetSummary, SynthConfig};
 
+mod cmd_calibrate;
 mod cmd_import;
 mod cmd_triangulate;
 
@@ -54,6 +55,9 @@ enum Cmd {
     /// Pose2Sim or EasyMocap calibration, ready for `ipet triangulate`.
     #[command(after_help = "Examples:\n  ipet import mydata/sessions/day1 --calibration calibration.toml --format dlc cam1=cam1DLC.csv cam2=cam2DLC.csv\n  ipet import s1 --calibration Calib.toml --format mmpose --joint-map animalpose --fps 30 c1=c1.json c2=c2.json\n  ipet import s1 --calibration intri.yml --extri extri.yml --format openpose --skeleton body 01=out/01 02=out/02")]
     Import(cmd_import::ImportArgs),
+    /// Calibration tools: bundle adjustment from multi-view correspondences.
+    #[command(subcommand, after_help = "Examples:\n  ipet calibrate refine calibration.toml points.npz")]
+    Calibrate(cmd_calibrate::CalibrateCmd),
 }
 
 #[derive(Args, Debug)]
@@ -115,6 +119,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Check(a) => check_cmd(a, cli.quiet),
         Cmd::Triangulate(a) => cmd_triangulate::run(a, cli.quiet),
         Cmd::Import(a) => cmd_import::run(a, cli.quiet),
+        Cmd::Calibrate(c) => cmd_calibrate::run(c, cli.quiet),
     }
 }
 

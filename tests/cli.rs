@@ -62,7 +62,7 @@ fn help_lists_only_working_commands_with_examples() {
         .take_while(|l| !l.trim().is_empty())
         .filter_map(|l| l.split_whitespace().next())
         .collect();
-    assert_eq!(commands, vec!["synth", "check", "triangulate", "import", "help"], "{h}");
+    assert_eq!(commands, vec!["synth", "check", "triangulate", "import", "calibrate", "help"], "{h}");
     for c in ["synth", "check", "triangulate", "import"] {
         let o = ipet(&[c, "--help"]);
         assert!(o.status.success());

@@ -33,6 +33,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         match a.as_str() {
             "--focal" => params.refine_focal = true,
             "--k12" => params.refine_k12 = true,
+            "--no-relocalise" => params.relocalise = false,
             "--every" => every = args.next().ok_or("--every needs a number")?.parse()?,
             "--iters" => params.max_iterations = args.next().ok_or("--iters needs a number")?.parse()?,
             "--thresholds" => {
@@ -92,6 +93,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (thr, n, med) in &rep.per_round {
         println!("round threshold {thr} px: {n} points, median {med:.3} px");
     }
+    println!("ipet_relocalised {:?}", rep.relocalised);
     println!("ipet_iterations {}", rep.iterations);
     println!("ipet_points_used {}", rep.points_used);
     println!("ipet_seconds {secs:.3}");

@@ -128,6 +128,10 @@ pub struct BundleParams {
     pub fix_first_camera: bool,
     /// Fewest views a point needs to take part (at least 2).
     pub min_views: usize,
+    /// Before every round but the first, re-localise grossly wrong cameras from the points
+    /// the other cameras triangulate (RANSAC + DLT resection; see [`BundleReport::relocalised`]).
+    /// Local optimisation cannot recover a camera that is tens of degrees off.
+    pub relocalise: bool,
 }
 
 impl Default for BundleParams {
@@ -140,6 +144,7 @@ impl Default for BundleParams {
             max_iterations: 50,
             fix_first_camera: true,
             min_views: 2,
+            relocalise: true,
         }
     }
 }
@@ -166,6 +171,8 @@ pub struct BundleReport {
     /// Per round: threshold (px), points used, median per-observation error of those points
     /// at the end of the round (px).
     pub per_round: Vec<(f64, usize, f64)>,
+    /// Names of the cameras whose pose was estimated afresh ([`BundleParams::relocalise`]).
+    pub relocalised: Vec<String>,
 }
 
 /// Largest number of parameters per camera (6 extrinsics, focal, k1, k2).
@@ -509,9 +516,12 @@ impl Index {
 }
 
 /// The linearisation of one point's observations.
+/// Reused from point to point (no allocation per point).
 struct PointLin<const N: usize> {
     /// Per valid observation: camera, `W_k = Jc^T w Jp`, `Jc^T w r`, `Jc^T w Jc`.
     obs: Vec<(usize, SMatrix<f64, N, 3>, SVector<f64, N>, SMatrix<f64, N, N>)>,
+    /// Scratch: `W_k V*^-1` per observation.
+    ys: Vec<SMatrix<f64, N, 3>>,
     /// Damped point block, inverted.
     vinv: Matrix3<f64>,
     /// Diagonal of the undamped point block (the damping's scale).
@@ -520,6 +530,19 @@ struct PointLin<const N: usize> {
     gp: Vector3<f64>,
     /// Robust cost at the linearisation point.
     cost: f64,
+}
+
+impl<const N: usize> PointLin<N> {
+    fn new() -> Self {
+        Self {
+            obs: Vec::with_capacity(16),
+            ys: Vec::with_capacity(16),
+            vinv: Matrix3::zeros(),
+            vdiag: Vector3::zeros(),
+            gp: Vector3::zeros(),
+            cost: 0.0,
+        }
+    }
 }
 
 /// Per-chunk sums of the reduced system.
@@ -566,19 +589,22 @@ impl Lm<'_> {
             .sum()
     }
 
-    /// Linearise point `i` at `x` with damping `lambda`. `None` if fewer than two views are in
-    /// front of their cameras or the point block is singular; such a point is held still.
+    /// Linearise point `i` at `x` with damping `lambda` into `lin`. False if fewer than two
+    /// views are in front of their cameras or the point block is singular; such a point is
+    /// held still.
     fn linearise<const N: usize>(
         &self,
         cams: &[Camera],
         i: usize,
         x: &Vector3<f64>,
         lambda: f64,
-    ) -> Option<PointLin<N>> {
+        lin: &mut PointLin<N>,
+    ) -> bool {
         let mut v = Matrix3::<f64>::zeros();
         let mut gp = Vector3::<f64>::zeros();
         let mut cost = 0.0;
-        let mut obs = Vec::with_capacity(self.tracks.range(i).len());
+        let obs = &mut lin.obs;
+        obs.clear();
         for k in self.tracks.range(i) {
             let j = self.tracks.cam[k];
             let Some((px, jc, jp)) = jac::<N>(&cams[j], x, self.focal, self.k12) else {
@@ -595,21 +621,21 @@ impl Lm<'_> {
             obs.push((j, jcw * jp, jcw * r, jcw * jc));
         }
         if obs.len() < 2 {
-            return None;
+            return false;
         }
         let vdiag = v.diagonal().map(|d| d.max(1e-12));
         let mut vd = v;
         for a in 0..3 {
             vd[(a, a)] += lambda * vdiag[a];
         }
-        let vinv = vd.try_inverse()?;
-        Some(PointLin {
-            obs,
-            vinv,
-            vdiag,
-            gp,
-            cost,
-        })
+        let Some(vinv) = vd.try_inverse() else {
+            return false;
+        };
+        lin.vinv = vinv;
+        lin.vdiag = vdiag;
+        lin.gp = gp;
+        lin.cost = cost;
+        true
     }
 
     /// Reduced camera system at the current state: `S` (damped points eliminated, camera
@@ -635,13 +661,14 @@ impl Lm<'_> {
             .into_par_iter()
             .map(|ch| {
                 let mut acc = zero();
+                let mut lin = PointLin::<N>::new();
                 for i in ch * CHUNK..((ch + 1) * CHUNK).min(np) {
-                    let Some(lin) = self.linearise::<N>(cams, i, &xs[i], lambda) else {
+                    if self.linearise::<N>(cams, i, &xs[i], lambda, &mut lin) {
+                        acc.cost += lin.cost;
+                        self.accumulate(&mut lin, &mut acc);
+                    } else {
                         acc.cost += self.point_cost(cams, i, &xs[i]);
-                        continue;
-                    };
-                    acc.cost += lin.cost;
-                    self.accumulate(&lin, &mut acc);
+                    }
                 }
                 acc
             })
@@ -666,10 +693,13 @@ impl Lm<'_> {
     }
 
     /// Add one point's Schur contribution to the upper triangle of `s` (row-major) and to `b`.
-    fn accumulate<const N: usize>(&self, lin: &PointLin<N>, acc: &mut Acc) {
+    fn accumulate<const N: usize>(&self, lin: &mut PointLin<N>, acc: &mut Acc) {
         let m = self.index.m;
         let (s, b) = (&mut acc.s, &mut acc.b);
-        let ys: Vec<SMatrix<f64, N, 3>> = lin.obs.iter().map(|o| o.1 * lin.vinv).collect();
+        lin.ys.clear();
+        let vinv = lin.vinv;
+        lin.ys.extend(lin.obs.iter().map(|o| o.1 * vinv));
+        let ys = &lin.ys;
         for (ka, oa) in lin.obs.iter().enumerate() {
             let ja = oa.0;
             let (fa, ba) = (self.index.first[ja], self.index.base[ja]);
@@ -715,9 +745,9 @@ impl Lm<'_> {
         let res: Vec<(Vector3<f64>, f64, f64)> = (0..xs.len())
             .into_par_iter()
             .with_min_len(256)
-            .map(|i| {
-                let (x, pred) = match self.linearise::<N>(cams, i, &xs[i], lambda) {
-                    Some(lin) => {
+            .map_init(PointLin::<N>::new, |lin, i| {
+                let (x, pred) = match self.linearise::<N>(cams, i, &xs[i], lambda, lin) {
+                    true => {
                         let mut rhs = lin.gp;
                         for o in &lin.obs {
                             let d = SVector::<f64, N>::from_column_slice(&deltas[o.0][..N]);
@@ -727,7 +757,7 @@ impl Lm<'_> {
                         let damp = dx.component_mul(&lin.vdiag).dot(&dx);
                         (xs[i] + dx, 2.0 * (lambda * damp - lin.gp.dot(&dx)))
                     }
-                    None => (xs[i], 0.0),
+                    false => (xs[i], 0.0),
                 };
                 (x, self.point_cost(&new_cams, i, &x), pred)
             })
@@ -874,6 +904,260 @@ fn fix_gauge(cams: &mut [Camera], initial: &[Camera], fix_first: bool) {
     }
 }
 
+/// Fewest 2D-3D correspondences (and inliers) for re-localising a camera.
+const RELOC_MIN_POINTS: usize = 30;
+
+/// Most RANSAC hypotheses per camera.
+const RELOC_MAX_TRIALS: usize = 2000;
+
+/// Correspondences scored per RANSAC hypothesis (a fixed subset; the best is rescored on all).
+const RELOC_SCORE_POINTS: usize = 2000;
+
+/// SplitMix64: a small deterministic generator for RANSAC sampling.
+#[derive(Debug, Clone)]
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in `0..n` (`n > 0`).
+    fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n as u64) as usize
+    }
+}
+
+/// A 2D-3D correspondence for re-localisation: world point, pixel, undistorted normalised
+/// coordinates of the pixel.
+type Corr = (Vector3<f64>, Vector2<f64>, Vector2<f64>);
+
+/// Number of correspondences `cam` reprojects within `threshold` px.
+fn count_inliers(cam: &Camera, corr: &[Corr], threshold: f64) -> usize {
+    corr.iter()
+        .filter(|(x, px, _)| cam.project(x).is_some_and(|p| (p - px).norm() < threshold))
+        .count()
+}
+
+/// Camera pose from at least six correspondences by the linear DLT in normalised image
+/// coordinates (world points centred and scaled first); `None` if degenerate or if most points
+/// end up behind the camera.
+fn dlt_pose(cam: &Camera, corr: &[&Corr]) -> Option<Camera> {
+    if corr.len() < 6 {
+        return None;
+    }
+    let n = corr.len() as f64;
+    let mean = corr.iter().map(|c| c.0).sum::<Vector3<f64>>() / n;
+    let spread = corr.iter().map(|c| (c.0 - mean).norm()).sum::<f64>() / n;
+    if spread < 1e-12 {
+        return None;
+    }
+    let scale = 3f64.sqrt() / spread;
+    let mut ata = SMatrix::<f64, 12, 12>::zeros();
+    for (x, _, nm) in corr.iter().copied() {
+        let q = (x - mean) * scale;
+        let h = [q.x, q.y, q.z, 1.0];
+        let mut r1 = SVector::<f64, 12>::zeros();
+        let mut r2 = SVector::<f64, 12>::zeros();
+        for a in 0..4 {
+            r1[a] = h[a];
+            r1[8 + a] = -nm.x * h[a];
+            r2[4 + a] = h[a];
+            r2[8 + a] = -nm.y * h[a];
+        }
+        ata += r1 * r1.transpose() + r2 * r2.transpose();
+    }
+    let eig = nalgebra::SymmetricEigen::new(ata);
+    let imin = eig.eigenvalues.imin();
+    let p = eig.eigenvectors.column(imin);
+    // P_world = P_norm * [[scale I, -scale mean], [0, 1]].
+    let mut m = Matrix3::from_fn(|r, c| p[4 * r + c] * scale);
+    let mut t = Vector3::from_fn(|r, _| p[4 * r + 3]) - m * mean;
+    if m.determinant() < 0.0 {
+        m = -m;
+        t = -t;
+    }
+    let svd = m.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let alpha = svd.singular_values.sum() / 3.0;
+    if !(alpha.is_finite() && alpha > 1e-12) {
+        return None;
+    }
+    let r = u * vt;
+    let t = t / alpha;
+    let mut out = cam.clone();
+    out.set_extrinsics(rodrigues_inv(&r), t);
+    let in_front = corr.iter().filter(|c| out.to_camera(&c.0).z > 0.0).count();
+    (2 * in_front > corr.len()).then_some(out)
+}
+
+/// Gauss-Newton on the pose of `cam` over the correspondences within `threshold` px.
+fn refine_pose(cam: &mut Camera, corr: &[Corr], threshold: f64) {
+    let cost = |c: &Camera| -> f64 {
+        corr.iter()
+            .map(|(x, px, _)| {
+                c.project(x)
+                    .map(|p| (p - px).norm_squared().min(threshold * threshold))
+                    .unwrap_or(threshold * threshold)
+            })
+            .sum()
+    };
+    let mut current = cost(cam);
+    for _ in 0..10 {
+        let mut h = SMatrix::<f64, 6, 6>::zeros();
+        let mut g = SVector::<f64, 6>::zeros();
+        for (x, px, _) in corr {
+            let Some((p, jc, _)) = jac::<6>(cam, x, false, false) else {
+                continue;
+            };
+            let r = p - px;
+            if r.norm() < threshold {
+                h += jc.transpose() * jc;
+                g += jc.transpose() * r;
+            }
+        }
+        for a in 0..6 {
+            h[(a, a)] *= 1.0 + 1e-6;
+        }
+        let Some(step) = h.cholesky().map(|c| -c.solve(&g)) else {
+            return;
+        };
+        let mut trial = cam.clone();
+        apply_camera_update(&mut trial, step.as_slice(), false, false);
+        let c = cost(&trial);
+        if !(c < current) {
+            return;
+        }
+        let done = current - c <= 1e-9 * current;
+        *cam = trial;
+        current = c;
+        if done {
+            return;
+        }
+    }
+}
+
+/// RANSAC over six-point DLT poses, then Gauss-Newton on the inliers. `None` if no
+/// hypothesis reaches [`RELOC_MIN_POINTS`] inliers.
+fn resect(cam: &Camera, corr: &[Corr], threshold: f64, seed: u64) -> Option<Camera> {
+    let n = corr.len();
+    if n < RELOC_MIN_POINTS {
+        return None;
+    }
+    let mut rng = SplitMix(seed ^ (n as u64).wrapping_mul(0x2545_F491_4F6C_DD1D));
+    let score_set: Vec<Corr> = if n > RELOC_SCORE_POINTS {
+        (0..RELOC_SCORE_POINTS).map(|_| corr[rng.below(n)]).collect()
+    } else {
+        corr.to_vec()
+    };
+    let mut best: Option<(usize, Camera)> = None;
+    let mut trials = RELOC_MAX_TRIALS;
+    let mut t = 0;
+    while t < trials {
+        t += 1;
+        let mut idx = [0usize; 6];
+        let mut k = 0;
+        while k < 6 {
+            let c = rng.below(n);
+            if !idx[..k].contains(&c) {
+                idx[k] = c;
+                k += 1;
+            }
+        }
+        let sample: Vec<&Corr> = idx.iter().map(|&i| &corr[i]).collect();
+        let Some(cand) = dlt_pose(cam, &sample) else {
+            continue;
+        };
+        let score = count_inliers(&cand, &score_set, threshold);
+        if best.as_ref().is_none_or(|(b, _)| score > *b) {
+            let w = score as f64 / score_set.len() as f64;
+            // Trials for a 99.9% chance of an all-inlier sample at this inlier ratio.
+            let need = (0.001f64.ln() / (1.0 - w.powi(6)).max(1e-12).ln()).ceil();
+            if need.is_finite() && need >= 0.0 {
+                trials = trials.min((need as usize).max(50));
+            }
+            best = Some((score, cand));
+        }
+    }
+    let (_, mut cam) = best?;
+    // Refit on all inliers by DLT, then refine.
+    let inl: Vec<&Corr> = corr
+        .iter()
+        .filter(|(x, px, _)| cam.project(x).is_some_and(|p| (p - px).norm() < threshold))
+        .collect();
+    if let Some(c) = dlt_pose(&cam, &inl) {
+        if count_inliers(&c, corr, threshold) >= inl.len() {
+            cam = c;
+        }
+    }
+    refine_pose(&mut cam, corr, threshold);
+    (count_inliers(&cam, corr, threshold) >= RELOC_MIN_POINTS).then_some(cam)
+}
+
+/// Re-localise grossly wrong cameras: for each camera (but camera 0 when it fixes the gauge),
+/// the points it sees with at least two other cameras are triangulated from those others
+/// (robustly, at `threshold`); if fewer than half of them reproject into the camera within
+/// `threshold` px, its pose is estimated afresh by RANSAC + DLT + Gauss-Newton from these
+/// 2D-3D correspondences, and kept if it has at least twice as many inliers. Returns the
+/// indices of the cameras moved.
+fn relocalise(cams: &mut [Camera], all: &Tracks, threshold: f64, fix_first: bool) -> Vec<usize> {
+    let rp = robust_params(threshold);
+    let mut moved = Vec::new();
+    for c in usize::from(fix_first)..cams.len() {
+        let view: &[Camera] = cams;
+        let corr: Vec<Corr> = (0..all.len())
+            .into_par_iter()
+            .filter_map(|i| {
+                let r = all.range(i);
+                if r.len() < 3 {
+                    return None;
+                }
+                let kc = r.clone().find(|&k| all.cam[k] == c)?;
+                let obs: Vec<Obs> = r
+                    .filter(|&k| all.cam[k] != c)
+                    .filter_map(|k| observe(&view[all.cam[k]], all.cam[k], all.px[k], 1.0))
+                    .collect();
+                let point = triangulate_robust(view, &obs, &rp)?;
+                let norm = view[c].undistort_pixel(all.px[kc])?;
+                Some((point.point.x, all.px[kc], norm))
+            })
+            .collect();
+        if corr.len() < RELOC_MIN_POINTS {
+            continue;
+        }
+        let current = count_inliers(&cams[c], &corr, threshold);
+        if 2 * current >= corr.len() {
+            continue;
+        }
+        if let Some(cand) = resect(&cams[c], &corr, threshold, c as u64) {
+            let new = count_inliers(&cand, &corr, threshold);
+            if new >= 2 * current.max(RELOC_MIN_POINTS / 2) {
+                cams[c] = cand;
+                moved.push(c);
+            }
+        }
+    }
+    moved
+}
+
+/// Robust triangulation as used here: every view counts (unit weights), views beyond
+/// `threshold` px are rejected; poorly conditioned points are kept (the cameras may still be
+/// wrong) and two-view points need no minimum score.
+fn robust_params(threshold: f64) -> RobustParams {
+    RobustParams {
+        threshold_px: threshold,
+        min_score: 0.0,
+        max_pairs: 45,
+        reject: true,
+        max_std_per_px: f64::INFINITY,
+        two_view_min_score: 0.0,
+    }
+}
+
 /// Select and triangulate the points of a round: views within `threshold` px of the robust
 /// point, points with at least `min_views` of them.
 fn select(
@@ -882,15 +1166,7 @@ fn select(
     threshold: f64,
     min_views: usize,
 ) -> (Tracks, Vec<Vector3<f64>>) {
-    let rp = RobustParams {
-        threshold_px: threshold,
-        min_score: 0.0,
-        max_pairs: 45,
-        reject: true,
-        // Bundle adjustment keeps poorly conditioned points (the cameras may still be wrong).
-        max_std_per_px: f64::INFINITY,
-        two_view_min_score: 0.0,
-    };
+    let rp = robust_params(threshold);
     let picked: Vec<Option<(Vec<(usize, Vector2<f64>)>, Vector3<f64>)>> = (0..all.len())
         .into_par_iter()
         .map(|i| {
@@ -985,8 +1261,18 @@ pub fn bundle_adjust(
     let mut per_round = Vec::new();
     let mut iterations = 0;
     let mut points_used = 0;
+    let mut relocalised = Vec::new();
     for (round, &thr) in thresholds.iter().enumerate() {
+        let tp = Instant::now();
+        if params.relocalise && round > 0 {
+            for c in relocalise(&mut cams, &all, thr, params.fix_first_camera) {
+                relocalised.push(cams[c].name.clone());
+            }
+        }
+        eprintln!("PHASE reloc {:.3}", tp.elapsed().as_secs_f64());
+        let tp = Instant::now();
         let (tracks, mut xs) = select(&cams, &all, thr, min_views);
+        eprintln!("PHASE select {:.3}", tp.elapsed().as_secs_f64());
         let need = (index.m / 2).max(10);
         if xs.len() < need {
             return Err(TriError::Invalid(format!(
@@ -1034,6 +1320,7 @@ pub fn bundle_adjust(
         iterations,
         seconds: t0.elapsed().as_secs_f64(),
         per_round,
+        relocalised,
     };
     Ok((out, report))
 }

@@ -43,14 +43,17 @@
 //! ## Initialisation and missing points
 //! Before the solve, every point of `init` with at least two selected views is polished by a
 //! few Gauss–Newton steps on its reprojection term alone; the bone lengths are estimated from
-//! the polished track (the raw init's noise biases lengths upward). Points missing in `init`
-//! are then initialised, within [`MAX_FILL_GAP_S`] seconds of a frame where they exist, by
-//! linear interpolation between the neighbouring frames where the joint exists or, failing
-//! that, from a skeleton neighbour (parent first, then children) present at that frame plus the
-//! joint's offset from it at the nearest frame where both exist. Such points are optimised with
-//! the priors and whatever 2D views they have. Points that cannot be initialised (for example
-//! frames with no data at all, further than [`MAX_FILL_GAP_S`] from any data) are not variables
-//! and stay NaN in the output.
+//! the polished track (the raw init's noise biases lengths upward). With `G` =
+//! [`MAX_FILL_GAP_S`] · fps frames, points missing in `init` are then initialised
+//! (a) inside a gap of at most `G` frames of their joint, by linear interpolation between the
+//! gap's ends, or else (b) from a skeleton neighbour (parent first, then children) present or
+//! already initialised at that frame, plus the joint's offset from it at the nearest frame, at
+//! most `G` frames away, where both exist in `init`. Such points are optimised with the priors
+//! and whatever 2D views they have. Points that cannot be initialised (for example frames with
+//! no data at all, further than `G` frames from any data) are not variables and stay NaN in the
+//! output; so do points of frames that no chunk covers (none: the chunks cover the clip).
+//!
+//! A view in which a point falls behind the camera drops out of the reprojection term.
 
 use crate::track::Track3d;
 use crate::TriError;
@@ -92,8 +95,9 @@ pub struct RefineParams {
     pub huber_px: f64,
     /// Weight of the temporal smoothness term `Σ ‖a‖² dt` (px² s³ / m², with `a` the
     /// acceleration in m/s²). Default: 0.2, the white-acceleration prior `σ²/q` with σ = 2 px
-    /// keypoint noise and `q` = 20 m²/s³ (accelerations of tens of m/s² per frame, like a
-    /// trotting dog's paws, cost little).
+    /// keypoint noise and `q` = 20 m²/s³, which lets the frame-mean acceleration vary with a
+    /// standard deviation of `sqrt(q · fps)` ≈ 35 m/s² at 60 fps, the order of a trotting
+    /// dog's paws.
     pub w_smooth: f64,
     /// Weight of the bone-length term (px²/m² per bone and frame). Default: 4e4, i.e. a bone
     /// 1 cm off its clip length costs as much as a 2 px residual in one view.
@@ -104,7 +108,7 @@ pub struct RefineParams {
     /// Levenberg–Marquardt iterations per chunk (each: one linearisation, then one banded
     /// factorisation, more if a step is rejected; at most `2 · iterations + 2` factorisations).
     /// Default: 3 (starting from the polished init, the first iteration does nearly all of the
-    /// work: on the synthetic dog MPJPE is within 0.01 mm of its converged value after it).
+    /// work: on the synthetic dog MPJPE is within 0.05 mm of its converged value after it).
     pub iterations: usize,
     /// Frames per chunk. Default: 120 (2 s at 60 fps); 0 means the whole clip in one chunk.
     pub chunk: usize,
@@ -134,7 +138,8 @@ pub struct RefineInput<'a> {
     /// The calibrated cameras.
     pub cameras: &'a [Camera],
     /// Per camera an (F, J, ≥3) array of `x, y, score` (pixels, detector score), NaN where
-    /// missing. Arrays whose shape does not match `init` are ignored (see [`validate_input`]).
+    /// missing; observations with a non-finite or non-positive score are ignored. Arrays whose
+    /// shape does not match `init` are ignored (see [`validate_input`]).
     pub observations: &'a [ArrayView3<'a, f32>],
     /// The skeleton of the J joints.
     pub skeleton: &'a Skeleton,
@@ -148,9 +153,11 @@ pub struct RefineInput<'a> {
 /// Output of [`refine`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Refined {
-    /// Refined points; `error` is the mean reprojection error (px) over the selected views after
-    /// refinement (NaN for points with no view); `n_views`, `score`, `used` and `variance` are
-    /// copied from `init`.
+    /// Refined points (NaN where not initialisable, see the module documentation); `error` is
+    /// the mean reprojection error (px) after refinement over the views the reprojection term
+    /// used (the `used` views, or all finite observations for a point with none marked used;
+    /// NaN for points without any view); `n_views`, `score`, `used` and `variance` are copied
+    /// from `init` (so filled points keep `n_views` 0).
     pub track: Track3d,
     /// Per joint the length (m) of the bone joint → parent estimated from the refined track by
     /// [`estimate_bone_lengths`]: 0 for roots, NaN where never observed.
@@ -186,7 +193,10 @@ pub fn validate_input(input: &RefineInput) -> Result<(), TriError> {
         )));
     }
     if !(input.fps.is_finite() && input.fps > 0.0) {
-        return Err(TriError::Invalid(format!("fps must be positive, got {}", input.fps)));
+        return Err(TriError::Invalid(format!(
+            "fps must be positive, got {}",
+            input.fps
+        )));
     }
     Ok(())
 }
@@ -358,7 +368,12 @@ fn huber(r: f64, delta: f64) -> (f64, f64) {
 }
 
 /// A few IRLS Gauss–Newton steps on one point's reprojection term.
-fn polish_point(cams: &[Camera], sel: &[Sel], x0: Vector3<f64>, delta: f64) -> Option<Vector3<f64>> {
+fn polish_point(
+    cams: &[Camera],
+    sel: &[Sel],
+    x0: Vector3<f64>,
+    delta: f64,
+) -> Option<Vector3<f64>> {
     if sel.len() < 2 {
         return None;
     }
@@ -383,8 +398,8 @@ fn polish_point(cams: &[Camera], sel: &[Sel], x0: Vector3<f64>, delta: f64) -> O
     ((x - x0).norm() <= POLISH_MAX_MOVE).then_some(x)
 }
 
-/// Fill missing points (NaN) of `pts` (F, J, 3) following the module's rules; `orig[f, j]` says
-/// where the joint existed before filling. Returns nothing: `pts` is updated in place.
+/// Fill missing points (NaN) of `pts` (F, J, 3, metres) in place following the module's rules
+/// (a) and (b), with gaps and offset searches of at most `max_gap` frames.
 fn fill_missing(pts: &mut Array3<f64>, skeleton: &Skeleton, max_gap: usize) {
     let (frames, joints) = (pts.shape()[0], pts.shape()[1]);
     let orig: Vec<bool> = (0..frames * joints)
@@ -443,7 +458,8 @@ fn fill_missing(pts: &mut Array3<f64>, skeleton: &Skeleton, max_gap: usize) {
                         for g in [f.checked_sub(d), f.checked_add(d)].into_iter().flatten() {
                             if g < frames && has(g, j) && has(g, nb) {
                                 for a in 0..3 {
-                                    pts[[f, j, a]] = pts[[f, nb, a]] + pts[[g, j, a]] - pts[[g, nb, a]];
+                                    pts[[f, j, a]] =
+                                        pts[[f, nb, a]] + pts[[g, j, a]] - pts[[g, nb, a]];
                                 }
                                 changed = true;
                                 break 'nb;
@@ -775,8 +791,8 @@ fn add_block(h: &mut Array2<f64>, a: usize, b: usize, m: &Matrix3<f64>) {
 /// `H[t, t−1]`, `H[t, t−2]` are diagonal (the structure of a per-coordinate temporal
 /// second-difference prior). `L` is lower block-banded with the same bandwidth; its
 /// off-diagonal blocks are dense. Cost `O(T n³)`: per block row four n x n matrix products
-/// (matrixmultiply through ndarray), one n x n Cholesky and one triangular inverse. The buffers
-/// are kept between factorisations.
+/// (matrixmultiply through ndarray) and one blocked n x n Cholesky-and-inverse
+/// ([`upper_cholesky_inverse`]). The buffers are kept between factorisations.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct BandedCholesky {
     n: usize,
@@ -787,9 +803,8 @@ pub(crate) struct BandedCholesky {
     l1: Vec<Array2<f64>>,
     /// `L[t, t−2]` (unused for t < 2).
     l2: Vec<Array2<f64>>,
-    /// Scratch: the Schur complement of the current block and the L factor being inverted.
+    /// Scratch: the Schur complement of the current block row.
     work: Array2<f64>,
-    fac: Array2<f64>,
 }
 
 impl BandedCholesky {
@@ -810,13 +825,17 @@ impl BandedCholesky {
             self.mt.resize(tn, z.clone());
             self.l1.resize(tn, z.clone());
             self.l2.resize(tn, z.clone());
-            for m in self.mt.iter_mut().chain(self.l1.iter_mut()).chain(self.l2.iter_mut()) {
+            for m in self
+                .mt
+                .iter_mut()
+                .chain(self.l1.iter_mut())
+                .chain(self.l2.iter_mut())
+            {
                 if m.dim() != (n, n) {
                     *m = z.clone();
                 }
             }
-            self.work = z.clone();
-            self.fac = z;
+            self.work = z;
             self.n = n;
         }
         self.blocks = tn;
@@ -830,9 +849,7 @@ impl BandedCholesky {
             }
             if t >= 2 {
                 // L[t, t−2] = H[t, t−2] L[t−2, t−2]⁻ᵀ: rows of mt[t−2] scaled.
-                let (head, tail) = self.l2.split_at_mut(t);
-                let _ = head;
-                let l2 = &mut tail[0];
+                let l2 = &mut self.l2[t];
                 l2.assign(&self.mt[t - 2]);
                 for (mut row, &d) in l2.rows_mut().into_iter().zip(d2[t].iter()) {
                     row *= d;
@@ -844,9 +861,7 @@ impl BandedCholesky {
                 if t >= 2 {
                     general_mat_mul(-1.0, &self.l2[t], &self.l1[t - 1].t(), 1.0, &mut w);
                 }
-                let (head, tail) = self.l1.split_at_mut(t);
-                let _ = head;
-                general_mat_mul(1.0, &w, &self.mt[t - 1], 0.0, &mut tail[0]);
+                general_mat_mul(1.0, &w, &self.mt[t - 1], 0.0, &mut self.l1[t]);
                 let l1 = &self.l1[t];
                 general_mat_mul(-1.0, l1, &l1.t(), 1.0, &mut self.work);
             }
@@ -1066,7 +1081,10 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
         .filter_map(|(l, r)| {
             let pl = input.skeleton.parents[l]?;
             let pr = input.skeleton.parents[r]?;
-            [l, pl, r, pr].iter().all(|&j| in_range(j)).then_some((l, pl, r, pr))
+            [l, pl, r, pr]
+                .iter()
+                .all(|&j| in_range(j))
+                .then_some((l, pl, r, pr))
         })
         .collect();
     let ctx = Ctx {
@@ -1183,8 +1201,8 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
 mod tests {
     use super::*;
     use ipet_core::session::Category;
-    use nalgebra::{DMatrix, DVector};
     use nalgebra::Vector2;
+    use nalgebra::{DMatrix, DVector};
     use ndarray::Array3;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
@@ -1226,18 +1244,19 @@ mod tests {
 
     /// A simulated dog (synth), its 2D observations with 2 px noise in all cameras (NaN outside
     /// the image), and a noisy init (ground truth + 2 cm per coordinate).
-    struct Scene {
-        cams: Vec<Camera>,
-        gt: Array3<f64>,
-        obs: Vec<Array3<f32>>,
-        init: Track3d,
+    pub(super) struct Scene {
+        pub(super) cams: Vec<Camera>,
+        pub(super) gt: Array3<f64>,
+        pub(super) obs: Vec<Array3<f32>>,
+        pub(super) init: Track3d,
     }
 
-    fn scene(frames: usize, seed: u64) -> Scene {
+    pub(super) fn scene(frames: usize, seed: u64) -> Scene {
         let dogs = synth::population::dogs(1);
         let dog = &dogs[6];
         let humans = synth::population::humans(1);
-        let script = synth::plan::draw_script(Category::FreeForm, dog, &humans[0], FPS, frames, seed);
+        let script =
+            synth::plan::draw_script(Category::FreeForm, dog, &humans[0], FPS, frames, seed);
         let sim = synth::dog::simulate_dog(&script, dog, Vector2::new(0.3, -0.2), 0.4, seed);
         let j_n = 20;
         let gt = sim.keypoints.mapv(|v| v as f64);
@@ -1292,7 +1311,7 @@ mod tests {
         }
     }
 
-    fn run(s: &Scene, init: &Track3d, obs: &[Array3<f32>], params: &RefineParams) -> Refined {
+    pub(super) fn run(s: &Scene, init: &Track3d, obs: &[Array3<f32>], params: &RefineParams) -> Refined {
         let views: Vec<ArrayView3<f32>> = obs.iter().map(|o| o.view()).collect();
         let sk = Skeleton::dog();
         let input = RefineInput {
@@ -1313,7 +1332,7 @@ mod tests {
             .sqrt()
     }
 
-    fn mpjpe(t: &Track3d, gt: &Array3<f64>) -> f64 {
+    pub(super) fn mpjpe(t: &Track3d, gt: &Array3<f64>) -> f64 {
         let (mut s, mut n) = (0.0, 0);
         for f in 0..t.frames() {
             for j in 0..t.joints() {
@@ -1369,10 +1388,12 @@ mod tests {
                     g.dot(&g.t()) + Array2::<f64>::eye(n) * (2.0 * n as f64 + 6.0)
                 })
                 .collect();
-            let d1: Vec<Array1<f64>> =
-                (0..tn).map(|_| Array1::from_shape_fn(n, |_| rng.random_range(-2.0..2.0))).collect();
-            let d2: Vec<Array1<f64>> =
-                (0..tn).map(|_| Array1::from_shape_fn(n, |_| rng.random_range(-1.0..1.0))).collect();
+            let d1: Vec<Array1<f64>> = (0..tn)
+                .map(|_| Array1::from_shape_fn(n, |_| rng.random_range(-2.0..2.0)))
+                .collect();
+            let d2: Vec<Array1<f64>> = (0..tn)
+                .map(|_| Array1::from_shape_fn(n, |_| rng.random_range(-1.0..1.0)))
+                .collect();
             let mut dense = DMatrix::<f64>::zeros(tn * n, tn * n);
             for t in 0..tn {
                 for i in 0..n {
@@ -1395,8 +1416,16 @@ mod tests {
             let mut chol = BandedCholesky::default();
             assert!(chol.factor(&diag, &d1, &d2, 0.0));
             let x = chol.solve(&b);
-            let xd = dense.clone().cholesky().unwrap().solve(&DVector::from_column_slice(&b));
-            let err = x.iter().zip(xd.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let xd = dense
+                .clone()
+                .cholesky()
+                .unwrap()
+                .solve(&DVector::from_column_slice(&b));
+            let err = x
+                .iter()
+                .zip(xd.iter())
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
             assert!(err < 1e-10, "T={tn} n={n}: {err}");
             // Damping adds λ (H_ii + 1) to the diagonal.
             let lambda = 0.3;
@@ -1407,8 +1436,15 @@ mod tests {
             // The same factor object is reused (buffers kept).
             assert!(chol.factor(&diag, &d1, &d2, lambda));
             let x = chol.solve(&b);
-            let xd = damped.cholesky().unwrap().solve(&DVector::from_column_slice(&b));
-            let err = x.iter().zip(xd.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let xd = damped
+                .cholesky()
+                .unwrap()
+                .solve(&DVector::from_column_slice(&b));
+            let err = x
+                .iter()
+                .zip(xd.iter())
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
             assert!(err < 1e-10, "damped T={tn} n={n}: {err}");
         }
         // Not positive definite: refused.
@@ -1441,7 +1477,11 @@ mod tests {
         }
         let l = estimate_bone_lengths(&t, &sk);
         assert_eq!(l[7], 0.0); // Withers is the root
-        assert!((l[8] - (5.0 * 0.1 + 2.0 * 0.2) / 7.0).abs() < 1e-6, "{}", l[8]);
+        assert!(
+            (l[8] - (5.0 * 0.1 + 2.0 * 0.2) / 7.0).abs() < 1e-6,
+            "{}",
+            l[8]
+        );
         assert_eq!(l[8], l[9]);
         assert!((l[14] - 0.3).abs() < 1e-6 && (l[15] - 0.3).abs() < 1e-6);
         // L_B_Paw (18) at 0 is 0.3 m from L_B_Elbow; R_B_Paw's bone is never observed (its
@@ -1459,7 +1499,10 @@ mod tests {
         assert_eq!(chunk_ranges(100, 120, 20), vec![0..100]);
         assert_eq!(chunk_ranges(100, 0, 20), vec![0..100]);
         let r = chunk_ranges(600, 120, 20);
-        assert_eq!(r, vec![0..120, 100..220, 200..320, 300..420, 400..520, 480..600]);
+        assert_eq!(
+            r,
+            vec![0..120, 100..220, 200..320, 300..420, 400..520, 480..600]
+        );
         for w in r.windows(2) {
             assert!(w[0].end >= w[1].start + 20);
         }
@@ -1475,9 +1518,21 @@ mod tests {
         let (e0, e1) = (mpjpe(&s.init, &s.gt), mpjpe(&r.track, &s.gt));
         let (b0, b1) = (bone_std(&s.init), bone_std(&r.track));
         let (d0, d1) = (sym_diff(&s.init), sym_diff(&r.track));
-        println!("MPJPE init {:.2} mm -> refined {:.2} mm", e0 * 1e3, e1 * 1e3);
-        println!("bone-length std init {:.2} mm -> refined {:.2} mm", b0 * 1e3, b1 * 1e3);
-        println!("left/right difference init {:.2} mm -> refined {:.2} mm", d0 * 1e3, d1 * 1e3);
+        println!(
+            "MPJPE init {:.2} mm -> refined {:.2} mm",
+            e0 * 1e3,
+            e1 * 1e3
+        );
+        println!(
+            "bone-length std init {:.2} mm -> refined {:.2} mm",
+            b0 * 1e3,
+            b1 * 1e3
+        );
+        println!(
+            "left/right difference init {:.2} mm -> refined {:.2} mm",
+            d0 * 1e3,
+            d1 * 1e3
+        );
         assert!(e1 < 0.6 * e0, "{e1} vs {e0}");
         assert!(b1 < 0.5 * b0, "{b1} vs {b0}");
         assert!(d1 < 0.5 * d0, "{d1} vs {d0}");
@@ -1500,7 +1555,15 @@ mod tests {
         let s = scene(600, 5);
         let params = RefineParams::default();
         let r = run(&s, &s.init, &s.obs, &params);
-        let whole = run(&s, &s.init, &s.obs, &RefineParams { chunk: 0, ..params.clone() });
+        let whole = run(
+            &s,
+            &s.init,
+            &s.obs,
+            &RefineParams {
+                chunk: 0,
+                ..params.clone()
+            },
+        );
         // Error of the finite-difference acceleration vs ground truth, max over joints, per frame.
         let acc_err = |t: &Track3d, f: usize| -> f64 {
             (0..t.joints())
@@ -1537,8 +1600,9 @@ mod tests {
         for f in 0..600 {
             for j in 0..20 {
                 for a in 0..3 {
-                    max_diff = max_diff
-                        .max((r.track.points[[f, j, a]] - whole.track.points[[f, j, a]]).abs() as f64);
+                    max_diff = max_diff.max(
+                        (r.track.points[[f, j, a]] - whole.track.points[[f, j, a]]).abs() as f64,
+                    );
                 }
             }
         }
@@ -1607,8 +1671,12 @@ mod tests {
             max_err = max_err.max(e);
             sum += e;
         }
-        let e_paw = (100..112).map(|f| dist(&r.track, &s.gt, f, 16)).fold(0.0, f64::max);
-        let e_nose = (300..304).map(|f| dist(&r.track, &s.gt, f, 4)).fold(0.0, f64::max);
+        let e_paw = (100..112)
+            .map(|f| dist(&r.track, &s.gt, f, 16))
+            .fold(0.0, f64::max);
+        let e_nose = (300..304)
+            .map(|f| dist(&r.track, &s.gt, f, 4))
+            .fold(0.0, f64::max);
         println!(
             "{} filled points: mean error {:.2} mm, max {:.2} mm (one-view paw max {:.2} mm, no-view nose max {:.2} mm)",
             holes.len(),
@@ -1647,6 +1715,30 @@ mod tests {
         for f in 80..200 {
             for j in 0..20 {
                 assert!(r.track.has(f, j));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod scratch {
+    use super::tests::{scene, run, mpjpe};
+    use super::*;
+    #[test]
+    #[ignore]
+    fn scratch_timing() {
+        for frames in [2400usize] {
+            let s = scene(frames, 21);
+            for threads in [1usize, 2] {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                let mut best = f64::MAX;
+                for _ in 0..5 {
+                    let t0 = std::time::Instant::now();
+                    let r = pool.install(|| run(&s, &s.init, &s.obs, &RefineParams::default()));
+                    best = best.min(t0.elapsed().as_secs_f64());
+                    assert!(mpjpe(&r.track, &s.gt) < 0.01);
+                }
+                println!("{frames} frames x 20 joints x 12 cams, {threads} threads: best {:.3} s = {:.0} frames/s", best, frames as f64 / best);
             }
         }
     }

@@ -20,7 +20,7 @@
 //! noise at 60 fps (and higher for better-triangulated points): above a dog's stride frequency
 //! (2-4 Hz at trot and gallop) and its first harmonics, so paw swings are kept, while
 //! frame-to-frame triangulation jitter (up to the 30 Hz Nyquist frequency) is removed. On
-//! 1 cm white noise this lowers the RMSE to about 0.4-0.45x.
+//! 1 cm white noise this lowers the RMSE to about 0.46x (CV) and 0.40x (CA).
 //!
 //! ## Gaps
 //! Frames where the input has no point are predicted only (no update). After the backward pass:
@@ -431,7 +431,11 @@ mod tests {
                         )
                     })
                     .collect();
-                let v = [rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), 0.0];
+                let v = [
+                    rng.random_range(-0.3..0.3),
+                    rng.random_range(-0.3..0.3),
+                    0.0,
+                ];
                 (0..FRAMES)
                     .map(|f| {
                         let t = f as f64 / FPS;
@@ -491,8 +495,17 @@ mod tests {
         for params in [RtsParams::default(), RtsParams::constant_acceleration()] {
             let s = rts_smooth(&raw, FPS, &params);
             let e = rmse(&s, &gt, 0..FRAMES);
-            println!("{:?}: raw RMSE {:.2} mm, smoothed {:.2} mm", params.model, raw_rmse * 1e3, e * 1e3);
-            assert!(e < 0.5 * raw_rmse, "{:?}: {e} vs raw {raw_rmse}", params.model);
+            println!(
+                "{:?}: raw RMSE {:.2} mm, smoothed {:.2} mm",
+                params.model,
+                raw_rmse * 1e3,
+                e * 1e3
+            );
+            assert!(
+                e < 0.5 * raw_rmse,
+                "{:?}: {e} vs raw {raw_rmse}",
+                params.model
+            );
             // Posterior variance below the measurement variance on measured frames.
             let v = s.variance[[300, 0]];
             assert!(v > 0.0 && v < 1e-4, "{v}");
@@ -539,8 +552,9 @@ mod tests {
                     assert_eq!(s.used[[f, j, 0]], 0);
                     assert!(s.error[[f, j]].is_nan());
                     assert!(s.variance[[f, j]] > s.variance[[f0 - 10, j]]);
-                    let d2: f64 =
-                        (0..3).map(|a| (s.points[[f, j, a]] as f64 - g[a]).powi(2)).sum();
+                    let d2: f64 = (0..3)
+                        .map(|a| (s.points[[f, j, a]] as f64 - g[a]).powi(2))
+                        .sum();
                     sum += d2.sqrt();
                     sum2 += d2;
                     n += 1;
@@ -599,7 +613,10 @@ mod tests {
                     max_err = max_err.max((s.points[[f, 0, a]] as f64 - v).abs());
                 }
             }
-            println!("{:?}: constant-velocity line max error {max_err:.3e} m", params.model);
+            println!(
+                "{:?}: constant-velocity line max error {max_err:.3e} m",
+                params.model
+            );
             assert!(max_err < 1e-6, "{:?}: {max_err}", params.model);
         }
     }
