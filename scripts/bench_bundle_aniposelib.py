@@ -2,13 +2,15 @@
 """aniposelib side of scripts/bench_bundle.sh: bundle adjustment of an anipose calibration.
 
 Usage: bench_bundle_aniposelib.py CALIBRATION.toml POINTS.npz OUT.toml [--every 10] [--seed 0]
+       bench_bundle_aniposelib.py CALIBRATION.toml POINTS.npz --score OTHER.toml [--every 10]
 
 Loads the calibration with aniposelib.cameras.CameraGroup.load and the (C, N, 2) array `p2d`,
 runs `cgroup.bundle_adjust_iter(p2d[:, ::every])` with aniposelib's defaults, and prints
 `key value` lines: median reprojection errors before and after (aniposelib's own
 `triangulate` + `reprojection_error`), on the subset and on all points, and the wall time.
 The refined calibration is written to OUT.toml (`cgroup.dump`), so that ipet can score it with
-the same measure as its own result.
+the same measure as its own result. With `--score OTHER.toml` nothing is adjusted: OTHER.toml
+(e.g. ipet's result) is scored with aniposelib's measures instead.
 
 Camera order: `CameraGroup.load` sorts the `[cam_N]` keys as text (cam_0, cam_1, cam_10, ...),
 while the rows of `p2d` follow the numeric order; the cameras are put back into numeric order
@@ -49,14 +51,25 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("calibration")
     ap.add_argument("points")
-    ap.add_argument("out")
+    ap.add_argument("out", nargs="?")
+    ap.add_argument("--score", help="only score this calibration with aniposelib's measures")
     ap.add_argument("--every", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
     np.random.seed(args.seed)
-    cgroup = load_numeric(args.calibration)
     p2d = np.load(args.points)["p2d"].astype("float64")
+    if args.score:
+        other = load_numeric(args.score)
+        sub = p2d[:, :: args.every]
+        for name, arr in (("subset", sub), ("all", p2d)):
+            mp, mo = medians(other, arr)
+            print(f"score_{name}_median_point_px {mp:.3f}")
+            print(f"score_{name}_median_obs_px {mo:.3f}")
+        return
+    if not args.out:
+        ap.error("OUT.toml is required unless --score is given")
+    cgroup = load_numeric(args.calibration)
     assert p2d.shape[0] == len(cgroup.cameras), (p2d.shape, len(cgroup.cameras))
     sub = p2d[:, :: args.every]
     print(f"points_all {p2d.shape[1]}")

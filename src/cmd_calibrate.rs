@@ -12,7 +12,9 @@ use triangulate::bundle::{bundle_adjust, BundleParams, Loss};
 pub enum CalibrateCmd {
     /// Refine extrinsics (optionally focal length and k1/k2) by bundle adjustment with a
     /// robust loss and progressive outlier thresholds.
-    #[command(after_help = "Examples:\n  ipet calibrate refine calibration.toml points.npz --out calibration_refined.toml\n  ipet calibrate refine calibration.toml points.npz --focal --k12 --thresholds 80,40,20,10\n\npoints.npz holds `p2d` (C, N, 2) pixels, NaN where camera c did not see point n; rows in [cam_N] order.")]
+    #[command(
+        after_help = "Examples:\n  ipet calibrate refine calibration.toml points.npz --out calibration_refined.toml\n  ipet calibrate refine calibration.toml points.npz --focal --k12 --thresholds 80,40,20,10\n\npoints.npz holds `p2d` (C, N, 2) pixels, NaN where camera c did not see point n; rows in [cam_N] order."
+    )]
     Refine(RefineArgs),
 }
 
@@ -57,7 +59,11 @@ fn refine(a: RefineArgs, quiet: bool) -> Result<()> {
     let thresholds: Vec<f64> = a
         .thresholds
         .split(',')
-        .map(|t| t.trim().parse::<f64>().with_context(|| format!("--thresholds: `{t}` is not a number")))
+        .map(|t| {
+            t.trim()
+                .parse::<f64>()
+                .with_context(|| format!("--thresholds: `{t}` is not a number"))
+        })
         .collect::<Result<_>>()?;
     if thresholds.iter().any(|t| !(*t > 0.0)) {
         bail!("--thresholds must be positive pixel values");
@@ -73,7 +79,12 @@ fn refine(a: RefineArgs, quiet: bool) -> Result<()> {
         ProgressBar::hidden()
     } else {
         let b = ProgressBar::new_spinner();
-        b.set_style(ProgressStyle::with_template("{spinner} bundle adjustment: iteration {pos}, robust rms {msg} px ({elapsed})").unwrap_or_else(|_| ProgressStyle::default_spinner()));
+        b.set_style(
+            ProgressStyle::with_template(
+                "{spinner} bundle adjustment: iteration {pos}, robust rms {msg} px ({elapsed})",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+        );
         b.enable_steady_tick(std::time::Duration::from_millis(200));
         b
     };
@@ -83,12 +94,20 @@ fn refine(a: RefineArgs, quiet: bool) -> Result<()> {
     })?;
     bar.finish_and_clear();
     let out = a.out.clone().unwrap_or_else(|| {
-        let stem = a.calibration.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "calibration".into());
+        let stem = a
+            .calibration
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "calibration".into());
         a.calibration.with_file_name(format!("{stem}_refined.toml"))
     });
     let mut refined = refined;
-    refined.metadata.insert("adjusted".into(), toml::Value::Boolean(true));
-    refined.metadata.insert("error".into(), toml::Value::Float(rep.median_after_px));
+    refined
+        .metadata
+        .insert("adjusted".into(), toml::Value::Boolean(true));
+    refined
+        .metadata
+        .insert("error".into(), toml::Value::Float(rep.median_after_px));
     refined.write(&out)?;
     if !quiet {
         println!(

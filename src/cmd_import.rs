@@ -65,9 +65,16 @@ fn read_calibration(a: &ImportArgs) -> Result<Calibration> {
     if let Some(extri) = &a.extri {
         return Ok(import::read_easymocap_calibration(&a.calibration, extri)?);
     }
-    let ext = a.calibration.extension().and_then(|e| e.to_str()).unwrap_or("");
+    let ext = a
+        .calibration
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("");
     if ext == "yml" || ext == "yaml" {
-        bail!("{}: EasyMocap intrinsics need --extri extri.yml", a.calibration.display());
+        bail!(
+            "{}: EasyMocap intrinsics need --extri extri.yml",
+            a.calibration.display()
+        );
     }
     let text = std::fs::read_to_string(&a.calibration)
         .with_context(|| format!("{}: cannot read", a.calibration.display()))?;
@@ -84,11 +91,15 @@ fn mapping(spec: Option<&str>) -> Result<Option<HashMap<String, String>>> {
         Some("animalpose") => Ok(Some(import::animalpose_to_dog_mapping())),
         Some(file) => {
             let p = Path::new(file);
-            let t: toml::Table = toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("{file}: cannot read"))?)
-                .with_context(|| format!("{file}: malformed TOML"))?;
+            let t: toml::Table = toml::from_str(
+                &std::fs::read_to_string(p).with_context(|| format!("{file}: cannot read"))?,
+            )
+            .with_context(|| format!("{file}: malformed TOML"))?;
             let mut m = HashMap::new();
             for (k, v) in t {
-                let v = v.as_str().with_context(|| format!("{file}: `{k}` must map to a joint name string"))?;
+                let v = v
+                    .as_str()
+                    .with_context(|| format!("{file}: `{k}` must map to a joint name string"))?;
                 m.insert(k, v.to_string());
             }
             Ok(Some(m))
@@ -129,12 +140,21 @@ pub fn run(a: ImportArgs, quiet: bool) -> Result<()> {
                 },
             )?,
         };
-        let data = import::map_joints(&kp, &skeleton, map.as_ref())
-            .with_context(|| format!("{}: joints do not match skeleton `{}`", path.display(), skeleton.name))?;
+        let data = import::map_joints(&kp, &skeleton, map.as_ref()).with_context(|| {
+            format!(
+                "{}: joints do not match skeleton `{}`",
+                path.display(),
+                skeleton.name
+            )
+        })?;
         per_cam.push((ci, cam.to_string(), data));
     }
     per_cam.sort_by_key(|(i, _, _)| *i);
-    let frames = per_cam.iter().map(|(_, _, d)| d.shape()[0]).max().unwrap_or(0);
+    let frames = per_cam
+        .iter()
+        .map(|(_, _, d)| d.shape()[0])
+        .max()
+        .unwrap_or(0);
     if frames == 0 {
         bail!("no frames in any input");
     }
@@ -143,15 +163,23 @@ pub fn run(a: ImportArgs, quiet: bool) -> Result<()> {
         .file_name()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "session".into());
-    let parent = a.out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).with_context(|| format!("{}: cannot create", parent.display()))?;
+    let parent = a
+        .out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent)
+        .with_context(|| format!("{}: cannot create", parent.display()))?;
     let tmp = parent.join(format!(".{id}.partial"));
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp)?;
     }
     let paths = SessionPaths::new(&tmp);
     let used = Calibration {
-        cameras: per_cam.iter().map(|(i, _, _)| calib.cameras[*i].clone()).collect(),
+        cameras: per_cam
+            .iter()
+            .map(|(i, _, _)| calib.cameras[*i].clone())
+            .collect(),
         metadata: calib.metadata.clone(),
     };
     used.write(&paths.calibration())?;
@@ -181,7 +209,8 @@ pub fn run(a: ImportArgs, quiet: bool) -> Result<()> {
     };
     info.write(&paths.session_toml())?;
     if a.out.exists() {
-        std::fs::remove_dir_all(&a.out).with_context(|| format!("{}: cannot replace", a.out.display()))?;
+        std::fs::remove_dir_all(&a.out)
+            .with_context(|| format!("{}: cannot replace", a.out.display()))?;
     }
     std::fs::rename(&tmp, &a.out).with_context(|| format!("{}: cannot write", a.out.display()))?;
     if !quiet {
@@ -193,7 +222,11 @@ pub fn run(a: ImportArgs, quiet: bool) -> Result<()> {
             skeleton.name,
             a.out.display()
         );
-        println!("next: ipet triangulate {} --skeleton {}", a.out.display(), a.skeleton);
+        println!(
+            "next: ipet triangulate {} --skeleton {}",
+            a.out.display(),
+            a.skeleton
+        );
     }
     Ok(())
 }

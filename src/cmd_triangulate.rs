@@ -7,7 +7,9 @@ use ipet_core::session::DatasetInfo;
 use ipet_core::Skeleton;
 use rayon::prelude::*;
 use std::path::PathBuf;
-use triangulate::pipeline::{parse_model, parse_shard, run_session, PipelineParams, SessionResult, Stage};
+use triangulate::pipeline::{
+    parse_model, parse_shard, run_session, PipelineParams, SessionResult, Stage,
+};
 
 #[derive(Args, Debug)]
 pub struct TriangulateArgs {
@@ -40,6 +42,15 @@ pub struct TriangulateArgs {
     /// Do not drop dog keypoints that fall inside the human masks.
     #[arg(long)]
     pub no_masks: bool,
+    /// Refine: weight of temporal smoothness (px^2 s^3 / m^2; default from the refine stage).
+    #[arg(long)]
+    pub w_smooth: Option<f64>,
+    /// Refine: weight of bone-length constancy (px^2 / m^2).
+    #[arg(long)]
+    pub w_bone: Option<f64>,
+    /// Refine: weight of left/right bone-length symmetry (px^2 / m^2).
+    #[arg(long)]
+    pub w_sym: Option<f64>,
 }
 
 pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
@@ -49,27 +60,49 @@ pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
         .stages
         .split(',')
         .filter(|s| !s.trim().is_empty())
-        .map(|s| Stage::parse(s).with_context(|| format!("--stages: unknown stage `{s}` (use dlt, robust, rts, refine)")))
+        .map(|s| {
+            Stage::parse(s).with_context(|| {
+                format!("--stages: unknown stage `{s}` (use dlt, robust, rts, refine)")
+            })
+        })
         .collect::<Result<_>>()?;
     if params.stages.is_empty() {
         bail!("--stages is empty; use e.g. --stages robust,rts,refine");
     }
     params.robust.threshold_px = a.threshold;
-    params.rts.model = parse_model(&a.motion).with_context(|| format!("--motion `{}`: use cv or ca", a.motion))?;
+    params.rts.model =
+        parse_model(&a.motion).with_context(|| format!("--motion `{}`: use cv or ca", a.motion))?;
     params.rts.max_gap = a.max_gap;
     params.use_masks = !a.no_masks;
+    if let Some(w) = a.w_smooth {
+        params.refine.w_smooth = w;
+    }
+    if let Some(w) = a.w_bone {
+        params.refine.w_bone = w;
+    }
+    if let Some(w) = a.w_sym {
+        params.refine.w_sym = w;
+    }
     let sessions: Vec<PathBuf> = if a.all {
         let ds = a.path.join("dataset.toml");
         let info = DatasetInfo::read(&ds)?;
         let mut ids: Vec<String> = info.sessions.into_iter().map(|s| s.id).collect();
         if let Some(sh) = &a.shard {
-            let (i, n) = parse_shard(sh).with_context(|| format!("--shard `{sh}`: expected I/N with 0 <= I < N"))?;
-            ids = ids.into_iter().enumerate().filter(|(k, _)| k % n == i).map(|(_, s)| s).collect();
+            let (i, n) = parse_shard(sh)
+                .with_context(|| format!("--shard `{sh}`: expected I/N with 0 <= I < N"))?;
+            ids = ids
+                .into_iter()
+                .enumerate()
+                .filter(|(k, _)| k % n == i)
+                .map(|(_, s)| s)
+                .collect();
         }
         if a.out.is_some() {
             bail!("--out cannot be used with --all (each session writes into its own folder)");
         }
-        ids.into_iter().map(|id| a.path.join("sessions").join(id)).collect()
+        ids.into_iter()
+            .map(|id| a.path.join("sessions").join(id))
+            .collect()
     } else {
         if a.shard.is_some() {
             bail!("--shard needs --all");
@@ -81,16 +114,19 @@ pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
     } else {
         let b = ProgressBar::new(sessions.len() as u64);
         b.set_style(
-            ProgressStyle::with_template("{spinner} triangulate [{bar:30}] {pos}/{len} sessions ({elapsed}, eta {eta})")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
+            ProgressStyle::with_template(
+                "{spinner} triangulate [{bar:30}] {pos}/{len} sessions ({elapsed}, eta {eta})",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
         );
         b
     };
     let results: Vec<Result<SessionResult>> = sessions
         .par_iter()
         .map(|s| {
-            let r = run_session(s, &skeleton, &params, a.out.as_deref()).map_err(anyhow::Error::from);
+            let r =
+                run_session(s, &skeleton, &params, a.out.as_deref()).map_err(anyhow::Error::from);
             bar.inc(1);
             r
         })
@@ -114,7 +150,10 @@ fn print_result(r: &SessionResult) {
         r.masked,
         r.out.display()
     );
-    println!("  {:<8} {:>9} {:>11} {:>11} {:>10} {:>9} {:>9}", "stage", "time s", "mean mm", "median mm", "p95 mm", "coverage", "reproj px");
+    println!(
+        "  {:<8} {:>9} {:>11} {:>11} {:>10} {:>9} {:>9}",
+        "stage", "time s", "mean mm", "median mm", "p95 mm", "coverage", "reproj px"
+    );
     for s in &r.stages {
         match s.gt {
             Some(g) => println!(
@@ -127,7 +166,16 @@ fn print_result(r: &SessionResult) {
                 100.0 * g.coverage,
                 s.mean_reprojection_px
             ),
-            None => println!("  {:<8} {:>9.3} {:>11} {:>11} {:>10} {:>9} {:>9.2}", s.stage.as_str(), s.seconds, "-", "-", "-", "-", s.mean_reprojection_px),
+            None => println!(
+                "  {:<8} {:>9.3} {:>11} {:>11} {:>10} {:>9} {:>9.2}",
+                s.stage.as_str(),
+                s.seconds,
+                "-",
+                "-",
+                "-",
+                "-",
+                s.mean_reprojection_px
+            ),
         }
     }
 }

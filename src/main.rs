@@ -49,14 +49,21 @@ enum Cmd {
     Check(CheckArgs),
     /// Triangulate multi-view 2D keypoints to 3D: DLT, robust view selection, human-mask
     /// occlusion, RTS smoothing, skeletal refinement (bone length, symmetry, smoothness).
-    #[command(after_help = "Examples:\n  ipet triangulate data/sessions/s0001                       # dog, stages robust,rts,refine\n  ipet triangulate data/sessions/s0001 --skeleton body --stages dlt,robust\n  ipet triangulate data --all --shard 3/16                   # one Slurm array task\n  ipet triangulate data/sessions/s0001 --skeleton my_mouse.toml --out mouse3d.npz")]
+    #[command(
+        after_help = "Examples:\n  ipet triangulate data/sessions/s0001                       # dog, stages robust,rts,refine\n  ipet triangulate data/sessions/s0001 --skeleton body --stages dlt,robust\n  ipet triangulate data --all --shard 3/16                   # one Slurm array task\n  ipet triangulate data/sessions/s0001 --skeleton my_mouse.toml --out mouse3d.npz"
+    )]
     Triangulate(cmd_triangulate::TriangulateArgs),
     /// Build a session folder from DeepLabCut / MMPose / OpenPose keypoints and an anipose,
     /// Pose2Sim or EasyMocap calibration, ready for `ipet triangulate`.
-    #[command(after_help = "Examples:\n  ipet import mydata/sessions/day1 --calibration calibration.toml --format dlc cam1=cam1DLC.csv cam2=cam2DLC.csv\n  ipet import s1 --calibration Calib.toml --format mmpose --joint-map animalpose --fps 30 c1=c1.json c2=c2.json\n  ipet import s1 --calibration intri.yml --extri extri.yml --format openpose --skeleton body 01=out/01 02=out/02")]
+    #[command(
+        after_help = "Examples:\n  ipet import mydata/sessions/day1 --calibration calibration.toml --format dlc cam1=cam1DLC.csv cam2=cam2DLC.csv\n  ipet import s1 --calibration Calib.toml --format mmpose --joint-map animalpose --fps 30 c1=c1.json c2=c2.json\n  ipet import s1 --calibration intri.yml --extri extri.yml --format openpose --skeleton body 01=out/01 02=out/02"
+    )]
     Import(cmd_import::ImportArgs),
     /// Calibration tools: bundle adjustment from multi-view correspondences.
-    #[command(subcommand, after_help = "Examples:\n  ipet calibrate refine calibration.toml points.npz")]
+    #[command(
+        subcommand,
+        after_help = "Examples:\n  ipet calibrate refine calibration.toml points.npz"
+    )]
     Calibrate(cmd_calibrate::CalibrateCmd),
 }
 

@@ -62,7 +62,18 @@ fn help_lists_only_working_commands_with_examples() {
         .take_while(|l| !l.trim().is_empty())
         .filter_map(|l| l.split_whitespace().next())
         .collect();
-    assert_eq!(commands, vec!["synth", "check", "triangulate", "import", "calibrate", "help"], "{h}");
+    assert_eq!(
+        commands,
+        vec![
+            "synth",
+            "check",
+            "triangulate",
+            "import",
+            "calibrate",
+            "help"
+        ],
+        "{h}"
+    );
     for c in ["synth", "check", "triangulate", "import"] {
         let o = ipet(&[c, "--help"]);
         assert!(o.status.success());
@@ -167,7 +178,8 @@ fn bad_arguments_fail_cleanly() {
 
 /// Write camera `cam`'s dog detections of a synthetic session as a DeepLabCut CSV.
 fn write_dlc_csv(session: &Path, cam: &str, out: &Path) {
-    let mut z = ipet_core::npz::NpzIn::open(&session.join(format!("keypoints2d/{cam}.npz"))).unwrap();
+    let mut z =
+        ipet_core::npz::NpzIn::open(&session.join(format!("keypoints2d/{cam}.npz"))).unwrap();
     let dog = z.f32("dog", &[None, Some(20), Some(3)]).unwrap();
     let names = ipet_core::skeleton::DOG_JOINTS;
     let mut s = String::new();
@@ -224,25 +236,53 @@ fn import_deeplabcut_then_triangulate() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("imported 6 cameras x 120 frames"));
     let o = ipet(&["check", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let o = ipet(&["-q", "triangulate", out.to_str().unwrap(), "--stages", "robust,rts"]);
+    let o = ipet(&[
+        "-q",
+        "triangulate",
+        out.to_str().unwrap(),
+        "--stages",
+        "robust,rts",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let mut z = ipet_core::npz::NpzIn::open(&out.join("triangulated/dog.npz")).unwrap();
     let est = z.f32("points", &[Some(120), Some(20), Some(3)]).unwrap();
-    let gt = ipet_core::npz::NpzIn::open(&s.join("gt/dog.npz")).unwrap().f32("keypoints", &[Some(120), Some(20), Some(3)]).unwrap();
+    let gt = ipet_core::npz::NpzIn::open(&s.join("gt/dog.npz"))
+        .unwrap()
+        .f32("keypoints", &[Some(120), Some(20), Some(3)])
+        .unwrap();
     let mut errs = Vec::new();
     for f in 0..120 {
         for j in 0..20 {
             if est[[f, j, 0]].is_finite() {
-                let e: f32 = (0..3).map(|a| (est[[f, j, a]] - gt[[f, j, a]]).powi(2)).sum::<f32>().sqrt();
+                let e: f32 = (0..3)
+                    .map(|a| (est[[f, j, a]] - gt[[f, j, a]]).powi(2))
+                    .sum::<f32>()
+                    .sqrt();
                 errs.push(e);
             }
         }
     }
     errs.sort_by(f32::total_cmp);
     assert!(errs.len() > 1200, "only {} points", errs.len());
-    assert!(errs[errs.len() / 2] < 0.015, "median {} m", errs[errs.len() / 2]);
+    assert!(
+        errs[errs.len() / 2] < 0.015,
+        "median {} m",
+        errs[errs.len() / 2]
+    );
     // A camera the calibration does not have.
-    let o = ipet(&["import", d.path().join("x").to_str().unwrap(), "--calibration", s.join("calibration.toml").to_str().unwrap(), "--format", "dlc", "cam77=whatever.csv"]);
+    let o = ipet(&[
+        "import",
+        d.path().join("x").to_str().unwrap(),
+        "--calibration",
+        s.join("calibration.toml").to_str().unwrap(),
+        "--format",
+        "dlc",
+        "cam77=whatever.csv",
+    ]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("unknown camera `cam77`"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("unknown camera `cam77`"),
+        "{}",
+        stderr(&o)
+    );
 }

@@ -86,11 +86,17 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
         let mut z = NpzIn::open(&p)?;
         let mut detected = [0.0; 3];
         let present = z.keys()?;
-        if !KEYPOINTS2D_KEYS.iter().any(|(k, _)| present.iter().any(|p| p == k)) {
+        if !KEYPOINTS2D_KEYS
+            .iter()
+            .any(|(k, _)| present.iter().any(|p| p == k))
+        {
             return Err(CoreError::array(
                 &p,
                 "dog",
-                format!("none of `dog`, `body`, `hands` found (keys present: {})", present.join(", ")),
+                format!(
+                    "none of `dog`, `body`, `hands` found (keys present: {})",
+                    present.join(", ")
+                ),
             ));
         }
         for (g, (key, j)) in KEYPOINTS2D_KEYS.iter().enumerate() {
@@ -164,7 +170,10 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
             return Err(CoreError::field(
                 &st,
                 "audio.file",
-                format!("{} does not exist; remove the [audio] table or add the file", dir.join(&audio.file).display()),
+                format!(
+                    "{} does not exist; remove the [audio] table or add the file",
+                    dir.join(&audio.file).display()
+                ),
             ))
         }
         None => None,

@@ -211,7 +211,15 @@ pub fn write_session(
     }
     std::fs::create_dir_all(&tmp_dir).map_err(io_err(&tmp_dir))?;
     let paths = SessionPaths::new(&tmp_dir);
-    let sim = simulate_session(plan, dog, human, cfg.seconds, cfg.fps, cfg.snr_db, cfg.cameras);
+    let sim = simulate_session(
+        plan,
+        dog,
+        human,
+        cfg.seconds,
+        cfg.fps,
+        cfg.snr_db,
+        cfg.cameras,
+    );
     let frames = sim.script.frames;
 
     sim.calibration.write(&paths.calibration())?;
@@ -559,7 +567,10 @@ pub fn generate_dataset(
         )));
     }
     if !(2..=64).contains(&cfg.cameras) {
-        return Err(SynthError::Invalid(format!("--cameras {} must be between 2 and 64", cfg.cameras)));
+        return Err(SynthError::Invalid(format!(
+            "--cameras {} must be between 2 and 64",
+            cfg.cameras
+        )));
     }
     if cfg.sessions == 0 {
         return Err(SynthError::Invalid("--sessions must be at least 1".into()));

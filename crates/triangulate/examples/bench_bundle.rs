@@ -35,7 +35,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "--k12" => params.refine_k12 = true,
             "--no-relocalise" => params.relocalise = false,
             "--every" => every = args.next().ok_or("--every needs a number")?.parse()?,
-            "--iters" => params.max_iterations = args.next().ok_or("--iters needs a number")?.parse()?,
+            "--iters" => {
+                params.max_iterations = args.next().ok_or("--iters needs a number")?.parse()?
+            }
             "--thresholds" => {
                 params.thresholds_px = args
                     .next()
@@ -45,7 +47,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     .collect::<Result<_, _>>()?
             }
             "--loss" => {
-                let v = args.next().ok_or("--loss needs huber:S, cauchy:S or soft_l1:S")?;
+                let v = args
+                    .next()
+                    .ok_or("--loss needs huber:S, cauchy:S or soft_l1:S")?;
                 let (kind, scale) = v.split_once(':').ok_or("--loss: write e.g. cauchy:5")?;
                 let scale: f64 = scale.parse()?;
                 params.loss = match kind {
@@ -56,7 +60,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 };
             }
             "--out" => out = Some(args.next().ok_or("--out needs a path")?.into()),
-            "--compare" => compare.push(PathBuf::from(args.next().ok_or("--compare needs a path")?)),
+            "--compare" => {
+                compare.push(PathBuf::from(args.next().ok_or("--compare needs a path")?))
+            }
             _ => pos.push(PathBuf::from(a)),
         }
     }

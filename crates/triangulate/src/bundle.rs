@@ -2,41 +2,53 @@
 //! (`ipet calibrate refine <calibration.toml> <points2d.npz>`).
 //!
 //! Input: a calibration and a `(C, N, 2)` array of pixel positions of `N` points in the `C`
-//! cameras (NaN where a camera did not see the point). Output: the refined calibration and a
-//! [`BundleReport`].
+//! cameras (NaN where a camera did not see the point; rows in calibration order). Output: the
+//! refined calibration and a [`BundleReport`].
 //!
 //! # Method
 //!
-//! Rounds with progressive outlier thresholds ([`BundleParams::thresholds_px`], e.g.
+//! Rounds with progressive outlier thresholds ([`BundleParams::thresholds_px`], by default
 //! `[60, 30, 15, 10]` px). At the start of every round each point is re-triangulated with the
-//! current cameras by [`crate::robust::triangulate_robust`] at the round's threshold: views that
-//! reproject further than the threshold are dropped, and points left with fewer than
-//! [`BundleParams::min_views`] views are left out of the round. The round then runs
+//! current cameras by [`crate::robust::triangulate_robust`] at the round's threshold: views
+//! that reproject further than the threshold are dropped, and points left with fewer than
+//! [`BundleParams::min_views`] views sit the round out. The round then runs
 //! Levenberg-Marquardt on the robust cost `sum s^2 rho(|r|^2 / s^2)` ([`Loss`]) over the
 //! per-camera parameters and all the round's 3D points jointly:
 //!
-//! - **Iteratively reweighted**: each iteration linearises the residuals `r` (pixels) and weights
-//!   each observation by `rho'(|r|^2 / s^2)`, so the normal equations have the gradient of the
-//!   robust cost.
-//! - **Analytic Jacobians** ([`projection_jacobians`]): the rotation is updated on the left,
-//!   `R <- exp([w]x) R` (about the camera centre), the centre additively, the focal length as `fx += df` with `fy` and
-//!   the skew scaled by the same factor (the aspect ratio is kept), `k1`, `k2` additively.
-//! - **Schur complement**: every point's 3x3 block is eliminated (rayon over chunks of points)
-//!   into the dense reduced camera system (6-9 parameters per camera, about 100 unknowns for
-//!   12 cameras), which is solved by Cholesky; the point updates follow by back-substitution.
-//!   Marquardt damping `lambda * diag` is applied to both the camera and the point blocks.
-//! - A step is kept if it lowers the robust cost; `lambda` shrinks by 3 on success and grows by
-//!   10 on failure. A round ends after [`BundleParams::max_iterations`] iterations, when the
-//!   relative cost decrease of a kept step falls below `1e-6`, or when `lambda` exceeds `1e10`.
+//! - **Iteratively reweighted**: each iteration linearises the pixel residuals `r` and weights
+//!   each observation by `rho'(|r|^2 / s^2)`, so the normal equations carry the gradient of
+//!   the robust cost (for these concave losses this is also what Ceres does). Residuals beyond
+//!   10^4 px and views behind their camera cost a constant and weigh nothing.
+//! - **Analytic Jacobians** ([`projection_jacobians`], checked against finite differences in
+//!   the tests). A camera is parameterised by a rotation about its own centre,
+//!   `R <- exp([w]x) R`, and its centre `C` (`t = -R C`), which keeps rotation and position
+//!   decoupled and the problem close to linear; optionally the focal length (`fx += df`, with
+//!   `fy` and the skew scaled alike) and `k1`, `k2`.
+//! - **Schur complement**: every point's 3x3 block is eliminated (rayon over chunks of points,
+//!   partial sums added in a fixed order, so results do not depend on the thread count) into
+//!   the dense reduced camera system (6-9 parameters per camera, about 100 unknowns for 12
+//!   cameras), which is solved by Cholesky; the point updates follow by back-substitution.
+//!   Marquardt damping `lambda * diag` applies to the camera and the point blocks.
+//! - A step is kept if it lowers the robust cost; `lambda` follows Nielsen's rule on the ratio
+//!   of the actual to the predicted decrease. A round ends after
+//!   [`BundleParams::max_iterations`] iterations, or when a kept step lowers the cost by less
+//!   than `1e-4` (relative; `1e-5` in the last round).
+//! - **Re-localisation** ([`BundleParams::relocalise`]): before every round but the first, each
+//!   camera is checked against the points the other cameras triangulate; a camera that
+//!   reprojects fewer than half of them within the round's threshold gets a fresh pose by
+//!   RANSAC over six-point DLT resections plus Gauss-Newton, kept if it explains at least twice
+//!   as many. Local optimisation cannot repair a camera that is tens of degrees off (camera 5
+//!   of the `mouse-outdoor` fixture is 111 degrees off). With re-localisation on, the first
+//!   round refines the extrinsics only, so that no intrinsics are bent to fit a lost camera.
 //!
 //! # Gauge
 //!
 //! Reprojection errors do not change under a similarity transform of the world (7 degrees of
 //! freedom: rotation, translation, scale; the scale stays free even with only the extrinsics
-//! refined). The damping keeps the linear systems regular; the gauge is fixed after every
-//! round:
+//! refined). Within a round, a penalty on the flat directions of the reduced camera system
+//! keeps the steps out of them; after every round the gauge is restored exactly:
 //!
-//! - `fix_first_camera = true`: camera 0's rotation and translation are not parameters (its
+//! - `fix_first_camera = true`: camera 0's rotation and centre are not parameters (its
 //!   intrinsics are, if refined), which fixes rotation and translation; the scale is fixed by
 //!   rescaling the rig about camera 0's centre so that the distance between the centres of
 //!   cameras 0 and 1 stays that of the input.
@@ -47,9 +59,11 @@
 //! # Quality figures
 //!
 //! [`reprojection_median`] is the "plain triangulation" number: every point seen by at least
-//! two cameras is triangulated from all its views (weighted DLT + Gauss-Newton polish, no
-//! outlier rejection) and the median is taken over all per-observation pixel errors.
-//! [`BundleReport`] gives it before and after.
+//! two cameras is triangulated from all its views (DLT + Gauss-Newton polish, no outlier
+//! rejection) and the median is taken over all per-observation pixel errors.
+//! [`reprojection_median_per_point`] is aniposelib's `average_error(median=True)` definition
+//! (median over points of the mean over the point's views). [`BundleReport`] gives the former
+//! before and after.
 
 use crate::dlt::{dlt, observe, polish, reprojection_errors, Obs};
 use crate::robust::{triangulate_robust, RobustParams};
@@ -129,8 +143,9 @@ pub struct BundleParams {
     /// Fewest views a point needs to take part (at least 2).
     pub min_views: usize,
     /// Before every round but the first, re-localise grossly wrong cameras from the points
-    /// the other cameras triangulate (RANSAC + DLT resection; see [`BundleReport::relocalised`]).
-    /// Local optimisation cannot recover a camera that is tens of degrees off.
+    /// the other cameras triangulate (RANSAC + DLT resection; see the module documentation
+    /// and [`BundleReport::relocalised`]). Local optimisation cannot recover a camera that is
+    /// tens of degrees off. Camera 0 is not re-localised while it fixes the gauge.
     pub relocalise: bool,
 }
 
@@ -141,7 +156,7 @@ impl Default for BundleParams {
             refine_k12: false,
             loss: Loss::Cauchy(5.0),
             thresholds_px: vec![60.0, 30.0, 15.0, 10.0],
-            max_iterations: 50,
+            max_iterations: 20,
             fix_first_camera: true,
             min_views: 2,
             relocalise: true,
@@ -160,7 +175,8 @@ pub struct BundleReport {
     pub median_before_px: f64,
     /// [`reprojection_median`] of the refined calibration over all points (px).
     pub median_after_px: f64,
-    /// Mean of the finite per-observation errors behind `median_after_px` (px).
+    /// Mean of the per-observation errors behind `median_after_px` that are within the last
+    /// threshold (px): the inliers' mean (outliers reach 10^20 px, which no mean survives).
     pub mean_after_px: f64,
     /// 90th percentile of the per-observation errors behind `median_after_px` (px).
     pub p90_after_px: f64,
@@ -178,8 +194,10 @@ pub struct BundleReport {
 /// Largest number of parameters per camera (6 extrinsics, focal, k1, k2).
 pub const MAX_CAMERA_PARAMS: usize = 9;
 
-/// Relative cost decrease below which a round has converged.
-const FTOL: f64 = 1e-6;
+/// Relative cost decrease of a kept step below which a round has converged: intermediate
+/// rounds (their points are re-selected anyway) and the last round.
+const FTOL_ROUND: f64 = 1e-4;
+const FTOL_LAST: f64 = 1e-5;
 
 /// Points per parallel work unit.
 const CHUNK: usize = 2048;
@@ -247,26 +265,40 @@ fn jac<const N: usize>(
     Some((px, jc, dp))
 }
 
-/// Projection of world point `x` by `cam` and its Jacobians: with respect to the camera's
-/// update parameters `[w (3, rad), dC (3, world units), df (px, if refine_focal), dk1, dk2 (if
-/// refine_k12)]` as applied by [`apply_camera_update`] (a 2 x
-/// [`camera_param_count`] matrix), and with respect to the world point (2 x 3). `None` for a
-/// point behind the camera.
+/// A projection and its Jacobians ([`projection_jacobians`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProjectionJacobians {
+    /// Projected pixel.
+    pub px: Vector2<f64>,
+    /// d pixel / d camera update, 2 x [`camera_param_count`]: `[w (3, rad), dC (3, world
+    /// units), df (px, if refine_focal), dk1, dk2 (if refine_k12)]` as applied by
+    /// [`apply_camera_update`].
+    pub d_camera: OMatrix<f64, U2, Dyn>,
+    /// d pixel / d world point (px per world unit).
+    pub d_point: Matrix2x3<f64>,
+}
+
+/// Projection of world point `x` by `cam` with its Jacobians with respect to the camera's
+/// update parameters and the point. `None` for a point behind the camera.
 pub fn projection_jacobians(
     cam: &Camera,
     x: &Vector3<f64>,
     refine_focal: bool,
     refine_k12: bool,
-) -> Option<(Vector2<f64>, OMatrix<f64, U2, Dyn>, Matrix2x3<f64>)> {
-    let (px, jc, jp) = jac::<MAX_CAMERA_PARAMS>(cam, x, refine_focal, refine_k12)?;
+) -> Option<ProjectionJacobians> {
+    let (px, jc, d_point) = jac::<MAX_CAMERA_PARAMS>(cam, x, refine_focal, refine_k12)?;
     let n = camera_param_count(refine_focal, refine_k12);
     // With fewer flags the columns are packed to the left; copy the used ones.
-    let mut out = OMatrix::<f64, U2, Dyn>::zeros(n);
+    let mut d_camera = OMatrix::<f64, U2, Dyn>::zeros(n);
     for col in 0..n {
-        out[(0, col)] = jc[(0, col)];
-        out[(1, col)] = jc[(1, col)];
+        d_camera[(0, col)] = jc[(0, col)];
+        d_camera[(1, col)] = jc[(1, col)];
     }
-    Some((px, out, jp))
+    Some(ProjectionJacobians {
+        px,
+        d_camera,
+        d_point,
+    })
 }
 
 /// Apply an update `delta` (laid out as in [`projection_jacobians`]; missing trailing entries
@@ -345,7 +377,7 @@ fn median_of(v: &mut [f64]) -> f64 {
     quantile_of(v, 0.5)
 }
 
-/// Quantile by selection (lower element for even lengths at 0.5 is averaged with the upper).
+/// Quantile by selection, interpolating linearly between order statistics (numpy's default).
 fn quantile_of(v: &mut [f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -515,11 +547,23 @@ impl Index {
     }
 }
 
-/// The linearisation of one point's observations.
-/// Reused from point to point (no allocation per point).
+/// One observation's share of the normal equations.
+struct ObsLin<const N: usize> {
+    /// Camera index.
+    cam: usize,
+    /// `W = Jc^T w Jp`.
+    w: SMatrix<f64, N, 3>,
+    /// `Jc^T w r`.
+    g: SVector<f64, N>,
+    /// `Jc^T w Jc`.
+    u: SMatrix<f64, N, N>,
+}
+
+/// The linearisation of one point's observations, reused from point to point (no allocation
+/// per point).
 struct PointLin<const N: usize> {
-    /// Per valid observation: camera, `W_k = Jc^T w Jp`, `Jc^T w r`, `Jc^T w Jc`.
-    obs: Vec<(usize, SMatrix<f64, N, 3>, SVector<f64, N>, SMatrix<f64, N, N>)>,
+    /// Per valid observation.
+    obs: Vec<ObsLin<N>>,
     /// Scratch: `W_k V*^-1` per observation.
     ys: Vec<SMatrix<f64, N, 3>>,
     /// Damped point block, inverted.
@@ -618,7 +662,12 @@ impl Lm<'_> {
             v += jpw * jp;
             gp += jpw * r;
             let jcw = jc.transpose() * w;
-            obs.push((j, jcw * jp, jcw * r, jcw * jc));
+            obs.push(ObsLin {
+                cam: j,
+                w: jcw * jp,
+                g: jcw * r,
+                u: jcw * jc,
+            });
         }
         if obs.len() < 2 {
             return false;
@@ -662,12 +711,13 @@ impl Lm<'_> {
             .map(|ch| {
                 let mut acc = zero();
                 let mut lin = PointLin::<N>::new();
-                for i in ch * CHUNK..((ch + 1) * CHUNK).min(np) {
-                    if self.linearise::<N>(cams, i, &xs[i], lambda, &mut lin) {
+                let start = ch * CHUNK;
+                for (k, x) in xs[start..(start + CHUNK).min(np)].iter().enumerate() {
+                    if self.linearise::<N>(cams, start + k, x, lambda, &mut lin) {
                         acc.cost += lin.cost;
                         self.accumulate(&mut lin, &mut acc);
                     } else {
-                        acc.cost += self.point_cost(cams, i, &xs[i]);
+                        acc.cost += self.point_cost(cams, start + k, x);
                     }
                 }
                 acc
@@ -698,23 +748,23 @@ impl Lm<'_> {
         let (s, b) = (&mut acc.s, &mut acc.b);
         lin.ys.clear();
         let vinv = lin.vinv;
-        lin.ys.extend(lin.obs.iter().map(|o| o.1 * vinv));
+        lin.ys.extend(lin.obs.iter().map(|o| o.w * vinv));
         let ys = &lin.ys;
         for (ka, oa) in lin.obs.iter().enumerate() {
-            let ja = oa.0;
+            let ja = oa.cam;
             let (fa, ba) = (self.index.first[ja], self.index.base[ja]);
-            let ga = oa.2 - ys[ka] * lin.gp;
+            let ga = oa.g - ys[ka] * lin.gp;
             for p in fa..N {
                 b[ba + p - fa] += ga[p];
-                acc.g[ba + p - fa] += oa.2[p];
-                acc.du[ba + p - fa] += oa.3[(p, p)];
+                acc.g[ba + p - fa] += oa.g[p];
+                acc.du[ba + p - fa] += oa.u[(p, p)];
             }
             for (kb, ob) in lin.obs.iter().enumerate().skip(ka) {
-                let jb = ob.0;
+                let jb = ob.cam;
                 let (fb, bb) = (self.index.first[jb], self.index.base[jb]);
-                let mut blk = -(ys[ka] * ob.1.transpose());
+                let mut blk = -(ys[ka] * ob.w.transpose());
                 if kb == ka {
-                    blk += oa.3;
+                    blk += oa.u;
                 }
                 // Cameras ascend within a point, so (ja, jb) lies in the upper triangle.
                 for p in fa..N {
@@ -746,18 +796,17 @@ impl Lm<'_> {
             .into_par_iter()
             .with_min_len(256)
             .map_init(PointLin::<N>::new, |lin, i| {
-                let (x, pred) = match self.linearise::<N>(cams, i, &xs[i], lambda, lin) {
-                    true => {
-                        let mut rhs = lin.gp;
-                        for o in &lin.obs {
-                            let d = SVector::<f64, N>::from_column_slice(&deltas[o.0][..N]);
-                            rhs += o.1.transpose() * d;
-                        }
-                        let dx = -(lin.vinv * rhs);
-                        let damp = dx.component_mul(&lin.vdiag).dot(&dx);
-                        (xs[i] + dx, 2.0 * (lambda * damp - lin.gp.dot(&dx)))
+                let (x, pred) = if self.linearise::<N>(cams, i, &xs[i], lambda, lin) {
+                    let mut rhs = lin.gp;
+                    for o in &lin.obs {
+                        let d = SVector::<f64, N>::from_column_slice(&deltas[o.cam][..N]);
+                        rhs += o.w.transpose() * d;
                     }
-                    false => (xs[i], 0.0),
+                    let dx = -(lin.vinv * rhs);
+                    let damp = dx.component_mul(&lin.vdiag).dot(&dx);
+                    (xs[i] + dx, 2.0 * (lambda * damp - lin.gp.dot(&dx)))
+                } else {
+                    (xs[i], 0.0)
                 };
                 (x, self.point_cost(&new_cams, i, &x), pred)
             })
@@ -773,6 +822,7 @@ impl Lm<'_> {
         cams: &mut Vec<Camera>,
         xs: &mut Vec<Vector3<f64>>,
         max_iterations: usize,
+        ftol: f64,
         iter_offset: usize,
         progress: &dyn Fn(usize, f64),
     ) -> usize {
@@ -783,9 +833,7 @@ impl Lm<'_> {
         while it < max_iterations {
             it += 1;
             let gauge = self.index.gauge_directions(cams, N);
-            let tt = Instant::now();
             let (mut s, b, acc) = self.reduced::<N>(cams, xs, lambda);
-            let t_red = tt.elapsed().as_secs_f64();
             let cost = acc.cost;
             let du: Vec<f64> = acc.du.iter().map(|d| d.max(1e-9)).collect();
             for (a, d) in du.iter().enumerate() {
@@ -806,15 +854,12 @@ impl Lm<'_> {
                 continue;
             };
             let dc = -chol.solve(&b);
-            let t_sol = tt.elapsed().as_secs_f64();
             let (nc, nx, new_cost, pred_points) = self.trial::<N>(cams, xs, lambda, &dc);
-            eprintln!("TIME red {t_red:.3} sol {:.3} trial {:.3}", t_sol - t_red, tt.elapsed().as_secs_f64() - t_sol);
             let damp_c: f64 = dc.iter().zip(&du).map(|(d, u)| d * d * u).sum();
             let grad_c: f64 = dc.iter().zip(&acc.g).map(|(d, g)| d * g).sum();
             let pred = pred_points + 2.0 * (lambda * damp_c - grad_c);
             // Gain ratio of the actual to the predicted decrease (Nielsen's damping update).
             let rho = (cost - new_cost) / pred.max(1e-300);
-            eprintln!("DBG it {it} lambda {lambda:.2e} cost {cost:.6e} new {new_cost:.6e} rho {rho:.3} |dc| {:.3e}", dc.norm());
             if new_cost.is_finite() && new_cost < cost {
                 *cams = nc;
                 *xs = nx;
@@ -822,7 +867,7 @@ impl Lm<'_> {
                 lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 lambda = lambda.max(1e-12);
                 nu = 2.0;
-                if (cost - new_cost) <= FTOL * cost {
+                if (cost - new_cost) <= ftol * cost {
                     break;
                 }
             } else {
@@ -1029,7 +1074,7 @@ fn refine_pose(cam: &mut Camera, corr: &[Corr], threshold: f64) {
         let mut trial = cam.clone();
         apply_camera_update(&mut trial, step.as_slice(), false, false);
         let c = cost(&trial);
-        if !(c < current) {
+        if !c.is_finite() || c >= current {
             return;
         }
         let done = current - c <= 1e-9 * current;
@@ -1050,7 +1095,9 @@ fn resect(cam: &Camera, corr: &[Corr], threshold: f64, seed: u64) -> Option<Came
     }
     let mut rng = SplitMix(seed ^ (n as u64).wrapping_mul(0x2545_F491_4F6C_DD1D));
     let score_set: Vec<Corr> = if n > RELOC_SCORE_POINTS {
-        (0..RELOC_SCORE_POINTS).map(|_| corr[rng.below(n)]).collect()
+        (0..RELOC_SCORE_POINTS)
+            .map(|_| corr[rng.below(n)])
+            .collect()
     } else {
         corr.to_vec()
     };
@@ -1104,36 +1151,57 @@ fn resect(cam: &Camera, corr: &[Corr], threshold: f64, seed: u64) -> Option<Came
 /// `threshold` px, its pose is estimated afresh by RANSAC + DLT + Gauss-Newton from these
 /// 2D-3D correspondences, and kept if it has at least twice as many inliers. Returns the
 /// indices of the cameras moved.
-fn relocalise(cams: &mut [Camera], all: &Tracks, threshold: f64, fix_first: bool) -> Vec<usize> {
+fn relocalise(
+    cams: &mut [Camera],
+    all: &Tracks,
+    obs_all: &[Option<Obs>],
+    threshold: f64,
+    fix_first: bool,
+) -> Vec<usize> {
     let rp = robust_params(threshold);
+    // Per camera, the points it sees with at least two other cameras: (point, its observation).
+    let mut seen: Vec<Vec<(usize, usize)>> = vec![Vec::new(); cams.len()];
+    for i in 0..all.len() {
+        let r = all.range(i);
+        if r.len() >= 3 {
+            for k in r {
+                seen[all.cam[k]].push((i, k));
+            }
+        }
+    }
     let mut moved = Vec::new();
     for c in usize::from(fix_first)..cams.len() {
         let view: &[Camera] = cams;
-        let corr: Vec<Corr> = (0..all.len())
-            .into_par_iter()
-            .filter_map(|i| {
-                let r = all.range(i);
-                if r.len() < 3 {
-                    return None;
-                }
-                let kc = r.clone().find(|&k| all.cam[k] == c)?;
-                let obs: Vec<Obs> = r
-                    .filter(|&k| all.cam[k] != c)
-                    .filter_map(|k| observe(&view[all.cam[k]], all.cam[k], all.px[k], 1.0))
-                    .collect();
-                let point = triangulate_robust(view, &obs, &rp)?;
-                let norm = view[c].undistort_pixel(all.px[kc])?;
-                Some((point.point.x, all.px[kc], norm))
-            })
-            .collect();
-        if corr.len() < RELOC_MIN_POINTS {
+        let build = |list: &[(usize, usize)]| -> Vec<Corr> {
+            list.par_iter()
+                .filter_map(|&(i, kc)| {
+                    let obs: Vec<Obs> = all
+                        .range(i)
+                        .filter(|&k| k != kc)
+                        .filter_map(|k| obs_all[k])
+                        .collect();
+                    let point = triangulate_robust(view, &obs, &rp)?;
+                    let norm = obs_all[kc]?.norm;
+                    Some((point.point.x, all.px[kc], norm))
+                })
+                .collect()
+        };
+        // Screen on an evenly spread subset first: most cameras are fine.
+        let list = &seen[c];
+        let step = list.len().div_ceil(RELOC_SCORE_POINTS).max(1);
+        let sample: Vec<(usize, usize)> = list.iter().step_by(step).copied().collect();
+        let probe = build(&sample);
+        if probe.len() < RELOC_MIN_POINTS
+            || 2 * count_inliers(&view[c], &probe, threshold) >= probe.len()
+        {
             continue;
         }
-        let current = count_inliers(&cams[c], &corr, threshold);
+        let corr = if step > 1 { build(list) } else { probe };
+        let current = count_inliers(&view[c], &corr, threshold);
         if 2 * current >= corr.len() {
             continue;
         }
-        if let Some(cand) = resect(&cams[c], &corr, threshold, c as u64) {
+        if let Some(cand) = resect(&view[c], &corr, threshold, c as u64) {
             let new = count_inliers(&cand, &corr, threshold);
             if new >= 2 * current.max(RELOC_MIN_POINTS / 2) {
                 cams[c] = cand;
@@ -1158,22 +1226,32 @@ fn robust_params(threshold: f64) -> RobustParams {
     }
 }
 
+/// Every observation undistorted with its camera's intrinsics (unit weight); `None` where the
+/// undistortion fails.
+fn undistorted(cams: &[Camera], t: &Tracks) -> Vec<Option<Obs>> {
+    (0..t.cam.len())
+        .into_par_iter()
+        .with_min_len(1024)
+        .map(|k| observe(&cams[t.cam[k]], t.cam[k], t.px[k], 1.0))
+        .collect()
+}
+
 /// Select and triangulate the points of a round: views within `threshold` px of the robust
 /// point, points with at least `min_views` of them.
 fn select(
     cams: &[Camera],
     all: &Tracks,
+    obs_all: &[Option<Obs>],
     threshold: f64,
     min_views: usize,
 ) -> (Tracks, Vec<Vector3<f64>>) {
     let rp = robust_params(threshold);
-    let picked: Vec<Option<(Vec<(usize, Vector2<f64>)>, Vector3<f64>)>> = (0..all.len())
+    // Per point: the kept views (camera, pixel) and the triangulated point.
+    type Picked = Option<(Vec<(usize, Vector2<f64>)>, Vector3<f64>)>;
+    let picked: Vec<Picked> = (0..all.len())
         .into_par_iter()
         .map(|i| {
-            let obs: Vec<Obs> = all
-                .range(i)
-                .filter_map(|k| observe(&cams[all.cam[k]], all.cam[k], all.px[k], 1.0))
-                .collect();
+            let obs: Vec<Obs> = all.range(i).filter_map(|k| obs_all[k]).collect();
             let r = triangulate_robust(cams, &obs, &rp)?;
             let kept: Vec<(usize, Vector2<f64>)> = obs
                 .iter()
@@ -1247,12 +1325,8 @@ pub fn bundle_adjust(
     let min_views = params.min_views.max(2);
     let all = Tracks::from_array(&p2d, min_views);
     let initial = calib.cameras.clone();
-    let before = {
-        let two = Tracks::from_array(&p2d, 2);
-        median_of(&mut plain_errors(&initial, &two))
-    };
-    let n = camera_param_count(params.refine_focal, params.refine_k12);
-    let index = Index::new(nc, n, params.fix_first_camera);
+    let two = Tracks::from_array(&p2d, 2);
+    let before = median_of(&mut plain_errors(&initial, &two));
     let mut thresholds = params.thresholds_px.clone();
     if thresholds.is_empty() {
         thresholds.push(f64::INFINITY);
@@ -1262,17 +1336,30 @@ pub fn bundle_adjust(
     let mut iterations = 0;
     let mut points_used = 0;
     let mut relocalised = Vec::new();
+    let refine_intrinsics = params.refine_focal || params.refine_k12;
+    let mut obs_all = undistorted(&cams, &all);
     for (round, &thr) in thresholds.iter().enumerate() {
-        let tp = Instant::now();
+        if refine_intrinsics && round > 0 {
+            obs_all = undistorted(&cams, &all);
+        }
         if params.relocalise && round > 0 {
-            for c in relocalise(&mut cams, &all, thr, params.fix_first_camera) {
-                relocalised.push(cams[c].name.clone());
+            for c in relocalise(&mut cams, &all, &obs_all, thr, params.fix_first_camera) {
+                if !relocalised.contains(&cams[c].name) {
+                    relocalised.push(cams[c].name.clone());
+                }
             }
         }
-        eprintln!("PHASE reloc {:.3}", tp.elapsed().as_secs_f64());
-        let tp = Instant::now();
-        let (tracks, mut xs) = select(&cams, &all, thr, min_views);
-        eprintln!("PHASE select {:.3}", tp.elapsed().as_secs_f64());
+        // With re-localisation ahead, the first round leaves the intrinsics alone: they would
+        // bend to fit the cameras that are grossly off.
+        let hold = params.relocalise && round == 0 && thresholds.len() > 1;
+        let (focal, k12) = if hold {
+            (false, false)
+        } else {
+            (params.refine_focal, params.refine_k12)
+        };
+        let n = camera_param_count(focal, k12);
+        let index = Index::new(nc, n, params.fix_first_camera);
+        let (tracks, mut xs) = select(&cams, &all, &obs_all, thr, min_views);
         let need = (index.m / 2).max(10);
         if xs.len() < need {
             return Err(TriError::Invalid(format!(
@@ -1286,15 +1373,48 @@ pub fn bundle_adjust(
         let lm = Lm {
             tracks: &tracks,
             loss: params.loss,
-            focal: params.refine_focal,
-            k12: params.refine_k12,
-            index: index.clone(),
+            focal,
+            k12,
+            index,
+        };
+        let ftol = if round + 1 == thresholds.len() {
+            FTOL_LAST
+        } else {
+            FTOL_ROUND
         };
         let it = match n {
-            6 => lm.run::<6>(&mut cams, &mut xs, params.max_iterations, iterations, progress),
-            7 => lm.run::<7>(&mut cams, &mut xs, params.max_iterations, iterations, progress),
-            8 => lm.run::<8>(&mut cams, &mut xs, params.max_iterations, iterations, progress),
-            _ => lm.run::<9>(&mut cams, &mut xs, params.max_iterations, iterations, progress),
+            6 => lm.run::<6>(
+                &mut cams,
+                &mut xs,
+                params.max_iterations,
+                ftol,
+                iterations,
+                progress,
+            ),
+            7 => lm.run::<7>(
+                &mut cams,
+                &mut xs,
+                params.max_iterations,
+                ftol,
+                iterations,
+                progress,
+            ),
+            8 => lm.run::<8>(
+                &mut cams,
+                &mut xs,
+                params.max_iterations,
+                ftol,
+                iterations,
+                progress,
+            ),
+            _ => lm.run::<9>(
+                &mut cams,
+                &mut xs,
+                params.max_iterations,
+                ftol,
+                iterations,
+                progress,
+            ),
         };
         iterations += it;
         let med = median_of(&mut fitted_errors(&cams, &tracks, &xs));
@@ -1304,10 +1424,14 @@ pub fn bundle_adjust(
     }
     let mut out = calib.clone();
     out.cameras = cams;
-    let two = Tracks::from_array(&p2d, 2);
     let mut errs = plain_errors(&out.cameras, &two);
-    let finite: Vec<f64> = errs.iter().copied().filter(|e| e.is_finite()).collect();
-    let mean_after = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
+    let last = thresholds.last().copied().unwrap_or(f64::INFINITY);
+    let inl: Vec<f64> = errs
+        .iter()
+        .copied()
+        .filter(|&e| e <= last && e.is_finite())
+        .collect();
+    let mean_after = inl.iter().sum::<f64>() / inl.len().max(1) as f64;
     let p90 = quantile_of(&mut errs.clone(), 0.9);
     let median_after = median_of(&mut errs);
     let report = BundleReport {
@@ -1357,7 +1481,11 @@ mod tests {
                     rng.random_range(-1.5..1.5),
                     rng.random_range(0.0..1.5),
                 );
-                let (px, jc, jp) = projection_jacobians(&cam, &x, focal, k12).unwrap();
+                let ProjectionJacobians {
+                    px,
+                    d_camera: jc,
+                    d_point: jp,
+                } = projection_jacobians(&cam, &x, focal, k12).unwrap();
                 assert!((px - cam.project(&x).unwrap()).norm() < 1e-9);
                 let (_, jp_ref) = cam.project_with_jacobian(&x).unwrap();
                 assert!((jp - jp_ref).norm() < 1e-9 * (1.0 + jp_ref.norm()));
@@ -1570,7 +1698,12 @@ mod tests {
             let rel = (g.k[(0, 0)] / t.k[(0, 0)] - 1.0).abs();
             assert!(rel < 0.003, "{}: focal off by {rel}", g.name);
             assert!((g.k[(1, 1)] / g.k[(0, 0)] - 1.0).abs() < 1e-12);
-            assert!((g.dist[0] - t.dist[0]).abs() < 0.01, "{}: k1 {}", g.name, g.dist[0]);
+            assert!(
+                (g.dist[0] - t.dist[0]).abs() < 0.01,
+                "{}: k1 {}",
+                g.name,
+                g.dist[0]
+            );
         }
         let errs = aligned_centre_errors(&out.cameras, &truth);
         let worst = errs.iter().copied().fold(0.0, f64::max);
@@ -1579,6 +1712,43 @@ mod tests {
         let centroid =
             |c: &[Camera]| c.iter().map(Camera::center).sum::<Vector3<f64>>() / c.len() as f64;
         assert!((centroid(&out.cameras) - centroid(&start)).norm() < 1e-9);
+    }
+
+    #[test]
+    fn bundle_relocalises_a_grossly_wrong_camera() {
+        let truth = ring(12);
+        let pts = random_points(8000, 41);
+        let sigma = 0.5;
+        let p2d = observations(&truth, &pts, sigma, 4, 0.05, 42);
+        let mut start = perturb(&truth, 43, true);
+        // Camera 7: turned by 60 degrees and moved by half a metre.
+        let c = &start[7];
+        let r = rodrigues(
+            &Vector3::new(0.6, -0.7, 0.5)
+                .normalize()
+                .scale(60f64.to_radians()),
+        ) * c.rotation();
+        let centre = c.center() + Vector3::new(0.3, -0.3, 0.25);
+        start[7].set_extrinsics(rodrigues_inv(&r), -(r * centre));
+        let calib0 = calibration(start);
+        let true_median = reprojection_median(&calibration(truth.clone()), p2d.view());
+        let params = BundleParams::default();
+        let (out, rep) = bundle_adjust(&calib0, p2d.view(), &params, &|_, _| {}).unwrap();
+        println!("{rep:?}; true median {true_median}");
+        assert_eq!(rep.relocalised, vec!["cam07".to_string()]);
+        assert!(rep.median_after_px < 1.05 * true_median + 0.02, "{rep:?}");
+        let errs = aligned_centre_errors(&out.cameras, &truth);
+        let worst = errs.iter().copied().fold(0.0, f64::max);
+        assert!(worst < 0.01, "centre errors {errs:?}");
+        // Without re-localisation the camera stays lost.
+        let params = BundleParams {
+            relocalise: false,
+            ..BundleParams::default()
+        };
+        let (out, rep) = bundle_adjust(&calib0, p2d.view(), &params, &|_, _| {}).unwrap();
+        assert!(rep.relocalised.is_empty());
+        assert!(rep.median_after_px > 1.3 * true_median, "{rep:?}");
+        assert!(aligned_centre_errors(&out.cameras, &truth)[7] > 0.1);
     }
 
     #[test]

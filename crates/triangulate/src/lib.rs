@@ -13,10 +13,10 @@ pub mod bundle;
 pub mod dlt;
 pub mod import;
 pub mod pipeline;
-pub mod robust;
-pub mod track;
-pub mod rts;
 pub mod refine;
+pub mod robust;
+pub mod rts;
+pub mod track;
 
 pub use track::Track3d;
 

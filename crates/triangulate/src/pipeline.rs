@@ -128,7 +128,10 @@ pub fn error_stats(est: &Array3<f32>, gt: &Array3<f32>) -> ErrorStats {
             }
             total += 1;
             if est[[f, j, 0]].is_finite() {
-                let d: f32 = (0..3).map(|a| (est[[f, j, a]] - gt[[f, j, a]]).powi(2)).sum::<f32>().sqrt();
+                let d: f32 = (0..3)
+                    .map(|a| (est[[f, j, a]] - gt[[f, j, a]]).powi(2))
+                    .sum::<f32>()
+                    .sqrt();
                 e.push(d as f64 * 1000.0);
             }
         }
@@ -175,7 +178,8 @@ pub fn load_inputs(
     if !st.exists() {
         return Err(TriError::Input {
             path: st,
-            message: "not found; pass a session folder (sessions/<id>/) or use --all <dataset>".into(),
+            message: "not found; pass a session folder (sessions/<id>/) or use --all <dataset>"
+                .into(),
         });
     }
     let info = SessionInfo::read(&st)?;
@@ -188,7 +192,9 @@ pub fn load_inputs(
         let Some(ci) = calib.index_of(name) else {
             return Err(TriError::Input {
                 path: paths.calibration(),
-                message: format!("has no camera `{name}` (listed in session.toml); recalibrate or fix the names"),
+                message: format!(
+                    "has no camera `{name}` (listed in session.toml); recalibrate or fix the names"
+                ),
             });
         };
         cams.push(calib.cameras[ci].clone());
@@ -200,14 +206,18 @@ pub fn load_inputs(
             });
         }
         let a = NpzIn::open(&p)?.f32(key, &[Some(info.frames), Some(skeleton.len()), Some(3)])?;
-        let mut a = a.into_dimensionality::<ndarray::Ix3>().map_err(|e| TriError::Invalid(e.to_string()))?;
+        let mut a = a
+            .into_dimensionality::<ndarray::Ix3>()
+            .map_err(|e| TriError::Invalid(e.to_string()))?;
         if use_masks && skeleton.name == "dog" {
             let mp = paths.mask(name);
             if mp.exists() {
                 let mut z = NpzIn::open(&mp)?;
                 let m = z.read::<u8>("mask", &[Some(info.frames), None, None])?;
                 let scale = z.read::<i32>("scale", &[Some(1)])?;
-                let m = m.into_dimensionality::<ndarray::Ix3>().map_err(|e| TriError::Invalid(e.to_string()))?;
+                let m = m
+                    .into_dimensionality::<ndarray::Ix3>()
+                    .map_err(|e| TriError::Invalid(e.to_string()))?;
                 masked += drop_masked(&mut a, &m.view(), scale[[0]].max(1) as u32);
             }
         }
@@ -234,8 +244,12 @@ pub fn run_session(
         Some((file, key)) => {
             let p = SessionPaths::new(dir).gt(file);
             if p.exists() {
-                let a = NpzIn::open(&p)?.f32(key, &[Some(info.frames), Some(skeleton.len()), Some(3)])?;
-                Some(a.into_dimensionality::<ndarray::Ix3>().map_err(|e| TriError::Invalid(e.to_string()))?)
+                let a = NpzIn::open(&p)?
+                    .f32(key, &[Some(info.frames), Some(skeleton.len()), Some(3)])?;
+                Some(
+                    a.into_dimensionality::<ndarray::Ix3>()
+                        .map_err(|e| TriError::Invalid(e.to_string()))?,
+                )
             } else {
                 None
             }
@@ -265,11 +279,15 @@ pub fn run_session(
             ),
             Stage::Robust => triangulate_clip(&calib.cameras, &views, &params.robust),
             Stage::Rts => {
-                let base = track.as_ref().ok_or_else(|| TriError::Invalid("stage rts needs dlt or robust before it".into()))?;
+                let base = track.as_ref().ok_or_else(|| {
+                    TriError::Invalid("stage rts needs dlt or robust before it".into())
+                })?;
                 rts_smooth(base, info.fps, &params.rts)
             }
             Stage::Refine => {
-                let base = track.as_ref().ok_or_else(|| TriError::Invalid("stage refine needs dlt or robust before it".into()))?;
+                let base = track.as_ref().ok_or_else(|| {
+                    TriError::Invalid("stage refine needs dlt or robust before it".into())
+                })?;
                 let local: Vec<_> = dets.iter().map(|d| d.view()).collect();
                 let input = RefineInput {
                     cameras: &calib.cameras,
@@ -284,11 +302,13 @@ pub fn run_session(
         record(stage, &next, t0.elapsed().as_secs_f64(), &mut results);
         track = Some(next);
     }
-    let track = track.ok_or_else(|| TriError::Invalid("no stage to run (--stages is empty)".into()))?;
+    let track =
+        track.ok_or_else(|| TriError::Invalid("no stage to run (--stages is empty)".into()))?;
     let bone_lengths = estimate_bone_lengths(&track, skeleton);
-    let out = out
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| dir.join("triangulated").join(format!("{}.npz", skeleton.name)));
+    let out = out.map(Path::to_path_buf).unwrap_or_else(|| {
+        dir.join("triangulated")
+            .join(format!("{}.npz", skeleton.name))
+    });
     write_outputs(&out, &track, &bone_lengths, skeleton, &calib)?;
     let res = SessionResult {
         session: dir.to_path_buf(),
@@ -306,7 +326,10 @@ pub fn run_session(
 }
 
 fn with_suffix(p: &Path, suffix: &str) -> PathBuf {
-    let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = p
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     p.with_file_name(format!("{stem}{suffix}"))
 }
 
@@ -342,7 +365,13 @@ pub fn write_outputs(
     for f in 0..t.frames() {
         let mut row: Vec<String> = Vec::with_capacity(head.len());
         for j in 0..t.joints() {
-            let fmt = |v: f32| if v.is_finite() { format!("{v}") } else { String::new() };
+            let fmt = |v: f32| {
+                if v.is_finite() {
+                    format!("{v}")
+                } else {
+                    String::new()
+                }
+            };
             row.push(fmt(t.points[[f, j, 0]]));
             row.push(fmt(t.points[[f, j, 1]]));
             row.push(fmt(t.points[[f, j, 2]]));

@@ -94,13 +94,16 @@ pub struct RefineParams {
     /// keypoint noise).
     pub huber_px: f64,
     /// Weight of the temporal smoothness term `Σ ‖a‖² dt` (px² s³ / m², with `a` the
-    /// acceleration in m/s²). Default: 0.2, the white-acceleration prior `σ²/q` with σ = 2 px
-    /// keypoint noise and `q` = 20 m²/s³, which lets the frame-mean acceleration vary with a
-    /// standard deviation of `sqrt(q · fps)` ≈ 35 m/s² at 60 fps, the order of a trotting
-    /// dog's paws.
+    /// acceleration in m/s²). Default: 10, the white-acceleration prior `σ²/q` with σ = 2 px
+    /// keypoint noise and `q` = 0.4 m²/s³ *per view*: with ~10 views per point the data term
+    /// is ~10x stronger, so the effective prior is `q` ≈ 4 m²/s³. Chosen on synthetic sessions
+    /// (`ipet synth`, 60 fps, all categories): 0.2 (the single-view white-noise value) left
+    /// MPJPE at the robust stage's level, 5-20 gave the lowest error (mean 4.5-5.6 mm against
+    /// 5.7-5.9 mm after RTS alone), 100 over-smoothed gallops.
     pub w_smooth: f64,
-    /// Weight of the bone-length term (px²/m² per bone and frame). Default: 4e4, i.e. a bone
-    /// 1 cm off its clip length costs as much as a 2 px residual in one view.
+    /// Weight of the bone-length term (px²/m² per bone and frame). Default: 1e5, i.e. a bone
+    /// 6 mm off its clip length costs as much as a 2 px residual in one view (2e5 and 4e4 gave
+    /// MPJPE within 0.2 mm of it on the synthetic sessions).
     pub w_bone: f64,
     /// Weight of the per-frame left/right bone-length difference (px²/m²). Default: 2e4, i.e. a
     /// 1.4 cm left/right difference costs as much as a 2 px residual in one view.
@@ -122,8 +125,8 @@ impl Default for RefineParams {
         Self {
             w_reproj: 1.0,
             huber_px: 5.0,
-            w_smooth: 0.2,
-            w_bone: 4.0e4,
+            w_smooth: 10.0,
+            w_bone: 1.0e5,
             w_sym: 2.0e4,
             iterations: 3,
             chunk: 120,
@@ -309,7 +312,16 @@ struct Views<'a> {
     /// (camera index, observations) for the arrays whose shape matches the track.
     list: Vec<(usize, ArrayView3<'a, f32>)>,
     used: &'a Array3<u8>,
+    /// The init carries inlier marks (it came from the robust stage): a point with no view
+    /// marked was rejected there (or filled by the smoother), so its observations are not
+    /// trusted and only the priors place it.
+    marked: bool,
+    cams: &'a [Camera],
 }
+
+/// Gate (px) for the observations of a point the robust stage did not mark: only views within
+/// this distance of the point's starting estimate (interpolated or smoothed) are used.
+pub const UNMARKED_GATE_PX: f64 = 15.0;
 
 impl<'a> Views<'a> {
     fn new(input: &RefineInput<'a>) -> Self {
@@ -328,12 +340,17 @@ impl<'a> Views<'a> {
         Self {
             list,
             used: &input.init.used,
+            marked: input.init.used.iter().any(|&u| u == 1),
+            cams: input.cameras,
         }
     }
 
     /// The views of point (f, j): the finite observations with a positive score marked used in
-    /// `init`, or all finite ones if none is marked used.
-    fn select(&self, f: usize, j: usize, out: &mut Vec<Sel>) {
+    /// `init`; when `init` carries no marks at all (a track from elsewhere), all finite ones;
+    /// for a point without marks in a marked track (rejected by the robust stage, or filled
+    /// by the smoother), the views within [`UNMARKED_GATE_PX`] of its estimate `x` (none
+    /// without an estimate).
+    fn select(&self, f: usize, j: usize, x: Option<&Vector3<f64>>, out: &mut Vec<Sel>) {
         out.clear();
         let ncu = self.used.shape()[2];
         let mut any_used = false;
@@ -354,6 +371,17 @@ impl<'a> Views<'a> {
         }
         if any_used {
             out.retain(|s| s.cam < ncu && self.used[[f, j, s.cam]] == 1);
+        } else if self.marked {
+            match x {
+                Some(x) => out.retain(|s| {
+                    self.cams
+                        .get(s.cam)
+                        .and_then(|c| c.project(x))
+                        .map(|p| (p - s.uv).norm() < UNMARKED_GATE_PX)
+                        .unwrap_or(false)
+                }),
+                None => out.clear(),
+            }
         }
     }
 }
@@ -512,7 +540,7 @@ struct ChunkProblem<'c, 'a> {
 }
 
 impl<'c, 'a> ChunkProblem<'c, 'a> {
-    fn new(ctx: &'c Ctx<'a>, range: Range<usize>, sup: Vec<bool>) -> Self {
+    fn new(ctx: &'c Ctx<'a>, range: Range<usize>, sup: Vec<bool>, x0: &[f64]) -> Self {
         let j_n = ctx.joints;
         let frames = range.len();
         let mut obs = Vec::new();
@@ -524,7 +552,9 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                 if !sup[t * j_n + j] {
                     continue;
                 }
-                ctx.views.select(f, j, &mut sel);
+                let i = (t * j_n + j) * 3;
+                let xp = Vector3::new(x0[i], x0[i + 1], x0[i + 2]);
+                ctx.views.select(f, j, Some(&xp), &mut sel);
                 obs.extend(sel.iter().map(|s| Ob {
                     cam: s.cam,
                     uv: s.uv,
@@ -1041,7 +1071,7 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
             (0..joints)
                 .map(|j| {
                     let p = point_of(init, f, j)?;
-                    views.select(f, j, &mut sel);
+                    views.select(f, j, Some(&p), &mut sel);
                     Some(polish_point(input.cameras, &sel, p, delta).unwrap_or(p))
                 })
                 .collect()
@@ -1113,7 +1143,7 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
                     }
                 }
             }
-            let problem = ChunkProblem::new(&ctx, r.clone(), sup);
+            let problem = ChunkProblem::new(&ctx, r.clone(), sup, &x);
             problem.solve(&mut x);
             (r.clone(), x, problem.sup)
         })
@@ -1168,7 +1198,7 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
                     let Some(p) = point_of(&track, f, j) else {
                         return f32::NAN;
                     };
-                    ctx.views.select(f, j, &mut sel);
+                    ctx.views.select(f, j, Some(&p), &mut sel);
                     let (mut sum, mut n) = (0.0, 0usize);
                     for s in &sel {
                         if let Some(px) = input.cameras[s.cam].project(&p) {
@@ -1244,14 +1274,14 @@ mod tests {
 
     /// A simulated dog (synth), its 2D observations with 2 px noise in all cameras (NaN outside
     /// the image), and a noisy init (ground truth + 2 cm per coordinate).
-    pub(super) struct Scene {
-        pub(super) cams: Vec<Camera>,
-        pub(super) gt: Array3<f64>,
-        pub(super) obs: Vec<Array3<f32>>,
-        pub(super) init: Track3d,
+    struct Scene {
+        cams: Vec<Camera>,
+        gt: Array3<f64>,
+        obs: Vec<Array3<f32>>,
+        init: Track3d,
     }
 
-    pub(super) fn scene(frames: usize, seed: u64) -> Scene {
+    fn scene(frames: usize, seed: u64) -> Scene {
         let dogs = synth::population::dogs(1);
         let dog = &dogs[6];
         let humans = synth::population::humans(1);
@@ -1311,7 +1341,7 @@ mod tests {
         }
     }
 
-    pub(super) fn run(s: &Scene, init: &Track3d, obs: &[Array3<f32>], params: &RefineParams) -> Refined {
+    fn run(s: &Scene, init: &Track3d, obs: &[Array3<f32>], params: &RefineParams) -> Refined {
         let views: Vec<ArrayView3<f32>> = obs.iter().map(|o| o.view()).collect();
         let sk = Skeleton::dog();
         let input = RefineInput {
@@ -1332,7 +1362,7 @@ mod tests {
             .sqrt()
     }
 
-    pub(super) fn mpjpe(t: &Track3d, gt: &Array3<f64>) -> f64 {
+    fn mpjpe(t: &Track3d, gt: &Array3<f64>) -> f64 {
         let (mut s, mut n) = (0.0, 0);
         for f in 0..t.frames() {
             for j in 0..t.joints() {
@@ -1662,7 +1692,24 @@ mod tests {
                 }
             }
         }
-        let r = run(&s, &init, &obs, &RefineParams::default());
+        // With the default (strong) smoothness prior, fast-moving joints whose views were
+        // dropped are pulled toward the interpolation: the mean stays small.
+        let d = run(&s, &init, &obs, &RefineParams::default());
+        let mean_default = holes
+            .iter()
+            .map(|&(f, j)| dist(&d.track, &s.gt, f, j))
+            .sum::<f64>()
+            / holes.len() as f64;
+        assert!(
+            mean_default < 0.008,
+            "default params: mean hole error {mean_default}"
+        );
+        // With a weak prior the views place every hole.
+        let weak = RefineParams {
+            w_smooth: 0.2,
+            ..RefineParams::default()
+        };
+        let r = run(&s, &init, &obs, &weak);
         let mut max_err: f64 = 0.0;
         let mut sum = 0.0;
         for &(f, j) in &holes {
@@ -1715,30 +1762,6 @@ mod tests {
         for f in 80..200 {
             for j in 0..20 {
                 assert!(r.track.has(f, j));
-            }
-        }
-    }
-}
-
-#[cfg(test)]
-mod scratch {
-    use super::tests::{scene, run, mpjpe};
-    use super::*;
-    #[test]
-    #[ignore]
-    fn scratch_timing() {
-        for frames in [2400usize] {
-            let s = scene(frames, 21);
-            for threads in [1usize, 2] {
-                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-                let mut best = f64::MAX;
-                for _ in 0..5 {
-                    let t0 = std::time::Instant::now();
-                    let r = pool.install(|| run(&s, &s.init, &s.obs, &RefineParams::default()));
-                    best = best.min(t0.elapsed().as_secs_f64());
-                    assert!(mpjpe(&r.track, &s.gt) < 0.01);
-                }
-                println!("{frames} frames x 20 joints x 12 cams, {threads} threads: best {:.3} s = {:.0} frames/s", best, frames as f64 / best);
             }
         }
     }

@@ -36,10 +36,16 @@ fn each_stage_improves_on_plain_dlt_against_ground_truth() {
     let r = run_session(&s, &Skeleton::dog(), &all_stages(), None).unwrap();
     let m: Vec<_> = r.stages.iter().map(|x| x.gt.unwrap()).collect();
     let (dlt, robust, rts, refine) = (m[0], m[1], m[2], m[3]);
-    assert!(robust.mean_mm < 0.5 * dlt.mean_mm, "robust {robust:?} vs dlt {dlt:?}");
+    assert!(
+        robust.mean_mm < 0.5 * dlt.mean_mm,
+        "robust {robust:?} vs dlt {dlt:?}"
+    );
     assert!(robust.p95_mm < 30.0, "{robust:?}");
     assert!(robust.coverage > 0.85, "{robust:?}");
-    assert!(rts.mean_mm < robust.mean_mm, "rts {rts:?} vs robust {robust:?}");
+    assert!(
+        rts.mean_mm < robust.mean_mm,
+        "rts {rts:?} vs robust {robust:?}"
+    );
     assert!(rts.median_mm < robust.median_mm);
     assert!(refine.coverage >= rts.coverage);
     assert!(refine.median_mm < 8.0, "{refine:?}");
@@ -49,21 +55,33 @@ fn each_stage_improves_on_plain_dlt_against_ground_truth() {
     let frames = r.frames;
     z.f32("points", &[Some(frames), Some(20), Some(3)]).unwrap();
     z.read::<u8>("n_views", &[Some(frames), Some(20)]).unwrap();
-    z.read::<u8>("used", &[Some(frames), Some(20), Some(12)]).unwrap();
+    z.read::<u8>("used", &[Some(frames), Some(20), Some(12)])
+        .unwrap();
     z.f32("bone_lengths", &[Some(20)]).unwrap();
     let csv = std::fs::read_to_string(r.out.with_extension("csv")).unwrap();
     let head = csv.lines().next().unwrap();
-    assert!(head.starts_with("L_Eye_x,L_Eye_y,L_Eye_z,L_Eye_error,L_Eye_ncams,L_Eye_score,R_Eye_x"), "{head}");
+    assert!(
+        head.starts_with("L_Eye_x,L_Eye_y,L_Eye_z,L_Eye_error,L_Eye_ncams,L_Eye_score,R_Eye_x"),
+        "{head}"
+    );
     assert!(head.ends_with(",fnum"));
     assert_eq!(csv.lines().count(), frames + 1);
     let rep = std::fs::read_to_string(s.join("triangulated/dog_report.toml")).unwrap();
     let t: toml::Table = toml::from_str(&rep).unwrap();
     assert_eq!(t["stage"].as_array().unwrap().len(), 4);
     // Bone lengths recovered within 1 cm of the generator's.
-    let gt = NpzIn::open(&s.join("gt/dog.npz")).unwrap().f32("bone_lengths", &[Some(20)]).unwrap();
+    let gt = NpzIn::open(&s.join("gt/dog.npz"))
+        .unwrap()
+        .f32("bone_lengths", &[Some(20)])
+        .unwrap();
     for j in 0..20 {
         if j != 7 {
-            assert!((r.bone_lengths[j] - gt[[j]]).abs() < 0.01, "bone {j}: {} vs {}", r.bone_lengths[j], gt[[j]]);
+            assert!(
+                (r.bone_lengths[j] - gt[[j]]).abs() < 0.01,
+                "bone {j}: {} vs {}",
+                r.bone_lengths[j],
+                gt[[j]]
+            );
         }
     }
 }
@@ -126,7 +144,10 @@ fn all_nan_frames_give_nan_points_not_garbage() {
     // A 30-frame gap is longer than the smoother's default max gap (15): NaN, never a copy.
     for f in 10..40 {
         for j in 0..20 {
-            assert!(r.track.points[[f, j, 0]].is_nan(), "frame {f} joint {j} was filled");
+            assert!(
+                r.track.points[[f, j, 0]].is_nan(),
+                "frame {f} joint {j} was filled"
+            );
             assert_eq!(r.track.n_views[[f, j]], 0);
         }
     }
@@ -136,7 +157,11 @@ fn all_nan_frames_give_nan_points_not_garbage() {
 fn assert_err(r: Result<impl std::fmt::Debug, triangulate::TriError>, file: &Path, what: &str) {
     let e = r.unwrap_err().to_string();
     assert!(!e.contains('\n'), "{e}");
-    assert!(e.contains(&file.display().to_string()), "{e} does not name {}", file.display());
+    assert!(
+        e.contains(&file.display().to_string()),
+        "{e} does not name {}",
+        file.display()
+    );
     assert!(e.contains(what), "{e} does not say {what}");
 }
 
@@ -150,12 +175,20 @@ fn bad_inputs_are_named() {
     let sk = dir.path().join("dog5.toml");
     std::fs::write(&sk, "name = \"dog\"\njoints = [\"a\", \"b\", \"c\", \"d\", \"e\"]\nparents = [-1, 0, 1, 2, 3]\n").unwrap();
     let five = Skeleton::from_toml_file(&sk).unwrap();
-    assert_err(run_session(&s, &five, &p, None), &s.join("keypoints2d/cam01.npz"), "does not match the expected (60, 5, 3)");
+    assert_err(
+        run_session(&s, &five, &p, None),
+        &s.join("keypoints2d/cam01.npz"),
+        "does not match the expected (60, 5, 3)",
+    );
     // A camera listed in session.toml but missing from the calibration.
     let st = s.join("session.toml");
     let text = std::fs::read_to_string(&st).unwrap();
     std::fs::write(&st, text.replacen("\"cam03\"", "\"cam99\"", 1)).unwrap();
-    assert_err(run_session(&s, &Skeleton::dog(), &p, None), &s.join("calibration.toml"), "has no camera `cam99`");
+    assert_err(
+        run_session(&s, &Skeleton::dog(), &p, None),
+        &s.join("calibration.toml"),
+        "has no camera `cam99`",
+    );
     std::fs::write(&st, text).unwrap();
     // Infinite values in the calibration.
     let cp = s.join("calibration.toml");
@@ -163,7 +196,11 @@ fn bad_inputs_are_named() {
     let i = c.find("rotation = [").unwrap() + "rotation = [".len();
     let j = i + c[i..].find(',').unwrap();
     std::fs::write(&cp, format!("{}inf{}", &c[..i], &c[j..])).unwrap();
-    assert_err(run_session(&s, &Skeleton::dog(), &p, None), &cp, "cam_0.rotation[0]");
+    assert_err(
+        run_session(&s, &Skeleton::dog(), &p, None),
+        &cp,
+        "cam_0.rotation[0]",
+    );
     // Not a session at all.
     let e = run_session(dir.path(), &Skeleton::dog(), &p, None);
     assert_err(e, &dir.path().join("session.toml"), "not found");
