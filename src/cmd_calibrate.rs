@@ -65,7 +65,7 @@ fn refine(a: RefineArgs, quiet: bool) -> Result<()> {
                 .with_context(|| format!("--thresholds: `{t}` is not a number"))
         })
         .collect::<Result<_>>()?;
-    if thresholds.iter().any(|t| !(*t > 0.0)) {
+    if thresholds.iter().any(|t| t.is_nan() || *t <= 0.0) {
         bail!("--thresholds must be positive pixel values");
     }
     let params = BundleParams {

@@ -55,8 +55,7 @@ pub struct TriangulateArgs {
 
 pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
     let skeleton = Skeleton::builtin_or_file(&a.skeleton)?;
-    let mut params = PipelineParams::default();
-    params.stages = a
+    let stages: Vec<Stage> = a
         .stages
         .split(',')
         .filter(|s| !s.trim().is_empty())
@@ -66,6 +65,10 @@ pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
             })
         })
         .collect::<Result<_>>()?;
+    let mut params = PipelineParams {
+        stages,
+        ..PipelineParams::default()
+    };
     if params.stages.is_empty() {
         bail!("--stages is empty; use e.g. --stages robust,rts,refine");
     }

@@ -1,4 +1,5 @@
 //! The `ipet` binary: help, synth, and one-line errors on bad input.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -1,4 +1,5 @@
 //! The real anipose calibration files (lambdaloop/aniposelib tests/data, BSD-2-Clause; copied
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 //! with their LICENSE into tests/fixtures/anipose/).
 
 use ipet_core::Calibration;

@@ -871,8 +871,8 @@ pub fn simulate_dog(
         // Gait phase from the distance the attach points travel.
         let attach = [p[kp::THROAT], p[kp::THROAT], p[kp::TAIL], p[kp::TAIL]];
         let mut travel: f64 = 0.0;
-        for leg in 0..4 {
-            let d = attach[leg] - sim.prev_attach[leg];
+        for (a, prev) in attach.iter().zip(&sim.prev_attach) {
+            let d = a - prev;
             travel = travel.max((d.x * d.x + d.y * d.y).sqrt());
         }
         sim.prev_attach = attach;

@@ -1,4 +1,5 @@
 //! End-to-end properties of the generator that the later stages rely on.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use ipet_core::npz::NpzIn;
 use ipet_core::session::{Category, DatasetInfo, Modality, SessionInfo};

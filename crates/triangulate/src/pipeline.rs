@@ -167,12 +167,12 @@ fn mean_finite(a: &ndarray::Array2<f32>) -> f64 {
     }
 }
 
+/// What [`load_inputs`] returns: the session, its cameras in session order, the per-camera
+/// (F, J, 3) detections, and how many detections the masks dropped.
+pub type Inputs = (SessionInfo, Calibration, Vec<Array3<f32>>, usize);
+
 /// Load a session's calibration and the 2D detections of `skeleton` (masked when asked).
-pub fn load_inputs(
-    dir: &Path,
-    skeleton: &Skeleton,
-    use_masks: bool,
-) -> Result<(SessionInfo, Calibration, Vec<Array3<f32>>, usize), TriError> {
+pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<Inputs, TriError> {
     let paths = SessionPaths::new(dir);
     let st = paths.session_toml();
     if !st.exists() {

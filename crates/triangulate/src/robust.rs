@@ -171,7 +171,8 @@ pub fn triangulate_clip(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustPara
     let joints = obs.first().map(|o| o.shape()[1]).unwrap_or(0);
     let nc = cams.len();
     let mut track = Track3d::empty(frames, joints, nc);
-    let rows: Vec<Vec<(Option<RobustPoint>, Vec<usize>, f32)>> = (0..frames)
+    type Row = Vec<(Option<RobustPoint>, Vec<usize>, f32)>;
+    let rows: Vec<Row> = (0..frames)
         .into_par_iter()
         .map(|f| {
             (0..joints)

@@ -1,4 +1,5 @@
 //! Bundle adjustment on real correspondences: anipose's `mouse-outdoor` fixture (12 cameras,
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 //! 176,868 points, mostly seen by two cameras; BSD-2-Clause, see tests/fixtures/anipose/LICENSE).
 //!
 //! The reference: aniposelib's `bundle_adjust_iter` on every 10th point, ~10 minutes,

@@ -1,4 +1,5 @@
 //! The triangulation pipeline on synthetic sessions with ground truth, and its bad inputs.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use ipet_core::npz::{NpzIn, NpzOut};
 use ipet_core::session::SessionInfo;
