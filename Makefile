@@ -48,7 +48,7 @@ test-rust: setup-system
 test-python: setup-python build
 	IPET_BIN=$(abspath $(IPET)) $(PY) -m pytest -q python-train/tests
 
-test: setup test-rust test-python
+test: setup lint test-rust test-python
 	@echo "all tests passed"
 
 lint:

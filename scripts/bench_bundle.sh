@@ -7,7 +7,9 @@
 # observation) and aniposelib's average_error(median=True) (DLT, median of per-point means).
 #
 # Usage: scripts/bench_bundle.sh            (the aniposelib side takes about 10 minutes)
-#        SKIP_ANIPOSELIB=1 scripts/bench_bundle.sh
+#        SKIP_ANIPOSELIB=1 scripts/bench_bundle.sh   (ipet only)
+#        TABLE_ONLY=1 scripts/bench_bundle.sh        (reprint the table of the last run)
+# Outputs: target/bench-bundle/{aniposelib,ipet}.toml (the refined calibrations) and *.txt.
 # The Python side runs in a venv under target/bench-venv with the versions pinned below
 # (checked to install and run with Python 3.11 on x86_64 Linux).
 set -euo pipefail
@@ -31,7 +33,9 @@ IPET=target/release/examples/bench_bundle
 
 kv() { awk -v k="$1" '$1 == k { print $2 }' "$2"; }
 
-if [ -z "${SKIP_ANIPOSELIB:-}" ]; then
+if [ -n "${TABLE_ONLY:-}" ]; then
+  :
+elif [ -z "${SKIP_ANIPOSELIB:-}" ]; then
   if ! "$VENV/bin/python" -c "import aniposelib" 2>/dev/null; then
     python3 -m venv "$VENV"
     "$VENV/bin/pip" install -q "${PY_PINS[@]}"
@@ -44,15 +48,16 @@ else
   COMPARE=()
 fi
 
-echo "ipet: bundle_adjust on all points ..."
-"$IPET" "$CALIB" "$POINTS" --out "$OUT/ipet.toml" "${COMPARE[@]}" 2>/dev/null \
-  | tee "$OUT/ipet.txt"
-
-if [ -n "${SKIP_ANIPOSELIB:-}" ]; then
-  exit 0
+if [ -z "${TABLE_ONLY:-}" ]; then
+  echo "ipet: bundle_adjust on all points ..."
+  "$IPET" "$CALIB" "$POINTS" --out "$OUT/ipet.toml" "${COMPARE[@]}" 2>/dev/null \
+    | tee "$OUT/ipet.txt"
+  if [ -n "${SKIP_ANIPOSELIB:-}" ]; then
+    exit 0
+  fi
+  "$VENV/bin/python" scripts/bench_bundle_aniposelib.py "$CALIB" "$POINTS" \
+    --score "$OUT/ipet.toml" 2>/dev/null | tee "$OUT/ipet_scored_by_aniposelib.txt"
 fi
-"$VENV/bin/python" scripts/bench_bundle_aniposelib.py "$CALIB" "$POINTS" \
-  --score "$OUT/ipet.toml" 2>/dev/null | tee "$OUT/ipet_scored_by_aniposelib.txt"
 
 A=$OUT/aniposelib.txt
 I=$OUT/ipet.txt
@@ -62,19 +67,18 @@ CMP_ALL=$(awk '$1 == "compare" { print $4 }' "$I")
 CMP_SUB=$(awk '$1 == "compare" { print $6 }' "$I")
 TA=$(kv seconds "$A")
 TI=$(kv ipet_seconds "$I")
+row() { printf '%-46s %12s %12s %12s\n' "$@"; }
 echo
-printf '%-56s %14s %14s\n' "" "aniposelib" "ipet"
-printf '%-56s %14s %14s\n' "input points" "$(kv points_subset "$A") (1/10)" "$(kv points_input "$I") (all)"
-printf '%-56s %14s %14s\n' "wall time (s)" "$TA" "$TI"
-printf '%-56s %14s %14s\n' "median, aniposelib measure, every 10th point (px)" \
+row "" "input" "aniposelib" "ipet"
+row "points given to the bundle adjustment" "" "$(kv points_subset "$A")" "$(kv points_input "$I")"
+row "wall time of the bundle adjustment (s)" "" "$TA" "$TI"
+row "median, aniposelib measure, every 10th (px)" "$(kv before_subset_median_point_px "$A")" \
   "$(kv after_subset_median_point_px "$A")" "$(kv score_subset_median_point_px "$S")"
-printf '%-56s %14s %14s\n' "median, aniposelib measure, all points (px)" \
+row "median, aniposelib measure, all points (px)" "$(kv before_all_median_point_px "$A")" \
   "$(kv after_all_median_point_px "$A")" "$(kv score_all_median_point_px "$S")"
-printf '%-56s %14s %14s\n' "median, ipet measure, every 10th point (px)" \
+row "median, ipet measure, every 10th (px)" "$(kv plain_median_sub10_px "$I")" \
   "$CMP_SUB" "$(kv ipet_median_sub10_px "$I")"
-printf '%-56s %14s %14s\n' "median, ipet measure, all points (px)" \
+row "median, ipet measure, all points (px)" "$(kv plain_median_all_px "$I")" \
   "$CMP_ALL" "$(kv ipet_median_all_px "$I")"
-printf '%-56s %14s %14s\n' "before: aniposelib measure / ipet measure, all points (px)" \
-  "$(kv before_all_median_point_px "$A")" "$(kv plain_median_all_px "$I")"
 echo
 awk -v a="$TA" -v i="$TI" 'BEGIN { printf "time ratio ipet / aniposelib: %.4f (%.0fx faster, on 10x the points)\n", i / a, a / i }'

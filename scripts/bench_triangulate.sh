@@ -15,10 +15,10 @@ if ! "$VENV/bin/python" -c "import aniposelib" 2>/dev/null; then
 fi
 DATA=target/bench-data
 rm -rf "$DATA"
-$IPET -q synth --out "$DATA/main" --sessions 2 --seconds "$SECS" --seed 21
+$IPET -q synth --out "$DATA/main" --sessions 1 --seconds "$SECS" --seed 21
 echo "== ipet vs aniposelib (dog, 12 cameras, ${SECS} s x 60 fps per session, 2 cores) =="
 for s in "$DATA"/main/sessions/s000*; do
-  "$VENV/bin/python" scripts/bench_triangulate.py "$s" --ipet "$IPET" > "$s/bench.jsonl"
+  "$VENV/bin/python" scripts/bench_triangulate.py "$s" --ipet "$IPET" --ransac-points 100 > "$s/bench.jsonl"
 done
 "$VENV/bin/python" - "$DATA"/main/sessions/s000*/bench.jsonl <<'PY'
 import json, sys

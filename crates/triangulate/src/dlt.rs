@@ -4,7 +4,7 @@
 //! The DLT is solved in *normalised* image coordinates (undistorted, `K^-1` applied), where
 //! every camera's projection matrix is `[R | t]` with entries of order one — this is the
 //! Hartley normalisation without a per-point similarity transform. Each view's two rows are
-//! weighted by its detector score. The algebraic solution is then polished by 3 Gauss-Newton
+//! weighted by its detector score. The algebraic solution is then polished by 2 Gauss-Newton
 //! steps on the weighted pixel reprojection error through the full distortion model.
 
 use ipet_core::Camera;
@@ -162,7 +162,7 @@ pub fn triangulate(cams: &[Camera], obs: &[Obs]) -> Option<Point> {
     if max_ray_angle(cams, obs, &x0) < MIN_RAY_ANGLE {
         return None;
     }
-    let (x, inv) = polish(cams, obs, x0, 3);
+    let (x, inv) = polish(cams, obs, x0, 2);
     let errs = reprojection_errors(cams, obs, &x);
     if errs.iter().any(|e| !e.is_finite()) {
         return None;

@@ -24,7 +24,7 @@ pub struct RobustParams {
     pub threshold_px: f64,
     /// Detections with a lower score are ignored. Default 0.05.
     pub min_score: f64,
-    /// Most view pairs tried per point (the highest-scoring pairs first). Default 45.
+    /// Most view pairs tried per point (the highest-scoring pairs first). Default 24.
     pub max_pairs: usize,
     /// Disable outlier rejection (plain weighted DLT over every view): stage `dlt`.
     pub reject: bool,
@@ -42,7 +42,7 @@ impl Default for RobustParams {
         Self {
             threshold_px: 12.0,
             min_score: 0.05,
-            max_pairs: 45,
+            max_pairs: 24,
             reject: true,
             max_std_per_px: 0.008,
             two_view_min_score: 0.7,
@@ -129,7 +129,8 @@ fn triangulate_consensus(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Opti
         .map(|e| *e < p.threshold_px * 1.5)
         .collect();
     let mut point = None;
-    for _ in 0..2 {
+    // One refit on the hypothesis' inliers, inliers recomputed, then the final refit below.
+    for _ in 0..1 {
         let sel: Vec<Obs> = obs
             .iter()
             .zip(&inliers)
