@@ -125,27 +125,28 @@ impl Loss {
 #[derive(Debug, Clone, PartialEq)]
 pub struct BundleParams {
     /// Refine each camera's focal length (`fx`, with `fy` and the skew scaled alike).
+    /// Default false.
     pub refine_focal: bool,
-    /// Refine each camera's radial distortion `k1`, `k2`.
+    /// Refine each camera's radial distortion `k1`, `k2`. Default false.
     pub refine_k12: bool,
-    /// Robust loss and its scale (pixels).
+    /// Robust loss and its scale (pixels). Default `Cauchy(5.0)`.
     pub loss: Loss,
     /// Progressive outlier thresholds (pixels), one round each: at the start of a round the
     /// views of a point reprojecting further than the threshold are dropped (and points left
     /// with fewer than `min_views` views), then the round optimises. Empty: one round with
-    /// every view of every point.
+    /// every view of every point. Default `[60, 30, 15, 10]`.
     pub thresholds_px: Vec<f64>,
-    /// Most Levenberg-Marquardt iterations per round.
+    /// Most Levenberg-Marquardt iterations per round. Default 20.
     pub max_iterations: usize,
     /// Gauge: keep camera 0's extrinsics and the distance between the centres of cameras 0
-    /// and 1 (see the module documentation).
+    /// and 1 (see the module documentation). Default true.
     pub fix_first_camera: bool,
-    /// Fewest views a point needs to take part (at least 2).
+    /// Fewest views a point needs to take part (at least 2). Default 2.
     pub min_views: usize,
     /// Before every round but the first, re-localise grossly wrong cameras from the points
     /// the other cameras triangulate (RANSAC + DLT resection; see the module documentation
     /// and [`BundleReport::relocalised`]). Local optimisation cannot recover a camera that is
-    /// tens of degrees off. Camera 0 is not re-localised while it fixes the gauge.
+    /// tens of degrees off. Camera 0 is not re-localised while it fixes the gauge. Default true.
     pub relocalise: bool,
 }
 
@@ -622,6 +623,15 @@ impl Lm<'_> {
         }
     }
 
+    /// Weight of a squared residual, zero beyond [`CAP_PX`].
+    fn weight(&self, e2: f64) -> f64 {
+        if e2 < CAP_PX * CAP_PX {
+            self.loss.evaluate(e2).1
+        } else {
+            0.0
+        }
+    }
+
     /// Robust cost of point `i` at `x`.
     fn point_cost(&self, cams: &[Camera], i: usize, x: &Vector3<f64>) -> f64 {
         self.tracks
@@ -642,6 +652,7 @@ impl Lm<'_> {
         i: usize,
         x: &Vector3<f64>,
         lambda: f64,
+        want_cost: bool,
         lin: &mut PointLin<N>,
     ) -> bool {
         let mut v = Matrix3::<f64>::zeros();
@@ -656,8 +667,11 @@ impl Lm<'_> {
                 continue;
             };
             let r = px - self.tracks.px[k];
-            let (c, w) = self.evaluate(r.norm_squared());
-            cost += c;
+            let e2 = r.norm_squared();
+            let w = self.weight(e2);
+            if want_cost {
+                cost += self.evaluate(e2).0;
+            }
             let jpw = jp.transpose() * w;
             v += jpw * jp;
             gp += jpw * r;
@@ -694,6 +708,7 @@ impl Lm<'_> {
         cams: &[Camera],
         xs: &[Vector3<f64>],
         lambda: f64,
+        want_cost: bool,
     ) -> (DMatrix<f64>, DVector<f64>, Acc) {
         let m = self.index.m;
         let np = xs.len();
@@ -713,10 +728,10 @@ impl Lm<'_> {
                 let mut lin = PointLin::<N>::new();
                 let start = ch * CHUNK;
                 for (k, x) in xs[start..(start + CHUNK).min(np)].iter().enumerate() {
-                    if self.linearise::<N>(cams, start + k, x, lambda, &mut lin) {
+                    if self.linearise::<N>(cams, start + k, x, lambda, want_cost, &mut lin) {
                         acc.cost += lin.cost;
                         self.accumulate(&mut lin, &mut acc);
-                    } else {
+                    } else if want_cost {
                         acc.cost += self.point_cost(cams, start + k, x);
                     }
                 }
@@ -796,7 +811,7 @@ impl Lm<'_> {
             .into_par_iter()
             .with_min_len(256)
             .map_init(PointLin::<N>::new, |lin, i| {
-                let (x, pred) = if self.linearise::<N>(cams, i, &xs[i], lambda, lin) {
+                let (x, pred) = if self.linearise::<N>(cams, i, &xs[i], lambda, false, lin) {
                     let mut rhs = lin.gp;
                     for o in &lin.obs {
                         let d = SVector::<f64, N>::from_column_slice(&deltas[o.cam][..N]);
@@ -830,11 +845,15 @@ impl Lm<'_> {
         let mut lambda = 1e-4;
         let mut nu = 2.0;
         let mut it = 0;
+        // The cost at the current state: from the first linearisation, then from kept steps.
+        let mut cost = f64::NAN;
         while it < max_iterations {
             it += 1;
             let gauge = self.index.gauge_directions(cams, N);
-            let (mut s, b, acc) = self.reduced::<N>(cams, xs, lambda);
-            let cost = acc.cost;
+            let (mut s, b, acc) = self.reduced::<N>(cams, xs, lambda, cost.is_nan());
+            if cost.is_nan() {
+                cost = acc.cost;
+            }
             let du: Vec<f64> = acc.du.iter().map(|d| d.max(1e-9)).collect();
             for (a, d) in du.iter().enumerate() {
                 s[(a, a)] += lambda * d;
@@ -861,13 +880,15 @@ impl Lm<'_> {
             // Gain ratio of the actual to the predicted decrease (Nielsen's damping update).
             let rho = (cost - new_cost) / pred.max(1e-300);
             if new_cost.is_finite() && new_cost < cost {
+                let old = cost;
+                cost = new_cost;
                 *cams = nc;
                 *xs = nx;
                 progress(iter_offset + it, (new_cost / nobs).sqrt());
                 lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 lambda = lambda.max(1e-12);
                 nu = 2.0;
-                if (cost - new_cost) <= ftol * cost {
+                if (old - new_cost) <= ftol * old {
                     break;
                 }
             } else {
