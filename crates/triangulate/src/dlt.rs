@@ -54,6 +54,13 @@ pub fn observe(cam: &Camera, cam_index: usize, px: Vector2<f64>, w: f64) -> Opti
 }
 
 /// Weighted linear triangulation in normalised coordinates. Needs at least two views.
+///
+/// Each view contributes the two DLT rows `x P3 - P1`, `y P3 - P2` (weighted by its score);
+/// with the point's fourth homogeneous coordinate fixed to 1 the least-squares solution is a
+/// 3x3 symmetric solve (the inhomogeneous DLT), several times cheaper than the 4x4 eigen
+/// decomposition of the homogeneous form and identical after the Gauss-Newton polish for
+/// points at finite distance. Falls back to the homogeneous form when the 3x3 system is
+/// singular.
 pub fn dlt(cams: &[Camera], obs: &[Obs]) -> Option<Vector3<f64>> {
     if obs.len() < 2 {
         return None;
@@ -70,6 +77,14 @@ pub fn dlt(cams: &[Camera], obs: &[Obs]) -> Option<Vector3<f64>> {
         let a = (p3 * o.norm.x - p1) * w;
         let b = (p3 * o.norm.y - p2) * w;
         ata += a * a.transpose() + b * b.transpose();
+    }
+    let m3 = ata.fixed_view::<3, 3>(0, 0).into_owned();
+    let rhs = -ata.fixed_view::<3, 1>(0, 3).into_owned();
+    if let Some(ch) = m3.cholesky() {
+        let x = ch.solve(&rhs);
+        if x.iter().all(|c| c.is_finite()) {
+            return Some(x);
+        }
     }
     let eig = SymmetricEigen::new(ata);
     let (mut imin, mut vmin) = (0, f64::INFINITY);

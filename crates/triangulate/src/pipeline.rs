@@ -296,7 +296,14 @@ pub fn run_session(
                     init: base,
                     fps: info.fps,
                 };
-                refine(&input, &params.refine).track
+                let rp = RefineParams {
+                    polish_init: !matches!(
+                        results.last().map(|r: &StageResult| r.stage),
+                        Some(Stage::Rts)
+                    ),
+                    ..params.refine.clone()
+                };
+                refine(&input, &rp).track
             }
         };
         record(stage, &next, t0.elapsed().as_secs_f64(), &mut results);

@@ -118,6 +118,11 @@ pub struct RefineParams {
     /// Frames shared by consecutive chunks, blended linearly. Default: 20. Clamped to
     /// `chunk / 2`.
     pub overlap: usize,
+    /// Polish every point of `init` on its reprojection error before the solve (and estimate
+    /// the bone lengths from the polished points). Default true; the pipeline turns it off
+    /// when `init` comes from the RTS smoother, whose points are already good starting values
+    /// (the polish would only undo the smoothing and cost time).
+    pub polish_init: bool,
 }
 
 impl Default for RefineParams {
@@ -131,6 +136,7 @@ impl Default for RefineParams {
             iterations: 3,
             chunk: 120,
             overlap: 20,
+            polish_init: true,
         }
     }
 }
@@ -1071,6 +1077,9 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
             (0..joints)
                 .map(|j| {
                     let p = point_of(init, f, j)?;
+                    if !params.polish_init {
+                        return Some(p);
+                    }
                     views.select(f, j, Some(&p), &mut sel);
                     Some(polish_point(input.cameras, &sel, p, delta).unwrap_or(p))
                 })
