@@ -36,6 +36,8 @@ pub struct Point {
     /// large when the rays are nearly parallel (two cameras facing each other, or close
     /// together), which a reprojection error cannot reveal.
     pub std_per_px: f64,
+    /// Largest reprojection error over the views used (px).
+    pub max_error: f64,
 }
 
 /// Minimum angle (radians) between the two most separated rays for a point to be
@@ -195,11 +197,13 @@ pub fn triangulate(cams: &[Camera], obs: &[Obs]) -> Option<Point> {
             (e.max().max(0.0) * wmean).sqrt()
         })
         .unwrap_or(f64::INFINITY);
+    let max_error = errs.iter().copied().fold(0.0, f64::max);
     Some(Point {
         x,
         error,
         variance,
         std_per_px,
+        max_error,
     })
 }
 

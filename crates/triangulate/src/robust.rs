@@ -84,8 +84,7 @@ fn triangulate_consensus(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Opti
     let tau2 = p.threshold_px * p.threshold_px;
     // All views agree? Cheap path.
     if let Some(all) = triangulate(cams, obs) {
-        let e = reprojection_errors(cams, obs, &all.x);
-        if e.iter().all(|&x| x < p.threshold_px) {
+        if all.max_error < p.threshold_px {
             return Some(RobustPoint {
                 point: all,
                 inliers: vec![true; obs.len()],
