@@ -51,6 +51,12 @@ pub struct TriangulateArgs {
     /// Refine: weight of left/right bone-length symmetry (px^2 / m^2).
     #[arg(long)]
     pub w_sym: Option<f64>,
+    /// Refine: Levenberg-Marquardt iterations per chunk (default from the refine stage).
+    #[arg(long, value_name = "N")]
+    pub refine_iterations: Option<usize>,
+    /// Refine: frames per chunk (0 = whole clip in one chunk; default from the refine stage).
+    #[arg(long, value_name = "FRAMES")]
+    pub refine_chunk: Option<usize>,
 }
 
 pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
@@ -86,6 +92,13 @@ pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
     if let Some(w) = a.w_sym {
         params.refine.w_sym = w;
     }
+    if let Some(n) = a.refine_iterations {
+        params.refine.iterations = n;
+    }
+    if let Some(n) = a.refine_chunk {
+        params.refine.chunk = n;
+    }
+
     let sessions: Vec<PathBuf> = if a.all {
         let ds = a.path.join("dataset.toml");
         let info = DatasetInfo::read(&ds)?;

@@ -6,6 +6,7 @@
 //! - [`npz`]: numpy-compatible arrays on disk with shape checks.
 //! - [`session`]: `dataset.toml`, `session.toml` and the session folder layout.
 //! - [`fsutil`]: atomic writes.
+//! - [`sync`]: the `sync.toml` manifest of `ipet sync` (per-camera trims, ego offset).
 //!
 //! Axis conventions: world z up, metres, seconds; cameras follow OpenCV (x right, y down,
 //! z forward).
@@ -18,6 +19,7 @@ pub mod fsutil;
 pub mod npz;
 pub mod session;
 pub mod skeleton;
+pub mod sync;
 
 pub use calibration::Calibration;
 pub use camera::Camera;

@@ -7,11 +7,13 @@
 //! - [`refine`]: sparse Levenberg-Marquardt over robust reprojection + temporal smoothness +
 //!   bone-length constancy + left/right symmetry.
 //! - [`bundle`]: bundle adjustment of a calibration from multi-view correspondences.
+//! - [`mask_png`]: human masks as one binary PNG per frame (real recordings).
 //! - [`import`]: DeepLabCut CSV, MMPose JSON, OpenPose JSON, Pose2Sim / EasyMocap calibration.
 
 pub mod bundle;
 pub mod dlt;
 pub mod import;
+pub mod mask_png;
 pub mod pipeline;
 pub mod refine;
 pub mod robust;

@@ -8,6 +8,7 @@ use crate::track::Track3d;
 use crate::TriError;
 use ipet_core::npz::{NpzIn, NpzOut};
 use ipet_core::session::{SessionInfo, SessionPaths};
+use ipet_core::sync::SyncManifest;
 use ipet_core::{Calibration, Skeleton};
 use ndarray::{Array1, Array3};
 use std::path::{Path, PathBuf};
@@ -171,7 +172,62 @@ fn mean_finite(a: &ndarray::Array2<f32>) -> f64 {
 /// (F, J, 3) detections, and how many detections the masks dropped.
 pub type Inputs = (SessionInfo, Calibration, Vec<Array3<f32>>, usize);
 
-/// Load a session's calibration and the 2D detections of `skeleton` (masked when asked).
+/// The first row of the `frames` session frames in a per-camera array of `rows` rows.
+///
+/// Without a `sync.toml` the array must hold exactly the session's frames. With one (written
+/// by `ipet sync`), an array of the camera's whole recording (`total_frames` rows, e.g.
+/// detections run on the untrimmed video) starts at the camera's `trim_in`; an array of exactly
+/// `frames` rows is taken as already trimmed (`ipet sync --apply`, `ipet resample`).
+fn frame_window(
+    sync: Option<&SyncManifest>,
+    sync_path: &Path,
+    camera: &str,
+    rows: usize,
+    frames: usize,
+    file: &Path,
+) -> Result<usize, TriError> {
+    if rows == frames {
+        return Ok(0);
+    }
+    let Some(m) = sync else {
+        return Err(TriError::Input {
+            path: file.to_path_buf(),
+            message: format!(
+                "has {rows} frames but session.toml says {frames}; run `ipet sync` to write sync.toml (trim per camera) or fix session.toml"
+            ),
+        });
+    };
+    let Some(c) = m.camera(camera) else {
+        return Err(TriError::Input {
+            path: sync_path.to_path_buf(),
+            message: format!(
+                "has no [[camera]] `{camera}`, whose {} has {rows} frames instead of the session's {frames}; re-run `ipet sync`",
+                file.display()
+            ),
+        });
+    };
+    if m.overlap.mixed_fps {
+        return Err(TriError::Input {
+            path: sync_path.to_path_buf(),
+            message: "cameras run at different frame rates; resample the keypoints first with `ipet resample`".into(),
+        });
+    }
+    let trim = c.trim_in as usize;
+    if rows as u64 != c.total_frames || trim + frames > rows {
+        return Err(TriError::Input {
+            path: file.to_path_buf(),
+            message: format!(
+                "has {rows} frames; expected the session's {frames} or the whole recording's {} (trim_in {trim} in {})",
+                c.total_frames,
+                sync_path.display()
+            ),
+        });
+    }
+    Ok(trim)
+}
+
+/// Load a session's calibration and the 2D detections of `skeleton` (masked when asked),
+/// trimmed by `sync.toml` when the session has one (see [`frame_window`]).
 pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<Inputs, TriError> {
     let paths = SessionPaths::new(dir);
     let st = paths.session_toml();
@@ -188,6 +244,12 @@ pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<I
     let mut dets = Vec::with_capacity(info.cameras.len());
     let mut masked = 0usize;
     let mut cams = Vec::with_capacity(info.cameras.len());
+    let sync_path = dir.join("sync.toml");
+    let sync = if sync_path.exists() {
+        Some(SyncManifest::read(&sync_path)?)
+    } else {
+        None
+    };
     for name in &info.cameras {
         let Some(ci) = calib.index_of(name) else {
             return Err(TriError::Input {
@@ -205,20 +267,44 @@ pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<I
                 message: "missing: every camera in session.toml needs its 2D keypoints file".into(),
             });
         }
-        let a = NpzIn::open(&p)?.f32(key, &[Some(info.frames), Some(skeleton.len()), Some(3)])?;
-        let mut a = a
+        let a = NpzIn::open(&p)?.f32(key, &[None, Some(skeleton.len()), Some(3)])?;
+        let a = a
             .into_dimensionality::<ndarray::Ix3>()
             .map_err(|e| TriError::Invalid(e.to_string()))?;
+        let trim = frame_window(
+            sync.as_ref(),
+            &sync_path,
+            name,
+            a.shape()[0],
+            info.frames,
+            &p,
+        )?;
+        let mut a = a
+            .slice(ndarray::s![trim..trim + info.frames, .., ..])
+            .to_owned();
         if use_masks && skeleton.name == "dog" {
             let mp = paths.mask(name);
-            if mp.exists() {
+            let png_dir = mp.with_extension("");
+            if !mp.exists() && png_dir.is_dir() {
+                let width = calib.cameras[ci].size[0];
+                masked += crate::mask_png::drop_masked_png(&mut a, &png_dir, width, trim)?;
+            } else if mp.exists() {
                 let mut z = NpzIn::open(&mp)?;
-                let m = z.read::<u8>("mask", &[Some(info.frames), None, None])?;
+                let m = z.read::<u8>("mask", &[None, None, None])?;
                 let scale = z.read::<i32>("scale", &[Some(1)])?;
                 let m = m
                     .into_dimensionality::<ndarray::Ix3>()
                     .map_err(|e| TriError::Invalid(e.to_string()))?;
-                masked += drop_masked(&mut a, &m.view(), scale[[0]].max(1) as u32);
+                let mt = frame_window(
+                    sync.as_ref(),
+                    &sync_path,
+                    name,
+                    m.shape()[0],
+                    info.frames,
+                    &mp,
+                )?;
+                let m = m.slice(ndarray::s![mt..mt + info.frames, .., ..]);
+                masked += drop_masked(&mut a, &m, scale[[0]].max(1) as u32);
             }
         }
         dets.push(a);

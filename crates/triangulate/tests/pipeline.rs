@@ -206,3 +206,129 @@ fn bad_inputs_are_named() {
     let e = run_session(dir.path(), &Skeleton::dog(), &p, None);
     assert_err(e, &dir.path().join("session.toml"), "not found");
 }
+
+/// Real recordings carry masks as one PNG per frame (`masks/<camera>/<frame>.png`, any
+/// resolution that divides the image): converting the synthetic npz masks to that form must
+/// drop exactly the same detections.
+#[test]
+fn png_mask_folders_drop_the_same_detections_as_npz_masks() {
+    let (_d, s) = session(2.0, 41);
+    let params = PipelineParams {
+        stages: vec![Stage::Robust],
+        ..PipelineParams::default()
+    };
+    let from_npz = run_session(&s, &Skeleton::dog(), &params, None)
+        .unwrap()
+        .masked;
+    assert!(from_npz > 0);
+    let info = SessionInfo::read(&s.join("session.toml")).unwrap();
+    for cam in &info.cameras {
+        let npz = s.join("masks").join(format!("{cam}.npz"));
+        let mut z = NpzIn::open(&npz).unwrap();
+        let m = z.read::<u8>("mask", &[None, None, None]).unwrap();
+        let m = m.into_dimensionality::<ndarray::Ix3>().unwrap();
+        let scale = z.read::<i32>("scale", &[Some(1)]).unwrap()[[0]] as u32;
+        assert_eq!(scale, 8);
+        let dir = s.join("masks").join(cam);
+        std::fs::create_dir_all(&dir).unwrap();
+        for f in 0..m.shape()[0] {
+            // Half resolution (960 x 540): each mask pixel becomes 4 x 4 PNG pixels.
+            let (h, w) = (m.shape()[1] as u32 * 4, m.shape()[2] as u32 * 4);
+            let img = image::GrayImage::from_fn(w, h, |x, y| {
+                image::Luma([255 * m[[f, (y / 4) as usize, (x / 4) as usize]]])
+            });
+            img.save(dir.join(format!("{f:06}.png"))).unwrap();
+        }
+        std::fs::remove_file(&npz).unwrap();
+    }
+    let from_png = run_session(&s, &Skeleton::dog(), &params, None)
+        .unwrap()
+        .masked;
+    assert_eq!(from_png, from_npz);
+}
+
+/// Detections run on the untrimmed recordings (each camera with its own leading frames) plus
+/// the `sync.toml` of `ipet sync` must triangulate exactly as the trimmed session does.
+#[test]
+fn sync_manifest_trims_untrimmed_detections_per_camera() {
+    use ipet_core::sync::{CameraSync, Overlap, SyncManifest, SYNC_VERSION};
+    let (_d, s) = session(2.0, 43);
+    let params = PipelineParams {
+        stages: vec![Stage::Robust],
+        ..PipelineParams::default()
+    };
+    let trimmed = run_session(&s, &Skeleton::dog(), &params, None).unwrap();
+    let reference = NpzIn::open(&trimmed.out)
+        .unwrap()
+        .f32("points", &[None, None, None])
+        .unwrap();
+    let info = SessionInfo::read(&s.join("session.toml")).unwrap();
+    let frames = info.frames;
+    let mut cameras = Vec::new();
+    for (k, cam) in info.cameras.iter().enumerate() {
+        let trim = 3 * k + 1;
+        let tail = k % 3;
+        let kp = s.join("keypoints2d").join(format!("{cam}.npz"));
+        let mut z = NpzIn::open(&kp).unwrap();
+        let mut out = NpzOut::new();
+        for key in ["dog", "body", "hands"] {
+            let a = z.f32(key, &[Some(frames), None, Some(3)]).unwrap();
+            let a = a.into_dimensionality::<ndarray::Ix3>().unwrap();
+            let j = a.shape()[1];
+            // Leading and trailing frames of garbage: they must never be read.
+            let mut big = Array3::<f32>::from_elem((trim + frames + tail, j, 3), 7.0e3);
+            big.slice_mut(s![trim..trim + frames, .., ..]).assign(&a);
+            out.add(key, big);
+        }
+        out.write(&kp).unwrap();
+        // The masks stay as the session has them (already trimmed): rows == frames.
+        cameras.push(CameraSync {
+            name: cam.clone(),
+            file: format!("videos/{cam}.mp4"),
+            fps: "60".into(),
+            fps_float: 60.0,
+            start_timecode: "00:00:00:00".into(),
+            timecode_source: "tmcd".into(),
+            start_seconds: 0.0,
+            total_frames: (trim + frames + tail) as u64,
+            trim_in: trim as u64,
+            frames: frames as u64,
+            residual: 0.0,
+        });
+    }
+    let m = SyncManifest {
+        version: SYNC_VERSION,
+        output_fps: None,
+        cameras,
+        overlap: Overlap {
+            reference: "cam01".into(),
+            start: 0.0,
+            start_timecode: "00:00:00:00".into(),
+            duration: frames as f64 / 60.0,
+            frames: frames as u64,
+            mixed_fps: false,
+        },
+        ego: None,
+    };
+    // Without the manifest the longer arrays are an error naming the file.
+    let e = run_session(&s, &Skeleton::dog(), &params, None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cam01.npz") && e.contains("ipet sync"), "{e}");
+    m.write(&s.join("sync.toml")).unwrap();
+    let synced = run_session(&s, &Skeleton::dog(), &params, None).unwrap();
+    let points = NpzIn::open(&synced.out)
+        .unwrap()
+        .f32("points", &[None, None, None])
+        .unwrap();
+    assert_eq!(points.shape(), reference.shape());
+    let same = points
+        .iter()
+        .zip(reference.iter())
+        .all(|(a, b)| (a.is_nan() && b.is_nan()) || a == b);
+    assert!(
+        same,
+        "trimmed-by-manifest points differ from the trimmed session"
+    );
+    assert_eq!(synced.masked, trimmed.masked);
+}

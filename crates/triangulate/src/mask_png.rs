@@ -1,0 +1,221 @@
+//! Human masks as one binary PNG per frame, the form segmentation tools (SAM, Detectron2,
+//! MMDetection) write for real recordings: `masks/<camera>/<frame>.png`, where `<frame>` is the
+//! session frame index in the file stem (`000123.png`, `frame_123.png`, `cam01_000123.png`: the
+//! last run of digits counts). Any non-zero pixel (luma, or alpha for RGBA images) is human.
+//! A frame without a PNG has no mask. The image may be the camera's resolution or a whole
+//! fraction of it (e.g. 480 x 270 for 1920 x 1080): the scale is taken per image from its
+//! width against `image_width`.
+
+use crate::TriError;
+use ndarray::Array3;
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// The frame index in a mask file name: the last run of ASCII digits of the stem.
+pub fn frame_of(path: &Path) -> Option<usize> {
+    let stem = path.file_stem()?.to_str()?;
+    let bytes = stem.as_bytes();
+    let end = bytes.iter().rposition(|b| b.is_ascii_digit())? + 1;
+    let start = bytes[..end]
+        .iter()
+        .rposition(|b| !b.is_ascii_digit())
+        .map_or(0, |i| i + 1);
+    stem[start..end].parse().ok()
+}
+
+/// The PNG files of a per-frame mask folder with their frame indices, sorted by frame.
+pub fn list_masks(dir: &Path) -> Result<Vec<(usize, PathBuf)>, TriError> {
+    let rd = std::fs::read_dir(dir).map_err(|e| TriError::Input {
+        path: dir.to_path_buf(),
+        message: format!("cannot list the mask folder ({e})"),
+    })?;
+    let mut out = Vec::new();
+    for entry in rd {
+        let entry = entry.map_err(|e| TriError::Input {
+            path: dir.to_path_buf(),
+            message: format!("cannot list the mask folder ({e})"),
+        })?;
+        let p = entry.path();
+        let is_png = p
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+        if !is_png {
+            continue;
+        }
+        let Some(f) = frame_of(&p) else {
+            return Err(TriError::Input {
+                path: p,
+                message:
+                    "mask file name has no frame number; name masks <frame>.png (e.g. 000123.png)"
+                        .into(),
+            });
+        };
+        out.push((f, p));
+    }
+    out.sort();
+    for w in out.windows(2) {
+        if w[0].0 == w[1].0 {
+            return Err(TriError::Input {
+                path: w[1].1.clone(),
+                message: format!(
+                    "frame {} has two mask files (also {}); keep one",
+                    w[0].0,
+                    w[0].1.display()
+                ),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Drop (NaN, score 0) the detections of `det` (F, J, 3) that fall on a non-zero pixel of their
+/// frame's PNG mask in `dir`. `image_width` is the camera's image width (px) so masks at a
+/// lower resolution scale correctly. Mask frame `first + f` belongs to row `f` of `det` (`first`
+/// = the camera's `trim_in` when the masks number the frames of the untrimmed recording);
+/// other frames are ignored. Returns the number of detections dropped.
+pub fn drop_masked_png(
+    det: &mut Array3<f32>,
+    dir: &Path,
+    image_width: u32,
+    first: usize,
+) -> Result<usize, TriError> {
+    let files = list_masks(dir)?;
+    let frames = det.shape()[0];
+    let joints = det.shape()[1];
+    let files: Vec<_> = files
+        .into_iter()
+        .filter(|(f, _)| *f >= first && *f - first < frames)
+        .map(|(f, p)| (f - first, p))
+        .collect();
+    // Decode in parallel, test the frame's points, and report which to drop.
+    let drops: Vec<Result<Vec<(usize, usize)>, TriError>> = files
+        .par_iter()
+        .map(|(f, p)| {
+            let img = image::open(p).map_err(|e| TriError::Input {
+                path: p.clone(),
+                message: format!("not a readable PNG mask ({e})"),
+            })?;
+            let has_alpha = img.color().has_alpha();
+            let (w, h) = (img.width(), img.height());
+            if w == 0 || h == 0 {
+                return Err(TriError::Input {
+                    path: p.clone(),
+                    message: "empty mask image".into(),
+                });
+            }
+            let luma = if has_alpha {
+                None
+            } else {
+                Some(img.to_luma8())
+            };
+            let rgba = if has_alpha {
+                Some(img.to_rgba8())
+            } else {
+                None
+            };
+            let s = image_width.max(1) as f32 / w as f32;
+            let mut out = Vec::new();
+            for j in 0..joints {
+                let (x, y) = (det[[*f, j, 0]], det[[*f, j, 1]]);
+                if !(x.is_finite() && y.is_finite()) {
+                    continue;
+                }
+                let c = ((x + 0.5) / s).floor();
+                let r = ((y + 0.5) / s).floor();
+                if c < 0.0 || r < 0.0 || c >= w as f32 || r >= h as f32 {
+                    continue;
+                }
+                let (c, r) = (c as u32, r as u32);
+                let on = match (&luma, &rgba) {
+                    (Some(l), _) => l.get_pixel(c, r).0[0] != 0,
+                    (None, Some(a)) => {
+                        let px = a.get_pixel(c, r).0;
+                        px[3] != 0 && (px[0] != 0 || px[1] != 0 || px[2] != 0)
+                    }
+                    (None, None) => false,
+                };
+                if on {
+                    out.push((*f, j));
+                }
+            }
+            Ok(out)
+        })
+        .collect();
+    let mut n = 0;
+    for d in drops {
+        for (f, j) in d? {
+            det[[f, j, 0]] = f32::NAN;
+            det[[f, j, 1]] = f32::NAN;
+            det[[f, j, 2]] = 0.0;
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    #[test]
+    fn frame_numbers_come_from_the_last_digit_run() {
+        assert_eq!(frame_of(Path::new("masks/cam01/000123.png")), Some(123));
+        assert_eq!(frame_of(Path::new("frame_7.png")), Some(7));
+        assert_eq!(frame_of(Path::new("cam01_000042.png")), Some(42));
+        assert_eq!(frame_of(Path::new("mask.png")), None);
+    }
+
+    #[test]
+    fn png_masks_drop_points_on_human_pixels_at_any_resolution() {
+        let dir = tempfile::tempdir().unwrap();
+        // 1920-wide camera, masks at quarter resolution (480 x 270): human in columns 100..200.
+        for f in 0..3usize {
+            let mut img = image::GrayImage::new(480, 270);
+            if f != 1 {
+                for y in 0..270 {
+                    for x in 100..200 {
+                        img.put_pixel(x, y, image::Luma([255]));
+                    }
+                }
+            }
+            img.save(dir.path().join(format!("{f:06}.png"))).unwrap();
+        }
+        // Frame 3 has no mask file at all.
+        let mut det = Array3::<f32>::zeros((4, 2, 3));
+        for f in 0..4 {
+            // Joint 0 on the human (x = 600 px -> mask column 150), joint 1 beside it.
+            det[[f, 0, 0]] = 600.0;
+            det[[f, 0, 1]] = 500.0;
+            det[[f, 0, 2]] = 0.9;
+            det[[f, 1, 0]] = 1000.0;
+            det[[f, 1, 1]] = 500.0;
+            det[[f, 1, 2]] = 0.9;
+        }
+        let n = drop_masked_png(&mut det, dir.path(), 1920, 0).unwrap();
+        assert_eq!(
+            n, 2,
+            "frames 0 and 2 drop joint 0; frame 1 mask is empty; frame 3 has none"
+        );
+        assert!(det[[0, 0, 0]].is_nan() && det[[2, 0, 0]].is_nan());
+        assert_eq!(det[[0, 0, 2]], 0.0);
+        assert_eq!(det[[1, 0, 0]], 600.0);
+        assert_eq!(det[[3, 0, 0]], 600.0);
+        assert_eq!(det[[0, 1, 0]], 1000.0);
+    }
+
+    #[test]
+    fn duplicate_frames_and_unnumbered_files_are_clear_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let img = image::GrayImage::new(4, 4);
+        img.save(dir.path().join("000001.png")).unwrap();
+        img.save(dir.path().join("frame_1.png")).unwrap();
+        let e = list_masks(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("frame 1 has two mask files"), "{e}");
+        let dir2 = tempfile::tempdir().unwrap();
+        img.save(dir2.path().join("mask.png")).unwrap();
+        let e = list_masks(dir2.path()).unwrap_err().to_string();
+        assert!(e.contains("no frame number"), "{e}");
+    }
+}
