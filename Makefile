@@ -11,8 +11,9 @@ PY        := $(VENV)/bin/python
 CARGO     ?= cargo
 DEMO_OUT  ?= demo-out
 IPET      := target/release/ipet
+VIEWER_APT := mesa-vulkan-drivers libvulkan1 libegl1 libegl-mesa0 libgl1-mesa-dri xvfb x11-apps imagemagick libxkbcommon-x11-0 libxcursor1 libxrandr2 libxi6 libx11-xcb1
 
-.PHONY: all setup setup-system setup-python build test test-rust test-python demo lint fmt clean bench-synth bench-triangulate
+.PHONY: bench-generate all setup setup-system setup-python build test test-rust test-python demo lint fmt clean bench-synth bench-triangulate bench-fit bench-render bench-sync train-small tables-small
 
 all: build
 
@@ -26,6 +27,19 @@ setup-system:
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq ffmpeg >/dev/null; \
 	  else \
 	    echo "error: ffmpeg/ffprobe not found; install them: sudo apt-get install ffmpeg (or brew install ffmpeg)" >&2; exit 1; \
+	  fi; \
+	fi
+	@# viewer (ipet view / render): Mesa software Vulkan + GL/EGL for headless rendering, Xvfb for the window test
+	@VIEWER_PKGS="$(VIEWER_APT)"; missing=""; \
+	if command -v dpkg-query >/dev/null 2>&1; then \
+	  for p in $$VIEWER_PKGS; do dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "ok installed" || missing="$$missing $$p"; done; \
+	  if [ -n "$$missing" ]; then \
+	    if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	      echo "installing$$missing (apt-get)"; \
+	      apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	    else \
+	      echo "error: missing packages for ipet view/render:$$missing; install them: sudo apt-get install$$missing" >&2; exit 1; \
+	    fi; \
 	  fi; \
 	fi
 
@@ -42,7 +56,7 @@ setup: setup-system setup-python
 build: setup-system
 	$(CARGO) build --release --workspace
 
-test-rust: setup-system
+test-rust: setup-system setup-python
 	$(CARGO) test --workspace --release
 
 test-python: setup-python build
@@ -64,16 +78,56 @@ demo: setup build
 	@echo
 	$(IPET) triangulate $(DEMO_OUT)/dataset/sessions/s0001 --stages dlt,robust,rts,refine
 	@echo
+	$(IPET) fit $(DEMO_OUT)/dataset/sessions/s0001
+	@echo
+	$(IPET) render $(DEMO_OUT)/dataset/sessions/s0001 --layers gt,triangulated --frames 0,30,60 --out $(DEMO_OUT)/fig.png
+	@echo
+	$(IPET) generate --model models/ipmg-small --human $(DEMO_OUT)/dataset/sessions/s0001 --samples 2 --seed 1
+	@echo
+	$(IPET) -q synth --out $(DEMO_OUT)/videos --sessions 1 --seconds 4 --seed 1 --videos
+	$(IPET) sync $(DEMO_OUT)/videos/sessions/s0001
+	@echo
 	@echo "demo outputs:"
 	@echo "  dataset        $(DEMO_OUT)/dataset/dataset.toml"
 	@echo "  sessions       $(DEMO_OUT)/dataset/sessions/<id>/ (session.toml, calibration.toml, keypoints2d/, masks/, audio.wav, gt/)"
 	@echo "  triangulation  $(DEMO_OUT)/dataset/sessions/s0001/triangulated/dog.npz, dog.csv, dog_report.toml"
+	@echo "  fit            $(DEMO_OUT)/dataset/sessions/s0001/fit/dog.npz, dog.glb (skinned, animated; Blender/three.js), dog.bvh, dog_report.toml"
+	@echo "  figure         $(DEMO_OUT)/fig.png (ipet render: gt + triangulated at frames 0, 30, 60)"
+	@echo "  generated      $(DEMO_OUT)/dataset/sessions/s0001/generated/ipmg.npz (ipet generate: 2 dog-motion samples from the human motion + audio, models/ipmg-small)"
+	@echo "  sync           $(DEMO_OUT)/videos/sessions/s0001/sync.toml (ipet sync: 12 cameras by timecode + glasses by clap; truth in gt/sync.toml)"
+
+bench-fit: build setup-python
+	bash scripts/bench_fit.sh
+
+bench-generate: build setup-python
+	bash scripts/bench_generate.sh
+
+bench-sync: build
+	bash scripts/bench_sync.sh
 
 bench-synth: build
 	bash scripts/bench_synth.sh
 
 bench-triangulate: build
 	bash scripts/bench_triangulate.sh
+
+bench-render: build
+	bash scripts/bench_render.sh
+
+## Reproduce the committed models/ipmg-small (python-train, config `small`; ~30 min on 2 busy cores).
+TRAIN_OUT ?= out/train-small
+train-small: setup-python build
+	$(IPET) -q synth --out $(TRAIN_OUT)/data --sessions 48 --seconds 20 --seed 7 --cameras 2
+	nice -n 10 $(VENV)/bin/ipmg train --config small --data $(TRAIN_OUT)/data --out $(TRAIN_OUT)/run --threads 1
+	$(VENV)/bin/ipmg export --run $(TRAIN_OUT)/run --out models/ipmg-small
+	@echo "model bundle: models/ipmg-small (run folder: $(TRAIN_OUT)/run)"
+
+## Regenerate python-train/results/ (Tables 3, 4, 5, 8 on synthetic data, config `small`).
+TABLES_OUT ?= out/tables-small
+tables-small: setup-python build
+	$(IPET) -q synth --out $(TABLES_OUT)/data --sessions 65 --seconds 20 --seed 1 --cameras 2
+	nice -n 10 $(VENV)/bin/ipmg tables --data $(TABLES_OUT)/data --out $(TABLES_OUT)/run --config small --threads 1
+	@echo "tables: $(TABLES_OUT)/run/tables.md (copy tables.md/tables.json to python-train/results/ to update them)"
 
 clean:
 	rm -rf target $(VENV) $(DEMO_OUT)

@@ -10,8 +10,14 @@ use std::process::ExitCode;
 use synth::generate::{generate_dataset, DatasetSummary, SynthConfig};
 
 mod cmd_calibrate;
+mod cmd_fit;
+mod cmd_generate;
 mod cmd_import;
+mod cmd_render;
+mod cmd_resample;
+mod cmd_sync;
 mod cmd_triangulate;
+mod cmd_view;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -47,6 +53,17 @@ enum Cmd {
         after_help = "Examples:\n  ipet check data/sessions/s0001\n  ipet check data            # every session listed in data/dataset.toml"
     )]
     Check(CheckArgs),
+    /// Align camera recordings by their embedded timecode (trim to the common overlap) and
+    /// the glasses recording by the clap in its audio (GCC-PHAT); writes sync.toml.
+    #[command(
+        after_help = "Examples:\n  ipet sync data/sessions/s0001                    # videos/*.mp4 + videos/glasses.mp4 -> s0001/sync.toml\n  ipet sync gopro_day1/ --ego glasses.mp4 --reference cam01\n  ipet sync data/sessions/s0001 --apply --fps 30   # also write trimmed videos to s0001/synced/\n  ipet sync --audio-align cam01.mp4 phone.mp4      # two files without timecode or clap"
+    )]
+    Sync(cmd_sync::SyncArgs),
+    /// Trim per-frame npz files (2D keypoints) by sync.toml and resample them (e.g. 60 -> 30 fps).
+    #[command(
+        after_help = "Examples:\n  ipet resample data/sessions/s0001 --fps 30                     # keypoints2d/ -> resampled/keypoints2d/\n  ipet resample s1 --fps 30 --already-trimmed --input s1/keypoints2d --out s1/kp30"
+    )]
+    Resample(cmd_resample::ResampleArgs),
     /// Triangulate multi-view 2D keypoints to 3D: DLT, robust view selection, human-mask
     /// occlusion, RTS smoothing, skeletal refinement (bone length, symmetry, smoothness).
     #[command(
@@ -65,6 +82,31 @@ enum Cmd {
         after_help = "Examples:\n  ipet calibrate refine calibration.toml points.npz"
     )]
     Calibrate(cmd_calibrate::CalibrateCmd),
+    /// Fit a body model (built-in procedural dog/human, SMAL/SMPL npz, glTF skin) to 3D
+    /// keypoints: shape from a canonical frame, per-frame Levenberg-Marquardt; writes the
+    /// parameters npz, a skinned animated glTF and a BVH.
+    #[command(
+        after_help = "Examples:\n  ipet fit data/sessions/s0001                         # -> s0001/fit/dog.npz, dog.glb, dog.bvh\n  ipet fit data/sessions/s0001 --skeleton body --input gt\n  ipet fit s1 --model smal.npz --keypoint-map smal_dog.toml --use-2d\n  ipet fit s1 --model Fox.glb --keypoint-map fox.toml --no-vertices\n  ipet fit s1 --export-model dog_model.npz             # the built-in dog as SMAL-schema npz"
+    )]
+    Fit(cmd_fit::FitArgs),
+    /// Generate dog motion from human motion and audio with an IPMG model bundle (ONNX
+    /// Runtime, KV-cached top-k sampling, N samples in one batch).
+    #[command(
+        after_help = "Examples:\n  ipet generate --model models/ipmg-small --human data/sessions/s0001          # -> s0001/generated/ipmg.npz\n  ipet generate --human take.bvh --audio voice.wav --samples 4 --seed 7 --out dog.npz\n  ipet generate --human human.npz --fps 60 --top-k 1 --out greedy.npz              # greedy decoding"
+    )]
+    Generate(cmd_generate::GenerateArgs),
+    /// Open the interactive viewer: scrub a session, compare ground truth, triangulation, fit
+    /// and generators (overlay or split, MPJPE), look through the capture cameras.
+    #[command(
+        after_help = "Examples:\n  ipet view data                                  # a dataset: session picker\n  ipet view data/sessions/s0001 generated.npz     # compare a generator with the session\n  xvfb-run ipet view data/sessions/s0001 --screenshot-after 60 --screenshot shot.png --exit"
+    )]
+    View(cmd_view::ViewArgs),
+    /// Render figures (layers x frames) and videos without a display: GPU, else Mesa
+    /// lavapipe (Vulkan) or GL/EGL.
+    #[command(
+        after_help = "Examples:\n  ipet render data/sessions/s0001 --frames 0,30,60 --grid layers×frames --out fig.png\n  ipet render data/sessions/s0001 --camera capture:cam03 --frames 120 --out cam03.png\n  ipet render data/sessions/s0001 --hands-only --frames 0..600:120 --out hands.png\n  ipet render data/sessions/s0001 --video s0001.mp4"
+    )]
+    Render(cmd_render::RenderArgs),
 }
 
 #[derive(Args, Debug)]
@@ -124,9 +166,15 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Cmd::Synth(a) => synth_cmd(a, cli.quiet, cli.verbose),
         Cmd::Check(a) => check_cmd(a, cli.quiet),
+        Cmd::Sync(a) => cmd_sync::run(a, cli.quiet),
+        Cmd::Resample(a) => cmd_resample::run(a, cli.quiet),
         Cmd::Triangulate(a) => cmd_triangulate::run(a, cli.quiet),
         Cmd::Import(a) => cmd_import::run(a, cli.quiet),
         Cmd::Calibrate(c) => cmd_calibrate::run(c, cli.quiet),
+        Cmd::Fit(a) => cmd_fit::run(a, cli.quiet),
+        Cmd::Generate(a) => cmd_generate::run(a, cli.quiet, cli.threads),
+        Cmd::View(a) => cmd_view::run(a, cli.quiet),
+        Cmd::Render(a) => cmd_render::run(a, cli.quiet),
     }
 }
 

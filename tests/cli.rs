@@ -68,14 +68,31 @@ fn help_lists_only_working_commands_with_examples() {
         vec![
             "synth",
             "check",
+            "sync",
+            "resample",
             "triangulate",
             "import",
             "calibrate",
+            "fit",
+            "generate",
+            "view",
+            "render",
             "help"
         ],
         "{h}"
     );
-    for c in ["synth", "check", "triangulate", "import"] {
+    for c in [
+        "synth",
+        "check",
+        "sync",
+        "resample",
+        "triangulate",
+        "import",
+        "fit",
+        "generate",
+        "view",
+        "render",
+    ] {
         let o = ipet(&[c, "--help"]);
         assert!(o.status.success());
         assert!(

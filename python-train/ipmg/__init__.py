@@ -1,7 +1,9 @@
 """InterPetMoGen training side of ipet.
 
-Today: readers for the ipet session layout (:mod:`ipmg.data`) and an independent NumPy
-implementation of the camera model (:mod:`ipmg.camera`) used to cross-check the Rust code.
+Readers for the session layout (:mod:`ipmg.data`, :mod:`ipmg.camera`), feature extraction
+(:mod:`ipmg.features`, :mod:`ipmg.windows`, :mod:`ipmg.bvh`), the tokenizers and the IPMG GPT
+(:mod:`ipmg.models`, :mod:`ipmg.system`), training (:mod:`ipmg.train`) and the ONNX /
+TorchScript bundle (:mod:`ipmg.export`, :mod:`ipmg.onnx_sample`). CLI: :mod:`ipmg.cli`.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

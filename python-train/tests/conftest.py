@@ -4,9 +4,15 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
+import torch
+
+# one intra-op thread: the CI machine has 2 shared cores and tiny models (spinning threads cost more)
+torch.set_num_threads(1)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 ROOT = Path(__file__).resolve().parents[2]
 

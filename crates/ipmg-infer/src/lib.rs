@@ -1,3 +1,27 @@
 //! `ipet generate`: dog motion from human motion and audio through ONNX Runtime.
 //!
-//! Empty until issue 8 lands; nothing here is wired into the CLI yet.
+//! Paper §5.4 inference on the ONNX bundle python-train exports: human motion is resampled to
+//! the model rate, canonicalised and tokenised per 300-frame window, audio becomes log-mel
+//! features, translation and pet tokens are sampled autoregressively with a KV cache (top-k,
+//! temperature, seeded ChaCha8, N samples in one batch), decoded and mapped back to world
+//! coordinates at the input frame rate. Long inputs run as windows overlapping by half their
+//! tokens, the previous window's tokens forced as context.
+
+pub mod audio;
+pub mod backend;
+pub mod bvh;
+pub mod error;
+pub mod features;
+pub mod human;
+pub mod manifest;
+pub mod ort_backend;
+pub mod output;
+pub mod pipeline;
+pub mod runtime;
+pub mod sample;
+
+pub use error::{GenError, Result};
+pub use manifest::Manifest;
+pub use ort_backend::{OrtBackend, OrtOptions};
+pub use pipeline::{generate, GenerateOptions, Generation};
+pub use sample::SampleOptions;

@@ -1,0 +1,77 @@
+//! Timing of the sampling loop for scripts/bench_generate.sh: one window (prefix pass + all
+//! translation/pet tokens, top-k 50) on a bundle, with the KV cache or recomputing the
+//! prefix at every step. Prints one JSON line.
+//!
+//!   cargo run --release -p ipmg-infer --example bench_gpt -- BUNDLE kv|recompute THREADS REPS
+
+use ipmg_infer::backend::{ArrF, Backend};
+use ipmg_infer::sample::{generate_window, sample_rngs, HumanTokens, SampleOptions};
+use ipmg_infer::{Manifest, OrtBackend, OrtOptions};
+use std::path::PathBuf;
+use std::time::Instant;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let a: Vec<String> = std::env::args().collect();
+    if a.len() < 5 {
+        return Err("usage: bench_gpt BUNDLE kv|recompute THREADS REPS".into());
+    }
+    let bundle = PathBuf::from(&a[1]);
+    let kv = a[2] == "kv";
+    let threads: usize = a[3].parse()?;
+    let reps: usize = a[4].parse()?;
+    let man = Manifest::read(&bundle)?;
+    let mut be = OrtBackend::open(
+        &bundle,
+        &man,
+        OrtOptions {
+            threads,
+            cuda: false,
+        },
+    )?;
+    let n = man.tokens_per_stream;
+    let codes = |k: usize, v: usize| (0..n).map(|i| ((i * 7 + k) % v) as i64).collect::<Vec<_>>();
+    let h = HumanTokens {
+        hand_left: codes(1, man.tokens.sizes.hand),
+        hand_right: codes(2, man.tokens.sizes.hand),
+        body: codes(3, man.tokens.sizes.body),
+    };
+    let memory = if man.audio.enabled {
+        let m = man.audio.frames_per_window;
+        let data = (0..m * man.audio.n_mels)
+            .map(|i| -8.0 + ((i % 13) as f32) * 0.3)
+            .collect();
+        Some(be.audio(&ArrF {
+            shape: vec![1, m, man.audio.n_mels],
+            data,
+        })?)
+    } else {
+        None
+    };
+    let opts = SampleOptions {
+        top_k: 50,
+        temperature: 1.0,
+        seed: 0,
+        kv_cache: kv,
+    };
+    let mut times = Vec::new();
+    for r in 0..reps + 1 {
+        let mut rngs = sample_rngs(r as u64, 1);
+        let t0 = Instant::now();
+        let g = generate_window(&mut be, &man, &h, memory.as_ref(), 1, &[], &opts, &mut rngs)?;
+        let dt = t0.elapsed().as_secs_f64();
+        assert_eq!(g.pet[0].len(), n);
+        if r > 0 {
+            times.push(dt); // the first run warms ONNX Runtime up
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    println!(
+        "{{\"backend\": \"rust-ort-{}\", \"prefix\": {}, \"sampled\": {}, \"threads\": {threads}, \"seconds_median\": {:.4}, \"seconds_min\": {:.4}}}",
+        if kv { "kv" } else { "recompute" },
+        man.tokens.prefix_len + 1,
+        2 * n,
+        times[times.len() / 2],
+        times[0]
+    );
+    Ok(())
+}

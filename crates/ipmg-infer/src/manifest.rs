@@ -1,0 +1,373 @@
+//! `manifest.json` of a model bundle written by `ipmg export` (docs/FORMATS.md, "Model
+//! bundle (`ipmg export`)"): token layout, canonical frame, audio front end, GPT shape and
+//! every model's inputs/outputs with dtypes and symbolic shapes.
+
+use crate::error::{GenError, Result};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The bundle format this build reads.
+pub const FORMAT: &str = "ipmg-bundle";
+/// The manifest version this build reads.
+pub const VERSION: u32 = 1;
+
+/// The manifest (fields `ipet generate` uses; others are ignored).
+#[derive(Debug, Clone, Deserialize)]
+pub struct Manifest {
+    /// Must be [`FORMAT`].
+    pub format: String,
+    /// Must be [`VERSION`].
+    pub version: u32,
+    /// Config name (`small`, `paper`, ...).
+    #[serde(default)]
+    pub name: String,
+    /// Model frame rate (frames/s); inputs are resampled to it.
+    pub fps: f64,
+    /// Frames per window (the paper: 300).
+    pub window: usize,
+    /// Frames per token.
+    pub downsampling: usize,
+    /// Tokens per stream and window.
+    pub tokens_per_stream: usize,
+    /// Token layout.
+    pub tokens: Tokens,
+    /// GPT shape.
+    pub gpt: GptSpec,
+    /// Audio front end.
+    pub audio: AudioSpec,
+    /// Models by name.
+    pub models: BTreeMap<String, ModelSpec>,
+    /// Default sampling parameters.
+    #[serde(default)]
+    pub sampling: Option<Sampling>,
+}
+
+/// Per-modality vocabulary offsets or sizes.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+pub struct PerKind {
+    /// Hand tokens (both hands share a codebook).
+    pub hand: usize,
+    /// Body tokens.
+    pub body: usize,
+    /// Pet-human translation tokens.
+    pub transl: usize,
+    /// Pet (PetVAE) tokens.
+    pub pet: usize,
+}
+
+/// Token layout: prefix streams, BOS, then `transl_t, pet_t` interleaved.
+#[derive(Debug, Clone, Deserialize)]
+pub struct Tokens {
+    /// Prefix streams in order (`hand_left`, `hand_right`, `body`; ablations use fewer).
+    pub prefix_streams: Vec<String>,
+    /// Prefix length (tokens before BOS), bidirectional.
+    pub prefix_len: usize,
+    /// Full sequence length.
+    pub seq_len: usize,
+    /// Offsets of each vocabulary in the joint vocabulary.
+    pub offsets: PerKind,
+    /// Codebook sizes.
+    pub sizes: PerKind,
+    /// The BOS token id.
+    pub bos: i64,
+    /// Joint vocabulary size.
+    pub vocab: usize,
+}
+
+/// GPT dimensions.
+#[derive(Debug, Clone, Deserialize)]
+pub struct GptSpec {
+    /// Blocks.
+    pub layers: usize,
+    /// Heads.
+    pub heads: usize,
+    /// Width per head.
+    pub head_dim: usize,
+    /// Model width.
+    pub width: usize,
+    /// Positions.
+    pub max_positions: usize,
+}
+
+/// Audio front end (log-mel, computed in Rust).
+#[derive(Debug, Clone, Deserialize)]
+pub struct AudioSpec {
+    /// False for the no-audio ablation (no `audio_proj`, no cross-attention inputs).
+    pub enabled: bool,
+    /// Sample rate (Hz); inputs are resampled to it.
+    pub sample_rate: u32,
+    /// FFT size (samples).
+    pub n_fft: usize,
+    /// Hop (samples).
+    pub hop: usize,
+    /// Mel bands.
+    pub n_mels: usize,
+    /// Lowest band edge (Hz).
+    pub fmin: f64,
+    /// Highest band edge (Hz).
+    pub fmax: f64,
+    /// Log floor.
+    #[serde(default = "floor")]
+    pub log_floor: f64,
+    /// Log-mel frames per window.
+    pub frames_per_window: usize,
+    /// Value of every log-mel entry when there is no audio (`ln(log_floor)`).
+    #[serde(default = "silence")]
+    pub silence_value: f64,
+    /// `silence` (trained with audio dropout: absent audio is fed as silence) or `error`.
+    #[serde(default = "missing")]
+    pub missing_audio: String,
+}
+
+fn floor() -> f64 {
+    1e-10
+}
+fn silence() -> f64 {
+    1e-10f64.ln()
+}
+fn missing() -> String {
+    "error".into()
+}
+
+/// Default sampling parameters of the bundle.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct Sampling {
+    /// Top-k.
+    pub top_k: usize,
+    /// Temperature.
+    pub temperature: f32,
+}
+
+/// One input or output of a model.
+#[derive(Debug, Clone, Deserialize)]
+pub struct IoSpec {
+    /// Name in the ONNX graph.
+    pub name: String,
+    /// `float32` or `int64`.
+    pub dtype: String,
+    /// Sizes (numbers) and symbolic names (strings).
+    pub shape: Vec<serde_json::Value>,
+}
+
+/// One model of the bundle.
+#[derive(Debug, Clone, Deserialize)]
+pub struct ModelSpec {
+    /// ONNX file name.
+    pub onnx: String,
+    /// TorchScript file name.
+    #[serde(default)]
+    pub torchscript: Option<String>,
+    /// Inputs in call order.
+    pub inputs: Vec<IoSpec>,
+    /// Outputs.
+    pub outputs: Vec<IoSpec>,
+}
+
+/// The inputs and outputs the generation loop binds, per model.
+pub fn interface(
+    name: &str,
+    audio: bool,
+) -> Option<(&'static [&'static str], &'static [&'static str])> {
+    Some(match (name, audio) {
+        ("body_encoder", _) | ("hand_encoder", _) => (&["rotations", "positions"], &["codes"]),
+        ("transl_encoder", _) => (&["transl"], &["codes"]),
+        ("pet_encoder", _) => (&["pet"], &["codes"]),
+        ("transl_decoder", _) => (&["codes"], &["transl"]),
+        ("pet_decoder", _) => (&["codes"], &["pet"]),
+        ("audio_proj", _) => (&["features"], &["audio_memory"]),
+        ("gpt_prefix", true) => (
+            &["tokens", "audio_memory"],
+            &[
+                "logits_transl",
+                "logits_pet",
+                "present_k",
+                "present_v",
+                "cross_k",
+                "cross_v",
+            ],
+        ),
+        ("gpt_prefix", false) => (
+            &["tokens"],
+            &["logits_transl", "logits_pet", "present_k", "present_v"],
+        ),
+        ("gpt_step", true) => (
+            &["tokens", "past_k", "past_v", "cross_k", "cross_v"],
+            &["logits_transl", "logits_pet", "present_k", "present_v"],
+        ),
+        ("gpt_step", false) => (
+            &["tokens", "past_k", "past_v"],
+            &["logits_transl", "logits_pet", "present_k", "present_v"],
+        ),
+        _ => return None,
+    })
+}
+
+impl Manifest {
+    /// Reads and validates `<bundle>/manifest.json`.
+    pub fn read(bundle: &Path) -> Result<Manifest> {
+        let path = bundle.join("manifest.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            GenError::bundle(
+                &path,
+                format!(
+                    "cannot read ({e}); --model must be a bundle folder written by `ipmg export`"
+                ),
+            )
+        })?;
+        let m: Manifest = serde_json::from_str(&text).map_err(|e| {
+            GenError::bundle(
+                &path,
+                format!("not a valid bundle manifest ({e}); re-export it with `ipmg export`"),
+            )
+        })?;
+        m.validate(&path)?;
+        Ok(m)
+    }
+
+    /// Models the loop needs.
+    pub fn required_models(&self) -> Vec<&'static str> {
+        let mut v = vec![
+            "body_encoder",
+            "transl_decoder",
+            "pet_decoder",
+            "gpt_prefix",
+            "gpt_step",
+        ];
+        if self
+            .tokens
+            .prefix_streams
+            .iter()
+            .any(|s| s.starts_with("hand"))
+        {
+            v.push("hand_encoder");
+        }
+        if self.audio.enabled {
+            v.push("audio_proj");
+        }
+        v
+    }
+
+    /// True when the bundle has the encoders needed to re-encode context across windows.
+    pub fn has_context_encoders(&self) -> bool {
+        self.models.contains_key("pet_encoder") && self.models.contains_key("transl_encoder")
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        let bad = |msg: String| Err(GenError::bundle(path, msg));
+        if self.format != FORMAT {
+            return bad(format!(
+                "format `{}` is not `{FORMAT}`; this is not an IPMG bundle",
+                self.format
+            ));
+        }
+        if self.version != VERSION {
+            return bad(format!(
+                "bundle version {} is not supported (this ipet reads version {VERSION}); re-export it with a matching `ipmg export` or update ipet",
+                self.version
+            ));
+        }
+        if !(self.fps > 0.0 && self.fps.is_finite()) || self.window == 0 || self.downsampling == 0 {
+            return bad("fps, window and downsampling must be positive".into());
+        }
+        if self.window / self.downsampling != self.tokens_per_stream {
+            return bad(format!(
+                "window {} / downsampling {} is not tokens_per_stream {}",
+                self.window, self.downsampling, self.tokens_per_stream
+            ));
+        }
+        let t = &self.tokens;
+        let n = self.tokens_per_stream;
+        for s in &t.prefix_streams {
+            if !matches!(s.as_str(), "hand_left" | "hand_right" | "body") {
+                return bad(format!("tokens.prefix_streams: unknown stream `{s}`"));
+            }
+        }
+        if t.prefix_streams.is_empty()
+            || t.prefix_len != n * t.prefix_streams.len()
+            || t.seq_len != t.prefix_len + 1 + 2 * n
+        {
+            return bad(format!(
+                "tokens: prefix_len {} / seq_len {} do not fit {} streams of {n} tokens + BOS + 2x{n} generated",
+                t.prefix_len,
+                t.seq_len,
+                t.prefix_streams.len()
+            ));
+        }
+        let (o, z) = (t.offsets, t.sizes);
+        let top = [
+            o.hand + z.hand,
+            o.body + z.body,
+            o.transl + z.transl,
+            o.pet + z.pet,
+        ];
+        if top.iter().any(|x| *x as i64 > t.bos) || t.bos as usize >= t.vocab {
+            return bad(format!(
+                "tokens: offsets {o:?} + sizes {z:?} overlap BOS {} / vocab {}",
+                t.bos, t.vocab
+            ));
+        }
+        if self.gpt.max_positions < t.seq_len
+            || self.gpt.layers == 0
+            || self.gpt.heads == 0
+            || self.gpt.head_dim == 0
+        {
+            return bad(format!(
+                "gpt: {:?} cannot hold seq_len {}",
+                self.gpt, t.seq_len
+            ));
+        }
+        let a = &self.audio;
+        if a.sample_rate == 0 || a.n_fft == 0 || a.hop == 0 || a.n_mels == 0 || a.fmax <= a.fmin {
+            return bad(
+                "audio: sample_rate, n_fft, hop, n_mels must be positive and fmax > fmin".into(),
+            );
+        }
+        if !matches!(a.missing_audio.as_str(), "silence" | "error") {
+            return bad(format!(
+                "audio.missing_audio `{}` is neither `silence` nor `error`",
+                a.missing_audio
+            ));
+        }
+        for name in self.required_models() {
+            let Some(m) = self.models.get(name) else {
+                return bad(format!(
+                    "models.{name} is missing; re-export the bundle with `ipmg export`"
+                ));
+            };
+            self.check_interface(path, name, m)?;
+        }
+        for name in ["pet_encoder", "transl_encoder"] {
+            if let Some(m) = self.models.get(name) {
+                self.check_interface(path, name, m)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn check_interface(&self, path: &Path, name: &str, m: &ModelSpec) -> Result<()> {
+        let Some((ins, outs)) = interface(name, self.audio.enabled) else {
+            return Ok(());
+        };
+        let got_in: Vec<&str> = m.inputs.iter().map(|i| i.name.as_str()).collect();
+        let got_out: Vec<&str> = m.outputs.iter().map(|i| i.name.as_str()).collect();
+        let outs_ok = outs.iter().all(|o| got_out.contains(o));
+        if got_in != ins || !outs_ok {
+            return Err(GenError::bundle(
+                path,
+                format!("models.{name}: inputs {got_in:?} outputs {got_out:?}; this ipet needs {ins:?} -> {outs:?}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Path of a model's ONNX file.
+    pub fn onnx_path(&self, bundle: &Path, name: &str) -> PathBuf {
+        bundle.join(
+            self.models
+                .get(name)
+                .map(|m| m.onnx.as_str())
+                .unwrap_or(name),
+        )
+    }
+}

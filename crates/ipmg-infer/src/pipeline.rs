@@ -1,0 +1,343 @@
+//! The whole generation: resample to the model rate, window, tokenise, sample, decode,
+//! stitch overlapping windows, undo the canonicalisation, resample to the input rate.
+
+use crate::audio::window_mel;
+use crate::backend::{ArrF, ArrI, Backend};
+use crate::error::{GenError, Result};
+use crate::features::{combine, split, window_inputs, WindowInputs, WITHERS};
+use crate::human::{resample, HumanMotion};
+use crate::manifest::Manifest;
+use crate::sample::{generate_window, sample_rngs, HumanTokens, SampleOptions};
+
+/// Dog keypoints.
+pub const DOG_JOINTS: usize = 20;
+
+/// Options of one generation run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GenerateOptions {
+    /// Samples generated in one batch.
+    pub samples: usize,
+    /// Sampling parameters.
+    pub sample: SampleOptions,
+}
+
+/// The planned windows on the model-rate timeline.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WindowPlan {
+    /// Start frame of every window (model rate).
+    pub starts: Vec<usize>,
+    /// Frames per window.
+    pub window: usize,
+    /// Tokens per stream shared with the previous window (context).
+    pub overlap_tokens: usize,
+}
+
+/// One window when the motion fits, else windows overlapping by half their tokens (rounded
+/// down, so `stride = window - overlap_tokens * downsampling`), the last one reaching the end.
+pub fn plan_windows(man: &Manifest, frames: usize) -> WindowPlan {
+    let w = man.window;
+    let overlap_tokens = man.tokens_per_stream / 2;
+    let stride = w - overlap_tokens * man.downsampling;
+    let mut starts = vec![0usize];
+    while let Some(&s) = starts.last() {
+        if s + w >= frames || stride == 0 {
+            break;
+        }
+        starts.push(s + stride);
+    }
+    WindowPlan {
+        starts,
+        window: w,
+        overlap_tokens,
+    }
+}
+
+/// Result of [`generate`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Generation {
+    /// Output frame rate (= the input's).
+    pub fps: f64,
+    /// Samples N.
+    pub samples: usize,
+    /// Frames F (= the input's).
+    pub frames: usize,
+    /// Dog keypoints (N, F, 20, 3), world m, row-major.
+    pub keypoints: Vec<f64>,
+    /// Dog root (Withers) trajectory (N, F, 3), world m.
+    pub translation: Vec<f64>,
+    /// Pet codes (N, K) in time order: each window's own codes, context codes not repeated.
+    pub tokens: Vec<Vec<i32>>,
+    /// Translation codes (N, K), same order.
+    pub translation_tokens: Vec<Vec<i32>>,
+    /// Human prefix codes of the first window.
+    pub first_window_human: HumanTokens,
+    /// Windows generated.
+    pub windows: usize,
+}
+
+/// Human codes of one window.
+pub fn human_codes<B: Backend>(
+    backend: &mut B,
+    man: &Manifest,
+    w: &WindowInputs,
+) -> Result<HumanTokens> {
+    let mut h = HumanTokens::default();
+    let enc = |b: &mut B, name: &str, r: &ArrF, p: &ArrF| -> Result<Vec<i64>> {
+        let c = b.encode(name, &[r, p])?;
+        if c.shape != [1, man.tokens_per_stream] {
+            return Err(GenError::infer(
+                name,
+                format!(
+                    "codes of shape {:?}, expected [1, {}]",
+                    c.shape, man.tokens_per_stream
+                ),
+            ));
+        }
+        Ok(c.data)
+    };
+    for s in &man.tokens.prefix_streams {
+        match s.as_str() {
+            "hand_left" => {
+                h.hand_left = enc(backend, "hand_encoder", &w.hand_rot[0], &w.hand_pos[0])?
+            }
+            "hand_right" => {
+                h.hand_right = enc(backend, "hand_encoder", &w.hand_rot[1], &w.hand_pos[1])?
+            }
+            _ => h.body = enc(backend, "body_encoder", &w.body_rot, &w.body_pos)?,
+        }
+    }
+    Ok(h)
+}
+
+/// Per sample, the pet and translation codes of the previous window (context of the next).
+type SampleCodes = (Vec<Vec<i64>>, Vec<Vec<i64>>);
+
+/// Generates dog motion for `human` (any frame rate) with `audio` (mono samples at the
+/// manifest's sample rate, time 0 = frame 0) or without (fed as silence, only for bundles
+/// trained with audio dropout). `progress(done, total)` is called after each window.
+pub fn generate<B: Backend>(
+    backend: &mut B,
+    man: &Manifest,
+    human: &HumanMotion,
+    audio: Option<&[f32]>,
+    opts: &GenerateOptions,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Generation> {
+    let n = opts.samples.max(1);
+    if audio.is_none() && man.audio.enabled && man.audio.missing_audio != "silence" {
+        return Err(GenError::Invalid(format!(
+            "{}: no audio (no --audio and no session audio.wav), and this bundle was not trained with audio dropout; pass --audio FILE.wav",
+            human.source.display()
+        )));
+    }
+    let m = resample(human, man.fps);
+    let f30 = m.joints.len();
+    let plan = plan_windows(man, f30);
+    let w = man.window;
+    let nt = man.tokens_per_stream;
+    let ds = man.downsampling;
+    let ov_frames = plan.overlap_tokens * ds;
+    let stride_tokens = nt - plan.overlap_tokens;
+    let mut rngs = sample_rngs(opts.sample.seed, n);
+    let mut acc = vec![0.0f64; n * f30 * DOG_JOINTS * 3];
+    let mut wsum = vec![0.0f64; f30];
+    let mut prev_codes: Option<SampleCodes> = None;
+    let mut tokens = vec![Vec::new(); n];
+    let mut ttokens = vec![Vec::new(); n];
+    let mut first_human = None;
+    for (wi, &start) in plan.starts.iter().enumerate() {
+        let win = window_inputs(&m, start, w);
+        let c = win.canonical;
+        let human_tokens = human_codes(backend, man, &win)?;
+        let memory = if man.audio.enabled {
+            let mel = window_mel(audio, &man.audio, man.fps, start, w);
+            let mut data = Vec::with_capacity(n * mel.data.len());
+            for _ in 0..n {
+                data.extend_from_slice(&mel.data);
+            }
+            Some(backend.audio(&ArrF {
+                shape: vec![n, mel.shape[1], mel.shape[2]],
+                data,
+            })?)
+        } else {
+            None
+        };
+        // context: the overlap with what is already generated, re-encoded in this window's
+        // canonical frame (or the previous codes verbatim when the bundle lacks encoders)
+        let forced: Vec<Vec<Option<i64>>> = if wi == 0 {
+            Vec::new()
+        } else if man.has_context_encoders() {
+            let mut pet = vec![0.0f32; n * w * 60];
+            let mut tr = vec![0.0f32; n * w * 2];
+            for i in 0..n {
+                for f in 0..ov_frames.min(f30 - start) {
+                    let g = start + f;
+                    let o = (i * f30 + g) * 60;
+                    let dog: [[f64; 3]; 20] = std::array::from_fn(|j| {
+                        let p = [0, 1, 2].map(|k| acc[o + j * 3 + k] / wsum[g].max(1e-12));
+                        c.point(&p)
+                    });
+                    let pel = [
+                        f64::from(win.body_pos.data[f * 72]),
+                        f64::from(win.body_pos.data[f * 72 + 1]),
+                        0.0,
+                    ];
+                    let (p, t) = split(&dog, &pel);
+                    pet[(i * w + f) * 60..(i * w + f + 1) * 60].copy_from_slice(&p);
+                    tr[(i * w + f) * 2..(i * w + f + 1) * 2].copy_from_slice(&t);
+                }
+            }
+            let pc = backend.encode(
+                "pet_encoder",
+                &[&ArrF {
+                    shape: vec![n, w, 20, 3],
+                    data: pet,
+                }],
+            )?;
+            let tc = backend.encode(
+                "transl_encoder",
+                &[&ArrF {
+                    shape: vec![n, w, 2],
+                    data: tr,
+                }],
+            )?;
+            (0..n)
+                .map(|i| {
+                    let mut f = vec![None; 2 * nt];
+                    for k in 0..plan.overlap_tokens {
+                        f[2 * k] = tc.data.get(i * nt + k).copied();
+                        f[2 * k + 1] = pc.data.get(i * nt + k).copied();
+                    }
+                    f
+                })
+                .collect()
+        } else {
+            let (pt, pp) = prev_codes
+                .as_ref()
+                .ok_or_else(|| GenError::Invalid("no previous window".into()))?;
+            (0..n)
+                .map(|i| {
+                    let mut f = vec![None; 2 * nt];
+                    for k in 0..plan.overlap_tokens {
+                        f[2 * k] = pt[i].get(stride_tokens + k).copied();
+                        f[2 * k + 1] = pp[i].get(stride_tokens + k).copied();
+                    }
+                    f
+                })
+                .collect()
+        };
+        let g = generate_window(
+            backend,
+            man,
+            &human_tokens,
+            memory.as_ref(),
+            n,
+            &forced,
+            &opts.sample,
+            &mut rngs,
+        )?;
+        if first_human.is_none() {
+            first_human = Some(human_tokens.clone());
+        }
+        let skip = if wi == 0 { 0 } else { plan.overlap_tokens };
+        for i in 0..n {
+            tokens[i].extend(g.pet[i][skip..].iter().map(|t| *t as i32));
+            ttokens[i].extend(g.translation[i][skip..].iter().map(|t| *t as i32));
+        }
+        let tr = backend.decode(
+            "transl_decoder",
+            &ArrI {
+                shape: vec![n, nt],
+                data: g.translation.concat(),
+            },
+        )?;
+        let pet = backend.decode(
+            "pet_decoder",
+            &ArrI {
+                shape: vec![n, nt],
+                data: g.pet.concat(),
+            },
+        )?;
+        if tr.shape != [n, w, 2] || pet.shape != [n, w, 20, 3] {
+            return Err(GenError::infer(
+                "decoders",
+                format!(
+                    "transl {:?} / pet {:?}, expected [{n}, {w}, 2] / [{n}, {w}, 20, 3]",
+                    tr.shape, pet.shape
+                ),
+            ));
+        }
+        let has_next = wi + 1 < plan.starts.len();
+        for f in 0..win.valid {
+            let gf = start + f;
+            let mut wt = 1.0f64;
+            if wi > 0 && f < ov_frames {
+                wt = wt.min((f as f64 + 0.5) / ov_frames as f64);
+            }
+            if has_next && f + ov_frames >= w {
+                wt = wt.min(((w - f) as f64 - 0.5) / ov_frames as f64);
+            }
+            wsum[gf] += wt;
+            let pel = [
+                f64::from(win.body_pos.data[f * 72]),
+                f64::from(win.body_pos.data[f * 72 + 1]),
+                0.0,
+            ];
+            for i in 0..n {
+                let kp = combine(
+                    &pet.data[(i * w + f) * 60..(i * w + f + 1) * 60],
+                    &tr.data[(i * w + f) * 2..(i * w + f + 1) * 2],
+                    &pel,
+                );
+                let o = (i * f30 + gf) * DOG_JOINTS * 3;
+                for (j, q) in kp.iter().enumerate() {
+                    let wq = c.world(q);
+                    for k in 0..3 {
+                        acc[o + j * 3 + k] += wt * wq[k];
+                    }
+                }
+            }
+        }
+        prev_codes = Some((g.translation, g.pet));
+        progress(wi + 1, plan.starts.len());
+    }
+    for i in 0..n {
+        for (gf, ws) in wsum.iter().enumerate() {
+            let o = (i * f30 + gf) * DOG_JOINTS * 3;
+            for v in &mut acc[o..o + DOG_JOINTS * 3] {
+                *v /= ws.max(1e-12);
+            }
+        }
+    }
+    // back to the input frame rate (linear in time)
+    let fo = human.joints.len();
+    let mut kp = vec![0.0f64; n * fo * DOG_JOINTS * 3];
+    let mut root = vec![0.0f64; n * fo * 3];
+    for i in 0..n {
+        for fi in 0..fo {
+            let x = fi as f64 * man.fps / human.fps;
+            let a = (x.floor() as usize).min(f30 - 1);
+            let b = (a + 1).min(f30 - 1);
+            let t = (x - a as f64).clamp(0.0, 1.0);
+            let (oa, ob, oo) = ((i * f30 + a) * 60, (i * f30 + b) * 60, (i * fo + fi) * 60);
+            for k in 0..60 {
+                kp[oo + k] = acc[oa + k] + t * (acc[ob + k] - acc[oa + k]);
+            }
+            for k in 0..3 {
+                root[(i * fo + fi) * 3 + k] = kp[oo + WITHERS * 3 + k];
+            }
+        }
+    }
+    Ok(Generation {
+        fps: human.fps,
+        samples: n,
+        frames: fo,
+        keypoints: kp,
+        translation: root,
+        tokens,
+        translation_tokens: ttokens,
+        first_window_human: first_human
+            .ok_or_else(|| GenError::Invalid("no window generated".into()))?,
+        windows: plan.starts.len(),
+    })
+}

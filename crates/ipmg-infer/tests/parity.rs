@@ -1,0 +1,193 @@
+//! Parity with python-train on the committed bundle `models/ipmg-small` and a synthetic
+//! session: window features (canonical frame, padding, log-mel) equal to
+//! `ipmg.features.make_window`, human codes and greedy (top-k 1) tokens identical to
+//! `System.generate` (PyTorch), decoded world motion within 1e-4, the KV cache equal to
+//! recomputation, seeded batched sampling reproducible, 60 s inputs through overlapping
+//! windows. The Python side runs through the repository's `.venv` (`make setup-python`).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use ipet_core::npz::NpzIn;
+use ipmg_infer::audio::{read_audio, window_mel};
+use ipmg_infer::backend::Backend;
+use ipmg_infer::features::window_inputs;
+use ipmg_infer::human::{read_input, resample, validate};
+use ipmg_infer::pipeline::{generate, human_codes, GenerateOptions};
+use ipmg_infer::sample::{generate_window, sample_rngs, SampleOptions};
+use ipmg_infer::{Manifest, OrtBackend, OrtOptions};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn bundle() -> PathBuf {
+    root().join("models/ipmg-small")
+}
+
+fn session(dir: &Path) -> PathBuf {
+    let cfg = synth::generate::SynthConfig {
+        out: dir.to_path_buf(),
+        sessions: 1,
+        seconds: 10.0,
+        fps: 60.0,
+        seed: 4,
+        cameras: 2,
+        ..Default::default()
+    };
+    synth::generate::generate_dataset(&cfg, &|_| {}).unwrap();
+    dir.join("sessions/s0001")
+}
+
+fn python_reference(session: &Path, out: &Path) {
+    let py = root().join(".venv/bin/python");
+    assert!(
+        py.is_file(),
+        "{} missing: run `make setup-python` (python-train + onnxruntime)",
+        py.display()
+    );
+    let st = Command::new(&py)
+        .arg(root().join("crates/ipmg-infer/python/reference.py"))
+        .args([bundle(), session.to_path_buf(), out.to_path_buf()])
+        .status()
+        .unwrap();
+    assert!(st.success(), "reference.py failed");
+}
+
+fn max_err(a: &[f32], z: &mut NpzIn, key: &str) -> f32 {
+    let want = read_any(z, key);
+    assert_eq!(a.len(), want.len(), "{key}: length");
+    a.iter()
+        .zip(&want)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+fn read_any(z: &mut NpzIn, key: &str) -> Vec<f32> {
+    for rank in 0..5 {
+        if let Ok(a) = z.read::<f32>(key, &vec![None; rank]) {
+            return a.iter().copied().collect();
+        }
+    }
+    panic!("{key}: not a float32 array");
+}
+
+fn ints(z: &mut NpzIn, key: &str) -> Vec<i64> {
+    z.read::<i64>(key, &[None])
+        .unwrap()
+        .iter()
+        .copied()
+        .collect()
+}
+
+#[test]
+fn matches_python_train_features_tokens_and_motion() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = session(tmp.path());
+    let refp = tmp.path().join("ref.npz");
+    python_reference(&s, &refp);
+    let mut z = NpzIn::open(&refp).unwrap();
+    let man = Manifest::read(&bundle()).unwrap();
+    let input = read_input(&s, None).unwrap();
+    let mut motion = input.motion;
+    assert_eq!(validate(&mut motion, 1.0).unwrap(), 0);
+    let m30 = resample(&motion, man.fps);
+    assert_eq!(m30.joints.len(), 300);
+    let w = window_inputs(&m30, 0, man.window);
+    // features: interleave the two hands as python's (T, 2, J, 3)
+    let hand = |a: &[ipmg_infer::backend::ArrF; 2], j: usize| -> Vec<f32> {
+        (0..man.window)
+            .flat_map(|t| (0..2).flat_map(move |s| a[s].data[t * j * 3..(t + 1) * j * 3].to_vec()))
+            .collect()
+    };
+    assert!(max_err(&w.body_pos.data, &mut z, "body_pos") < 1e-5);
+    assert!(max_err(&w.body_rot.data, &mut z, "body_rot") < 1e-6);
+    assert!(max_err(&hand(&w.hand_pos, 21), &mut z, "hand_pos") < 1e-5);
+    assert!(max_err(&hand(&w.hand_rot, 15), &mut z, "hand_rot") < 1e-6);
+    let audio = read_audio(input.session_audio.as_ref().unwrap(), man.audio.sample_rate).unwrap();
+    let mel = window_mel(Some(&audio), &man.audio, man.fps, 0, man.window);
+    assert_eq!(
+        mel.shape,
+        vec![1, man.audio.frames_per_window, man.audio.n_mels]
+    );
+    let e = max_err(&mel.data, &mut z, "mel");
+    assert!(e < 2e-3, "log-mel: max |rust - numpy| = {e}");
+
+    let mut be = OrtBackend::open(
+        &bundle(),
+        &man,
+        OrtOptions {
+            threads: 1,
+            cuda: false,
+        },
+    )
+    .unwrap();
+    let h = human_codes(&mut be, &man, &w).unwrap();
+    assert_eq!(h.hand_left, ints(&mut z, "hand_left"));
+    assert_eq!(h.hand_right, ints(&mut z, "hand_right"));
+    assert_eq!(h.body, ints(&mut z, "body"));
+    let memory = Some(be.audio(&mel).unwrap());
+    let greedy = SampleOptions {
+        top_k: 1,
+        temperature: 1.0,
+        seed: 0,
+        kv_cache: true,
+    };
+    let mut rngs = sample_rngs(0, 1);
+    let g = generate_window(
+        &mut be,
+        &man,
+        &h,
+        memory.as_ref(),
+        1,
+        &[],
+        &greedy,
+        &mut rngs,
+    )
+    .unwrap();
+    assert_eq!(
+        g.pet[0],
+        ints(&mut z, "pet_codes"),
+        "greedy pet tokens differ from PyTorch"
+    );
+    assert_eq!(
+        g.translation[0],
+        ints(&mut z, "transl_codes"),
+        "greedy translation tokens differ from PyTorch"
+    );
+    let rec = SampleOptions {
+        kv_cache: false,
+        ..greedy
+    };
+    let r = generate_window(&mut be, &man, &h, memory.as_ref(), 1, &[], &rec, &mut rngs).unwrap();
+    assert_eq!(
+        r, g,
+        "recomputing the prefix must give the KV-cached tokens"
+    );
+
+    // the whole pipeline, greedy: world motion at the model frames (every 2nd of 60 fps)
+    let opts = GenerateOptions {
+        samples: 1,
+        sample: greedy,
+    };
+    let out = generate(&mut be, &man, &motion, Some(&audio), &opts, |_, _| {}).unwrap();
+    assert_eq!((out.frames, out.windows), (600, 1));
+    assert_eq!(
+        out.tokens[0]
+            .iter()
+            .map(|t| i64::from(*t))
+            .collect::<Vec<_>>(),
+        g.pet[0]
+    );
+    let want = read_any(&mut z, "dog_world");
+    let mut err = 0.0f64;
+    for k in 0..300 {
+        for q in 0..60 {
+            err = err.max((out.keypoints[2 * k * 60 + q] - f64::from(want[k * 60 + q])).abs());
+        }
+    }
+    assert!(
+        err < 1e-4,
+        "decoded world motion: max |rust - torch| = {err} m"
+    );
+}

@@ -1,0 +1,601 @@
+//! `ipet render`: headless figures (a grid of layers x frames) and videos.
+
+use crate::camera::{bounding_sphere, CameraSpec, Orbit, ViewCamera};
+use crate::data::{self, LoadOptions, Project, SkelKind};
+use crate::error::{Result, ViewerError};
+use crate::overlay::{Label, LabelPainter};
+use crate::render::Headless;
+use crate::scene::{self, SceneOptions};
+use image::RgbaImage;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// How tiles are arranged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GridMode {
+    /// One row per layer, one column per frame.
+    LayersByFrames,
+    /// One tile per frame, all layers overlaid.
+    Frames,
+}
+
+impl GridMode {
+    /// Parse `layers×frames` (or `layersxframes`, `layers,frames`) or `frames`.
+    pub fn parse(s: &str) -> Result<Self> {
+        let t = s.to_ascii_lowercase().replace(['×', 'x', '*', ','], "x");
+        match t.as_str() {
+            "layersxframes" => Ok(Self::LayersByFrames),
+            "frames" | "overlay" => Ok(Self::Frames),
+            _ => Err(ViewerError::Usage(format!(
+                "--grid `{s}`: expected layers×frames (one row per layer) or frames (layers overlaid)"
+            ))),
+        }
+    }
+}
+
+/// Parse `--frames`: `0,30,60`, ranges `0..600` (end exclusive) and steps `0..600:30`.
+pub fn parse_frames(s: &str) -> Result<Vec<usize>> {
+    let bad = |p: &str| {
+        ViewerError::Usage(format!(
+            "--frames `{s}`: `{p}` is not a frame number or range; use e.g. 0,30,60 or 0..600:30"
+        ))
+    };
+    let mut out = Vec::new();
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        if let Some((a, rest)) = part.split_once("..") {
+            let (b, step) = match rest.split_once(':') {
+                Some((b, st)) => (b, st.parse::<usize>().map_err(|_| bad(part))?),
+                None => (rest, 1),
+            };
+            let a: usize = a.parse().map_err(|_| bad(part))?;
+            let b: usize = b.parse().map_err(|_| bad(part))?;
+            if step == 0 || b <= a {
+                return Err(bad(part));
+            }
+            out.extend((a..b).step_by(step));
+        } else {
+            out.push(part.parse().map_err(|_| bad(part))?);
+        }
+    }
+    if out.is_empty() {
+        return Err(bad(s));
+    }
+    Ok(out)
+}
+
+/// Parse `--size WxH`.
+pub fn parse_size(s: &str) -> Result<[u32; 2]> {
+    let bad = || {
+        ViewerError::Usage(format!(
+            "--size `{s}`: expected WIDTHxHEIGHT, e.g. 1280x720"
+        ))
+    };
+    let (w, h) = s.split_once(['x', 'X', '×']).ok_or_else(bad)?;
+    let w: u32 = w.trim().parse().map_err(|_| bad())?;
+    let h: u32 = h.trim().parse().map_err(|_| bad())?;
+    if !(16..=8192).contains(&w) || !(16..=8192).contains(&h) {
+        return Err(ViewerError::Usage(format!(
+            "--size `{s}`: width and height must be within 16..8192"
+        )));
+    }
+    Ok([w, h])
+}
+
+/// Options of [`render`].
+#[derive(Debug, Clone)]
+pub struct RenderOptions {
+    pub inputs: Vec<PathBuf>,
+    pub load: LoadOptions,
+    /// Timeline frames (figure tiles, or the video's frames; empty = every frame for a video,
+    /// frame 0 for a figure).
+    pub frames: Vec<usize>,
+    pub grid: GridMode,
+    /// Tile / video size (pixels).
+    pub size: [u32; 2],
+    /// Figure PNG.
+    pub out: Option<PathBuf>,
+    /// Video (MP4 through ffmpeg; a PNG sequence when ffmpeg is absent).
+    pub video: Option<PathBuf>,
+    pub camera: CameraSpec,
+    /// Only the hands, framed on them (like the paper's Fig. 4).
+    pub hands_only: bool,
+    pub scene: SceneOptions,
+    /// Draw labels (layer, frame, time) on tiles.
+    pub labels: bool,
+    /// Render the first tile this many extra times and report the median frame time.
+    pub bench_frames: usize,
+}
+
+/// What [`render`] did.
+#[derive(Debug, Clone)]
+pub struct RenderSummary {
+    pub adapter: String,
+    pub load_seconds: f64,
+    pub layers: Vec<String>,
+    pub timeline_frames: usize,
+    pub fps: f64,
+    pub notes: Vec<String>,
+    pub outputs: Vec<PathBuf>,
+    /// Median and 90th percentile time of one tile (ms), when benchmarking or rendering.
+    pub frame_ms_median: f64,
+    pub frame_ms_p90: f64,
+    pub tiles: usize,
+}
+
+/// The camera for a tile: capture camera, orbit or automatic framing of `frames`.
+pub fn choose_camera(
+    pr: &Project,
+    layers: &[usize],
+    frames: &[usize],
+    spec: &CameraSpec,
+    size: [u32; 2],
+    opts: &SceneOptions,
+) -> Result<(ViewCamera, Option<String>)> {
+    if let CameraSpec::Capture(name) = spec {
+        let calib = pr
+            .session
+            .as_ref()
+            .and_then(|s| s.calibration.as_ref().map(|c| (s, c)))
+            .ok_or_else(|| {
+                ViewerError::Usage(format!(
+                    "--camera capture:{name} needs a session folder with calibration.toml among the inputs"
+                ))
+            })?;
+        let cam = calib
+            .1
+            .cameras
+            .iter()
+            .find(|c| &c.name == name)
+            .ok_or_else(|| {
+                ViewerError::input(
+                    calib.0.root.join("calibration.toml"),
+                    format!(
+                    "no camera `{name}` (cameras: {}); pass one of them to --camera capture:NAME",
+                    calib.1.names().join(", ")
+                ),
+                )
+            })?;
+        return Ok((ViewCamera::from_capture(cam, size), Some(name.clone())));
+    }
+    let mut orbit = Orbit::default();
+    let (az, el, dist, target) = match spec {
+        CameraSpec::Orbit {
+            azimuth,
+            elevation,
+            distance,
+            target,
+        } => (*azimuth, *elevation, *distance, *target),
+        _ => (orbit.azimuth, orbit.elevation, None, None),
+    };
+    orbit.azimuth = az;
+    orbit.elevation = el;
+    if dist.is_none() || target.is_none() {
+        let mut pts: Vec<[f32; 3]> = Vec::new();
+        for &li in layers {
+            let l = &pr.layers[li];
+            for &f in frames {
+                let Some(lf) = pr.layer_frame(l, f) else {
+                    continue;
+                };
+                for p in &l.parts {
+                    let on = match p.kind {
+                        SkelKind::Dog | SkelKind::Points => opts.dog,
+                        SkelKind::Body => opts.body,
+                        SkelKind::Hands => opts.hands,
+                    };
+                    if on {
+                        pts.extend_from_slice(p.frame(lf));
+                    }
+                }
+                if opts.mesh {
+                    if let Some(m) = &l.mesh {
+                        pts.extend(m.frame(lf).iter().step_by(7));
+                    }
+                }
+            }
+        }
+        if let Some((c, r)) = bounding_sphere(pts.iter()) {
+            orbit.frame_sphere(c, r, size[0] as f32 / size[1] as f32);
+        }
+    }
+    if let Some(d) = dist {
+        orbit.distance = d;
+    }
+    if let Some(t) = target {
+        orbit.target = t;
+    }
+    Ok((orbit.camera(size), None))
+}
+
+fn write_png(path: &Path, img: &RgbaImage) -> Result<()> {
+    ipet_core::fsutil::write_atomic(path, |f| {
+        let mut w = std::io::BufWriter::new(f);
+        image::codecs::png::PngEncoder::new(&mut w)
+            .write_image_rgba(img)
+            .map_err(std::io::Error::other)?;
+        w.flush()
+    })?;
+    Ok(())
+}
+
+trait PngRgba {
+    fn write_image_rgba(self, img: &RgbaImage) -> image::ImageResult<()>;
+}
+
+impl<W: std::io::Write> PngRgba for image::codecs::png::PngEncoder<W> {
+    fn write_image_rgba(self, img: &RgbaImage) -> image::ImageResult<()> {
+        use image::ImageEncoder;
+        self.write_image(
+            img.as_raw(),
+            img.width(),
+            img.height(),
+            image::ExtendedColorType::Rgba8,
+        )
+    }
+}
+
+/// Save an RGBA image as PNG atomically.
+pub fn save_png(path: &Path, img: &RgbaImage) -> Result<()> {
+    write_png(path, img).map_err(|e| ViewerError::Output {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// Render one tile: layers `layers` at timeline frame `f` with a label.
+#[allow(clippy::too_many_arguments)]
+pub fn render_tile(
+    hl: &mut Headless,
+    labels: Option<&mut LabelPainter>,
+    pr: &mut Project,
+    layers: &[usize],
+    f: usize,
+    cam: &ViewCamera,
+    capture: Option<&str>,
+    opts: &SceneOptions,
+    title: &str,
+) -> Result<RgbaImage> {
+    let list = scene::build(pr, layers, f, cam, capture, opts);
+    match labels {
+        Some(lp) => {
+            let text = vec![
+                Label::top_left(title),
+                Label::bottom_left(&format!("frame {f}  t = {:.2} s", pr.time(f))),
+            ];
+            hl.render_with(cam, &list, |gpu, enc, view, size| {
+                lp.paint(gpu, enc, view, size, &text, opts.dark)
+            })
+        }
+        None => hl.render(cam, &list),
+    }
+}
+
+/// `ipet render`: load, render the tiles, write the figure and/or video.
+pub fn render(opts: &RenderOptions, progress: &dyn Fn(usize, usize)) -> Result<RenderSummary> {
+    if opts.out.is_none() && opts.video.is_none() && opts.bench_frames == 0 {
+        return Err(ViewerError::Usage(
+            "nothing to write: pass --out fig.png and/or --video out.mp4".into(),
+        ));
+    }
+    let t0 = Instant::now();
+    let mut pr = data::load(&opts.inputs, &opts.load)?;
+    let load_seconds = t0.elapsed().as_secs_f64();
+    let mut sopts = opts.scene.clone();
+    if opts.hands_only {
+        sopts.dog = false;
+        sopts.body = false;
+        sopts.hands = true;
+        sopts.grid = false;
+        sopts.mesh = false;
+        if !pr.layers.iter().any(|l| l.part(SkelKind::Hands).is_some()) {
+            return Err(ViewerError::Usage(
+                "--hands-only: no loaded layer has hands (gt/human.npz `hands` or a 42-joint npz)"
+                    .into(),
+            ));
+        }
+    }
+    let layers: Vec<usize> = (0..pr.layers.len()).collect();
+    let mut notes = pr.notes.clone();
+    let figure_frames: Vec<usize> = if opts.frames.is_empty() {
+        vec![0]
+    } else {
+        opts.frames.clone()
+    };
+    for &f in &figure_frames {
+        if f >= pr.frames {
+            return Err(ViewerError::Usage(format!(
+                "--frames: frame {f} is past the end of the timeline ({} frames at {} fps)",
+                pr.frames, pr.fps
+            )));
+        }
+    }
+    let mut hl = Headless::new()?;
+    let mut lp = if opts.labels {
+        Some(LabelPainter::new(&hl.gpu.device))
+    } else {
+        None
+    };
+    let mut outputs = Vec::new();
+    let mut times = Vec::new();
+    let size = opts.size;
+    let (cam, capture) = choose_camera(&pr, &layers, &figure_frames, &opts.camera, size, &sopts)?;
+    if let Some(c) = &capture {
+        let cs = pr
+            .session
+            .as_ref()
+            .and_then(|s| s.calibration.as_ref())
+            .and_then(|cal| cal.cameras.iter().find(|k| &k.name == c))
+            .map(|k| k.size);
+        if let Some(cs) = cs {
+            let a = cs[0] as f64 / cs[1] as f64;
+            let b = size[0] as f64 / size[1] as f64;
+            if (a - b).abs() > 0.01 {
+                notes.push(format!(
+                    "camera {c} is {}x{} but --size is {}x{}: the image is stretched; pass a size with the same aspect",
+                    cs[0], cs[1], size[0], size[1]
+                ));
+            }
+        }
+    }
+    let mut tiles = 0usize;
+    if let Some(out) = &opts.out {
+        let rows: Vec<(String, Vec<usize>)> = match opts.grid {
+            GridMode::LayersByFrames => pr
+                .layers
+                .iter()
+                .enumerate()
+                .map(|(i, l)| (l.name.clone(), vec![i]))
+                .collect(),
+            GridMode::Frames => vec![(
+                pr.layers
+                    .iter()
+                    .map(|l| l.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(" + "),
+                layers.clone(),
+            )],
+        };
+        let cols = figure_frames.len() as u32;
+        let mut fig = RgbaImage::new(size[0] * cols, size[1] * rows.len() as u32);
+        let total = rows.len() * figure_frames.len();
+        for (r, (name, ls)) in rows.iter().enumerate() {
+            for (c, &f) in figure_frames.iter().enumerate() {
+                let t = Instant::now();
+                let tile = render_tile(
+                    &mut hl,
+                    lp.as_mut(),
+                    &mut pr,
+                    ls,
+                    f,
+                    &cam,
+                    capture.as_deref(),
+                    &sopts,
+                    name,
+                )?;
+                times.push(t.elapsed().as_secs_f64() * 1e3);
+                image::imageops::replace(
+                    &mut fig,
+                    &tile,
+                    (c as u32 * size[0]) as i64,
+                    (r as u32 * size[1]) as i64,
+                );
+                tiles += 1;
+                progress(tiles, total);
+            }
+        }
+        save_png(out, &fig)?;
+        outputs.push(out.clone());
+    }
+    if opts.bench_frames > 0 {
+        times.clear();
+        let f = figure_frames[0];
+        for _ in 0..opts.bench_frames {
+            let t = Instant::now();
+            let list = scene::build(&mut pr, &layers, f, &cam, capture.as_deref(), &sopts);
+            hl.render(&cam, &list)?;
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    if let Some(video) = &opts.video {
+        let frames: Vec<usize> = if opts.frames.is_empty() {
+            (0..pr.frames).collect()
+        } else {
+            opts.frames.clone()
+        };
+        let (vcam, vcap) = choose_camera(&pr, &layers, &frames, &opts.camera, size, &sopts)?;
+        let written = write_video(
+            &mut hl,
+            lp.as_mut(),
+            &mut pr,
+            &layers,
+            &frames,
+            &vcam,
+            vcap.as_deref(),
+            &sopts,
+            video,
+            &mut notes,
+            progress,
+        )?;
+        outputs.push(written);
+    }
+    let (median, p90) = percentiles(&mut times);
+    Ok(RenderSummary {
+        adapter: hl.adapter().to_string(),
+        load_seconds,
+        layers: pr.layers.iter().map(|l| l.name.clone()).collect(),
+        timeline_frames: pr.frames,
+        fps: pr.fps,
+        notes,
+        outputs,
+        frame_ms_median: median,
+        frame_ms_p90: p90,
+        tiles,
+    })
+}
+
+fn percentiles(t: &mut [f64]) -> (f64, f64) {
+    if t.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    t.sort_by(|a, b| a.total_cmp(b));
+    let at = |q: f64| t[((t.len() - 1) as f64 * q).round() as usize];
+    (at(0.5), at(0.9))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_video(
+    hl: &mut Headless,
+    mut lp: Option<&mut LabelPainter>,
+    pr: &mut Project,
+    layers: &[usize],
+    frames: &[usize],
+    cam: &ViewCamera,
+    capture: Option<&str>,
+    opts: &SceneOptions,
+    out: &Path,
+    notes: &mut Vec<String>,
+    progress: &dyn Fn(usize, usize),
+) -> Result<PathBuf> {
+    let title = pr
+        .layers
+        .iter()
+        .map(|l| l.name.as_str())
+        .collect::<Vec<_>>()
+        .join(" + ");
+    let size = cam.size;
+    let have_ffmpeg = std::process::Command::new("ffmpeg")
+        .arg("-version")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    let oerr = |p: &Path, m: String| ViewerError::Output {
+        path: p.to_path_buf(),
+        message: m,
+    };
+    if !have_ffmpeg {
+        let dir = out.with_extension("frames");
+        std::fs::create_dir_all(&dir).map_err(|e| oerr(&dir, e.to_string()))?;
+        for (i, &f) in frames.iter().enumerate() {
+            let img = render_tile(
+                hl,
+                lp.as_deref_mut(),
+                pr,
+                layers,
+                f,
+                cam,
+                capture,
+                opts,
+                &title,
+            )?;
+            save_png(&dir.join(format!("frame_{i:06}.png")), &img)?;
+            progress(i + 1, frames.len());
+        }
+        notes.push(format!(
+            "ffmpeg not found: wrote a PNG sequence to {} (install ffmpeg for MP4)",
+            dir.display()
+        ));
+        return Ok(dir);
+    }
+    let dir = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| oerr(dir, e.to_string()))?;
+    let tmp = dir.join(format!(
+        ".ipet-tmp-{}.{}",
+        out.file_name().and_then(|n| n.to_str()).unwrap_or("video"),
+        out.extension().and_then(|e| e.to_str()).unwrap_or("mp4")
+    ));
+    let mut child = std::process::Command::new("ffmpeg")
+        .args([
+            "-y",
+            "-loglevel",
+            "error",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgba",
+            "-s",
+        ])
+        .arg(format!("{}x{}", size[0], size[1]))
+        .arg("-r")
+        .arg(format!("{}", pr.fps))
+        .args([
+            "-i",
+            "-",
+            "-vf",
+            "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+            "-pix_fmt",
+            "yuv420p",
+        ])
+        .args(["-c:v", "libx264", "-preset", "veryfast", "-crf", "20"])
+        .arg(&tmp)
+        .stdin(std::process::Stdio::piped())
+        .spawn()
+        .map_err(|e| oerr(out, format!("cannot start ffmpeg: {e}")))?;
+    let result = (|| -> Result<()> {
+        let stdin = child
+            .stdin
+            .as_mut()
+            .ok_or_else(|| oerr(out, "ffmpeg stdin unavailable".into()))?;
+        for (i, &f) in frames.iter().enumerate() {
+            let img = render_tile(
+                hl,
+                lp.as_deref_mut(),
+                pr,
+                layers,
+                f,
+                cam,
+                capture,
+                opts,
+                &title,
+            )?;
+            stdin
+                .write_all(img.as_raw())
+                .map_err(|e| oerr(out, format!("ffmpeg stopped reading: {e}")))?;
+            progress(i + 1, frames.len());
+        }
+        Ok(())
+    })();
+    drop(child.stdin.take());
+    let status = child
+        .wait()
+        .map_err(|e| oerr(out, format!("ffmpeg failed: {e}")))?;
+    result?;
+    if !status.success() {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(oerr(out, format!("ffmpeg exited with {status}")));
+    }
+    std::fs::rename(&tmp, out).map_err(|e| oerr(out, e.to_string()))?;
+    Ok(out.to_path_buf())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    #[test]
+    fn frames_and_sizes_parse_exactly() {
+        assert_eq!(parse_frames("0,30,60").unwrap(), vec![0, 30, 60]);
+        assert_eq!(parse_frames("0..10:4, 20").unwrap(), vec![0, 4, 8, 20]);
+        assert!(parse_frames("5..5").is_err());
+        assert!(parse_frames("a").is_err());
+        assert_eq!(parse_size("1280x720").unwrap(), [1280, 720]);
+        assert!(parse_size("1280").is_err());
+        assert!(parse_size("0x720").is_err());
+        assert_eq!(
+            GridMode::parse("layers×frames").unwrap(),
+            GridMode::LayersByFrames
+        );
+        assert_eq!(
+            GridMode::parse("layersxframes").unwrap(),
+            GridMode::LayersByFrames
+        );
+        assert_eq!(GridMode::parse("frames").unwrap(), GridMode::Frames);
+        assert!(GridMode::parse("cols").is_err());
+    }
+}

@@ -1,0 +1,268 @@
+//! Loading layers from the formats of docs/FORMATS.md (no GPU needed).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use ipet_core::npz::NpzOut;
+use ndarray::{Array1, Array2, Array3, Array4};
+use std::path::{Path, PathBuf};
+use viewer::data::{self, LoadOptions, ScalarKind, SkelKind};
+use viewer::ViewerError;
+
+fn fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/session")
+}
+
+fn gt_dog() -> Array3<f32> {
+    let a = ipet_core::npz::read_one::<f32>(
+        &fixture().join("gt/dog.npz"),
+        "keypoints",
+        &[None, Some(20), Some(3)],
+    )
+    .unwrap();
+    a.into_dimensionality().unwrap()
+}
+
+#[test]
+fn session_folder_gives_gt_and_triangulated_layers_with_marks_audio_and_caption() {
+    let mut pr = data::load(&[fixture()], &LoadOptions::default()).unwrap();
+    let names: Vec<&str> = pr.layers.iter().map(|l| l.name.as_str()).collect();
+    assert_eq!(names, ["gt", "triangulated"]);
+    let gt = &pr.layers[0];
+    let kinds: Vec<SkelKind> = gt.parts.iter().map(|p| p.kind).collect();
+    assert_eq!(kinds, [SkelKind::Dog, SkelKind::Body, SkelKind::Hands]);
+    assert_eq!(gt.frames(), 160);
+    assert_eq!((pr.fps, pr.frames), (20.0, 160));
+    let tri = pr.layers[1].part(SkelKind::Dog).unwrap();
+    assert_eq!(tri.scalar.as_ref().unwrap().0, ScalarKind::ErrorPx);
+    // The command word of session.toml is a timeline mark at its exact times.
+    let m = pr.marks();
+    assert_eq!(m.len(), 1);
+    assert_eq!(m[0].label, "jump");
+    assert!((m[0].start - 2.010303).abs() < 1e-9 && (m[0].end - 3.099753).abs() < 1e-9);
+    assert_eq!(pr.caption(), "The trainer commands the dog to jump.");
+    let w = pr.session.as_ref().unwrap().waveform.as_ref().unwrap();
+    assert!((w.seconds - 8.0).abs() < 1e-6, "{}", w.seconds);
+    assert_eq!(w.bins.len(), 4000);
+    // The clap is loud: the envelope peak is well above the noise floor.
+    let peak = w.bins.iter().map(|b| b.1).fold(0.0f32, f32::max);
+    assert!(peak > 0.2, "peak {peak}");
+    // Detections and masks of cam01 load on demand; cam02's files were removed.
+    let s = pr.session.as_mut().unwrap();
+    let d = s.detections("cam01").unwrap();
+    assert_eq!(d.parts.len(), 3);
+    assert_eq!((d.parts[0].1, d.parts[0].2), (160, 20));
+    assert!(s.detections("cam02").is_none());
+    let mk = s.masks("cam01").unwrap();
+    assert_eq!((mk.frames, mk.scale), (160, 8));
+    assert_eq!((mk.height, mk.width), (135, 240));
+    // No alignment note: every layer has 160 frames at 20 fps.
+    assert!(
+        pr.notes.iter().all(|n| !n.starts_with("aligned by time")),
+        "{:?}",
+        pr.notes
+    );
+}
+
+#[test]
+fn triangulation_is_close_to_ground_truth_and_mpjpe_is_exact() {
+    let pr = data::load(&[fixture()], &LoadOptions::default()).unwrap();
+    let mut sum = 0.0;
+    for f in 0..pr.frames {
+        let m = data::layer_mpjpe(&pr, 1, 0, f);
+        assert_eq!(m.len(), 1);
+        assert_eq!(m[0].0, SkelKind::Dog);
+        sum += m[0].1;
+    }
+    let mean_mm = sum / pr.frames as f64 * 1000.0;
+    // The triangulation of the synthetic session is good to a few centimetres.
+    assert!(mean_mm < 40.0 && mean_mm > 0.1, "mean MPJPE {mean_mm} mm");
+    // Exact: shifting every joint by 0.1 m gives 100 mm.
+    let a = [[0.0f32, 0.0, 0.0], [1.0, 2.0, 3.0]];
+    let b = [[0.1f32, 0.0, 0.0], [1.0, 2.1, 3.0]];
+    assert!((data::mpjpe(&a, &b).unwrap() - 0.1).abs() < 1e-6);
+    let n = [[f32::NAN, 0.0, 0.0], [1.0, 2.0, 3.0]];
+    assert!((data::mpjpe(&n, &a).unwrap()).abs() < 1e-12);
+}
+
+fn write_generated(dir: &Path, samples: usize, frames: usize, fps: f32) -> PathBuf {
+    let dog = gt_dog();
+    let mut k = Array4::<f32>::zeros((samples, frames, 20, 3));
+    for s in 0..samples {
+        for f in 0..frames {
+            for j in 0..20 {
+                for c in 0..3 {
+                    let src = dog[[(f * 2).min(dog.shape()[0] - 1), j, c]];
+                    k[[s, f, j, c]] = src + if c == 0 { 0.5 * s as f32 } else { 0.0 };
+                }
+            }
+        }
+    }
+    let p = dir.join("generated").join("ipmg.npz");
+    NpzOut::new()
+        .add("keypoints", k)
+        .add("fps", Array1::from(vec![fps]))
+        .write(&p)
+        .unwrap();
+    p
+}
+
+#[test]
+fn generated_samples_become_layers_aligned_by_time() {
+    let tmp = tempfile::tempdir().unwrap();
+    let g = write_generated(tmp.path(), 3, 80, 10.0);
+    let pr = data::load(&[fixture(), g], &LoadOptions::default()).unwrap();
+    let names: Vec<&str> = pr.layers.iter().map(|l| l.name.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "gt",
+            "triangulated",
+            "gen:ipmg#0",
+            "gen:ipmg#1",
+            "gen:ipmg#2"
+        ]
+    );
+    let g1 = &pr.layers[3];
+    assert_eq!((g1.fps, g1.frames()), (10.0, 80));
+    // 10 fps vs 20 fps: timeline frame 40 (t = 2 s) shows generated frame 20.
+    assert_eq!(pr.layer_frame(g1, 40), Some(20));
+    assert_eq!(pr.layer_frame(g1, 159), None, "past the layer's 8 s end");
+    assert!(pr
+        .notes
+        .iter()
+        .any(|n| n.starts_with("aligned by time (layers differ in fps)")));
+    // Sample 1 is sample 0 shifted by 0.5 m: MPJPE exactly 500 mm.
+    let m = data::layer_mpjpe(&pr, 3, 2, 40);
+    assert!((m[0].1 - 0.5).abs() < 1e-6, "{m:?}");
+    // --layers keeps only matching names.
+    let lo = LoadOptions {
+        layers: vec!["gen".into()],
+        session: None,
+    };
+    let g = tmp.path().join("generated/ipmg.npz");
+    let only = data::load(&[fixture(), g], &lo).unwrap();
+    assert_eq!(only.layers.len(), 3);
+}
+
+#[test]
+fn fit_npz_loads_as_a_mesh_layer_and_glb_as_a_static_mesh() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dog = gt_dog();
+    let frames: Vec<Vec<[f32; 3]>> = (0..dog.shape()[0])
+        .map(|f| {
+            (0..20)
+                .map(|j| [dog[[f, j, 0]], dog[[f, j, 1]], dog[[f, j, 2]]])
+                .collect()
+        })
+        .collect();
+    let refs: Vec<&[[f32; 3]]> = frames.iter().map(|v| v.as_slice()).collect();
+    let m = viewer::mesh::capsule_sequence(&refs, &ipet_core::Skeleton::dog().bones(), 0.03);
+    let v = Array3::from_shape_vec(
+        (m.frames, m.verts, 3),
+        m.positions.iter().flatten().copied().collect(),
+    )
+    .unwrap();
+    let f = Array2::from_shape_vec(
+        (m.faces.len(), 3),
+        m.faces.iter().flatten().map(|&x| x as i32).collect(),
+    )
+    .unwrap();
+    let p = tmp.path().join("fit/dog.npz");
+    NpzOut::new()
+        .add("vertices", v)
+        .add("faces", f)
+        .add("keypoints", dog.clone())
+        .write(&p)
+        .unwrap();
+    let pr = data::load(std::slice::from_ref(&p), &LoadOptions::default()).unwrap();
+    let l = &pr.layers[0];
+    let mesh = l.mesh.as_ref().unwrap();
+    assert_eq!(
+        (mesh.frames, mesh.verts, mesh.faces.len()),
+        (160, m.verts, m.faces.len())
+    );
+    assert_eq!(l.part(SkelKind::Dog).unwrap().frames, 160);
+    // No fps key and no session beside it: 60 fps, said in a note.
+    assert_eq!(l.fps, 60.0);
+    assert!(
+        pr.notes.iter().any(|n| n.contains("assuming 60 fps")),
+        "{:?}",
+        pr.notes
+    );
+
+    let fox = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/Fox.glb");
+    let pr = data::load(&[fox], &LoadOptions::default()).unwrap();
+    let mesh = pr.layers[0].mesh.as_ref().unwrap();
+    assert_eq!((mesh.frames, mesh.verts), (1, 1728));
+    assert_eq!(mesh.faces.len(), 576);
+}
+
+#[test]
+fn bad_inputs_give_one_line_errors_naming_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let missing = tmp.path().join("nope");
+    let e = data::load(std::slice::from_ref(&missing), &LoadOptions::default()).unwrap_err();
+    assert!(matches!(e, ViewerError::Missing(_)));
+    assert!(
+        e.to_string().contains("nope: no such file or folder"),
+        "{e}"
+    );
+
+    // A dog array with 19 joints in gt/dog.npz.
+    let s = tmp.path().join("s");
+    std::fs::create_dir_all(s.join("gt")).unwrap();
+    std::fs::copy(fixture().join("session.toml"), s.join("session.toml")).unwrap();
+    NpzOut::new()
+        .add("keypoints", Array3::<f32>::zeros((160, 19, 3)))
+        .write(&s.join("gt/dog.npz"))
+        .unwrap();
+    let e = data::load(std::slice::from_ref(&s), &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("gt/dog.npz") && e.contains("keypoints") && e.contains("(*, 20, 3)"),
+        "{e}"
+    );
+    assert!(!e.contains('\n'));
+
+    // A generated file with the wrong joint count.
+    let g = tmp.path().join("gen.npz");
+    NpzOut::new()
+        .add("keypoints", Array4::<f32>::zeros((2, 10, 17, 3)))
+        .write(&g)
+        .unwrap();
+    let e = data::load(&[g], &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("gen.npz") && e.contains("(N, F, 20, 3)"), "{e}");
+
+    // An npz without any known key.
+    let u = tmp.path().join("u.npz");
+    NpzOut::new()
+        .add("foo", Array1::<f32>::zeros(3))
+        .write(&u)
+        .unwrap();
+    let e = data::load(&[u], &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("u.npz") && e.contains("keys: foo"), "{e}");
+
+    // A folder that is neither a session nor a dataset.
+    let e = data::load(&[tmp.path().to_path_buf()], &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("neither session.toml nor dataset.toml"), "{e}");
+
+    // Unknown joint count in a bare keypoint file: drawn as points, with a note.
+    let k = tmp.path().join("mouse.npz");
+    NpzOut::new()
+        .add("keypoints", Array3::<f32>::zeros((5, 7, 3)))
+        .add("fps", Array1::from(vec![30.0f32]))
+        .write(&k)
+        .unwrap();
+    let pr = data::load(&[k], &LoadOptions::default()).unwrap();
+    assert_eq!(pr.layers[0].parts[0].kind, SkelKind::Points);
+    assert!(pr
+        .notes
+        .iter()
+        .any(|n| n.contains("7 joints match no built-in skeleton")));
+}

@@ -1,0 +1,172 @@
+"""Configuration: TOML files under ``python-train/configs/`` merged over :data:`DEFAULTS`.
+
+Every key of a config file must exist in :data:`DEFAULTS` (typos are errors). Overrides from
+the command line: ``--set gpt.layers=2 --set ablation.no_audio=true`` (values parsed as TOML).
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+from typing import Any
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+
+_TOKENIZER = {
+    "base": 128,
+    "mults": [1, 2, 4, 4],
+    "down": [2, 2, 1, 1],  # per-stage temporal downsampling; product = tokens per frame ratio
+    "res_blocks": 2,
+    "code_dim": 128,
+    "codebook": 512,
+    "ema_decay": 0.99,
+    "dead_threshold": 1.0,  # EMA of per-batch usage below which a code is reset to a random encoder output
+    "epochs": 100,
+    "lr": 2e-4,
+    "batch": 64,
+}
+
+DEFAULTS: dict[str, Any] = {
+    "name": "ipmg",
+    "seed": 0,
+    "data": {
+        "window": 300,  # T frames at 30 fps
+        "stride": 50,
+        "source": "gt",  # gt | triangulated
+    },
+    "petvae": dict(_TOKENIZER, codebook=1024, beta=0.02, beta_warmup_epochs=50, bone_loss=True, bone_weight=1.0),
+    "body": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),
+    "hand": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),
+    "transl": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),
+    "audio": {
+        "features": "logmel",  # logmel (built in) | mert (precomputed, see INTERFACES.md)
+        "feature_dim": 80,
+        "pool": 4,  # average-pool the projected features over this many feature frames
+        "dropout": 0.1,  # probability of replacing a clip's audio with silence in training
+    },
+    "gpt": {
+        "layers": 6,
+        "heads": 8,
+        "width": 512,
+        "ffn": 2048,
+        "dropout": 0.1,
+        "epochs": 100,
+        "lr": 2e-4,
+        "batch": 32,
+        "weight_decay": 0.01,
+        "top_k": 50,
+        "temperature": 1.0,
+    },
+    "ablation": {
+        "no_audio": False,
+        "body_only": False,
+        "hand_only": False,
+    },
+    "train": {
+        "amp": False,  # bf16 autocast on CUDA
+        "workers": 0,
+        "log_every": 20,
+    },
+}
+
+
+def _merge(base: dict, over: dict, path: str = "") -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        key = f"{path}{k}"
+        if k not in base:
+            raise ValueError(f"unknown config key `{key}`; known keys: {', '.join(sorted(base))}")
+        if isinstance(base[k], dict):
+            if not isinstance(v, dict):
+                raise ValueError(f"config key `{key}` must be a table")
+            out[k] = _merge(base[k], v, key + ".")
+        else:
+            out[k] = v
+    return out
+
+
+def parse_override(s: str) -> dict:
+    """``a.b=value`` -> ``{"a": {"b": value}}`` (value parsed as TOML, else a string)."""
+    if "=" not in s:
+        raise ValueError(f"--set {s!r}: expected KEY=VALUE, e.g. gpt.layers=2")
+    key, val = s.split("=", 1)
+    try:
+        value = tomllib.loads(f"v = {val}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = val
+    out: dict = {}
+    cur = out
+    parts = key.strip().split(".")
+    for p in parts[:-1]:
+        cur = cur.setdefault(p, {})
+    cur[parts[-1]] = value
+    return out
+
+
+def resolve_path(name: str | Path) -> Path:
+    p = Path(name)
+    if p.exists():
+        return p
+    q = CONFIG_DIR / f"{name}.toml"
+    if q.exists():
+        return q
+    raise FileNotFoundError(f"config {name}: no such file, and no {q}; use `paper`, `small` or a TOML path")
+
+
+def load_config(name: str | Path = "small", overrides: list[str] | None = None) -> dict:
+    """Load a config by name (``paper``, ``small``) or path and apply ``--set`` overrides."""
+    path = resolve_path(name)
+    with open(path, "rb") as f:
+        try:
+            raw = tomllib.load(f)
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"{path}: invalid TOML: {e}") from e
+    try:
+        cfg = _merge(DEFAULTS, raw)
+        for o in overrides or []:
+            cfg = _merge(cfg, parse_override(o))
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from e
+    validate(cfg)
+    return cfg
+
+
+def from_dict(d: dict) -> dict:
+    cfg = _merge(DEFAULTS, d)
+    validate(cfg)
+    return cfg
+
+
+def tokens_per_window(cfg: dict, name: str) -> int:
+    down = 1
+    for d in cfg[name]["down"]:
+        down *= int(d)
+    return cfg["data"]["window"] // down
+
+
+def downsampling(cfg: dict, name: str) -> int:
+    down = 1
+    for d in cfg[name]["down"]:
+        down *= int(d)
+    return down
+
+
+def validate(cfg: dict) -> None:
+    t = int(cfg["data"]["window"])
+    for name in ("petvae", "body", "hand", "transl"):
+        c = cfg[name]
+        if len(c["mults"]) != len(c["down"]):
+            raise ValueError(f"`{name}.mults` and `{name}.down` must have the same length")
+        d = downsampling(cfg, name)
+        if t % d:
+            raise ValueError(f"`data.window` = {t} is not divisible by the `{name}` downsampling {d}")
+    if cfg["ablation"]["body_only"] and cfg["ablation"]["hand_only"]:
+        raise ValueError("`ablation.body_only` and `ablation.hand_only` exclude each other")
+    n = {tokens_per_window(cfg, k) for k in ("petvae", "body", "hand", "transl")}
+    if len(n) != 1:
+        raise ValueError("all tokenizers must give the same number of tokens per window (same downsampling product)")
+    if cfg["gpt"]["width"] % cfg["gpt"]["heads"]:
+        raise ValueError("`gpt.width` must be divisible by `gpt.heads`")
+    if cfg["data"]["source"] not in ("gt", "triangulated"):
+        raise ValueError("`data.source` must be `gt` or `triangulated`")

@@ -1,0 +1,149 @@
+"""``ipmg eval``: train the evaluator, or score a trained IPMG run / generated motion.
+
+    ipmg eval fit   --data D --out runs/eval [--config small|paper|FILE]
+    ipmg eval score --evaluator runs/eval/evaluator.pt --data D --run runs/small [--seeds 3]
+    ipmg eval score --evaluator runs/eval/evaluator.pt --data D --generated gen.npz
+
+Scores are computed on the validation windows of ``D`` (T and stride from ``--config``'s
+IPMG config, val stride ``--val-stride``). ``--generated`` is an npz with ``dog``
+(S, N, T, 20, 3) or (N, T, 20, 3): canonical dog motion for those N windows in
+:func:`ipmg.windows.load_windows` order, S seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .evaluator import METRICS, EvalConfig, EvalError, Evaluator
+
+
+def _windows(data: str, split: str, config: str, val_stride: int | None):
+    from ..config import load_config
+    from ..data import load_dataset
+    from ..windows import load_windows
+
+    cfg = load_config(config)
+    d = cfg["data"]
+    stride = d["stride"] if (split == "train" or val_stride is None) else val_stride
+    w = load_windows(data, split, d["window"], stride, d["source"])
+    dogs = sorted({s["dog"] for s in load_dataset(data).info["sessions"]})
+    return w, {k: i for i, k in enumerate(dogs)}
+
+
+def _eval_config(name: str, n_dogs: int) -> EvalConfig:
+    from ..tables import load_section_config
+
+    raw = load_section_config(name, "eval")
+    raw = dict(raw.get("eval", raw))
+    known = {f.name for f in fields(EvalConfig)}
+    unknown = sorted(set(raw) - known)
+    if unknown:
+        raise EvalError(f"eval config {name}: unknown settings {unknown}; known: {sorted(known)}")
+    raw["n_classes"] = int(raw.get("n_classes") or n_dogs)
+    return EvalConfig(**raw)
+
+
+def _print(summary: dict, file=sys.stdout) -> None:
+    for k in METRICS:
+        if k in summary:
+            print(f"{k:>11}  {summary[k]['mean']:10.4f} ± {summary[k]['ci95']:.4f}", file=file)
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="ipmg eval", description="Motion evaluator: FID_k, FID_s, R-precision hand/body, Div_k, Div_s (paper §6.2, Appendix F).")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    f = sub.add_parser("fit", help="train the identity classifier and the contrastive embedders on the train split")
+    f.add_argument("--data", required=True)
+    f.add_argument("--out", required=True, help="folder for evaluator.pt and evaluator.json")
+    f.add_argument("--config", default="small", help="small | paper | FILE: IPMG config (windows) and configs/eval_<config>.toml")
+    f.add_argument("--eval-config", default=None)
+    f.add_argument("--threads", type=int, default=None)
+    s = sub.add_parser("score", help="score an IPMG run or generated motion on the val windows")
+    s.add_argument("--evaluator", required=True, help="evaluator.pt from `ipmg eval fit`")
+    s.add_argument("--data", required=True)
+    g = s.add_mutually_exclusive_group(required=True)
+    g.add_argument("--run", help="IPMG run folder or model.pt (sampled with --seeds seeds)")
+    g.add_argument("--generated", help="npz with `dog` (S, N, T, 20, 3) or (N, T, 20, 3)")
+    s.add_argument("--config", default="small")
+    s.add_argument("--val-stride", type=int, default=50)
+    s.add_argument("--seeds", type=int, default=None, help="default: the evaluator's `repeats`")
+    s.add_argument("--out", default=None, help="write the metrics JSON here")
+    s.add_argument("--threads", type=int, default=None)
+    a = p.parse_args(argv)
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    try:
+        if a.cmd == "fit":
+            return _fit(a)
+        return _score(a)
+    except (EvalError, FileNotFoundError, ValueError, KeyError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
+def _fit(a: argparse.Namespace) -> int:
+    from ..tables import eval_clips
+
+    tr, idx = _windows(a.data, "train", a.config, None)
+    cfg = _eval_config(a.eval_config or a.config, len(idx))
+    ev = Evaluator.fit(eval_clips(tr, idx), cfg, log=lambda m: print(m, file=sys.stderr))
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ev.save(out / "evaluator.pt")
+    info: dict = {"train_windows": len(tr), "n_classes": cfg.n_classes}
+    try:
+        va, _ = _windows(a.data, "val", a.config, 50)
+        vc = eval_clips(va, idx)
+        info["val_identity_accuracy"] = float((ev.classify(vc.dog, vc.mask) == vc.dog_id).mean())
+        info["val_gt_metrics"] = ev.score_runs([vc.dog] * cfg.repeats, vc)
+        _print(info["val_gt_metrics"])
+    except ValueError as e:
+        info["val"] = f"no validation windows: {e}"
+    tmp = out / ".evaluator.json.tmp"
+    tmp.write_text(json.dumps(info, indent=2) + "\n")
+    tmp.replace(out / "evaluator.json")
+    print(f"wrote {out / 'evaluator.pt'}; val identity accuracy {info.get('val_identity_accuracy', float('nan')):.3f}")
+    return 0
+
+
+def _score(a: argparse.Namespace) -> int:
+    from ..tables import eval_clips
+
+    ev = Evaluator.load(a.evaluator)
+    va, idx = _windows(a.data, "val", a.config, a.val_stride)
+    ref = eval_clips(va, idx)
+    seeds = a.seeds or ev.config.repeats
+    if a.run:
+        from ..system import load_system
+
+        sysm = load_system(a.run)
+        gens = [sysm.generate(va.arrays, samples=1, seed=s)["dog"][:, 0] for s in range(seeds)]
+    else:
+        with np.load(a.generated) as z:
+            if "dog" not in z.files:
+                raise EvalError(f"{a.generated}: no array `dog`; expected (S, N, T, 20, 3) canonical dog motion")
+            d = z["dog"]
+        d = d[None] if d.ndim == 4 else d
+        if d.ndim != 5 or d.shape[1:] != ref.dog.shape:
+            raise EvalError(f"{a.generated}: `dog` has shape {d.shape}, expected (S, {', '.join(map(str, ref.dog.shape))}) for the val windows")
+        gens = list(d)
+        seeds = len(gens)
+    summary = ev.score_runs(gens, ref, list(range(seeds)))
+    _print(summary)
+    if a.out:
+        path = Path(a.out)
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(json.dumps({"seeds": seeds, "val_windows": len(va), "metrics": summary}, indent=2) + "\n")
+        tmp.replace(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

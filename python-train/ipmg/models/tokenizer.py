@@ -1,0 +1,319 @@
+"""1D convolutional VQ-VAE tokenizers (Appendix A): PetVAE, body/hand and translation.
+
+Architecture (all configurable): input projection, ``len(mults)`` stages of ``res_blocks``
+residual blocks (RMSNorm over channels, SiLU, kernel-3 convs) with channels ``base * mult``
+and a strided conv (kernel 2d, stride d) after stage i when ``down[i] = d > 1``; a single EMA
+vector quantizer with dead-code reset; a symmetric decoder (nearest upsampling + conv) with
+one output head per stream. The PetVAE adds the Bone Length Regressor.
+
+Inputs and outputs are in the model's *raw* units (canonical metres, axis-angle); the
+per-feature normalisation statistics are buffers of the model, so exported graphs take raw
+features and return raw motion.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ..features import DOG_PARENTS, WITHERS
+
+
+class RMSNorm(nn.Module):
+    """RMS normalisation over the channel axis of (B, C, T)."""
+
+    def __init__(self, ch: int, eps: float = 1e-6):
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(ch))
+        self.eps = eps
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x * torch.rsqrt(x.pow(2).mean(dim=1, keepdim=True) + self.eps) * self.weight[None, :, None]
+
+
+class ResBlock(nn.Module):
+    def __init__(self, cin: int, cout: int):
+        super().__init__()
+        self.n1 = RMSNorm(cin)
+        self.c1 = nn.Conv1d(cin, cout, 3, padding=1)
+        self.n2 = RMSNorm(cout)
+        self.c2 = nn.Conv1d(cout, cout, 3, padding=1)
+        self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.c1(F.silu(self.n1(x)))
+        h = self.c2(F.silu(self.n2(h)))
+        return self.skip(x) + h
+
+
+class Encoder(nn.Module):
+    def __init__(self, cin: int, base: int, mults: list[int], down: list[int], res_blocks: int, code_dim: int):
+        super().__init__()
+        chs = [base * m for m in mults]
+        self.inp = nn.Conv1d(cin, chs[0], 3, padding=1)
+        layers: list[nn.Module] = []
+        c = chs[0]
+        for ch, d in zip(chs, down):
+            for _ in range(res_blocks):
+                layers.append(ResBlock(c, ch))
+                c = ch
+            if d > 1:
+                layers.append(nn.Conv1d(c, c, 2 * d, stride=d, padding=d // 2))
+        self.body = nn.Sequential(*layers)
+        self.norm = RMSNorm(c)
+        self.out = nn.Conv1d(c, code_dim, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.out(F.silu(self.norm(self.body(self.inp(x)))))
+
+
+class Upsample(nn.Module):
+    def __init__(self, ch: int, factor: int):
+        super().__init__()
+        self.factor = factor
+        self.conv = nn.Conv1d(ch, ch, 3, padding=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.conv(torch.repeat_interleave(x, self.factor, dim=2))
+
+
+class Decoder(nn.Module):
+    def __init__(self, heads: dict[str, int], base: int, mults: list[int], down: list[int], res_blocks: int, code_dim: int):
+        super().__init__()
+        chs = [base * m for m in mults]
+        c = chs[-1]
+        self.inp = nn.Conv1d(code_dim, c, 3, padding=1)
+        layers: list[nn.Module] = []
+        for ch, d in zip(reversed(chs), reversed(down)):
+            for _ in range(res_blocks):
+                layers.append(ResBlock(c, ch))
+                c = ch
+            if d > 1:
+                layers.append(Upsample(c, d))
+        self.body = nn.Sequential(*layers)
+        self.heads = nn.ModuleDict({k: nn.Sequential(RMSNorm(c), nn.SiLU(), nn.Conv1d(c, dim, 3, padding=1)) for k, dim in heads.items()})
+
+    def forward(self, q: torch.Tensor) -> dict[str, torch.Tensor]:
+        h = self.body(self.inp(q))
+        return {k: head(h) for k, head in self.heads.items()}
+
+
+class EMAQuantizer(nn.Module):
+    """Single-codebook vector quantizer with EMA updates and dead-code reset."""
+
+    def __init__(self, codebook: int, dim: int, decay: float = 0.99, dead_threshold: float = 1e-3, eps: float = 1e-5):
+        super().__init__()
+        self.k, self.dim, self.decay, self.dead, self.eps = codebook, dim, decay, dead_threshold, eps
+        embed = torch.randn(codebook, dim) * 0.1
+        self.register_buffer("embed", embed)
+        self.register_buffer("ema_count", torch.ones(codebook))
+        self.register_buffer("ema_sum", embed.clone())
+        self.register_buffer("initialised", torch.zeros((), dtype=torch.bool))
+
+    def codes(self, z: torch.Tensor) -> torch.Tensor:
+        """(B, D, N) -> (B, N) int64 nearest codes."""
+        flat = z.permute(0, 2, 1)  # B N D
+        d = flat.pow(2).sum(-1, keepdim=True) - 2.0 * flat @ self.embed.t() + self.embed.pow(2).sum(-1)[None, None, :]
+        return d.argmin(dim=-1)
+
+    def lookup(self, codes: torch.Tensor) -> torch.Tensor:
+        """(B, N) -> (B, D, N)."""
+        return F.embedding(codes, self.embed).permute(0, 2, 1)
+
+    @torch.no_grad()
+    def _update(self, flat: torch.Tensor, codes: torch.Tensor) -> None:
+        onehot = F.one_hot(codes, self.k).to(flat.dtype)
+        count = onehot.sum(0)
+        total = onehot.t() @ flat
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            torch.distributed.all_reduce(count)
+            torch.distributed.all_reduce(total)
+        if not bool(self.initialised):
+            # data-dependent init: random encoder outputs
+            idx = torch.randint(0, flat.shape[0], (self.k,), device=flat.device)
+            self.embed.copy_(flat[idx])
+            self.ema_sum.copy_(flat[idx])
+            self.ema_count.fill_(1.0)
+            self.initialised.fill_(True)
+            return
+        self.ema_count.mul_(self.decay).add_(count, alpha=1 - self.decay)
+        self.ema_sum.mul_(self.decay).add_(total, alpha=1 - self.decay)
+        n = self.ema_count.sum()
+        smoothed = (self.ema_count + self.eps) / (n + self.k * self.eps) * n
+        self.embed.copy_(self.ema_sum / smoothed[:, None])
+        dead = self.ema_count < self.dead
+        nd = int(dead.sum())
+        if nd:
+            idx = torch.randint(0, flat.shape[0], (nd,), device=flat.device)
+            new = flat[idx]
+            self.embed[dead] = new
+            self.ema_sum[dead] = new
+            self.ema_count[dead] = 1.0
+
+    def forward(self, z: torch.Tensor, weight: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+        """z (B, D, N) -> straight-through quantized (B, D, N), codes (B, N), losses.
+
+        ``weight`` (B, N) marks valid tokens for the EMA statistics and the commitment loss."""
+        codes = self.codes(z)
+        q = self.lookup(codes)
+        flat = z.permute(0, 2, 1).reshape(-1, self.dim)
+        w = torch.ones(flat.shape[0], device=z.device) if weight is None else weight.reshape(-1).to(z.dtype)
+        if self.training:
+            keep = w > 0
+            if bool(keep.any()):
+                self._update(flat[keep].detach().float(), codes.reshape(-1)[keep])
+            q = self.lookup(codes)
+        err = (z - q.detach()).pow(2).mean(1).reshape(-1)
+        commit = (err * w).sum() / w.sum().clamp_min(1.0)
+        used = torch.bincount(codes.reshape(-1), minlength=self.k).float()
+        p = used / used.sum().clamp_min(1.0)
+        perplexity = torch.exp(-(p * torch.log(p + 1e-10)).sum())
+        return z + (q - z).detach(), codes, {"commit": commit, "perplexity": perplexity.detach()}
+
+
+def rot6d(aa: torch.Tensor) -> torch.Tensor:
+    """Axis-angle (..., 3) -> first two columns of the rotation matrix (..., 6) (Rodrigues)."""
+    theta = torch.sqrt((aa * aa).sum(-1, keepdim=True) + 1e-12)
+    k = aa / theta
+    kx, ky, kz = k[..., 0], k[..., 1], k[..., 2]
+    c = torch.cos(theta[..., 0])
+    s = torch.sin(theta[..., 0])
+    v = 1.0 - c
+    r00 = c + kx * kx * v
+    r10 = kz * s + kx * ky * v
+    r20 = -ky * s + kx * kz * v
+    r01 = kx * ky * v - kz * s
+    r11 = c + ky * ky * v
+    r21 = kx * s + ky * kz * v
+    return torch.stack([r00, r10, r20, r01, r11, r21], dim=-1)
+
+
+class VQTokenizer(nn.Module):
+    """Encoder + EMA VQ + decoder over named input streams.
+
+    ``streams`` maps a stream name to its flattened feature size; ``kinds`` says per stream
+    whether it is ``"rot"`` (axis-angle (..., J, 3), converted to 6D) or ``"pos"`` (raw).
+    Each stream is one decoder head. Normalisation: ``(x - mean) / std`` per feature.
+    """
+
+    def __init__(self, streams: dict[str, tuple[str, tuple[int, ...]]], cfg: dict):
+        super().__init__()
+        self.streams = streams
+        dims = {k: _feat_dim(kind, shape) for k, (kind, shape) in streams.items()}
+        self.dims = dims
+        cin = sum(dims.values())
+        self.register_buffer("mean", torch.zeros(cin))
+        self.register_buffer("std", torch.ones(cin))
+        self.encoder = Encoder(cin, cfg["base"], cfg["mults"], cfg["down"], cfg["res_blocks"], cfg["code_dim"])
+        self.vq = EMAQuantizer(cfg["codebook"], cfg["code_dim"], cfg["ema_decay"], cfg["dead_threshold"])
+        self.decoder = Decoder(dims, cfg["base"], cfg["mults"], cfg["down"], cfg["res_blocks"], cfg["code_dim"])
+        self.down = 1
+        for d in cfg["down"]:
+            self.down *= int(d)
+
+    def features(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Raw streams (B, T, ...) -> normalised features (B, C, T)."""
+        parts = []
+        for k, (kind, _shape) in self.streams.items():
+            x = inputs[k]
+            if kind == "rot":
+                x = rot6d(x)
+            parts.append(x.reshape(x.shape[0], x.shape[1], -1))
+        f = torch.cat(parts, dim=-1)
+        f = (f - self.mean) / self.std
+        return f.permute(0, 2, 1)
+
+    def split(self, out: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Decoder heads (B, C_k, T) normalised -> per stream (B, T, C_k) normalised."""
+        return {k: v.permute(0, 2, 1) for k, v in out.items()}
+
+    def denorm(self, name: str, x: torch.Tensor) -> torch.Tensor:
+        """Normalised head output (B, T, C_k) -> raw (B, T, *shape) (rot streams stay 6D)."""
+        off = 0
+        for k in self.streams:
+            if k == name:
+                break
+            off += self.dims[k]
+        d = self.dims[name]
+        y = x * self.std[off : off + d] + self.mean[off : off + d]
+        kind, shape = self.streams[name]
+        if kind == "rot":
+            return y.reshape(y.shape[0], y.shape[1], shape[0], 6)
+        return y.reshape((y.shape[0], y.shape[1]) + tuple(shape))
+
+    def encode(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Raw streams -> codes (B, T/down) int64."""
+        return self.vq.codes(self.encoder(self.features(inputs)))
+
+    def decode_norm(self, codes: torch.Tensor) -> dict[str, torch.Tensor]:
+        return self.split(self.decoder(self.vq.lookup(codes)))
+
+    def forward(self, inputs: dict[str, torch.Tensor], mask: torch.Tensor | None = None):
+        f = self.features(inputs)
+        z = self.encoder(f)
+        tok_w = None
+        if mask is not None:
+            tok_w = mask.reshape(mask.shape[0], -1, self.down).amax(-1)
+        q, codes, vq = self.vq(z, tok_w)
+        out = self.split(self.decoder(q))
+        return f.permute(0, 2, 1), out, codes, vq, z
+
+
+def _feat_dim(kind: str, shape: tuple[int, ...]) -> int:
+    n = 1
+    for s in shape:
+        n *= s
+    return n // 3 * 6 if kind == "rot" else n
+
+
+class BoneRegressor(nn.Module):
+    """Bone Length Regressor: masked mean of the quantized latent -> 20 bone lengths (m)."""
+
+    def __init__(self, code_dim: int, hidden: int = 256):
+        super().__init__()
+        self.mlp = nn.Sequential(nn.Linear(code_dim, hidden), nn.SiLU(), nn.Linear(hidden, 20))
+        self.register_buffer("scale", torch.ones(20))
+
+    def forward(self, q: torch.Tensor) -> torch.Tensor:
+        h = q.mean(dim=2)
+        out = F.softplus(self.mlp(h)) * self.scale
+        root = torch.ones(20, device=q.device)
+        root[WITHERS] = 0.0
+        return out * root
+
+
+def body_tokenizer(cfg: dict) -> VQTokenizer:
+    """SMPL body: local rotations of joints 1..23 (axis-angle) and 24 joint positions."""
+    return VQTokenizer({"rot": ("rot", (23, 3)), "pos": ("pos", (24, 3))}, cfg["body"])
+
+
+def hand_tokenizer(cfg: dict) -> VQTokenizer:
+    """One MANO hand (shared by left and right): 15 finger rotations and 21 keypoints."""
+    return VQTokenizer({"rot": ("rot", (15, 3)), "pos": ("pos", (21, 3))}, cfg["hand"])
+
+
+def transl_tokenizer(cfg: dict) -> VQTokenizer:
+    """Pet-human relative translation (T, 2)."""
+    return VQTokenizer({"transl": ("pos", (2,))}, cfg["transl"])
+
+
+class PetVAE(VQTokenizer):
+    """The dog-motion tokenizer: (T, 20, 3) pose -> codes, with the Bone Length Regressor."""
+
+    def __init__(self, cfg: dict):
+        super().__init__({"pet": ("pos", (20, 3))}, cfg["petvae"])
+        self.bones = BoneRegressor(cfg["petvae"]["code_dim"])
+
+    def decode(self, codes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """codes (B, N) -> pet pose (B, T, 20, 3) m and bone lengths (B, 20) m."""
+        q = self.vq.lookup(codes)
+        out = self.split(self.decoder(q))
+        return self.denorm("pet", out["pet"]), self.bones(q)
+
+
+def dog_bone_lengths(kp: torch.Tensor) -> torch.Tensor:
+    """(..., 20, 3) -> (..., 20) keypoint-to-parent distances (0 for the withers)."""
+    par = [p if p >= 0 else i for i, p in enumerate(DOG_PARENTS)]
+    d = kp - kp[..., par, :]
+    return torch.sqrt((d * d).sum(-1) + 1e-12) * (torch.arange(20, device=kp.device) != WITHERS)

@@ -1,0 +1,141 @@
+"""The whole IPMG system: tokenizers + GPT, with tokenisation, sampling and decoding.
+
+>>> sysm = load_system("runs/small")                     # a run folder (or models/ipmg-small/model.pt)
+>>> out = sysm.generate(windows.arrays, samples=1, top_k=50, seed=0)
+>>> out["dog_world"].shape                               # (B, samples, T, 20, 3)
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .config import from_dict
+from .features import MEL
+from .models.gpt import IPMG
+from .models.tokenizer import PetVAE, body_tokenizer, hand_tokenizer, transl_tokenizer
+
+SILENCE = math.log(MEL["log_floor"])
+
+
+def _t(a, device, dtype=torch.float32) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(a), dtype=dtype, device=device)
+
+
+class System(nn.Module):
+    def __init__(self, cfg: dict):
+        super().__init__()
+        self.cfg = cfg
+        self.petvae = PetVAE(cfg)
+        self.body = body_tokenizer(cfg)
+        self.hand = hand_tokenizer(cfg)
+        self.transl = transl_tokenizer(cfg)
+        self.gpt = IPMG(cfg)
+
+    # --- inputs of each tokenizer from window arrays (torch tensors) -------------------
+    @staticmethod
+    def body_inputs(a: dict) -> dict:
+        return {"rot": a["body_rot"][:, :, 1:], "pos": a["body_pos"]}
+
+    @staticmethod
+    def hand_inputs(a: dict, side: int) -> dict:
+        return {"rot": a["hand_rot"][:, :, side], "pos": a["hand_pos"][:, :, side]}
+
+    @torch.no_grad()
+    def human_codes(self, a: dict) -> dict[str, torch.Tensor]:
+        """Window arrays (torch) -> codes ``hand_left``, ``hand_right``, ``body`` (B, N)."""
+        return {
+            "hand_left": self.hand.encode(self.hand_inputs(a, 0)),
+            "hand_right": self.hand.encode(self.hand_inputs(a, 1)),
+            "body": self.body.encode(self.body_inputs(a)),
+        }
+
+    @torch.no_grad()
+    def dog_codes(self, a: dict) -> dict[str, torch.Tensor]:
+        return {"pet": self.petvae.encode({"pet": a["pet"]}), "transl": self.transl.encode({"transl": a["transl"]})}
+
+    @torch.no_grad()
+    def decode(self, pet_codes: torch.Tensor, transl_codes: torch.Tensor, body_pos: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Codes (B, N) -> ``pet`` (B,T,20,3), ``bones`` (B,20), ``transl`` (B,T,2), ``dog``
+        (B,T,20,3) canonical (pet + (pelvis_xy + transl, 0))."""
+        pet, bones = self.petvae.decode(pet_codes)
+        out = self.transl.decode_norm(transl_codes)
+        transl = self.transl.denorm("transl", out["transl"])
+        dog = pet.clone()
+        off = transl + body_pos[:, : transl.shape[1], 0, :2]
+        dog[..., :2] = dog[..., :2] + off[:, :, None, :]
+        return {"pet": pet, "bones": bones, "transl": transl, "dog": dog}
+
+    @torch.no_grad()
+    def generate(self, arrays: dict, samples: int = 1, top_k: int | None = None, temperature: float | None = None, seed: int = 0, audio: bool = True) -> dict[str, np.ndarray]:
+        """Sample dog motion for window arrays (numpy, as :func:`ipmg.windows.load_windows`).
+
+        Returns numpy arrays with a (B, samples) leading shape: ``pet_codes``/``transl_codes``
+        (N,), ``dog`` (T,20,3) canonical, ``dog_world`` (T,20,3) world (when ``origin`` and
+        ``heading`` are given), ``transl`` (T,2), ``bones`` (20,). ``audio=False`` feeds
+        silence (the audio-dropout path)."""
+        self.eval()
+        dev = next(self.parameters()).device
+        g = self.cfg["gpt"]
+        top_k = g["top_k"] if top_k is None else top_k
+        temperature = g["temperature"] if temperature is None else temperature
+        a = {k: _t(arrays[k], dev) for k in ("body_rot", "body_pos", "hand_rot", "hand_pos")}
+        b = a["body_pos"].shape[0]
+        codes = self.human_codes(a)
+        mel = None
+        if self.gpt.use_audio:
+            mel = _t(arrays["mel"], dev) if audio else torch.full((b, _mel_len(arrays), MEL["n_mels"]), SILENCE, device=dev)
+        rep = {k: v.repeat_interleave(samples, 0) for k, v in codes.items()}
+        mel_r = None if mel is None else mel.repeat_interleave(samples, 0)
+        gen = torch.Generator(device=dev)
+        gen.manual_seed(seed)
+        tc, pc = self.gpt.sample(rep, mel_r, top_k=top_k, temperature=temperature, generator=gen)
+        dec = self.decode(pc, tc, a["body_pos"].repeat_interleave(samples, 0))
+        out = {"pet_codes": pc, "transl_codes": tc, **dec}
+        res = {k: v.cpu().numpy().reshape((b, samples) + tuple(v.shape[1:])) for k, v in out.items()}
+        if "origin" in arrays and "heading" in arrays:
+            from .features import from_canonical
+
+            dw = np.empty_like(res["dog"])
+            for i in range(b):
+                dw[i] = from_canonical(res["dog"][i], np.asarray(arrays["origin"][i], np.float64), float(arrays["heading"][i]))
+            res["dog_world"] = dw
+        return res
+
+
+def _mel_len(arrays: dict) -> int:
+    if "mel" in arrays:
+        return int(np.asarray(arrays["mel"]).shape[1])
+    from .features import mel_frames
+
+    return mel_frames(int(np.asarray(arrays["body_pos"]).shape[1]))
+
+
+def save_system(sysm: System, path: str | Path, extra: dict | None = None) -> None:
+    """Atomic torch.save of config + state dict (+ extra, e.g. metrics)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save({"config": sysm.cfg, "state": sysm.state_dict(), "extra": extra or {}}, tmp)
+    tmp.replace(path)
+
+
+def load_system(path: str | Path, device: str = "cpu") -> System:
+    """A run folder (``<run>/model.pt``), a bundle folder (``model.pt``) or a ``.pt`` file."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "model.pt"
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such checkpoint; train with `ipmg train` first")
+    ck = torch.load(p, map_location=device, weights_only=False)
+    sysm = System(from_dict(ck["config"]))
+    sysm.load_state_dict(ck["state"])
+    sysm.to(device).eval()
+    return sysm
+
+
+__all__ = ["System", "save_system", "load_system", "SILENCE"]

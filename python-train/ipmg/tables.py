@@ -1,0 +1,497 @@
+"""``ipmg tables``: regenerate Tables 3, 4, 5 and 8 of the paper on an ipet dataset.
+
+One command trains everything a table needs into a run folder, samples every model on the
+validation windows with several seeds, scores the samples with the evaluator
+(:mod:`ipmg.evaluation`) and writes ``tables.md`` + ``tables.json`` (mean and 95 % CI per
+metric, per-seed values, and a check of the paper's orderings).
+
+Run folder::
+
+    RUN/run.json              argv, git revision, data, configs (IPMG, evaluator, baselines)
+    RUN/evaluator.pt          the evaluator's networks (identity classifier, contrastive pairs)
+    RUN/evaluator.json        its own numbers: identity accuracy on val, GT R-precision
+    RUN/models/ipmg/          the full IPMG run (``ipmg train`` layout)
+    RUN/models/<row>.pt       GPT of each ablation / k-means variant, seq2seq, dit; PetVAE w/o bone
+    RUN/samples/<row>.npz     generated canonical dog motion ``dog`` (seeds, N, T, 20, 3)
+    RUN/tables.json, RUN/tables.md
+
+Steps already done (their file exists) are reused with ``--resume``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomllib
+import torch
+
+from .baselines import DiTBaseline, Seq2SeqBaseline
+from .baselines.kmeans import KMeansPetTokenizer
+from .baselines.variants import TABLES, VARIANTS, apply_overrides
+from .evaluation import EvalClips, EvalConfig, Evaluator, mpjpe, summarise, velocity_error
+from .evaluation.metrics import frechet_distance
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+
+#: column order and Markdown headers of the generation tables
+COLUMNS = [
+    ("fid_k", "FID_k ↓"),
+    ("fid_s", "FID_s ↓"),
+    ("rprec_hand", "R-Prec hand ↑"),
+    ("rprec_body", "R-Prec body ↑"),
+    ("div_k", "Div_k ↑"),
+    ("div_s", "Div_s ↑"),
+]
+COLUMNS_5 = [("fid_s", "FID ↓"), ("mpjpe_mm", "MPJPE (mm) ↓"), ("vel_mm", "Vel. Err. (mm/frame) ↓")]
+
+TITLES = {
+    "3": "Table 3: comparison with baseline architectures",
+    "4": "Table 4: ablation on input modalities",
+    "5": "Table 5: ablation on the PetVAE bone constraint (reconstruction of the val windows)",
+    "8": "Table 8: audio modality ablation",
+}
+
+
+class TablesError(ValueError):
+    pass
+
+
+def _log(msg: str) -> None:
+    print(f"[ipmg tables {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=_jsonable) + "\n")
+    tmp.replace(path)
+
+
+def _write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _jsonable(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))
+
+
+def _savez(path: Path, **arrays: np.ndarray) -> None:
+    tmp = path.with_name(f".{path.stem}.tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    tmp.replace(path)
+
+
+def load_section_config(name: str, prefix: str) -> dict:
+    """``configs/<prefix>_<name>.toml`` (or a path) as a dict."""
+    p = Path(name)
+    if not p.exists():
+        p = CONFIG_DIR / f"{prefix}_{name}.toml"
+    if not p.exists():
+        raise TablesError(f"{p}: no such config; use `small`, `paper` or a TOML path")
+    with open(p, "rb") as f:
+        try:
+            return tomllib.load(f)
+        except tomllib.TOMLDecodeError as e:
+            raise TablesError(f"{p}: invalid TOML: {e}") from e
+
+
+def eval_clips(w: Any, dog_index: dict[str, int], dog: np.ndarray | None = None) -> EvalClips:
+    """Windows (:class:`ipmg.windows.Windows`) -> :class:`EvalClips`; ``dog`` replaces the motion."""
+    a = w.arrays
+    n, t = a["mask"].shape
+    hand = np.concatenate([a["hand_rot"].reshape(n, t, -1), a["hand_pos"].reshape(n, t, -1)], -1)
+    body = np.concatenate([a["body_rot"].reshape(n, t, -1)[:, :, 3:], a["body_pos"].reshape(n, t, -1)], -1)
+    ids = np.array([dog_index[m["dog"]] for m in w.meta], np.int64)
+    return EvalClips(a["dog"] if dog is None else dog, a["mask"] > 0, ids, hand, body)
+
+
+class Tables:
+    """The whole ``ipmg tables`` pipeline (see the module docstring)."""
+
+    def __init__(self, data: Path, out: Path, config: str, eval_config: str | None, baseline_config: str | None, seeds: int | None, device: str, resume: bool, tables: list[str], overrides: list[str] | None = None) -> None:
+        from .config import load_config
+
+        self.data, self.out, self.device, self.resume = Path(data), Path(out), device, resume
+        self.tables = tables
+        self.cfg = load_config(config, overrides)
+        ec = load_section_config(eval_config or config, "eval")
+        self.eval_cfg_raw = ec.get("eval", ec)
+        self.bcfg = load_section_config(baseline_config or config, "baseline")
+        self.seeds = int(seeds if seeds is not None else self.eval_cfg_raw.get("repeats", 3))
+        self.eval_stride = int(self.bcfg.get("eval", {}).get("val_stride", self.cfg["data"]["stride"]))
+        (self.out / "models").mkdir(parents=True, exist_ok=True)
+        (self.out / "samples").mkdir(parents=True, exist_ok=True)
+
+    # ------------------------------------------------------------------ data
+    def load(self) -> None:
+        from .data import load_dataset
+        from .windows import load_windows
+
+        d = self.cfg["data"]
+        ds = load_dataset(self.data)
+        self.dog_ids = sorted({s["dog"] for s in ds.info["sessions"]})
+        self.dog_index = {k: i for i, k in enumerate(self.dog_ids)}
+        _log(f"loading windows from {self.data} (T={d['window']}, train stride {d['stride']}, val stride {self.eval_stride})")
+        self.train_w = load_windows(self.data, "train", d["window"], d["stride"], d["source"])
+        try:
+            self.val_w = load_windows(self.data, "val", d["window"], self.eval_stride, d["source"])
+        except ValueError as e:
+            raise TablesError(f"{self.data / 'dataset.toml'}: no validation sessions ({e}); generate at least 5 sessions per dog (ipet synth) so the 80/20 split has a val part") from e
+        pool = int(self.eval_cfg_raw.get("pool", 32))
+        if len(self.val_w) < pool:
+            raise TablesError(f"{self.data}: {len(self.val_w)} validation windows < R-precision pool {pool}; use more or longer val sessions, or a smaller `val_stride`")
+        _log(f"{len(self.train_w)} train windows, {len(self.val_w)} val windows, {len(self.dog_ids)} dogs")
+        self.val_clips = eval_clips(self.val_w, self.dog_index)
+
+    # ------------------------------------------------------------------ evaluator
+    def evaluator(self) -> Evaluator:
+        path = self.out / "evaluator.pt"
+        if self.resume and path.exists():
+            _log("evaluator: reusing evaluator.pt")
+            return Evaluator.load(path)
+        raw = dict(self.eval_cfg_raw)
+        raw["n_classes"] = int(raw.get("n_classes") or len(self.dog_ids))
+        if raw["n_classes"] < len(self.dog_ids):
+            raise TablesError(f"eval config: n_classes = {raw['n_classes']} < {len(self.dog_ids)} dogs in {self.data / 'dataset.toml'}")
+        from dataclasses import fields
+
+        unknown = sorted(set(raw) - {f.name for f in fields(EvalConfig)})
+        if unknown:
+            raise TablesError(f"eval config: unknown settings {unknown}")
+        cfg = EvalConfig(**raw)
+        _log(f"evaluator: training identity classifier ({cfg.channels} ch, {cfg.epochs} epochs) and contrastive pairs ({cfg.emb_epochs} epochs)")
+        t0 = time.time()
+        ev = Evaluator.fit(eval_clips(self.train_w, self.dog_index), cfg)
+        ev.save(path)
+        acc = float((ev.classify(self.val_clips.dog, self.val_clips.mask) == self.val_clips.dog_id).mean())
+        gt = ev.score_runs([self.val_clips.dog] * self.seeds, self.val_clips, list(range(self.seeds)))
+        info = {"seconds": round(time.time() - t0, 1), "val_identity_accuracy": acc, "chance": 1.0 / len(self.dog_ids), "val_gt_metrics": gt, "history_last": {k: v[-1] for k, v in ev.history.items()}}
+        _write_json(self.out / "evaluator.json", info)
+        _log(f"evaluator: val identity accuracy {acc:.3f}; GT R-precision hand {gt['rprec_hand']['mean']:.3f} body {gt['rprec_body']['mean']:.3f}")
+        return ev
+
+    # ------------------------------------------------------------------ models
+    def full_ipmg(self) -> Any:
+        from .system import load_system
+        from .train import train
+
+        run = self.out / "models" / "ipmg"
+        if not (self.resume and (run / "model.pt").exists()):
+            _log("ipmg: training the full model (ipmg train)")
+            train(self.cfg, self.data, run, self.device, quiet=True)
+        return load_system(run, self.device)
+
+    def gpt_variant(self, key: str, full: Any, pet_tok: KMeansPetTokenizer | None = None) -> Any:
+        """A System with the full run's tokenizers (or ``pet_tok``) and a GPT retrained under the variant's config."""
+        from .system import System
+        from .train import Dist, Logger, encode_all, set_stats, train_gpt
+
+        cfg = apply_overrides(self.cfg, VARIANTS[key].overrides)
+        sysm = System(cfg).to(self.device)
+        set_stats(sysm, self.train_w)
+        for name in ("petvae", "body", "hand", "transl"):
+            getattr(sysm, name).load_state_dict(getattr(full, name).state_dict())
+        if pet_tok is not None:
+            sysm.petvae = pet_tok.to(self.device)
+        path = self.out / "models" / f"{key}.pt"
+        if self.resume and path.exists():
+            _log(f"{key}: reusing {path.name}")
+            sysm.gpt.load_state_dict(torch.load(path, map_location=self.device, weights_only=False)["gpt"])
+            sysm.eval()
+            return sysm
+        _log(f"{key}: training the GPT ({cfg['gpt']['epochs']} epochs)")
+        torch.manual_seed(cfg["seed"])
+        codes = encode_all(sysm, self.train_w, self.device)
+        last = train_gpt(sysm, codes, self.train_w.arrays["mel"], cfg, self.device, Dist(self.device), Logger(None, quiet=True))
+        state = {"gpt": sysm.gpt.state_dict(), "config": cfg, "train": last}
+        if pet_tok is not None:
+            state["kmeans"] = pet_tok.state_dict()
+        tmp = path.with_name(f".{path.name}.tmp")
+        torch.save(state, tmp)
+        tmp.replace(path)
+        sysm.eval()
+        return sysm
+
+    def kmeans_tokenizer(self) -> KMeansPetTokenizer:
+        from .config import downsampling
+
+        km = KMeansPetTokenizer(self.cfg["petvae"]["codebook"], downsampling(self.cfg, "petvae"))
+        path = self.out / "models" / "ipmg_no_petvae.pt"
+        if self.resume and path.exists():
+            km.load_state_dict(torch.load(path, map_location="cpu", weights_only=False)["kmeans"])
+            return km
+        kc = self.bcfg.get("kmeans", {})
+        stats = km.fit(self.train_w.arrays["pet"], self.train_w.arrays["mask"], int(kc.get("iters", 25)), self.cfg["seed"])
+        _log(f"ipmg_no_petvae: k-means pet tokenizer {stats}")
+        return km
+
+    def baseline(self, key: str) -> Seq2SeqBaseline | DiTBaseline:
+        cls = Seq2SeqBaseline if key == "seq2seq" else DiTBaseline
+        path = self.out / "models" / f"{key}.pt"
+        if self.resume and path.exists():
+            _log(f"{key}: reusing {path.name}")
+            return cls.load(path)
+        b = cls(self.bcfg.get(key, {}))
+        _log(f"{key}: training ({b.cfg['epochs']} epochs)")
+        b.fit(self.train_w.arrays, self.cfg["seed"])
+        b.save(path)
+        return b
+
+    def petvae_no_bone(self) -> Any:
+        from .system import load_system
+        from .train import train
+
+        run = self.out / "models" / "petvae_no_bone"
+        if not (self.resume and (run / "model.pt").exists()):
+            _log("petvae_no_bone: training PetVAE with petvae.bone_loss = false")
+            train(apply_overrides(self.cfg, VARIANTS["petvae_no_bone"].overrides), self.data, run, self.device, stages=("petvae",), quiet=True)
+        return load_system(run, self.device)
+
+    # ------------------------------------------------------------------ sampling
+    def samples(self, key: str, make: Any) -> np.ndarray:
+        """(seeds, N, T, 20, 3) canonical dog motion of row ``key`` on the val windows."""
+        path = self.out / "samples" / f"{key}.npz"
+        if self.resume and path.exists():
+            with np.load(path) as z:
+                if z["dog"].shape[0] >= self.seeds:
+                    return z["dog"][: self.seeds]
+        model = make()
+        t0 = time.time()
+        if isinstance(model, Seq2SeqBaseline):
+            one = model.sample(self.val_w.arrays, 0)  # greedy: identical for every seed
+            dog = np.stack([one] * self.seeds)
+        elif isinstance(model, DiTBaseline):
+            dog = np.stack([model.sample(self.val_w.arrays, s) for s in range(self.seeds)])
+        else:
+            dog = np.stack([model.generate(self.val_w.arrays, samples=1, seed=s)["dog"][:, 0] for s in range(self.seeds)])
+        _log(f"{key}: sampled {self.seeds} x {dog.shape[1]} windows in {time.time() - t0:.1f} s")
+        _savez(path, dog=dog.astype(np.float32))
+        return dog
+
+    # ------------------------------------------------------------------ tables
+    def run(self, only: list[str] | None = None) -> dict:
+        """Everything; with ``only`` (row keys) just train and sample those rows (no scoring),
+        so that several processes can fill one run folder before a final ``--resume``."""
+        t_start = time.time()
+        self.load()
+        need = {k for t in self.tables for k in TABLES[t]}
+        if only is not None:
+            need &= set(only)
+        ev = self.evaluator() if only is None else None
+        cache: dict[str, Any] = {}
+
+        def full() -> Any:
+            if "ipmg" not in cache:
+                cache["ipmg"] = self.full_ipmg()
+            return cache["ipmg"]
+
+        makers = {
+            "ipmg": full,
+            "ipmg_no_petvae": lambda: self.gpt_variant("ipmg_no_petvae", full(), self.kmeans_tokenizer()),
+            "ipmg_body_only": lambda: self.gpt_variant("ipmg_body_only", full()),
+            "ipmg_hand_only": lambda: self.gpt_variant("ipmg_hand_only", full()),
+            "ipmg_no_audio": lambda: self.gpt_variant("ipmg_no_audio", full()),
+            "seq2seq": lambda: self.baseline("seq2seq"),
+            "dit": lambda: self.baseline("dit"),
+        }
+        results: dict[str, dict] = {}
+        seeds = list(range(self.seeds))
+        for key in [k for k in makers if k in need]:
+            dog = self.samples(key, makers[key])
+            if ev is None:
+                continue
+            results[key] = ev.score_runs(list(dog), self.val_clips, seeds)
+            _log(f"{key}: " + ", ".join(f"{m} {results[key][m]['mean']:.3f}" for m, _ in COLUMNS))
+        if ev is None:
+            if "petvae_no_bone" in need:
+                self.petvae_no_bone()
+            _log(f"trained and sampled {sorted(need)} ({time.time() - t_start:.0f} s); score them with --resume")
+            return {}
+        if "5" in self.tables:
+            results["petvae"] = self.reconstruction(ev, full().petvae)
+            results["petvae_no_bone"] = self.reconstruction(ev, self.petvae_no_bone().petvae)
+        gt = ev.score_runs([self.val_clips.dog] * self.seeds, self.val_clips, seeds)
+        report = {
+            "data": str(self.data),
+            "config": self.cfg["name"],
+            "seeds": self.seeds,
+            "val_windows": len(self.val_w),
+            "window": int(self.cfg["data"]["window"]),
+            "train_windows": len(self.train_w),
+            "dogs": len(self.dog_ids),
+            "seconds": round(time.time() - t_start, 1),
+            "reference_gt": gt,
+            "rows": results,
+            "tables": {t: TABLES[t] for t in self.tables},
+            "checks": orderings(results, self.tables),
+        }
+        _write_json(self.out / "tables.json", report)
+        _write_text(self.out / "tables.md", markdown(report))
+        _log(f"wrote {self.out / 'tables.md'} and tables.json ({report['seconds']:.0f} s)")
+        return report
+
+    @torch.no_grad()
+    def reconstruction(self, ev: Evaluator, petvae: Any) -> dict:
+        """Table 5 numbers of a pet tokenizer on the val windows: FID_s / FID_k of the
+        reconstructed dog motion (true translation added back), pet MPJPE and velocity
+        error (mm); CI by bootstrap over the val windows, one resample per seed."""
+        a = self.val_w.arrays
+        pet_rec = []
+        for i in range(0, len(self.val_w), 64):
+            pet = torch.as_tensor(a["pet"][i : i + 64], device=self.device)
+            pet_rec.append(petvae.decode(petvae.encode({"pet": pet}))[0].cpu().numpy())
+        rec = np.concatenate(pet_rec)
+        dog_rec = rec + (a["dog"] - a["pet"])
+        m = a["mask"] > 0
+        fs_r, fs_g = ev.static_features(dog_rec, m), ev.static_features(a["dog"], m)
+        fk_r, fk_g = ev.kinetic(dog_rec, m), ev.kinetic(a["dog"], m)
+        runs = []
+        n = len(self.val_w)
+        for s in range(self.seeds):
+            idx = np.arange(n) if s == 0 else np.random.default_rng(1000 + s).integers(0, n, n)
+            runs.append(
+                {
+                    "fid_s": frechet_distance(fs_r[idx], fs_g[idx]),
+                    "fid_k": frechet_distance(fk_r[idx], fk_g[idx]),
+                    "mpjpe_mm": 1000 * mpjpe(rec[idx], a["pet"][idx], m[idx]),
+                    "vel_mm": 1000 * velocity_error(rec[idx], a["pet"][idx], m[idx]),
+                }
+            )
+        return summarise(runs)
+
+
+def orderings(rows: dict[str, dict], tables: list[str]) -> list[dict]:
+    """The paper's claims as checks on the means: ``better`` has the lower FID (or error)."""
+    claims: list[tuple[str, str, str, str]] = []
+    if "3" in tables:
+        for m in ("fid_k", "fid_s"):
+            claims += [("3", m, "ipmg", "seq2seq"), ("3", m, "seq2seq", "dit"), ("3", m, "ipmg", "ipmg_no_petvae")]
+    if "4" in tables:
+        claims += [("4", m, "ipmg", o) for m in ("fid_k", "fid_s") for o in ("ipmg_body_only", "ipmg_hand_only")]
+    if "5" in tables:
+        claims += [("5", m, "petvae", "petvae_no_bone") for m in ("fid_s", "mpjpe_mm", "vel_mm")]
+    if "8" in tables:
+        claims += [("8", m, "ipmg", "ipmg_no_audio") for m in ("fid_k", "fid_s")]
+    out = []
+    for table, metric, better, worse in claims:
+        if better not in rows or worse not in rows:
+            continue
+        b, w = rows[better][metric], rows[worse][metric]
+        gap = w["mean"] - b["mean"]
+        out.append(
+            {
+                "table": table,
+                "metric": metric,
+                "better": better,
+                "worse": worse,
+                "holds": bool(gap > 0),
+                "significant": bool(gap > b["ci95"] + w["ci95"]),
+                "values": [b["mean"], w["mean"]],
+            }
+        )
+    return out
+
+
+def _fmt(cell: dict, digits: int = 2) -> str:
+    m, c = cell["mean"], cell["ci95"]
+    return f"{m:.{digits}f} ± {c:.{digits}f}"
+
+
+def markdown(rep: dict) -> str:
+    lines = [
+        "# InterPetMoGen tables on ipet data",
+        "",
+        (
+            f"Data `{rep['data']}` ({rep['dogs']} dogs, {rep['train_windows']} train / {rep['val_windows']} val windows of {rep.get('window', 300)} frames), "
+            f"config `{rep['config']}`, {rep['seeds']} seeds; mean ± 95 % CI half-width over seeds (Student t). "
+            "Generated on the val windows' human motion and audio; FIDs against the val ground truth."
+        ),
+        "",
+    ]
+    rows = rep["rows"]
+    for t, keys in rep["tables"].items():
+        cols = COLUMNS_5 if t == "5" else COLUMNS
+        lines += [f"## {TITLES[t]}", "", "| | " + " | ".join(h for _, h in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+        for k in keys:
+            if k not in rows:
+                continue
+            label = "PetVAE" if k == "petvae" else ("Body+Hand" if (t == "4" and k == "ipmg") else ("IPMG (Full)" if (t == "8" and k == "ipmg") else VARIANTS[k].label))
+            lines.append(f"| {label} | " + " | ".join(_fmt(rows[k][m]) for m, _ in cols) + " |")
+        if t == "3":
+            gt = rep["reference_gt"]
+            lines.append("| *val ground truth* | 0 | 0 | " + " | ".join(_fmt(gt[m]) for m in ("rprec_hand", "rprec_body", "div_k", "div_s")) + " |")
+        lines.append("")
+    lines += ["## The paper's orderings", "", "| table | metric | claim | holds | beyond CI |", "|---|---|---|---|---|"]
+    for c in rep["checks"]:
+        lines.append(
+            f"| {c['table']} | {c['metric']} | {c['better']} ({c['values'][0]:.2f}) < {c['worse']} ({c['values'][1]:.2f}) | "
+            f"{'yes' if c['holds'] else '**no**'} | {'yes' if c['significant'] else 'no'} |"
+        )
+    lines.append("")
+    return "\n".join(lines)
+
+
+def cli_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(
+        prog="ipmg tables",
+        description="Regenerate Tables 3, 4, 5 and 8 of the paper (Markdown + JSON) on an ipet dataset.",
+        epilog="Example: ipmg tables --data data --out runs/tables --config small --seeds 3",
+    )
+    p.add_argument("--data", required=True, help="dataset folder (dataset.toml), e.g. from `ipet synth`")
+    p.add_argument("--out", required=True, help="run folder to write")
+    p.add_argument("--config", default="small", help="small | paper | a TOML path (IPMG config)")
+    p.add_argument("--eval-config", default=None, help="evaluator config (default configs/eval_<config>.toml)")
+    p.add_argument("--baseline-config", default=None, help="baseline config (default configs/baseline_<config>.toml)")
+    p.add_argument("--seeds", type=int, default=None, help="sampling seeds per model (default: the eval config's `repeats`)")
+    p.add_argument("--tables", default="3,4,5,8", help="comma-separated subset of 3,4,5,8")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="IPMG config override, e.g. gpt.epochs=5")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--resume", action="store_true", help="reuse the models, samples and evaluator already in --out")
+    p.add_argument("--only", default=None, help="comma-separated rows to train and sample without scoring (parallel runs into one --out, then --resume)")
+    a = p.parse_args(argv)
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    tables = [t.strip() for t in a.tables.split(",") if t.strip()]
+    bad = [t for t in tables if t not in TABLES]
+    if bad:
+        print(f"error: --tables {a.tables}: unknown table(s) {bad}; choose from 3,4,5,8", file=sys.stderr)
+        return 2
+    try:
+        tb = Tables(Path(a.data), Path(a.out), a.config, a.eval_config, a.baseline_config, a.seeds, a.device, a.resume, tables, a.set)
+        from .train import git_revision
+
+        _write_json(tb.out / "run.json", {"argv": ["ipmg", "tables", *argv], "git": git_revision(), "data": str(a.data), "ipmg_config": tb.cfg, "eval_config": tb.eval_cfg_raw, "baseline_config": tb.bcfg, "seeds": tb.seeds, "torch": torch.__version__})
+        only = None if a.only is None else [r.strip() for r in a.only.split(",") if r.strip()]
+        unknown = sorted(set(only or []) - set(VARIANTS))
+        if unknown:
+            raise TablesError(f"--only: unknown rows {unknown}; rows: {', '.join(VARIANTS)}")
+        rep = tb.run(only)
+        if only is not None:
+            return 0
+    except (TablesError, FileNotFoundError, ValueError, KeyError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(markdown(rep))
+    bad_checks = [c for c in rep["checks"] if not c["holds"]]
+    if bad_checks:
+        print(f"note: {len(bad_checks)} of the paper's orderings do not hold on this data (see tables.md)", file=sys.stderr)
+    return 0
+
+
+main = cli_main  # the name `ipmg.cli` dispatches to
+
+
+if __name__ == "__main__":
+    sys.exit(cli_main(sys.argv[1:]))

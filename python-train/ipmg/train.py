@@ -1,0 +1,455 @@
+"""Training: the four tokenizers, then the GPT on their codes (``ipmg train``).
+
+A run folder holds ``config.toml`` (the resolved config), ``run.json`` (git revision, command,
+seed, device, data), ``metrics.json`` (per stage: final train loss, validation errors),
+``log.jsonl`` (every logged step), ``checkpoints/<stage>.pt`` and ``model.pt`` (the whole
+:class:`ipmg.system.System`).
+
+CUDA: ``--device cuda`` and ``train.amp = true`` (bf16 autocast). Several GPUs:
+``torchrun --nproc_per_node N -m ipmg.cli train ...`` (DDP; rank 0 writes the run folder; EMA
+codebook statistics are all-reduced).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import random
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .config import downsampling
+from .models.tokenizer import dog_bone_lengths
+from .system import SILENCE, System, save_system
+from .windows import Windows, load_windows
+
+STAGES = ("petvae", "body", "hand", "transl", "gpt")
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def git_revision() -> str:
+    try:
+        root = Path(__file__).resolve().parents[2]
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "python-train"], cwd=root, capture_output=True, text=True, timeout=10)
+        if rev.returncode != 0:
+            return "unknown"
+        return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+class Dist:
+    """torchrun environment (WORLD_SIZE/RANK/LOCAL_RANK); a no-op for one process."""
+
+    def __init__(self, device: str):
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local = int(os.environ.get("LOCAL_RANK", "0"))
+        self.device = device
+        if self.world > 1:
+            backend = "nccl" if device.startswith("cuda") else "gloo"
+            torch.distributed.init_process_group(backend)
+            if device.startswith("cuda"):
+                torch.cuda.set_device(self.local)
+                self.device = f"cuda:{self.local}"
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def wrap(self, m: nn.Module) -> nn.Module:
+        if self.world > 1:
+            ids = [self.local] if self.device.startswith("cuda") else None
+            return nn.parallel.DistributedDataParallel(m, device_ids=ids, find_unused_parameters=True)
+        return m
+
+    def shard(self, idx: np.ndarray) -> np.ndarray:
+        """This rank's strided share; every rank gets the same count (collectives stay in step)."""
+        if self.world == 1:
+            return idx
+        n = len(idx) // self.world * self.world
+        return idx[:n][self.rank :: self.world]
+
+    def mean(self, x: float) -> float:
+        if self.world == 1:
+            return x
+        t = torch.tensor([x], device=self.device)
+        torch.distributed.all_reduce(t)
+        return float(t) / self.world
+
+
+def _masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """pred/target (B, T, C), mask (B, T)."""
+    err = (pred - target).pow(2).mean(-1)
+    return (err * mask).sum() / mask.sum().clamp_min(1.0)
+
+
+class TokenizerLoss(nn.Module):
+    """Reconstruction loss of one tokenizer: MSE per head on normalised features + beta
+    commitment (+ for the PetVAE: bone loss on the decoded pose and the regressor)."""
+
+    def __init__(self, tok: nn.Module, name: str, cfg: dict):
+        super().__init__()
+        self.tok, self.name, self.cfg = tok, name, cfg
+
+    def forward(self, inputs: dict, mask: torch.Tensor, beta: float, bones: torch.Tensor | None = None):
+        f, out, _codes, vq, _z = self.tok(inputs, mask)
+        loss = torch.zeros((), device=mask.device)
+        off = 0
+        parts = {}
+        for k, d in self.tok.dims.items():
+            lk = _masked_mse(out[k], f[..., off : off + d], mask)
+            parts[f"rec_{k}"] = lk.detach()
+            loss = loss + lk
+            off += d
+        loss = loss + beta * vq["commit"]
+        parts["commit"] = vq["commit"].detach()
+        parts["perplexity"] = vq["perplexity"]
+        c = self.cfg[self.name]
+        if self.name == "petvae" and c["bone_loss"] and bones is not None:
+            pet = self.tok.denorm("pet", out["pet"])
+            bl = dog_bone_lengths(pet)
+            lb = _masked_mse(bl, bones[:, None, :].expand_as(bl), mask)
+            q = self.tok.vq.lookup(self.tok.vq.codes(_z.detach()))
+            lr = F.mse_loss(self.tok.bones(q), bones)
+            parts["bone"] = lb.detach()
+            parts["bone_reg"] = lr.detach()
+            loss = loss + c["bone_weight"] * (lb + lr) * 100.0  # bone lengths in m; x100 ~ cm scale
+        return loss, parts
+
+
+def tokenizer_inputs(name: str, a: dict) -> list[tuple[dict, torch.Tensor]]:
+    """Window arrays (torch) -> the tokenizer's input dicts (the hand tokenizer sees both hands,
+    stacked along the batch axis)."""
+    if name == "petvae":
+        return [({"pet": a["pet"]}, a["mask"])]
+    if name == "transl":
+        return [({"transl": a["transl"]}, a["mask"])]
+    if name == "body":
+        return [(System.body_inputs(a), a["mask"])]
+    left, right = System.hand_inputs(a, 0), System.hand_inputs(a, 1)
+    both = {k: torch.cat([left[k], right[k]], 0) for k in left}
+    return [(both, torch.cat([a["mask"], a["mask"]], 0))]
+
+
+@torch.no_grad()
+def set_stats(sysm: System, w: Windows) -> dict:
+    """Per-feature normalisation statistics from the training windows (valid frames only)."""
+    a = {k: torch.as_tensor(v) for k, v in w.arrays.items()}
+    stats = {}
+    for name in ("petvae", "body", "hand", "transl"):
+        tok = getattr(sysm, name)
+        feats = []
+        for inp, m in tokenizer_inputs(name, a):
+            tok.mean.zero_()
+            tok.std.fill_(1.0)
+            feats.append(tok.features(inp).permute(0, 2, 1)[m > 0])
+        f = torch.cat(feats)
+        tok.mean.copy_(f.mean(0))
+        tok.std.copy_(f.std(0).clamp_min(1e-3))
+        stats[name] = {"mean": tok.mean.tolist(), "std": tok.std.tolist()}
+    sysm.petvae.bones.scale.copy_(a["bones"].mean(0).clamp_min(1e-3))
+    if sysm.gpt.audio is not None:
+        mel = a["mel"].reshape(-1, a["mel"].shape[-1])
+        sysm.gpt.audio.mean.copy_(mel.mean(0))
+        sysm.gpt.audio.std.copy_(mel.std(0).clamp_min(1e-3))
+        stats["audio"] = {"mean": sysm.gpt.audio.mean.tolist(), "std": sysm.gpt.audio.std.tolist()}
+    return stats
+
+
+def _batches(n: int, batch: int, rng: np.random.Generator, dist: Dist, shuffle: bool = True):
+    idx = rng.permutation(n) if shuffle else np.arange(n)
+    idx = dist.shard(idx)
+    for i in range(0, len(idx), batch):
+        yield idx[i : i + batch]
+
+
+def _to(a: dict, idx, device) -> dict:
+    return {k: torch.as_tensor(v[idx], device=device) for k, v in a.items() if k != "behaviour"}
+
+
+def _autocast(device: str, amp: bool):
+    if amp and device.startswith("cuda"):
+        return torch.autocast("cuda", dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+class Logger:
+    def __init__(self, run: Path | None, quiet: bool = False):
+        self.run, self.quiet = run, quiet
+        self.t0 = time.time()
+
+    def __call__(self, rec: dict) -> None:
+        rec = {"t": round(time.time() - self.t0, 2), **{k: (round(float(v), 6) if isinstance(v, (float, torch.Tensor, np.floating)) else v) for k, v in rec.items()}}
+        if self.run is not None:
+            with open(self.run / "log.jsonl", "a") as f:
+                f.write(json.dumps(rec) + "\n")
+        if not self.quiet:
+            print(" ".join(f"{k}={v}" for k, v in rec.items()), file=sys.stderr, flush=True)
+
+
+def train_tokenizer(sysm: System, name: str, train_w: Windows, cfg: dict, device: str, dist: Dist, log: Logger) -> dict:
+    c = cfg[name]
+    tok = getattr(sysm, name)
+    model = dist.wrap(TokenizerLoss(tok, name, cfg).to(device))
+    opt = torch.optim.AdamW(tok.parameters(), lr=c["lr"], weight_decay=0.0)
+    rng = np.random.default_rng(cfg["seed"] + STAGES.index(name))
+    epochs = int(c["epochs"])
+    steps_per_epoch = max(1, -(-len(train_w) // c["batch"]))
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=c["lr"], total_steps=max(1, epochs * steps_per_epoch), pct_start=0.1)
+    step = 0
+    last: dict = {}
+    tok.train()
+    for ep in range(epochs):
+        beta = c["beta"] * min(1.0, (ep + 1) / max(1, c["beta_warmup_epochs"]))
+        for idx in _batches(len(train_w), c["batch"], rng, dist):
+            a = _to(train_w.arrays, idx, device)
+            loss = torch.zeros((), device=device)
+            parts: dict = {}
+            for inp, m in tokenizer_inputs(name, a):
+                with _autocast(device, cfg["train"]["amp"]):
+                    l, parts = model(inp, m, beta, a.get("bones"))
+                loss = loss + l
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(tok.parameters(), 1.0)
+            opt.step()
+            if step < epochs * steps_per_epoch:
+                sched.step()
+            step += 1
+            last = {"loss": float(loss.detach()), **{k: float(v) for k, v in parts.items()}}
+            if dist.main and step % cfg["train"]["log_every"] == 0:
+                log({"stage": name, "epoch": ep, "step": step, "beta": beta, **last})
+    tok.eval()
+    return last
+
+
+@torch.no_grad()
+def tokenizer_errors(sysm: System, w: Windows, device: str, batch: int = 32) -> dict:
+    """Validation reconstruction errors through the codes (mm): ``pet_mpjpe_mm``,
+    ``pet_vel_mm`` (per-frame velocity error), ``body_mpjpe_mm``, ``hand_mpjpe_mm``,
+    ``transl_mm``, ``bone_mm`` (regressor), and code usage per tokenizer."""
+    sysm.eval()
+    acc: dict[str, list[float]] = {}
+    used: dict[str, set] = {k: set() for k in ("petvae", "body", "hand", "transl")}
+
+    def add(k, err, mask):
+        acc.setdefault(k, []).append(float((err * mask).sum()))
+        acc.setdefault(k + "_n", []).append(float(mask.sum()))
+
+    for i in range(0, len(w), batch):
+        a = _to(w.arrays, np.arange(i, min(i + batch, len(w))), device)
+        m = a["mask"]
+        pc = sysm.petvae.encode({"pet": a["pet"]})
+        pet, bones = sysm.petvae.decode(pc)
+        add("pet_mpjpe_mm", (pet - a["pet"]).norm(dim=-1).mean(-1) * 1000, m)
+        vel = (pet[:, 1:] - pet[:, :-1]) - (a["pet"][:, 1:] - a["pet"][:, :-1])
+        add("pet_vel_mm", vel.norm(dim=-1).mean(-1) * 1000, m[:, 1:] * m[:, :-1])
+        add("bone_mm", (bones - a["bones"]).abs().mean(-1, keepdim=True) * 1000, torch.ones_like(bones[:, :1]))
+        bc = sysm.body.encode(System.body_inputs(a))
+        bpos = sysm.body.denorm("pos", sysm.body.decode_norm(bc)["pos"])
+        add("body_mpjpe_mm", (bpos - a["body_pos"]).norm(dim=-1).mean(-1) * 1000, m)
+        for side in (0, 1):
+            hc = sysm.hand.encode(System.hand_inputs(a, side))
+            hpos = sysm.hand.denorm("pos", sysm.hand.decode_norm(hc)["pos"])
+            add("hand_mpjpe_mm", (hpos - a["hand_pos"][:, :, side]).norm(dim=-1).mean(-1) * 1000, m)
+            used["hand"].update(hc.flatten().tolist())
+        tc = sysm.transl.encode({"transl": a["transl"]})
+        tr = sysm.transl.denorm("transl", sysm.transl.decode_norm(tc)["transl"])
+        add("transl_mm", (tr - a["transl"]).norm(dim=-1) * 1000, m)
+        used["petvae"].update(pc.flatten().tolist())
+        used["body"].update(bc.flatten().tolist())
+        used["transl"].update(tc.flatten().tolist())
+    out = {k: sum(acc[k]) / max(1.0, sum(acc[k + "_n"])) for k in acc if not k.endswith("_n")}
+    for k, s in used.items():
+        out[f"{k}_codes_used"] = len(s)
+    return out
+
+
+@torch.no_grad()
+def encode_all(sysm: System, w: Windows, device: str, batch: int = 64) -> dict[str, np.ndarray]:
+    """Codes of every window: ``hand_left``, ``hand_right``, ``body``, ``transl``, ``pet`` (B, N)
+    int64 and ``token_mask`` (B, N) (a token is valid when any of its frames is)."""
+    sysm.eval()
+    out: dict[str, list[np.ndarray]] = {}
+    down = downsampling(sysm.cfg, "petvae")
+    for i in range(0, len(w), batch):
+        a = _to(w.arrays, np.arange(i, min(i + batch, len(w))), device)
+        codes = {**sysm.human_codes(a), **sysm.dog_codes(a)}
+        codes["token_mask"] = a["mask"].reshape(a["mask"].shape[0], -1, down).amax(-1)
+        for k, v in codes.items():
+            out.setdefault(k, []).append(v.cpu().numpy())
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+class GPTLoss(nn.Module):
+    def __init__(self, gpt: nn.Module):
+        super().__init__()
+        self.gpt = gpt
+
+    def forward(self, codes, mel, token_mask):
+        return self.gpt.loss(codes, mel, token_mask)
+
+
+def _gpt_batch(codes: dict, mel: np.ndarray | None, idx, device, drop: float, rng: np.random.Generator | None):
+    c = {k: torch.as_tensor(v[idx], device=device) for k, v in codes.items() if k != "token_mask"}
+    tm = torch.as_tensor(codes["token_mask"][idx], device=device)
+    m = None
+    if mel is not None:
+        m = torch.as_tensor(mel[idx], device=device).clone()
+        if rng is not None and drop > 0:
+            d = torch.as_tensor(rng.random(len(idx)) < drop, device=device)
+            m[d] = SILENCE
+    return c, m, tm
+
+
+def train_gpt(sysm: System, codes: dict, mel: np.ndarray, cfg: dict, device: str, dist: Dist, log: Logger) -> dict:
+    g = cfg["gpt"]
+    gpt = sysm.gpt
+    model = dist.wrap(GPTLoss(gpt).to(device))
+    decay = [p for n, p in gpt.named_parameters() if p.ndim >= 2 and "pos" not in n]
+    no_decay = [p for n, p in gpt.named_parameters() if not (p.ndim >= 2 and "pos" not in n)]
+    opt = torch.optim.AdamW([{"params": decay, "weight_decay": g["weight_decay"]}, {"params": no_decay, "weight_decay": 0.0}], lr=g["lr"], betas=(0.9, 0.99))
+    n = len(codes["pet"])
+    rng = np.random.default_rng(cfg["seed"] + 4)
+    epochs = int(g["epochs"])
+    spe = max(1, -(-n // g["batch"]))
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=g["lr"], total_steps=max(1, epochs * spe), pct_start=0.1)
+    use_mel = mel if gpt.use_audio else None
+    step = 0
+    last: dict = {}
+    gpt.train()
+    for ep in range(epochs):
+        for idx in _batches(n, g["batch"], rng, dist):
+            c, m, tm = _gpt_batch(codes, use_mel, idx, device, cfg["audio"]["dropout"], rng)
+            with _autocast(device, cfg["train"]["amp"]):
+                loss, parts = model(c, m, tm)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(gpt.parameters(), 1.0)
+            opt.step()
+            if step < epochs * spe:
+                sched.step()
+            step += 1
+            last = {"loss": float(loss.detach()), **{k: float(v) for k, v in parts.items()}}
+            if dist.main and step % cfg["train"]["log_every"] == 0:
+                log({"stage": "gpt", "epoch": ep, "step": step, **last})
+    gpt.eval()
+    return last
+
+
+@torch.no_grad()
+def gpt_errors(sysm: System, codes: dict, mel: np.ndarray, device: str, batch: int = 32) -> dict:
+    """Validation CE and next-token accuracy (teacher forcing)."""
+    sysm.eval()
+    tot: dict[str, float] = {}
+    n = 0
+    use_mel = mel if sysm.gpt.use_audio else None
+    for i in range(0, len(codes["pet"]), batch):
+        idx = np.arange(i, min(i + batch, len(codes["pet"])))
+        c, m, tm = _gpt_batch(codes, use_mel, idx, device, 0.0, None)
+        _loss, parts = sysm.gpt.loss(c, m, tm)
+        for k, v in parts.items():
+            tot[k] = tot.get(k, 0.0) + float(v) * len(idx)
+        n += len(idx)
+    return {f"val_{k}": v / max(1, n) for k, v in tot.items()}
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2) + "\n")
+    tmp.replace(path)
+
+
+def _write_toml(path: Path, cfg: dict) -> None:
+    def val(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        return repr(v)
+
+    lines = [f"{k} = {val(v)}" for k, v in cfg.items() if not isinstance(v, dict)]
+    for k, v in cfg.items():
+        if isinstance(v, dict):
+            lines.append(f"\n[{k}]")
+            lines += [f"{kk} = {val(vv)}" for kk, vv in v.items()]
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(path)
+
+
+def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", stages: tuple[str, ...] = STAGES, init: str | Path | None = None, quiet: bool = False) -> dict:
+    """Train the stages in order into the run folder ``out``; returns the metrics.
+
+    ``init`` starts from an existing run/bundle (e.g. train only ``gpt`` on frozen tokenizers)."""
+    dist = Dist(device)
+    device = dist.device
+    seed_everything(cfg["seed"] + dist.rank)
+    run = Path(out)
+    if dist.main:
+        (run / "checkpoints").mkdir(parents=True, exist_ok=True)
+        _write_toml(run / "config.toml", cfg)
+        _write_json(run / "run.json", {"git": git_revision(), "argv": sys.argv, "data": str(data), "device": device, "world_size": dist.world, "seed": cfg["seed"], "torch": torch.__version__})
+    log = Logger(run if dist.main else None, quiet)
+    d = cfg["data"]
+    af = cfg["audio"]["features"]
+    tr = load_windows(data, "train", d["window"], d["stride"], d["source"], audio_features=af)
+    try:
+        va = load_windows(data, "val", d["window"], d["window"], d["source"], audio_features=af)
+    except ValueError:
+        va = tr
+    if init is not None:
+        from .system import load_system
+
+        sysm = load_system(init, device)
+        sysm.cfg = cfg
+    else:
+        sysm = System(cfg).to(device)
+        stats = set_stats(sysm, tr)
+        if dist.main:
+            _write_json(run / "stats.json", stats)
+    metrics: dict = {"train_windows": len(tr), "val_windows": len(va), "train_sessions": len({m["session"] for m in tr.meta}), "val_sessions": len({m["session"] for m in va.meta})}
+    t0 = time.time()
+    for name in ("petvae", "body", "hand", "transl"):
+        if name in stages:
+            ts = time.time()
+            last = train_tokenizer(sysm, name, tr, cfg, device, dist, log)
+            metrics[f"{name}_train"] = last
+            metrics[f"{name}_seconds"] = round(time.time() - ts, 1)
+            if dist.main:
+                torch.save(getattr(sysm, name).state_dict(), run / "checkpoints" / f"{name}.pt")
+    metrics["tokenizers_val"] = tokenizer_errors(sysm, va, device)
+    if "gpt" in stages:
+        ts = time.time()
+        codes_tr = encode_all(sysm, tr, device)
+        last = train_gpt(sysm, codes_tr, tr.arrays["mel"], cfg, device, dist, log)
+        metrics["gpt_train"] = last
+        metrics["gpt_seconds"] = round(time.time() - ts, 1)
+        metrics["gpt_val"] = gpt_errors(sysm, encode_all(sysm, va, device), va.arrays["mel"], device)
+        if dist.main:
+            torch.save(sysm.gpt.state_dict(), run / "checkpoints" / "gpt.pt")
+    metrics["seconds"] = round(time.time() - t0, 1)
+    if dist.main:
+        save_system(sysm, run / "model.pt", {"metrics": metrics})
+        _write_json(run / "metrics.json", metrics)
+        log({"stage": "done", **{k: v for k, v in metrics.get("tokenizers_val", {}).items() if k.endswith("_mm")}})
+    if dist.world > 1:
+        torch.distributed.destroy_process_group()
+    return metrics

@@ -1,0 +1,142 @@
+"""Model behaviour: the EMA quantizer, the tokenizers' shapes, the GPT's mask and KV cache."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tiny import tiny_config
+
+from ipmg.models.gpt import IPMG, vocab_layout
+from ipmg.models.tokenizer import EMAQuantizer, PetVAE, rot6d
+from ipmg.system import System
+
+
+def test_rot6d_matches_rodrigues() -> None:
+    aa = torch.tensor([[0.0, 0.0, np.pi / 2], [0.3, -0.2, 0.9], [0.0, 0.0, 0.0]], dtype=torch.float64)
+    out = rot6d(aa)
+    for a, o in zip(aa.numpy(), out.numpy()):
+        th = np.linalg.norm(a)
+        k = a / th if th > 0 else np.zeros(3)
+        kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        r = np.eye(3) + np.sin(th) * kx + (1 - np.cos(th)) * kx @ kx
+        np.testing.assert_allclose(o, np.concatenate([r[:, 0], r[:, 1]]), atol=1e-7)
+
+
+def test_ema_quantizer_nearest_codes_and_dead_code_reset() -> None:
+    torch.manual_seed(0)
+    vq = EMAQuantizer(16, 4, decay=0.5, dead_threshold=0.05)
+    centres = torch.randn(4, 4) * 3
+    vq.train()
+    for _ in range(30):
+        z = (centres[torch.randint(0, 4, (256,))] + 0.01 * torch.randn(256, 4)).t()[None]  # (1, 4, 256)
+        q, codes, losses = vq(z)
+    # every used code sits on a cluster centre; the straight-through output equals the codebook entry
+    used = codes.unique()
+    d = torch.cdist(vq.embed[used], centres).min(1).values
+    assert float(d.max()) < 0.05
+    np.testing.assert_allclose(q.detach().numpy(), vq.lookup(codes).numpy(), atol=1e-6)
+    vq.eval()
+    _q, codes = vq(z)[:2]
+    dist = torch.cdist(z[0].t().double(), vq.embed.double())
+    chosen = dist.gather(1, codes[0][:, None])[:, 0]
+    # nearest code up to float32 rounding of |z|^2 - 2 z.e + |e|^2 (|z|^2 ~ 30 here; ties between duplicates allowed)
+    assert float((chosen**2 - dist.min(1).values ** 2).max()) < 3e-5
+    assert float(losses["commit"]) < 1e-3
+    # dead codes (never chosen) keep getting reset onto data, so none stays far from the data
+    far = torch.cdist(vq.embed, centres).min(1).values
+    assert float(far.max()) < 0.5
+
+
+def test_tokenizer_shapes_and_bone_regressor() -> None:
+    cfg = tiny_config()
+    pv = PetVAE(cfg)
+    x = torch.randn(3, 120, 20, 3) * 0.2
+    codes = pv.encode({"pet": x})
+    assert codes.shape == (3, 30) and codes.dtype == torch.int64
+    with torch.no_grad():
+        pet, bones = pv.decode(codes)
+    assert pet.shape == (3, 120, 20, 3) and bones.shape == (3, 20)
+    assert float(bones[:, 7].abs().max()) == 0.0 and float(bones.min()) >= 0.0
+
+
+def _gpt(**ab) -> tuple[IPMG, dict]:
+    torch.manual_seed(1)
+    cfg = tiny_config(**ab)
+    g = IPMG(cfg).eval()
+    return g, cfg
+
+
+def test_layout_numbers() -> None:
+    cfg = tiny_config()
+    lay = vocab_layout(cfg)
+    assert lay["tokens_per_stream"] == 30 and lay["prefix_len"] == 90 and lay["seq_len"] == 151
+    assert lay["offsets"] == {"hand": 0, "body": 32, "transl": 64, "pet": 96} and lay["bos"] == 144 and lay["vocab"] == 145
+    assert vocab_layout(tiny_config(body_only=True))["prefix_len"] == 30
+    assert vocab_layout(tiny_config(hand_only=True))["prefix_streams"] == ["hand_left", "hand_right"]
+
+
+def test_prefix_bidirectional_generated_causal_and_kv_cache_exact() -> None:
+    g, cfg = _gpt()
+    lay = g.layout
+    b, p = 2, lay["prefix_len"]
+    gen = torch.Generator().manual_seed(0)
+    toks = torch.randint(0, lay["vocab"] - 1, (b, lay["seq_len"]), generator=gen)
+    mel = torch.randn(b, 401, 80, generator=gen)
+    with torch.no_grad():
+        lt, lp = g(toks, mel)
+        t2 = toks.clone()
+        t2[:, p - 1] = (t2[:, p - 1] + 1) % 64  # last prefix token
+        lt2, _ = g(t2, mel)
+        t3 = toks.clone()
+        t3[:, p + 20] = (t3[:, p + 20] + 1) % 64  # a generated token
+        lt3, lp3 = g(t3, mel)
+    assert float((lt2[:, 0] - lt[:, 0]).abs().max()) > 1e-4  # the first prefix token sees the last one
+    assert float((lt3[:, : p + 20] - lt[:, : p + 20]).abs().max()) == 0.0  # nothing before it changes
+    assert float((lt3[:, p + 20 :] - lt[:, p + 20 :]).abs().max()) > 1e-4
+    # KV cache: prefix pass, then one token at a time, equals the full forward
+    with torch.no_grad():
+        ck, cv = g.cross_memory(g.audio(mel))
+        pk, pv = g.empty_past(b)
+        a_t, a_p, pk, pv = g.step(toks[:, : p + 1], pk, pv, ck, cv)
+        outs_t, outs_p = [a_t], [a_p]
+        for i in range(p + 1, lay["seq_len"]):
+            a_t, a_p, pk, pv = g.step(toks[:, i : i + 1], pk, pv, ck, cv)
+            outs_t.append(a_t)
+            outs_p.append(a_p)
+    np.testing.assert_allclose(torch.cat(outs_t, 1).numpy(), lt.numpy(), atol=1e-5)
+    np.testing.assert_allclose(torch.cat(outs_p, 1).numpy(), lp.numpy(), atol=1e-5)
+    assert pk.shape == (2, b, 2, lay["seq_len"], 16)
+
+
+def test_no_audio_ablation_ignores_audio_and_greedy_sampling_is_argmax() -> None:
+    g, cfg = _gpt(no_audio=True)
+    assert g.audio is None and all(blk.cross is None for blk in g.blocks)
+    n = g.layout["tokens_per_stream"]
+    codes = {k: torch.randint(0, 32, (2, n)) for k in ("hand_left", "hand_right", "body")}
+    t, p = g.sample(codes, None, top_k=1)
+    assert t.shape == (2, n) and p.shape == (2, n)
+    full = g.full_tokens({**codes, "transl": t, "pet": p})
+    with torch.no_grad():
+        lt, lp = g(full)
+    pre = g.layout["prefix_len"]
+    it = pre + 2 * torch.arange(n)
+    assert torch.equal(lt[:, it].argmax(-1), t) and torch.equal(lp[:, it + 1].argmax(-1), p)
+
+
+def test_seeded_sampling_is_reproducible() -> None:
+    cfg = tiny_config()
+    torch.manual_seed(0)
+    s = System(cfg).eval()
+    rng = np.random.default_rng(0)
+    arr = {
+        "body_rot": rng.normal(0, 0.3, (2, 120, 24, 3)).astype(np.float32),
+        "body_pos": rng.normal(0, 0.3, (2, 120, 24, 3)).astype(np.float32),
+        "hand_rot": rng.normal(0, 0.3, (2, 120, 2, 15, 3)).astype(np.float32),
+        "hand_pos": rng.normal(0, 0.3, (2, 120, 2, 21, 3)).astype(np.float32),
+        "mel": rng.normal(-8, 2, (2, 401, 80)).astype(np.float32),
+    }
+    a = s.generate(arr, samples=3, seed=5)
+    b = s.generate(arr, samples=3, seed=5)
+    c = s.generate(arr, samples=3, seed=6)
+    assert a["pet_codes"].shape == (2, 3, 30) and a["dog"].shape == (2, 3, 120, 20, 3)
+    assert np.array_equal(a["pet_codes"], b["pet_codes"]) and not np.array_equal(a["pet_codes"], c["pet_codes"])

@@ -1,0 +1,162 @@
+//! `ipet generate`: dog motion from human motion (+ audio) through the ONNX bundle.
+
+use anyhow::{bail, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use ipmg_infer::pipeline::{generate, GenerateOptions};
+use ipmg_infer::{human, Manifest, OrtBackend, OrtOptions, SampleOptions};
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct GenerateArgs {
+    /// Model bundle folder (manifest.json + ONNX files from `ipmg export`).
+    #[arg(long, default_value = "models/ipmg-small")]
+    pub model: PathBuf,
+    /// Human motion: a session folder (gt/human.npz + audio.wav), a human .npz or a .bvh.
+    #[arg(long)]
+    pub human: PathBuf,
+    /// Audio WAV (any rate, resampled); default: the session's audio.wav.
+    #[arg(long)]
+    pub audio: Option<PathBuf>,
+    /// Frame rate of a human .npz without an `fps` array.
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// Samples generated in one batch.
+    #[arg(long, default_value_t = 1)]
+    pub samples: usize,
+    /// Top-k sampling (1 = greedy).
+    #[arg(long, default_value_t = 50)]
+    pub top_k: usize,
+    /// Sampling temperature.
+    #[arg(long, default_value_t = 1.0)]
+    pub temperature: f32,
+    /// Seed: the same seed gives identical outputs.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output npz (default <session>/generated/ipmg.npz for a session, else dog.npz beside the input).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Also fit the built-in dog body model (smal-fit) to sample 0 and write it as binary glTF.
+    #[arg(long)]
+    pub glb: Option<PathBuf>,
+    /// Recompute the whole prefix at every step instead of using the KV cache (slow; for checks).
+    #[arg(long)]
+    pub no_kv_cache: bool,
+    /// Run on the CUDA execution provider (needs an ONNX Runtime with CUDA).
+    #[arg(long)]
+    pub cuda: bool,
+}
+
+pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
+    if a.samples == 0 {
+        bail!("--samples must be at least 1");
+    }
+    if !(a.temperature > 0.0 && a.temperature.is_finite()) {
+        bail!("--temperature {} must be a positive number", a.temperature);
+    }
+    if a.top_k == 0 {
+        bail!("--top-k must be at least 1 (1 = greedy)");
+    }
+    let man = Manifest::read(&a.model)?;
+    let input = human::read_input(&a.human, a.fps)?;
+    let mut motion = input.motion;
+    let min_s = 1.0;
+    let filled = human::validate(&mut motion, min_s)?;
+    if filled > 0 && !quiet {
+        eprintln!(
+            "{}: {filled} frames with NaN joints were interpolated",
+            motion.source.display()
+        );
+    }
+    let audio_path = a.audio.clone().or(input.session_audio.clone());
+    let audio = match &audio_path {
+        Some(p) => Some(ipmg_infer::audio::read_audio(p, man.audio.sample_rate)?),
+        None => None,
+    };
+    let mut backend = OrtBackend::open(
+        &a.model,
+        &man,
+        OrtOptions {
+            threads: threads.unwrap_or(0),
+            cuda: a.cuda,
+        },
+    )?;
+    let opts = GenerateOptions {
+        samples: a.samples,
+        sample: SampleOptions {
+            top_k: a.top_k,
+            temperature: a.temperature,
+            seed: a.seed,
+            kv_cache: !a.no_kv_cache,
+        },
+    };
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::new(0);
+        b.set_style(
+            ProgressStyle::with_template("generate {bar:30} window {pos}/{len} {elapsed}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        b
+    };
+    let t0 = std::time::Instant::now();
+    let g = generate(
+        &mut backend,
+        &man,
+        &motion,
+        audio.as_deref(),
+        &opts,
+        |d, n| {
+            bar.set_length(n as u64);
+            bar.set_position(d as u64);
+        },
+    )?;
+    bar.finish_and_clear();
+    let out = match (&a.out, &input.session) {
+        (Some(o), _) => o.clone(),
+        (None, Some(s)) => s.join("generated").join("ipmg.npz"),
+        (None, None) => a.human.with_extension("dog.npz"),
+    };
+    ipmg_infer::output::write_npz(&out, &g)?;
+    if let Some(glb) = &a.glb {
+        write_glb(glb, &g, quiet)?;
+    }
+    if !quiet {
+        println!(
+            "generated {} sample(s) x {} frames at {} fps ({} window(s), {} pet tokens each, audio: {}) in {:.2} s -> {}",
+            g.samples,
+            g.frames,
+            g.fps,
+            g.windows,
+            g.tokens.first().map(|t| t.len()).unwrap_or(0),
+            audio_path.map(|p| p.display().to_string()).unwrap_or_else(|| "none".into()),
+            t0.elapsed().as_secs_f64(),
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+/// Fits the built-in dog model to sample 0 and writes it as a skinned, animated glTF.
+fn write_glb(path: &std::path::Path, g: &ipmg_infer::Generation, quiet: bool) -> Result<()> {
+    let model = smal_fit::builtin::dog();
+    let f = g.frames;
+    let kp: Vec<f32> = g.keypoints[..f * 60].iter().map(|v| *v as f32).collect();
+    let points = ndarray::Array3::from_shape_vec((f, 20, 3), kp)?;
+    let weights = ndarray::Array2::<f32>::ones((f, 20));
+    let res = smal_fit::fit::fit_keypoints(
+        &model,
+        points.view(),
+        weights.view(),
+        &smal_fit::fit::FitOptions::default(),
+    )?;
+    smal_fit::gltf::write_glb(path, &model, &res.betas, &res.poses, &res.trans, g.fps)?;
+    if !quiet {
+        println!(
+            "fitted the dog body model to sample 0 -> {}",
+            path.display()
+        );
+    }
+    Ok(())
+}
