@@ -179,7 +179,7 @@ fn bad_inputs_are_named() {
     assert_err(
         run_session(&s, &five, &p, None),
         &s.join("keypoints2d/cam01.npz"),
-        "does not match the expected (60, 5, 3)",
+        "does not match the expected (*, 5, 3)",
     );
     // A camera listed in session.toml but missing from the calibration.
     let st = s.join("session.toml");
