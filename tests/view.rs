@@ -145,40 +145,50 @@ impl Drop for Xvfb {
 }
 
 fn start_xvfb() -> (Xvfb, String) {
-    // A display number unlikely to be in use; try a few.
-    for n in [97u32, 98, 99, 101, 103] {
-        let lock = format!("/tmp/.X{n}-lock");
-        if Path::new(&lock).exists() {
-            continue;
+    // Let Xvfb pick a free display itself (`-displayfd`: it writes the number it chose to the
+    // given descriptor, here its stdout) — robust against displays in use and stale locks.
+    use std::io::{BufRead, BufReader};
+    let mut child = Command::new("Xvfb")
+        .args([
+            "-displayfd",
+            "1",
+            "-screen",
+            "0",
+            "1280x900x24",
+            "-nolisten",
+            "tcp",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| {
+            panic!("cannot start Xvfb ({e}); install it: apt-get install xvfb (make setup-system)")
+        });
+    let stdout = child.stdout.take().expect("piped stdout");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        let _ = BufReader::new(stdout).read_line(&mut line);
+        let _ = tx.send(line);
+    });
+    let line = rx.recv_timeout(Duration::from_secs(20)).unwrap_or_default();
+    let n: u32 = match line.trim().parse() {
+        Ok(n) => n,
+        Err(_) => {
+            drop(Xvfb(child));
+            panic!("Xvfb did not report a display within 20 s (got {line:?})");
         }
-        let child = Command::new("Xvfb")
-            .args([
-                format!(":{n}").as_str(),
-                "-screen",
-                "0",
-                "1280x900x24",
-                "-nolisten",
-                "tcp",
-            ])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap_or_else(|e| {
-                panic!(
-                    "cannot start Xvfb ({e}); install it: apt-get install xvfb (make setup-system)"
-                )
-            });
-        let sock = format!("/tmp/.X11-unix/X{n}");
-        let t = Instant::now();
-        while t.elapsed() < Duration::from_secs(10) {
-            if Path::new(&sock).exists() {
-                return (Xvfb(child), format!(":{n}"));
-            }
-            std::thread::sleep(Duration::from_millis(100));
+    };
+    let sock = format!("/tmp/.X11-unix/X{n}");
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(10) {
+        if Path::new(&sock).exists() {
+            return (Xvfb(child), format!(":{n}"));
         }
-        drop(Xvfb(child));
+        std::thread::sleep(Duration::from_millis(100));
     }
-    panic!("Xvfb did not start on any of :97 :98 :99 :101 :103");
+    drop(Xvfb(child));
+    panic!("Xvfb reported display :{n} but its socket {sock} did not appear");
 }
 
 #[test]
