@@ -74,6 +74,8 @@ fmt:
 
 demo: setup build
 	@rm -rf $(DEMO_OUT)
+	@# Mesa (lavapipe) warns without a private runtime dir; give it one when the session has none.
+	export XDG_RUNTIME_DIR=$${XDG_RUNTIME_DIR:-$$(mktemp -d)}
 	$(IPET) synth --out $(DEMO_OUT)/dataset --sessions 2 --seconds 10 --seed 1
 	@echo
 	$(IPET) triangulate $(DEMO_OUT)/dataset/sessions/s0001 --stages dlt,robust,rts,refine
