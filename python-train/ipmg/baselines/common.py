@@ -99,6 +99,41 @@ def check_window(t: int, c: int) -> None:
         raise BaselineError(f"window length {t} is not a multiple of the baseline chunk {c}; set `chunk` to a divisor")
 
 
+@dataclass
+class Prepared:
+    """Normalised training windows shared by the keypoint-regression baselines."""
+
+    n: int
+    t: int
+    chunk: int
+    dims: dict[str, int]
+    streams: dict[str, torch.Tensor]
+    mask: torch.Tensor
+    dog: torch.Tensor
+    pad: torch.Tensor
+
+
+def prepare_training(w: dict[str, np.ndarray], cfg: dict[str, Any]) -> tuple[Prepared, dict[str, Standardiser]]:
+    """Fit the standardisers on `w` and return the normalised, masked tensors: human streams,
+    the dog (N, T, 60), the frame mask and the per-chunk padding mask."""
+    if "dog" not in w:
+        raise BaselineError("training windows lack `dog` (N,T,20,3); the sessions need dog motion")
+    n, t = w["mask"].shape
+    c = int(cfg["chunk"])
+    check_window(t, c)
+    st = human_streams(w)
+    m = np.asarray(w["mask"]) > 0
+    norms = {k: Standardiser.fit(v, m) for k, v in st.items()}
+    dog = np.asarray(w["dog"], np.float32).reshape(n, t, 60)
+    norms["dog"] = Standardiser.fit(dog, m)
+    mask = torch.from_numpy(m)
+    streams = {k: norms[k].fwd(torch.from_numpy(v)) * mask[..., None] for k, v in st.items()}
+    y = norms["dog"].fwd(torch.from_numpy(dog)) * mask[..., None]
+    pad = ~chunk(mask[..., None].float(), c).any(-1)
+    dims = {k: v.shape[-1] for k, v in st.items()}
+    return Prepared(n, t, c, dims, streams, mask, y, pad), norms
+
+
 def train_loop(
     model: nn.Module, n: int, cfg: dict[str, Any], seed: int, loss_fn: Any, log: Any = None, name: str = "baseline"
 ) -> list[float]:

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .common import BaselineError, Conditioner, Standardiser, check_window, chunk, human_streams, masked_mse, sinusoid, train_loop, unchunk
+from .common import BaselineError, Conditioner, Standardiser, check_window, chunk, human_streams, masked_mse, sinusoid, train_loop, unchunk, prepare_training
 
 DEFAULTS: dict[str, Any] = {
     "width": 256,
@@ -98,21 +98,10 @@ class Seq2SeqBaseline:
 
     def fit(self, w: dict[str, np.ndarray], seed: int = 0, log: Any = None) -> Seq2SeqBaseline:
         torch.manual_seed(seed)
-        if "dog" not in w:
-            raise BaselineError("training windows lack `dog` (N,T,20,3); the sessions need dog motion")
-        n, t = w["mask"].shape
-        c = int(self.cfg["chunk"])
-        check_window(t, c)
-        st = human_streams(w)
-        m = np.asarray(w["mask"]) > 0
-        self.norms = {k: Standardiser.fit(v, m) for k, v in st.items()}
-        dog = np.asarray(w["dog"], np.float32).reshape(n, t, 60)
-        self.norms["dog"] = Standardiser.fit(dog, m)
-        streams, mask = self._tensors(w)
-        y = self.norms["dog"].fwd(torch.from_numpy(dog)) * mask[..., None]
+        d, self.norms = prepare_training(w, self.cfg)
+        n, t, c, streams, mask, y, pad = d.n, d.t, d.chunk, d.streams, d.mask, d.dog, d.pad
         yc = chunk(y, c)
-        self.net = Seq2SeqNet({k: v.shape[-1] for k, v in st.items()}, self.cfg, t // c)
-        pad = ~chunk(mask[..., None].float(), c).any(-1)
+        self.net = Seq2SeqNet(d.dims, self.cfg, t // c)
         net = self.net
 
         def loss(idx: torch.Tensor, _g: torch.Generator) -> torch.Tensor:
