@@ -197,10 +197,15 @@ impl Camera {
         if self.dist.iter().all(|&c| c == 0.0) {
             return Some(d);
         }
-        let mut p = d;
+        // Start from the fixed-point step `d / radial(d)`, which removes most of the radial
+        // part (saves about one Newton step per pixel).
+        let [k1, k2, _, _, k3] = self.dist;
+        let r2 = d.norm_squared();
+        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        let mut p = if radial > 0.1 { d / radial } else { d };
         for _ in 0..50 {
             let r = self.distort_normalized(p) - d;
-            if r.norm() < UNDISTORT_TOLERANCE {
+            if r.norm_squared() < UNDISTORT_TOLERANCE * UNDISTORT_TOLERANCE {
                 return Some(p);
             }
             let j = self.distort_jacobian(p);

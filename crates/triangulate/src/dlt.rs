@@ -4,8 +4,8 @@
 //! The DLT is solved in *normalised* image coordinates (undistorted, `K^-1` applied), where
 //! every camera's projection matrix is `[R | t]` with entries of order one — this is the
 //! Hartley normalisation without a per-point similarity transform. Each view's two rows are
-//! weighted by its detector score. The algebraic solution is then polished by 2 Gauss-Newton
-//! steps on the weighted pixel reprojection error through the full distortion model.
+//! weighted by its detector score. The algebraic solution is then polished by one Gauss-Newton
+//! step on the weighted pixel reprojection error through the full distortion model.
 
 use ipet_core::Camera;
 use nalgebra::{Matrix3, Matrix4, SymmetricEigen, Vector2, Vector3, Vector4};
@@ -82,11 +82,8 @@ pub fn dlt(cams: &[Camera], obs: &[Obs]) -> Option<Vector3<f64>> {
     }
     let m3 = ata.fixed_view::<3, 3>(0, 0).into_owned();
     let rhs = -ata.fixed_view::<3, 1>(0, 3).into_owned();
-    if let Some(ch) = m3.cholesky() {
-        let x = ch.solve(&rhs);
-        if x.iter().all(|c| c.is_finite()) {
-            return Some(x);
-        }
+    if let Some(x) = solve_spd3(&m3, &rhs) {
+        return Some(x);
     }
     let eig = SymmetricEigen::new(ata);
     let (mut imin, mut vmin) = (0, f64::INFINITY);
@@ -104,17 +101,40 @@ pub fn dlt(cams: &[Camera], obs: &[Obs]) -> Option<Vector3<f64>> {
     x.iter().all(|c| c.is_finite()).then_some(x)
 }
 
+/// Solve `m x = b` for a symmetric positive definite 3x3 `m` by the adjugate (Cramer's rule),
+/// a few times cheaper than a general factorisation at this size. `None` when `m` is singular
+/// to working precision (reciprocal condition estimate below 1e-12) or the result is not
+/// finite.
+fn solve_spd3(m: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
+    let c00 = m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)];
+    let c01 = m[(1, 2)] * m[(2, 0)] - m[(1, 0)] * m[(2, 2)];
+    let c02 = m[(1, 0)] * m[(2, 1)] - m[(1, 1)] * m[(2, 0)];
+    let det = m[(0, 0)] * c00 + m[(0, 1)] * c01 + m[(0, 2)] * c02;
+    // det = product of the eigenvalues; the trace bounds the largest, so det / trace³ small
+    // means a tiny eigenvalue relative to the largest.
+    let tr = m.trace();
+    if det.is_nan() || det <= 1e-12 * tr * tr * tr {
+        return None;
+    }
+    let adj = Matrix3::new(
+        c00,
+        m[(0, 2)] * m[(2, 1)] - m[(0, 1)] * m[(2, 2)],
+        m[(0, 1)] * m[(1, 2)] - m[(0, 2)] * m[(1, 1)],
+        c01,
+        m[(0, 0)] * m[(2, 2)] - m[(0, 2)] * m[(2, 0)],
+        m[(0, 2)] * m[(1, 0)] - m[(0, 0)] * m[(1, 2)],
+        c02,
+        m[(0, 1)] * m[(2, 0)] - m[(0, 0)] * m[(2, 1)],
+        m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)],
+    );
+    let x = adj * b / det;
+    x.iter().all(|c| c.is_finite()).then_some(x)
+}
+
 /// Largest angle between the viewing lines of the observations to `x`, folded to [0, 90°]
 /// (rays from opposite cameras are as degenerate as rays from the same side).
 pub fn max_ray_angle(cams: &[Camera], obs: &[Obs], x: &Vector3<f64>) -> f64 {
-    let dirs: Vec<Vector3<f64>> = obs
-        .iter()
-        .filter_map(|o| {
-            let d = x - cams[o.cam].center();
-            let n = d.norm();
-            (n > 1e-12).then(|| d / n)
-        })
-        .collect();
+    let dirs = ray_directions(cams, obs, x);
     let mut best: f64 = 0.0;
     for i in 0..dirs.len() {
         for j in i + 1..dirs.len() {
@@ -123,6 +143,48 @@ pub fn max_ray_angle(cams: &[Camera], obs: &[Obs], x: &Vector3<f64>) -> f64 {
         }
     }
     best
+}
+
+fn ray_directions(cams: &[Camera], obs: &[Obs], x: &Vector3<f64>) -> Vec<Vector3<f64>> {
+    obs.iter()
+        .filter_map(|o| {
+            let d = x - cams[o.cam].center();
+            let n = d.norm();
+            (n > 1e-12).then(|| d / n)
+        })
+        .collect()
+}
+
+/// Whether two of the viewing lines to `x` are at least `min_angle` apart (folded as in
+/// [`max_ray_angle`]); compares cosines and stops at the first such pair, so it costs one dot
+/// product per pair only for degenerate points.
+pub fn rays_separated(cams: &[Camera], obs: &[Obs], x: &Vector3<f64>, min_angle: f64) -> bool {
+    let dirs = ray_directions(cams, obs, x);
+    let cmax = min_angle.cos();
+    for i in 0..dirs.len() {
+        for j in i + 1..dirs.len() {
+            if dirs[i].dot(&dirs[j]).abs() <= cmax {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// Largest eigenvalue of a symmetric positive semi-definite 3x3 matrix, in closed form
+/// (the trigonometric solution of the characteristic cubic).
+pub fn max_eigenvalue_sym3(m: &Matrix3<f64>) -> f64 {
+    let p1 = m[(0, 1)].powi(2) + m[(0, 2)].powi(2) + m[(1, 2)].powi(2);
+    let q = m.trace() / 3.0;
+    if p1 <= 1e-30 * (q * q).max(f64::MIN_POSITIVE) {
+        return m[(0, 0)].max(m[(1, 1)]).max(m[(2, 2)]);
+    }
+    let p2 = (m[(0, 0)] - q).powi(2) + (m[(1, 1)] - q).powi(2) + (m[(2, 2)] - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    let b = (m - Matrix3::identity() * q) / p;
+    let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
+    let phi = r.acos() / 3.0;
+    q + 2.0 * p * phi.cos()
 }
 
 /// Pixel reprojection error of each observation (infinite behind a camera).
@@ -172,14 +234,23 @@ pub fn polish(
     (x, inv)
 }
 
+/// Gauss-Newton steps after the DLT in [`triangulate`]: the normalised DLT is already within
+/// a small fraction of a pixel of the optimum, and one step removes what is left (a second
+/// step moved points by under 1e-3 mm on the synthetic sessions).
+pub const POLISH_STEPS: usize = 1;
+
 /// DLT + polish + quality. `None` with fewer than two views, degenerate geometry, or a point
 /// behind any of the cameras used.
 pub fn triangulate(cams: &[Camera], obs: &[Obs]) -> Option<Point> {
-    let x0 = dlt(cams, obs)?;
-    if max_ray_angle(cams, obs, &x0) < MIN_RAY_ANGLE {
+    triangulate_from(cams, obs, dlt(cams, obs)?)
+}
+
+/// [`triangulate`] from an already computed DLT solution `x0` of the same observations.
+pub fn triangulate_from(cams: &[Camera], obs: &[Obs], x0: Vector3<f64>) -> Option<Point> {
+    if !rays_separated(cams, obs, &x0, MIN_RAY_ANGLE) {
         return None;
     }
-    let (x, inv) = polish(cams, obs, x0, 2);
+    let (x, inv) = polish(cams, obs, x0, POLISH_STEPS);
     let errs = reprojection_errors(cams, obs, &x);
     if errs.iter().any(|e| !e.is_finite()) {
         return None;
@@ -192,10 +263,7 @@ pub fn triangulate(cams: &[Camera], obs: &[Obs]) -> Option<Point> {
         .map(|m| m.trace() / 3.0 * rms.max(1.0).powi(2) * wmean)
         .unwrap_or(f64::NAN);
     let std_per_px = inv
-        .map(|m| {
-            let e = m.symmetric_eigenvalues();
-            (e.max().max(0.0) * wmean).sqrt()
-        })
+        .map(|m| (max_eigenvalue_sym3(&m).max(0.0) * wmean).sqrt())
         .unwrap_or(f64::INFINITY);
     let max_error = errs.iter().copied().fold(0.0, f64::max);
     Some(Point {
@@ -254,6 +322,70 @@ pub(crate) mod tests {
                 x
             );
             assert!(p.error < 1e-6);
+        }
+    }
+
+    #[test]
+    fn adjugate_solve_matches_cholesky_and_refuses_singular() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        for _ in 0..2000 {
+            let a = Matrix3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+            let m = a * a.transpose() + Matrix3::identity() * 1e-3;
+            let b = Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+            let want = m.cholesky().unwrap().solve(&b);
+            let got = solve_spd3(&m, &b).unwrap();
+            assert!(
+                (got - want).norm() <= 1e-8 * want.norm().max(1.0),
+                "{got} vs {want}"
+            );
+        }
+        let u = Vector3::new(1.0, 2.0, 3.0);
+        assert!(solve_spd3(&(u * u.transpose()), &u).is_none());
+    }
+
+    #[test]
+    fn closed_form_eigenvalue_matches_nalgebra() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for k in 0..2000 {
+            let a = Matrix3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+            let mut m = a * a.transpose();
+            if k % 7 == 0 {
+                m = Matrix3::from_diagonal(&Vector3::new(3.0, 1e-9, 2.0)); // already diagonal
+            }
+            let want = m.symmetric_eigenvalues().max();
+            let got = max_eigenvalue_sym3(&m);
+            assert!(
+                (got - want).abs() <= 1e-9 * want.abs().max(1.0),
+                "{got} vs {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn ray_separation_test_agrees_with_the_angle() {
+        let cams = ring(6);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        for _ in 0..300 {
+            let x = Vector3::new(
+                rng.random_range(-30.0..30.0),
+                rng.random_range(-30.0..30.0),
+                rng.random_range(0.0..1.5),
+            );
+            let obs: Vec<Obs> = (0..6)
+                .filter(|_| rng.random_bool(0.6))
+                .map(|i| Obs {
+                    cam: i,
+                    px: Vector2::zeros(),
+                    norm: Vector2::zeros(),
+                    w: 1.0,
+                })
+                .collect();
+            for min in [0.01, 0.1, 0.3] {
+                assert_eq!(
+                    rays_separated(&cams, &obs, &x, min),
+                    max_ray_angle(&cams, &obs, &x) >= min
+                );
+            }
         }
     }
 

@@ -55,6 +55,7 @@
 //!
 //! A view in which a point falls behind the camera drops out of the reprojection term.
 
+use crate::band_pcg::{pcg, BandSystem, BlockPattern, JointBandPreconditioner};
 use crate::track::Track3d;
 use crate::TriError;
 use ipet_core::{Camera, Skeleton};
@@ -80,8 +81,15 @@ const LM_LAMBDA0: f64 = 1e-4;
 /// Smallest Levenberg–Marquardt damping.
 const LM_LAMBDA_MIN: f64 = 1e-7;
 
+/// Relative residual to which each Levenberg–Marquardt step is solved by preconditioned
+/// conjugate gradients ([`crate::band_pcg`]).
+const PCG_TOLERANCE: f64 = 1e-3;
+
+/// Conjugate-gradient iterations after which a step falls back to the exact banded Cholesky.
+const PCG_MAX_ITERATIONS: usize = 60;
+
 /// Iterations stop when the relative decrease of the energy falls below this.
-const LM_REL_TOL: f64 = 1e-6;
+const LM_REL_TOL: f64 = 1e-3;
 
 /// Parameters of [`refine`]. The defaults need no tuning for 60 fps capture with 2D keypoints of
 /// about 2 px noise; all weights are relative to `w_reproj` (the energy's unit is px²).
@@ -523,6 +531,8 @@ struct Ctx<'a> {
     delta: f64,
     /// Smoothness weight per squared second difference: `w_smooth · fps³` (px²/m²).
     s2: f64,
+    /// The 3 x 3 blocks of a frame's normal matrix the bone and symmetry terms fill.
+    pattern: BlockPattern,
 }
 
 /// One observation of a chunk.
@@ -653,13 +663,22 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
 
     /// Gauss–Newton normal equations at `x`: diagonal blocks `h[t]` and gradient `g`
     /// (`E ≈ E(x) + 2 gᵀδ + δᵀ H δ`). Non-variables get an identity row and zero gradient.
-    fn linearize(&self, x: &[f64], h: &mut [Array2<f64>], g: &mut [f64]) {
+    /// Returns `E(x)` (the same value as [`Self::energy`], from the same projections).
+    fn linearize(
+        &self,
+        x: &[f64],
+        pat: &BlockPattern,
+        h: &mut [Vec<Matrix3<f64>>],
+        g: &mut [f64],
+    ) -> f64 {
         let ctx = self.ctx;
         let jn = ctx.joints;
         let s2 = ctx.s2;
+        let mut e = 0.0;
         g.iter_mut().for_each(|v| *v = 0.0);
         for (t, ht) in h.iter_mut().enumerate() {
-            ht.fill(0.0);
+            ht.clear();
+            ht.resize(pat.len(), Matrix3::zeros());
             let gt = &mut g[t * 3 * jn..(t + 1) * 3 * jn];
             for j in 0..jn {
                 if !self.sup3(t, j) {
@@ -672,13 +691,15 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                 for ob in &self.obs[self.start[i]..self.start[i + 1]] {
                     if let Some((px, jac)) = ctx.cams[ob.cam].project_with_jacobian(&p) {
                         let r = px - ob.uv;
-                        let w = ob.w * huber(r.norm(), ctx.delta).1;
+                        let (cost, irls) = huber(r.norm(), ctx.delta);
+                        e += ob.w * cost;
+                        let w = ob.w * irls;
                         let jt = jac.transpose();
                         hb += jt * jac * w;
                         gb += jt * r * w;
                     }
                 }
-                add_block(ht, j, j, &hb);
+                ht[pat.at(j, j)] += hb;
                 for a in 0..3 {
                     gt[3 * j + a] += gb[a];
                 }
@@ -697,8 +718,12 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                     }
                     let d = self.pt(x, centre + 1, j) - 2.0 * self.pt(x, centre, j)
                         + self.pt(x, centre - 1, j);
+                    if centre == t {
+                        e += s2 * d.norm_squared();
+                    }
+                    let jj = pat.at(j, j);
                     for a in 0..3 {
-                        ht[[3 * j + a, 3 * j + a]] += s2 * coef * coef;
+                        ht[jj][(a, a)] += s2 * coef * coef;
                         gt[3 * j + a] += s2 * coef * d[a];
                     }
                 }
@@ -714,11 +739,11 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                 }
                 let u = d / len;
                 let w = ctx.params.w_bone;
+                e += w * (len - l) * (len - l);
                 let uu = u * u.transpose() * w;
-                add_block(ht, c, c, &uu);
-                add_block(ht, p, p, &uu);
-                add_block(ht, c, p, &(-uu));
-                add_block(ht, p, c, &(-uu));
+                ht[pat.at(c, c)] += uu;
+                ht[pat.at(p, p)] += uu;
+                pat.add(ht, c.min(p), c.max(p), &(-uu));
                 let gr = u * (w * (len - l));
                 for a in 0..3 {
                     gt[3 * c + a] += gr[a];
@@ -738,28 +763,29 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                 let (ul, ur) = (dl / nl, dr / nr);
                 let res = nl - nr;
                 let w = ctx.params.w_sym;
+                e += w * res * res;
                 let rows = [(l, ul), (pl, -ul), (r, -ur), (pr, ur)];
                 for &(a, ja) in &rows {
                     for &(b, jb) in &rows {
-                        add_block(ht, a, b, &(ja * jb.transpose() * w));
+                        pat.add(ht, a, b, &(ja * jb.transpose() * w));
                     }
                     for k in 0..3 {
                         gt[3 * a + k] += w * res * ja[k];
                     }
                 }
             }
+            // Non-variables: identity rows. Every term above skips them, so their other blocks
+            // are already zero.
             for j in 0..jn {
                 if !self.sup3(t, j) {
+                    ht[pat.at(j, j)] = Matrix3::identity();
                     for a in 0..3 {
-                        let i = 3 * j + a;
-                        ht.column_mut(i).fill(0.0);
-                        ht.row_mut(i).fill(0.0);
-                        ht[[i, i]] = 1.0;
-                        gt[i] = 0.0;
+                        gt[3 * j + a] = 0.0;
                     }
                 }
             }
         }
+        e
     }
 
     /// Levenberg–Marquardt from `x` (updated in place).
@@ -770,37 +796,68 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
         }
         let n = self.n();
         let (d1, d2) = self.smooth_bands();
-        let mut h = vec![Array2::<f64>::zeros((n, n)); self.frames];
-        let mut chol = BandedCholesky::default();
+        let pat = &self.ctx.pattern;
+        // The normal equations at `x` (h, g) and at the trial point (hn, gn): a trial is
+        // linearised while its energy is evaluated, so an accepted step needs no second pass
+        // over the projections (the last iteration's trials only need the energy).
+        let mut h = vec![Vec::<Matrix3<f64>>::new(); self.frames];
+        let mut hn = h.clone();
         let mut g = vec![0.0; self.frames * n];
-        let mut e = self.energy(x);
+        let mut gn = g.clone();
+        let mut chol = BandedCholesky::default();
+        let mut pre = JointBandPreconditioner::default();
+        let mut e = self.linearize(x, pat, &mut h, &mut g);
         let mut lambda = LM_LAMBDA0;
         let max_factorizations = 2 * iterations + 2;
         let mut factorizations = 0;
-        'outer: for _ in 0..iterations {
-            self.linearize(x, &mut h, &mut g);
+        'outer: for it in 0..iterations {
+            let last = it + 1 == iterations;
             loop {
                 if factorizations >= max_factorizations {
                     break 'outer;
                 }
                 factorizations += 1;
-                if !chol.factor(&h, &d1, &d2, lambda) {
+                let sys = BandSystem {
+                    pattern: pat,
+                    diag: &h,
+                    d1: &d1,
+                    d2: &d2,
+                    lambda,
+                };
+                if !pre.factor(&sys) {
                     lambda *= 10.0;
                     continue;
                 }
                 let neg: Vec<f64> = g.iter().map(|v| -v).collect();
-                let step = chol.solve(&neg);
+                let cg = pcg(&sys, &pre, &neg, PCG_TOLERANCE, PCG_MAX_ITERATIONS);
+                let step = if cg.converged {
+                    cg.x
+                } else {
+                    // Rare (nearly unobserved, weakly coupled points): the exact solve.
+                    let dense: Vec<Array2<f64>> = h.iter().map(|b| pat.to_dense(b)).collect();
+                    if !chol.factor(&dense, &d1, &d2, lambda) {
+                        lambda *= 10.0;
+                        continue;
+                    }
+                    chol.solve(&neg)
+                };
                 let mut xn = x.clone();
                 for (i, s) in step.iter().enumerate() {
                     if self.sup[i / 3] {
                         xn[i] += s;
                     }
                 }
-                let en = self.energy(&xn);
+                let en = if last {
+                    self.energy(&xn)
+                } else {
+                    self.linearize(&xn, pat, &mut hn, &mut gn)
+                };
                 if en.is_finite() && en <= e {
                     let rel = (e - en) / e.max(f64::MIN_POSITIVE);
                     *x = xn;
                     e = en;
+                    std::mem::swap(&mut h, &mut hn);
+                    std::mem::swap(&mut g, &mut gn);
                     lambda = (lambda / 3.0).max(LM_LAMBDA_MIN);
                     if rel < LM_REL_TOL {
                         break 'outer;
@@ -809,15 +866,6 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                 }
                 lambda *= 4.0;
             }
-        }
-    }
-}
-
-/// Add the 3x3 `m` to the block of points (a, b) of a frame block.
-fn add_block(h: &mut Array2<f64>, a: usize, b: usize, m: &Matrix3<f64>) {
-    for r in 0..3 {
-        for c in 0..3 {
-            h[[3 * a + r, 3 * b + c]] += m[(r, c)];
         }
     }
 }
@@ -1126,7 +1174,19 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
                 .then_some((l, pl, r, pr))
         })
         .collect();
+    let pattern = BlockPattern::new(
+        joints,
+        bones
+            .iter()
+            .map(|&(c, p, _)| (c, p))
+            .chain(sym.iter().flat_map(|&(l, pl, r, pr)| {
+                let q = [l, pl, r, pr];
+                q.into_iter()
+                    .flat_map(move |a| q.into_iter().filter(move |&b| a <= b).map(move |b| (a, b)))
+            })),
+    );
     let ctx = Ctx {
+        pattern,
         cams: input.cameras,
         views,
         joints,

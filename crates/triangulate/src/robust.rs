@@ -80,15 +80,32 @@ pub fn triangulate_robust(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Opt
     (r.point.std_per_px <= p.max_std_per_px && !weak_pair).then_some(r)
 }
 
+/// Confidence of the adaptive stopping rule of the pair hypotheses.
+const CONFIDENCE: f64 = 0.999;
+
+/// Pair hypotheses tried at least (when the views disagree).
+const MIN_PAIRS: usize = 4;
+
 fn triangulate_consensus(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Option<RobustPoint> {
     let tau2 = p.threshold_px * p.threshold_px;
-    // All views agree? Cheap path.
-    if let Some(all) = triangulate(cams, obs) {
-        if all.max_error < p.threshold_px {
-            return Some(RobustPoint {
-                point: all,
-                inliers: vec![true; obs.len()],
-            });
+    // All views agree? Cheap path. The plain DLT decides (a gross outlier shows at the DLT
+    // point already; the polish moves points by a fraction of a pixel), and only then is the
+    // point polished and checked again.
+    if let Some(x0) = crate::dlt::dlt(cams, obs) {
+        let agree = obs.iter().all(|o| {
+            cams[o.cam]
+                .project(&x0)
+                .is_some_and(|q| (q - o.px).norm_squared() < tau2)
+        });
+        if agree {
+            if let Some(all) = crate::dlt::triangulate_from(cams, obs, x0) {
+                if all.max_error < p.threshold_px {
+                    return Some(RobustPoint {
+                        point: all,
+                        inliers: vec![true; obs.len()],
+                    });
+                }
+            }
         }
     }
     if obs.len() == 2 {
@@ -107,59 +124,83 @@ fn triangulate_consensus(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Opti
         }
     }
     let mut best: Option<(f64, nalgebra::Vector3<f64>)> = None;
-    for (a, b) in pairs {
+    // Adaptive stopping (RANSAC's): with an inlier fraction w, a random pair is all-inlier with
+    // probability w², so after k pairs a good one was missed with probability (1 − w²)^k. Stop
+    // once that falls below 1 − CONFIDENCE for the best hypothesis' w (pairs are tried
+    // highest-scoring first, which only makes an early good pair likelier).
+    let mut needed = pairs.len();
+    for (k, (a, b)) in pairs.into_iter().enumerate() {
+        if k >= needed {
+            break;
+        }
         let two = [obs[a], obs[b]];
         let Some(x) = crate::dlt::dlt(cams, &two) else {
             continue;
         };
-        let e = reprojection_errors(cams, obs, &x);
-        let cost: f64 = e
-            .iter()
-            .zip(obs)
-            .map(|(e, o)| o.w.max(1e-6) * (e * e).min(tau2))
-            .sum();
-        if best.map(|(c, _)| cost < c).unwrap_or(true) {
+        let bound = best.map_or(f64::INFINITY, |(c, _)| c);
+        let (mut cost, mut n_in) = (0.0, 0usize);
+        for o in obs {
+            let e2 = cams[o.cam]
+                .project(&x)
+                .map(|p| (p - o.px).norm_squared())
+                .unwrap_or(f64::INFINITY);
+            if e2 < tau2 {
+                n_in += 1;
+            }
+            cost += o.w.max(1e-6) * e2.min(tau2);
+            if cost >= bound {
+                break; // cannot beat the best hypothesis
+            }
+        }
+        if cost < bound {
             best = Some((cost, x));
+            let w = n_in as f64 / obs.len() as f64;
+            let miss = 1.0 - w * w;
+            if miss <= 0.0 {
+                needed = k + 1;
+            } else if miss < 1.0 {
+                let n = ((1.0 - CONFIDENCE).ln() / miss.ln()).ceil();
+                needed = needed.min((n as usize).max(MIN_PAIRS));
+            }
         }
     }
     let (_, x) = best?;
-    let mut inliers: Vec<bool> = reprojection_errors(cams, obs, &x)
+    let inliers: Vec<bool> = reprojection_errors(cams, obs, &x)
         .iter()
         .map(|e| *e < p.threshold_px * 1.5)
         .collect();
-    let mut point = None;
     // One refit on the hypothesis' inliers, inliers recomputed, then the final refit below.
-    for _ in 0..1 {
-        let sel: Vec<Obs> = obs
-            .iter()
-            .zip(&inliers)
+    let select = |inl: &[bool]| -> Vec<Obs> {
+        obs.iter()
+            .zip(inl)
             .filter(|(_, &k)| k)
             .map(|(o, _)| *o)
-            .collect();
-        if sel.len() < 2 {
-            return None;
-        }
-        let pt = triangulate(cams, &sel)?;
-        inliers = reprojection_errors(cams, obs, &pt.x)
-            .iter()
-            .map(|e| *e < p.threshold_px)
-            .collect();
-        point = Some(pt);
+            .collect()
+    };
+    let sel = select(&inliers);
+    if sel.len() < 2 {
+        return None;
     }
-    let point = point?;
-    let n_in = inliers.iter().filter(|&&k| k).count();
+    let point = triangulate(cams, &sel)?;
+    let refit: Vec<bool> = reprojection_errors(cams, obs, &point.x)
+        .iter()
+        .map(|e| *e < p.threshold_px)
+        .collect();
+    let n_in = refit.iter().filter(|&&k| k).count();
     if n_in < 2 {
         return None;
     }
-    // Report the quality over the final inlier set.
-    let sel: Vec<Obs> = obs
-        .iter()
-        .zip(&inliers)
-        .filter(|(_, &k)| k)
-        .map(|(o, _)| *o)
-        .collect();
-    let point = triangulate(cams, &sel).unwrap_or(point);
-    Some(RobustPoint { point, inliers })
+    // Report the quality over the final inlier set (the refit already is when the set is
+    // unchanged).
+    let point = if refit == inliers {
+        point
+    } else {
+        triangulate(cams, &select(&refit)).unwrap_or(point)
+    };
+    Some(RobustPoint {
+        point,
+        inliers: refit,
+    })
 }
 
 /// Triangulate a clip: `obs[c]` is camera c's (F, J, 3) x, y, score (NaN = missing). Frames are

@@ -1,0 +1,584 @@
+//! Preconditioned conjugate gradients for the refine stage's normal equations.
+//!
+//! The matrix is the one [`crate::refine`] builds for a chunk of `T` frames with `J` joints
+//! (`n = 3J` variables per frame, frame-major):
+//!
+//! ```text
+//! A = H + λ · diag(H_ii + 1),   H = blockdiag(H[t, t]) + temporal bands
+//! ```
+//!
+//! where `H[t, t]` (n x n) holds the reprojection, bone and symmetry terms of frame `t`, and
+//! the bands `H[t, t−1]`, `H[t, t−2]` are diagonal (the second-difference prior couples each
+//! coordinate of a joint only with itself in time). A direct block-banded Cholesky costs
+//! `O(T n³)` (dense `n x n` fill-in, ~1 MFLOP per frame at J = 20). Here the system is solved
+//! by conjugate gradients instead, preconditioned by the exact solve of the *per-joint* part:
+//! for every joint, the block-pentadiagonal system of its 3 x 3 diagonal blocks and its temporal
+//! bands (all of the smoothness prior and of each point's own reprojection and bone terms),
+//! factored by a 3 x 3 block-banded Cholesky in `O(T)`. What the preconditioner leaves out is
+//! the coupling between joints of one frame (bones, symmetry), which is weaker than the
+//! smoothness and data terms it keeps, so CG needs a handful of iterations, each `O(T n²)` for
+//! the product with the sparse-in-practice `H[t, t]` and `O(T J)` small solves.
+
+use nalgebra::{Matrix3, Vector3};
+use ndarray::{Array1, Array2};
+
+/// The per-joint block-banded Cholesky factors (the preconditioner) of one LM system.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct JointBandPreconditioner {
+    frames: usize,
+    joints: usize,
+    /// `L[t, t]⁻¹` per (joint, frame), index `j · T + t`.
+    linv: Vec<Matrix3<f64>>,
+    /// `L[t, t−1]`.
+    l1: Vec<Matrix3<f64>>,
+    /// `L[t, t−2]`.
+    l2: Vec<Matrix3<f64>>,
+}
+
+/// Which 3 x 3 blocks `(a, b)` of joints a frame's `H[t, t]` may fill: every `(j, j)`, and the
+/// pairs the bone and symmetry terms couple. Shared by all frames of a chunk. `H[t, t]` is
+/// symmetric, so only the blocks with `a <= b` are stored (block `(b, a)` is the transpose).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct BlockPattern {
+    joints: usize,
+    /// The stored blocks, `(row joint, column joint)` with row <= column; the diagonal blocks
+    /// first, in joint order.
+    pairs: Vec<(usize, usize)>,
+    /// `index[a · J + b]` (a <= b): position of block (a, b) in `pairs`, `usize::MAX` if absent.
+    index: Vec<usize>,
+}
+
+impl BlockPattern {
+    /// The diagonal blocks plus every coupled pair (in either order; out-of-range joints are
+    /// ignored).
+    pub(crate) fn new(joints: usize, coupled: impl IntoIterator<Item = (usize, usize)>) -> Self {
+        let mut index = vec![usize::MAX; joints * joints];
+        let mut pairs = Vec::new();
+        let mut add = |a: usize, b: usize, pairs: &mut Vec<(usize, usize)>| {
+            let (a, b) = (a.min(b), a.max(b));
+            if b < joints && index[a * joints + b] == usize::MAX {
+                index[a * joints + b] = pairs.len();
+                pairs.push((a, b));
+            }
+        };
+        for j in 0..joints {
+            add(j, j, &mut pairs);
+        }
+        for (a, b) in coupled {
+            add(a, b, &mut pairs);
+        }
+        Self {
+            joints,
+            pairs,
+            index,
+        }
+    }
+
+    /// Number of blocks per frame.
+    pub(crate) fn len(&self) -> usize {
+        self.pairs.len()
+    }
+
+    /// Position of the stored block (a, b), a <= b. Panics if the pattern lacks it (a
+    /// programming error: the pattern is built from the same bones and symmetric pairs as the
+    /// energy).
+    pub(crate) fn at(&self, a: usize, b: usize) -> usize {
+        let k = self.index[a * self.joints + b];
+        assert!(
+            k != usize::MAX && a <= b,
+            "block ({a}, {b}) is not in the pattern"
+        );
+        k
+    }
+
+    /// Add `m` to block (a, b) of a frame's blocks, for an assembly that adds every
+    /// off-diagonal contribution in both orders (`m` to (a, b), `mᵀ` to (b, a)): only the
+    /// upper one is stored, so the lower one is skipped.
+    pub(crate) fn add(&self, blocks: &mut [Matrix3<f64>], a: usize, b: usize, m: &Matrix3<f64>) {
+        if a <= b {
+            blocks[self.at(a, b)] += m;
+        }
+    }
+
+    /// A frame's blocks as a dense `3J x 3J` matrix.
+    pub(crate) fn to_dense(&self, blocks: &[Matrix3<f64>]) -> Array2<f64> {
+        let n = 3 * self.joints;
+        let mut m = Array2::zeros((n, n));
+        for (&(a, b), blk) in self.pairs.iter().zip(blocks) {
+            for r in 0..3 {
+                for c in 0..3 {
+                    m[[3 * a + r, 3 * b + c]] = blk[(r, c)];
+                    m[[3 * b + c, 3 * a + r]] = blk[(r, c)];
+                }
+            }
+        }
+        m
+    }
+}
+
+/// The system `A = H + λ · diag(H_ii + 1)` of the module documentation, borrowed.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BandSystem<'a> {
+    pub pattern: &'a BlockPattern,
+    /// `H[t, t]` per frame: one 3 x 3 block per entry of `pattern`.
+    pub diag: &'a [Vec<Matrix3<f64>>],
+    /// Diagonal of `H[t, t−1]` (ignored for t = 0), `3J` values per frame.
+    pub d1: &'a [Array1<f64>],
+    /// Diagonal of `H[t, t−2]` (ignored for t < 2).
+    pub d2: &'a [Array1<f64>],
+    /// Levenberg–Marquardt damping.
+    pub lambda: f64,
+}
+
+impl BandSystem<'_> {
+    fn frames(&self) -> usize {
+        self.diag.len()
+    }
+
+    fn n(&self) -> usize {
+        3 * self.pattern.joints
+    }
+
+    /// `y = A v` (frame-major vectors of `T · n` values).
+    fn apply(&self, v: &[f64], y: &mut [f64]) {
+        let (tn, n) = (self.frames(), self.n());
+        let jn = self.pattern.joints;
+        let v3 = |i: usize| Vector3::new(v[i], v[i + 1], v[i + 2]);
+        for t in 0..tn {
+            let base = t * n;
+            y[base..base + n].iter_mut().for_each(|x| *x = 0.0);
+            for (&(a, b), blk) in self.pattern.pairs.iter().zip(&self.diag[t]) {
+                let r = blk * v3(base + 3 * b);
+                let o = base + 3 * a;
+                y[o] += r.x;
+                y[o + 1] += r.y;
+                y[o + 2] += r.z;
+                if a != b {
+                    let r = blk.tr_mul(&v3(base + 3 * a));
+                    let o = base + 3 * b;
+                    y[o] += r.x;
+                    y[o + 1] += r.y;
+                    y[o + 2] += r.z;
+                }
+            }
+            if self.lambda > 0.0 {
+                for j in 0..jn {
+                    let blk = &self.diag[t][j];
+                    for c in 0..3 {
+                        let i = base + 3 * j + c;
+                        y[i] += self.lambda * (blk[(c, c)] + 1.0) * v[i];
+                    }
+                }
+            }
+            let yt = &mut y[base..base + n];
+            let mut band = |d: &Array1<f64>, other: usize| {
+                let vo = &v[other * n..(other + 1) * n];
+                for ((yi, di), vi) in yt.iter_mut().zip(d.iter()).zip(vo) {
+                    *yi += di * vi;
+                }
+            };
+            if t >= 1 {
+                band(&self.d1[t], t - 1);
+            }
+            if t >= 2 {
+                band(&self.d2[t], t - 2);
+            }
+            if t + 1 < tn {
+                band(&self.d1[t + 1], t + 1);
+            }
+            if t + 2 < tn {
+                band(&self.d2[t + 2], t + 2);
+            }
+        }
+    }
+
+    /// The 3 x 3 diagonal block of joint `j` at frame `t`, damped.
+    fn joint_block(&self, t: usize, j: usize) -> Matrix3<f64> {
+        // The pattern lists the diagonal blocks first, in joint order.
+        let mut m = self.diag[t][j];
+        for a in 0..3 {
+            m[(a, a)] += self.lambda * (m[(a, a)] + 1.0);
+        }
+        m
+    }
+
+    fn band(d: &Array1<f64>, j: usize) -> Matrix3<f64> {
+        Matrix3::from_diagonal(&Vector3::new(d[3 * j], d[3 * j + 1], d[3 * j + 2]))
+    }
+}
+
+/// Inverse of a lower-triangular 3 x 3 matrix with positive diagonal.
+fn lower3_inverse(l: &Matrix3<f64>) -> Matrix3<f64> {
+    let (a, b, c) = (l[(0, 0)], l[(1, 1)], l[(2, 2)]);
+    let (d, e, f) = (l[(1, 0)], l[(2, 0)], l[(2, 1)]);
+    let ia = 1.0 / a;
+    let ib = 1.0 / b;
+    let ic = 1.0 / c;
+    let m10 = -d * ia * ib;
+    let m21 = -f * ib * ic;
+    let m20 = (d * f * ib - e) * ia * ic;
+    Matrix3::new(ia, 0.0, 0.0, m10, ib, 0.0, m20, m21, ic)
+}
+
+impl JointBandPreconditioner {
+    /// Factor the per-joint part of `sys`. Returns false if a block is not positive definite
+    /// (then `A` is not either: the blocks are principal submatrices of it).
+    pub(crate) fn factor(&mut self, sys: &BandSystem) -> bool {
+        let tn = sys.frames();
+        let joints = sys.pattern.joints;
+        if sys.diag.iter().any(|d| d.len() != sys.pattern.len()) {
+            return false;
+        }
+        let len = tn * joints;
+        self.frames = tn;
+        self.joints = joints;
+        self.linv.resize(len, Matrix3::zeros());
+        self.l1.resize(len, Matrix3::zeros());
+        self.l2.resize(len, Matrix3::zeros());
+        for j in 0..joints {
+            let base = j * tn;
+            for t in 0..tn {
+                let mut s = sys.joint_block(t, j);
+                if t >= 2 {
+                    // L[t, t−2] = H[t, t−2] L[t−2, t−2]⁻ᵀ.
+                    let l2 = BandSystem::band(&sys.d2[t], j) * self.linv[base + t - 2].transpose();
+                    s -= l2 * l2.transpose();
+                    self.l2[base + t] = l2;
+                }
+                if t >= 1 {
+                    // L[t, t−1] = (H[t, t−1] − L[t, t−2] L[t−1, t−2]ᵀ) L[t−1, t−1]⁻ᵀ.
+                    let mut w = BandSystem::band(&sys.d1[t], j);
+                    if t >= 2 {
+                        w -= self.l2[base + t] * self.l1[base + t - 1].transpose();
+                    }
+                    let l1 = w * self.linv[base + t - 1].transpose();
+                    s -= l1 * l1.transpose();
+                    self.l1[base + t] = l1;
+                }
+                let Some(ch) = s.cholesky() else {
+                    return false;
+                };
+                let l = ch.l();
+                if !l.iter().all(|v| v.is_finite()) {
+                    return false;
+                }
+                self.linv[base + t] = lower3_inverse(&l);
+            }
+        }
+        true
+    }
+
+    /// `z = M⁻¹ r`.
+    fn apply(&self, r: &[f64], z: &mut [f64], y: &mut Vec<Vector3<f64>>) {
+        let (tn, jn) = (self.frames, self.joints);
+        let n = 3 * jn;
+        y.resize(tn, Vector3::zeros());
+        for j in 0..jn {
+            let base = j * tn;
+            for t in 0..tn {
+                let i = t * n + 3 * j;
+                let mut v = Vector3::new(r[i], r[i + 1], r[i + 2]);
+                if t >= 1 {
+                    v -= self.l1[base + t] * y[t - 1];
+                }
+                if t >= 2 {
+                    v -= self.l2[base + t] * y[t - 2];
+                }
+                y[t] = self.linv[base + t] * v;
+            }
+            let mut x1 = Vector3::zeros();
+            let mut x2 = Vector3::zeros();
+            for t in (0..tn).rev() {
+                let mut v = y[t];
+                if t + 1 < tn {
+                    v -= self.l1[base + t + 1].transpose() * x1;
+                }
+                if t + 2 < tn {
+                    v -= self.l2[base + t + 2].transpose() * x2;
+                }
+                let x = self.linv[base + t].transpose() * v;
+                let i = t * n + 3 * j;
+                z[i] = x.x;
+                z[i + 1] = x.y;
+                z[i + 2] = x.z;
+                x2 = x1;
+                x1 = x;
+            }
+        }
+    }
+}
+
+/// Outcome of [`pcg`].
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct PcgResult {
+    pub x: Vec<f64>,
+    pub iterations: usize,
+    /// `‖b − A x‖ / ‖b‖` reached.
+    pub relative_residual: f64,
+    pub converged: bool,
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Solve `A x = b` by conjugate gradients preconditioned with `pre` (factored for `sys`),
+/// from `x = 0`, until `‖b − A x‖ ≤ tol ‖b‖` or `max_iter` iterations.
+pub(crate) fn pcg(
+    sys: &BandSystem,
+    pre: &JointBandPreconditioner,
+    b: &[f64],
+    tol: f64,
+    max_iter: usize,
+) -> PcgResult {
+    let len = b.len();
+    let mut x = vec![0.0; len];
+    let bnorm = dot(b, b).sqrt();
+    if bnorm == 0.0 || !bnorm.is_finite() {
+        return PcgResult {
+            x,
+            iterations: 0,
+            relative_residual: 0.0,
+            converged: bnorm == 0.0,
+        };
+    }
+    let mut r = b.to_vec();
+    let mut z = vec![0.0; len];
+    let mut scratch = Vec::new();
+    pre.apply(&r, &mut z, &mut scratch);
+    let mut p = z.clone();
+    let mut ap = vec![0.0; len];
+    let mut rz = dot(&r, &z);
+    let mut rel = 1.0;
+    for it in 0..max_iter {
+        sys.apply(&p, &mut ap);
+        let pap = dot(&p, &ap);
+        if !(pap > 0.0 && pap.is_finite()) {
+            return PcgResult {
+                x,
+                iterations: it,
+                relative_residual: rel,
+                converged: false,
+            };
+        }
+        let alpha = rz / pap;
+        for i in 0..len {
+            x[i] += alpha * p[i];
+            r[i] -= alpha * ap[i];
+        }
+        rel = dot(&r, &r).sqrt() / bnorm;
+        if rel <= tol {
+            return PcgResult {
+                x,
+                iterations: it + 1,
+                relative_residual: rel,
+                converged: true,
+            };
+        }
+        pre.apply(&r, &mut z, &mut scratch);
+        let rz_new = dot(&r, &z);
+        let beta = rz_new / rz;
+        rz = rz_new;
+        for i in 0..len {
+            p[i] = z[i] + beta * p[i];
+        }
+    }
+    PcgResult {
+        x,
+        iterations: max_iter,
+        relative_residual: rel,
+        converged: false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use nalgebra::{DMatrix, DVector};
+    use rand::{Rng, SeedableRng};
+
+    type Dense = (Vec<Array2<f64>>, Vec<Array1<f64>>, Vec<Array1<f64>>);
+
+    /// A random system with the refine stage's structure: per-frame blocks with strong
+    /// per-joint 3 x 3 parts and weaker couplings between joints, temporal bands.
+    fn system(frames: usize, joints: usize, seed: u64) -> Dense {
+        let n = 3 * joints;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut diag = Vec::new();
+        for _ in 0..frames {
+            let g = Array2::from_shape_fn((n, n + 4), |(i, k)| {
+                let same_joint = k < n && i / 3 == k / 3;
+                let s = if same_joint { 3.0 } else { 0.3 };
+                s * rng.random_range(-1.0..1.0)
+            });
+            diag.push(g.dot(&g.t()) + Array2::<f64>::eye(n) * 5.0);
+        }
+        let s2 = 40.0;
+        let mut d1 = vec![Array1::zeros(n); frames];
+        let mut d2 = vec![Array1::zeros(n); frames];
+        for t in 1..frames.saturating_sub(1) {
+            for i in 0..n {
+                diag[t - 1][[i, i]] += s2;
+                diag[t][[i, i]] += 4.0 * s2;
+                diag[t + 1][[i, i]] += s2;
+                d1[t][i] -= 2.0 * s2;
+                d1[t + 1][i] -= 2.0 * s2;
+                d2[t + 1][i] += s2;
+            }
+        }
+        (diag, d1, d2)
+    }
+
+    /// The dense frame blocks as a full block pattern.
+    fn blocks(diag: &[Array2<f64>], joints: usize) -> (BlockPattern, Vec<Vec<Matrix3<f64>>>) {
+        let all = (0..joints).flat_map(|a| (a..joints).map(move |b| (a, b)));
+        let pat = BlockPattern::new(joints, all);
+        let b = diag
+            .iter()
+            .map(|h| {
+                pat.pairs
+                    .iter()
+                    .map(|&(a, b)| Matrix3::from_fn(|r, c| h[[3 * a + r, 3 * b + c]]))
+                    .collect()
+            })
+            .collect();
+        (pat, b)
+    }
+
+    fn dense(sys: &BandSystem) -> DMatrix<f64> {
+        let (tn, n) = (sys.frames(), sys.n());
+        let mut a = DMatrix::zeros(tn * n, tn * n);
+        for k in 0..tn * n {
+            let mut e = vec![0.0; tn * n];
+            e[k] = 1.0;
+            let mut y = vec![0.0; tn * n];
+            sys.apply(&e, &mut y);
+            a.set_column(k, &DVector::from_vec(y));
+        }
+        a
+    }
+
+    #[test]
+    fn pcg_matches_dense_solve() {
+        for (frames, joints, lambda) in [(1, 1, 0.0), (2, 3, 1e-3), (17, 4, 1e-4), (40, 6, 0.0)] {
+            let (diag, d1, d2) = system(frames, joints, frames as u64);
+            let (pattern, diag) = blocks(&diag, joints);
+            let sys = BandSystem {
+                pattern: &pattern,
+                diag: &diag,
+                d1: &d1,
+                d2: &d2,
+                lambda,
+            };
+            let a = dense(&sys);
+            assert!((&a - a.transpose()).abs().max() < 1e-9, "A is symmetric");
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+            let b: Vec<f64> = (0..frames * joints * 3)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let want = a
+                .clone()
+                .cholesky()
+                .unwrap()
+                .solve(&DVector::from_vec(b.clone()));
+            let mut pre = JointBandPreconditioner::default();
+            assert!(pre.factor(&sys));
+            let got = pcg(&sys, &pre, &b, 1e-12, 500);
+            assert!(got.converged, "{got:?}");
+            let err = (DVector::from_vec(got.x) - &want).abs().max();
+            assert!(
+                err < 1e-8 * want.abs().max().max(1.0),
+                "{frames}x{joints}: {err}"
+            );
+        }
+    }
+
+    #[test]
+    fn preconditioner_is_exact_without_joint_coupling() {
+        // With no coupling between joints, M = A and CG converges in one iteration.
+        let (frames, joints) = (25, 5);
+        let (mut diag, d1, d2) = system(frames, joints, 3);
+        for h in &mut diag {
+            for r in 0..3 * joints {
+                for c in 0..3 * joints {
+                    if r / 3 != c / 3 {
+                        h[[r, c]] = 0.0;
+                    }
+                }
+            }
+        }
+        let (pattern, diag) = blocks(&diag, joints);
+        let sys = BandSystem {
+            pattern: &pattern,
+            diag: &diag,
+            d1: &d1,
+            d2: &d2,
+            lambda: 1e-4,
+        };
+        let mut pre = JointBandPreconditioner::default();
+        assert!(pre.factor(&sys));
+        let b: Vec<f64> = (0..frames * joints * 3)
+            .map(|i| (i as f64 * 0.37).sin())
+            .collect();
+        let got = pcg(&sys, &pre, &b, 1e-10, 50);
+        assert!(got.converged && got.iterations == 1, "{got:?}");
+    }
+
+    #[test]
+    fn sparse_pattern_round_trips_and_matches_dense_product() {
+        let pat = BlockPattern::new(4, [(0, 1), (2, 1), (1, 0), (3, 3), (9, 0)]);
+        assert_eq!(pat.len(), 4 + 2); // 4 diagonal, (0,1), (1,2); repeats and (9,0) ignored
+        assert_eq!(pat.at(1, 2), 5);
+        let mut blocks: Vec<Matrix3<f64>> = (0..pat.len())
+            .map(|k| Matrix3::from_fn(|r, c| (k * 9 + r * 3 + c) as f64))
+            .collect();
+        for b in blocks.iter_mut().take(4) {
+            *b += b.transpose(); // diagonal blocks are symmetric
+        }
+        let d = pat.to_dense(&blocks);
+        assert_eq!(d[[3 + 1, 3 * 2 + 2]], blocks[5][(1, 2)]);
+        assert_eq!(d[[3 * 2 + 2, 3 + 1]], blocks[5][(1, 2)]);
+        assert_eq!(d[[0, 3 * 3]], 0.0);
+        // `add` keeps the upper block only.
+        let mut b2 = blocks.clone();
+        pat.add(&mut b2, 2, 1, &Matrix3::identity());
+        assert_eq!(b2, blocks);
+        pat.add(&mut b2, 1, 2, &Matrix3::identity());
+        assert_eq!(b2[5], blocks[5] + Matrix3::identity());
+        let z = vec![Array1::zeros(12)];
+        let diag = vec![blocks];
+        let sys = BandSystem {
+            pattern: &pat,
+            diag: &diag,
+            d1: &z,
+            d2: &z,
+            lambda: 0.0,
+        };
+        let v: Vec<f64> = (0..12).map(|i| (i as f64).cos()).collect();
+        let mut y = vec![0.0; 12];
+        sys.apply(&v, &mut y);
+        let want = d.dot(&Array1::from_vec(v));
+        for (a, b) in y.iter().zip(want.iter()) {
+            assert!((a - b).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn indefinite_block_is_refused() {
+        let mut m = Matrix3::identity();
+        m[(1, 1)] = -1.0;
+        let pattern = BlockPattern::new(1, []);
+        let diag = vec![vec![m]];
+        let z = vec![Array1::zeros(3)];
+        let sys = BandSystem {
+            pattern: &pattern,
+            diag: &diag,
+            d1: &z,
+            d2: &z,
+            lambda: 0.0,
+        };
+        let mut pre = JointBandPreconditioner::default();
+        assert!(!pre.factor(&sys));
+    }
+}
