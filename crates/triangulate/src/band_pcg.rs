@@ -16,8 +16,10 @@
 //! bands (all of the smoothness prior and of each point's own reprojection and bone terms),
 //! factored by a 3 x 3 block-banded Cholesky in `O(T)`. What the preconditioner leaves out is
 //! the coupling between joints of one frame (bones, symmetry), which is weaker than the
-//! smoothness and data terms it keeps, so CG needs a handful of iterations, each `O(T n²)` for
-//! the product with the sparse-in-practice `H[t, t]` and `O(T J)` small solves.
+//! smoothness and data terms it keeps, so CG needs a handful of iterations (3-8 on well
+//! observed clips, up to ~30 where occlusion leaves points held by the priors alone), each
+//! `O(T · B)` for the product with the block-sparse `H[t, t]` (B stored 3 x 3 blocks per frame,
+//! [`BlockPattern`]) and `O(T J)` small solves.
 
 use nalgebra::{Matrix3, Vector3};
 use ndarray::{Array1, Array2};

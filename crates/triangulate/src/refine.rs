@@ -33,8 +33,14 @@
 //! ## Solver
 //! Levenberg–Marquardt on the Gauss–Newton normal equations, with variables ordered frame-major
 //! (`3J` per frame). The smoothness term couples frames `f−1, f, f+1`, so the normal matrix is
-//! symmetric block-banded with two off-diagonal block bands, whose blocks are diagonal; it is
-//! factored by a block-banded Cholesky (`O(F · (3J)³)`, no dense `(3JF)²` matrix). Long clips are
+//! symmetric block-banded with two off-diagonal block bands, whose blocks are diagonal, and
+//! each frame's diagonal block is sparse (3 x 3 blocks of the joints the bone and symmetry
+//! terms couple). Each step is solved to a relative residual of 1e-3 by conjugate gradients
+//! preconditioned with the exact per-joint temporal band ([`crate::band_pcg`]; `O(F · J)` per
+//! iteration, a few to ~30 iterations), falling back to a block-banded Cholesky
+//! (`O(F · (3J)³)`) if CG does not converge in 60 iterations. Every trial point is linearised
+//! while its energy is evaluated, so an accepted step costs one pass over the projections.
+//! Iterations also stop once a step lowers the energy by less than 0.1 %. Long clips are
 //! cut into chunks of [`RefineParams::chunk`] frames overlapping by [`RefineParams::overlap`]
 //! ([`chunk_ranges`]), solved in parallel and stitched: every chunk's solution is weighted by a
 //! ramp that rises linearly over its first `overlap + 1` frames and falls over its last
@@ -116,8 +122,8 @@ pub struct RefineParams {
     /// Weight of the per-frame left/right bone-length difference (px²/m²). Default: 2e4, i.e. a
     /// 1.4 cm left/right difference costs as much as a 2 px residual in one view.
     pub w_sym: f64,
-    /// Levenberg–Marquardt iterations per chunk (each: one linearisation, then one banded
-    /// factorisation, more if a step is rejected; at most `2 · iterations + 2` factorisations).
+    /// Levenberg–Marquardt iterations per chunk (each: one preconditioned conjugate-gradient
+    /// solve, more if a step is rejected; at most `2 · iterations + 2` solves).
     /// Default: 3 (starting from the polished init, the first iteration does nearly all of the
     /// work: on the synthetic dog MPJPE is within 0.05 mm of its converged value after it).
     pub iterations: usize,

@@ -81,7 +81,7 @@ pub fn triangulate_robust(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Opt
 }
 
 /// Confidence of the adaptive stopping rule of the pair hypotheses.
-const CONFIDENCE: f64 = 0.999;
+const CONFIDENCE: f64 = 0.99;
 
 /// Pair hypotheses tried at least (when the views disagree).
 const MIN_PAIRS: usize = 4;
