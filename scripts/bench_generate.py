@@ -1,7 +1,7 @@
 """Helper of scripts/bench_generate.sh: exports an untrained paper-size IPMG bundle and times
 PyTorch KV-cached sampling of the same model (python-train's `GPT.sample`).
 
-  python bench_generate.py export OUT            # paper config, random weights, no TorchScript
+  python bench_generate.py export OUT [--int8]   # paper config, random weights, no TorchScript
   python bench_generate.py torch BUNDLE THREADS REPS
 """
 
@@ -13,14 +13,14 @@ import numpy as np
 import torch
 
 
-def export(out: str) -> None:
+def export(out: str, int8: bool = False) -> None:
     from ipmg.config import load_config
     from ipmg.export import export_bundle
     from ipmg.system import System
 
     torch.manual_seed(0)
     sysm = System(load_config("paper")).eval()
-    export_bundle(sysm, out, torchscript=False)
+    export_bundle(sysm, out, torchscript=False, int8=int8)
     n = sum(p.numel() for p in sysm.gpt.parameters())
     print(json.dumps({"bundle": out, "gpt_parameters": n}))
 
@@ -58,6 +58,6 @@ def bench(bundle: str, threads: int, reps: int) -> None:
 
 if __name__ == "__main__":
     if sys.argv[1] == "export":
-        export(sys.argv[2])
+        export(sys.argv[2], "--int8" in sys.argv[3:])
     else:
         bench(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))

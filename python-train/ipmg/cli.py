@@ -48,8 +48,9 @@ def _train(args: argparse.Namespace) -> int:
 def _export(args: argparse.Namespace) -> int:
     from .export import export
 
-    man = export(args.run, args.out, torchscript=not args.no_torchscript)
-    print(f"bundle: {args.out} ({len(man['models'])} models, {man['tokens']['seq_len']} tokens per window)")
+    man = export(args.run, args.out, torchscript=not args.no_torchscript, int8=args.int8)
+    q = ", GPT int8" if args.int8 else ""
+    print(f"bundle: {args.out} ({len(man['models'])} models, {man['tokens']['seq_len']} tokens per window{q})")
     return 0
 
 
@@ -88,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--run", required=True, help="run folder or model.pt")
     e.add_argument("--out", required=True, help="bundle folder to write (replaced atomically)")
     e.add_argument("--no-torchscript", action="store_true")
+    e.add_argument("--int8", action="store_true", help="int8-quantize the GPT prefix/step ONNX files (faster CPU sampling; tokens then differ slightly from PyTorch)")
     sub.add_parser("eval", help="evaluation metrics (ipmg.evaluation)")
     sub.add_parser("tables", help="the paper's tables on our data (ipmg.tables)")
     args = p.parse_args(argv)

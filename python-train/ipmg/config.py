@@ -30,6 +30,10 @@ _TOKENIZER = {
 DEFAULTS: dict[str, Any] = {
     "name": "ipmg",
     "seed": 0,
+    # token layout (python-train/README.md): "375" = 5 streams x 75 (4x everywhere, one stream
+    # per hand); "525" = hands (both in one stream) 150 + body 150 + translation 75 + pet 150
+    # (2x, 4x for the relative translation, §6.1); "525" sets the `down` lists and `hand.both`.
+    "layout": "375",
     "data": {
         "window": 300,  # T frames at 30 fps
         "stride": 50,
@@ -37,11 +41,14 @@ DEFAULTS: dict[str, Any] = {
     },
     "petvae": dict(_TOKENIZER, codebook=1024, beta=0.02, beta_warmup_epochs=50, bone_loss=True, bone_weight=1.0),
     "body": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),
-    "hand": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),
+    "hand": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50, both=False),  # both: one stream with both hands (525 layout)
     "transl": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),
     "audio": {
-        "features": "logmel",  # logmel (built in) | mert (precomputed, see INTERFACES.md)
-        "feature_dim": 80,
+        "features": "logmel",  # logmel (built in) | precomputed (e.g. MERT embeddings, see INTERFACES.md)
+        "feature_dim": 80,  # 80 for logmel; the D of the precomputed (frames, D) arrays
+        "feature_file": "audio_features.npy",  # precomputed: per session <session>/<feature_file>, (frames, D) float
+        "feature_rate": 75.0,  # precomputed: frames per second of the file (MERT-v1: 75)
+        "window_rate": 0.0,  # precomputed: rate the window's features are resampled to (0 = feature_rate)
         "pool": 4,  # average-pool the projected features over this many feature frames
         "dropout": 0.1,  # probability of replacing a clip's audio with silence in training
     },
@@ -128,12 +135,31 @@ def load_config(name: str | Path = "small", overrides: list[str] | None = None) 
             cfg = _merge(cfg, parse_override(o))
     except ValueError as e:
         raise ValueError(f"{path}: {e}") from e
+    cfg = apply_layout(cfg)
     validate(cfg)
     return cfg
 
 
+#: what ``layout = "525"`` sets (2x temporal downsampling, 4x for the relative translation)
+LAYOUT_525 = {"petvae": [2, 1, 1, 1], "body": [2, 1, 1, 1], "hand": [2, 1, 1, 1], "transl": [2, 2, 1, 1]}
+
+
+def apply_layout(cfg: dict) -> dict:
+    """The ``layout = "525"`` preset: :data:`LAYOUT_525` downsampling (padded / cut to the
+    number of stages) and ``hand.both = true``; ``"375"`` leaves the config as it is."""
+    cfg = copy.deepcopy(cfg)
+    cfg["layout"] = str(cfg.get("layout", "375"))  # `--set layout=525` parses as an integer
+    if cfg["layout"] != "525":
+        return cfg
+    for name, down in LAYOUT_525.items():
+        stages = len(cfg[name]["mults"])
+        cfg[name]["down"] = (down + [1] * stages)[:stages]
+    cfg["hand"]["both"] = True
+    return cfg
+
+
 def from_dict(d: dict) -> dict:
-    cfg = _merge(DEFAULTS, d)
+    cfg = apply_layout(_merge(DEFAULTS, d))
     validate(cfg)
     return cfg
 
@@ -163,10 +189,23 @@ def validate(cfg: dict) -> None:
             raise ValueError(f"`data.window` = {t} is not divisible by the `{name}` downsampling {d}")
     if cfg["ablation"]["body_only"] and cfg["ablation"]["hand_only"]:
         raise ValueError("`ablation.body_only` and `ablation.hand_only` exclude each other")
-    n = {tokens_per_window(cfg, k) for k in ("petvae", "body", "hand", "transl")}
-    if len(n) != 1:
-        raise ValueError("all tokenizers must give the same number of tokens per window (same downsampling product)")
+    n = {k: tokens_per_window(cfg, k) for k in ("petvae", "body", "hand", "transl")}
+    if cfg["layout"] == "375":
+        if len(set(n.values())) != 1 or cfg["hand"]["both"]:
+            raise ValueError("`layout = \"375\"`: all tokenizers must give the same number of tokens per window (same downsampling product) and `hand.both` must be false; use `layout = \"525\"` for the other layout")
+    elif cfg["layout"] == "525":
+        if not (n["petvae"] == n["body"] == n["hand"] == 2 * n["transl"]):
+            raise ValueError(f"`layout = \"525\"`: tokens per window must be hands = body = pet = 2 x translation, got {n}")
+    else:
+        raise ValueError(f"`layout` must be \"375\" or \"525\", got {cfg['layout']!r}")
     if cfg["gpt"]["width"] % cfg["gpt"]["heads"]:
         raise ValueError("`gpt.width` must be divisible by `gpt.heads`")
+    a = cfg["audio"]
+    if a["features"] not in ("logmel", "precomputed"):
+        raise ValueError(f"`audio.features` must be `logmel` or `precomputed`, got {a['features']!r}")
+    if a["features"] == "logmel" and int(a["feature_dim"]) != 80:
+        raise ValueError("`audio.feature_dim` must be 80 (mel bands) with `audio.features = \"logmel\"`")
+    if a["features"] == "precomputed" and not (float(a["feature_rate"]) > 0 and float(a["window_rate"]) >= 0):
+        raise ValueError("`audio.feature_rate` must be > 0 and `audio.window_rate` >= 0")
     if cfg["data"]["source"] not in ("gt", "triangulated"):
         raise ValueError("`data.source` must be `gt` or `triangulated`")

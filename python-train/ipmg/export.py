@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import shutil
 import tempfile
 import warnings
@@ -20,8 +21,8 @@ import torch
 from torch import nn
 
 from .config import downsampling
-from .features import DOG_PARENTS, FPS, LEFT_HIP, LEFT_SHOULDER, MEL, PELVIS, RIGHT_HIP, RIGHT_SHOULDER, SAMPLE_RATE, WITHERS, mel_frames
-from .system import SILENCE, System, load_system, save_system
+from .features import DOG_PARENTS, FEATURES_VERSION, FPS, LEFT_HIP, LEFT_SHOULDER, MEL, PELVIS, RIGHT_HIP, RIGHT_SHOULDER, SAMPLE_RATE, WITHERS, audio_frames, mel_frames, window_rate
+from .system import SILENCE, System, body_features, hand_features, load_system, save_system
 
 BUNDLE_FORMAT = "ipmg-bundle"
 BUNDLE_VERSION = 1
@@ -34,7 +35,7 @@ class BodyEncoder(nn.Module):
         self.tok = s.body
 
     def forward(self, rotations, positions):
-        return self.tok.encode({"rot": rotations[:, :, 1:], "pos": positions})
+        return self.tok.encode(body_features(rotations, positions))
 
 
 class HandEncoder(nn.Module):
@@ -43,7 +44,7 @@ class HandEncoder(nn.Module):
         self.tok = s.hand
 
     def forward(self, rotations, positions):
-        return self.tok.encode({"rot": rotations, "pos": positions})
+        return self.tok.encode(hand_features(rotations, positions))
 
 
 class TranslEncoder(nn.Module):
@@ -127,6 +128,7 @@ def model_specs(s: System) -> dict[str, dict]:
     g = s.gpt
     lay = g.layout
     kv = [g.nl, "batch", g.heads, "past", g.dh]
+    hands = [2] if s.cfg["hand"]["both"] else []  # the 525 layout encodes both hands at once
     specs: dict[str, dict] = {
         "body_encoder": {
             "cls": BodyEncoder,
@@ -135,7 +137,7 @@ def model_specs(s: System) -> dict[str, dict]:
         },
         "hand_encoder": {
             "cls": HandEncoder,
-            "inputs": [_spec("rotations", "float32", ["batch", "frames", 15, 3]), _spec("positions", "float32", ["batch", "frames", 21, 3])],
+            "inputs": [_spec("rotations", "float32", ["batch", "frames"] + hands + [15, 3]), _spec("positions", "float32", ["batch", "frames"] + hands + [21, 3])],
             "outputs": [_spec("codes", "int64", ["batch", "tokens"])],
         },
         "transl_encoder": {"cls": TranslEncoder, "inputs": [_spec("transl", "float32", ["batch", "frames", 2])], "outputs": [_spec("codes", "int64", ["batch", "tokens"])]},
@@ -182,11 +184,12 @@ def example_inputs(s: System, name: str, batch: int = 2, frames: int | None = No
     def codes(v):
         return torch.randint(0, v, (batch, n), generator=gen)
 
-    a = mel_frames(t) // s.cfg["audio"]["pool"]
+    a = audio_frames(s.cfg) // s.cfg["audio"]["pool"]
     if name == "body_encoder":
         return (rnd(batch, t, 24, 3), rnd(batch, t, 24, 3) + torch.tensor([0.0, 0.0, 1.0]))
     if name == "hand_encoder":
-        return (rnd(batch, t, 15, 3), rnd(batch, t, 21, 3) + torch.tensor([0.2, 0.0, 1.0]))
+        hands = (2,) if s.cfg["hand"]["both"] else ()
+        return (rnd(batch, t, *hands, 15, 3), rnd(batch, t, *hands, 21, 3) + torch.tensor([0.2, 0.0, 1.0]))
     if name == "transl_encoder":
         return (rnd(batch, t, 2, scale=1.0),)
     if name == "pet_encoder":
@@ -196,7 +199,7 @@ def example_inputs(s: System, name: str, batch: int = 2, frames: int | None = No
     if name == "pet_decoder":
         return (codes(lay["sizes"]["pet"]),)
     if name == "audio_proj":
-        return (rnd(batch, mel_frames(t), s.cfg["audio"]["feature_dim"], scale=3.0) - 8.0,)
+        return (rnd(batch, audio_frames(s.cfg), s.cfg["audio"]["feature_dim"], scale=3.0) - 8.0,)
     mem = rnd(batch, a, g.width, scale=1.0)
     if name == "gpt_prefix":
         s_len = seq or lay["prefix_len"] + 1
@@ -236,12 +239,15 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
     lay = s.gpt.layout
     t = cfg["data"]["window"]
 
+    r = lay["pet_per_transl"]
+    gen_desc = "interleaved transl_t, pet_t for t in 0..N" if r == 1 else f"transl_t then pet_{r}t..pet_{r}t+{r - 1} for t in 0..{lay['stream_tokens']['transl']}"
+
     def stats(tok, features: str) -> dict:
         return {"features": features, "mean": [round(float(x), 7) for x in tok.mean], "std": [round(float(x), 7) for x in tok.std]}
 
     norm = {
-        "body": stats(s.body, "6D rotations (first two rotation-matrix columns, column-major) of joints 1..23, then 24x3 positions"),
-        "hand": stats(s.hand, "6D rotations of 15 finger joints, then 21x3 positions"),
+        "body": stats(s.body, "6D rotations (first two rotation-matrix columns, column-major) of joints 1..23, then 23x3 positions of joints 1..23 minus the pelvis, then root (pelvis step x, step y, height)"),
+        "hand": stats(s.hand, "6D rotations of 15 finger joints, then 20x3 keypoints 1..20 minus the wrist" + (" (left hand, then right hand)" if cfg["hand"]["both"] else "")),
         "transl": stats(s.transl, "withers_xy - pelvis_xy"),
         "pet": stats(s.petvae, "20x3 dog pose relative to (withers_x, withers_y, 0)"),
         "applied": "inside the ONNX graphs (encoders normalise, decoders denormalise); listed for reference",
@@ -270,12 +276,12 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
         "silence_value": SILENCE,
         "missing_audio": "silence" if cfg["audio"]["dropout"] > 0 else "error",
     }
-    if cfg["audio"]["features"] == "mert":
-        from .windows import MERT_RATE
-
-        n = int(round(t / FPS * MERT_RATE))
-        audio.update({"features": "mert", "feature_rate_hz": MERT_RATE, "feature_dim": cfg["audio"]["feature_dim"], "frames_per_window": n, "memory_len": n // cfg["audio"]["pool"]})
-        for k in ("n_fft", "hop", "n_mels", "fmin", "fmax", "log_floor", "silence_value"):
+    if cfg["audio"]["features"] == "precomputed":
+        ac = cfg["audio"]
+        n = audio_frames(cfg)
+        audio.update({"features": "precomputed", "feature_file": ac["feature_file"], "feature_rate_hz": float(ac["feature_rate"]), "window_rate_hz": window_rate(ac), "feature_dim": ac["feature_dim"], "frames_per_window": n, "memory_len": n // ac["pool"], "silence_value": 0.0})
+        audio["resampling"] = "python-train ipmg.features.precomputed_window: linear in time, 0 past the end"
+        for k in ("n_fft", "hop", "n_mels", "fmin", "fmax", "log_floor", "log", "window", "center", "pad_mode", "mel_scale", "mel_norm", "power"):
             audio.pop(k, None)
         audio["missing_audio"] = "error"
     if s.gpt.use_audio:
@@ -288,6 +294,13 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
         "version": BUNDLE_VERSION,
         "name": cfg["name"],
         "opset": OPSET,
+        "features_version": FEATURES_VERSION,
+        "features": {
+            "encoder_inputs": "canonical (see canonical_frame): body_encoder rotations + positions (B,F,24,3), hand_encoder rotations (B,F,15,3) + positions (B,F,21,3) of one hand",
+            "body": "inside body_encoder: rot = rotations[:, :, 1:] as 6D; pos = positions[:, :, 1:] - positions[:, :, 0]; root[t] = (pelvis_x[t] - pelvis_x[t-1], pelvis_y[t] - pelvis_y[t-1], pelvis_z[t]) with pelvis[-1] = 0, zeroed on padding frames (all coordinates exactly 0) and on the step into them",
+            "hand": "inside hand_encoder: rot = rotations as 6D; pos = positions[:, :, 1:] - positions[:, :, 0] (wrist-relative)",
+            "reference": "python-train ipmg.features.human_local (numpy), ipmg.system.body_features / hand_features (torch, exported)",
+        },
         "fps": FPS,
         "window": t,
         "train_stride": cfg["data"]["stride"],
@@ -307,8 +320,12 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             "combine": "dog_canonical = pet + (pelvis_xy + transl, 0) per frame, pelvis = body positions[:, 0]",
         },
         "tokens": {
-            "layout": [f"{s_}[0..{lay['tokens_per_stream']})" for s_ in lay["prefix_streams"]] + ["bos", "interleaved transl_t, pet_t for t in 0..N"],
+            "layout": [f"{s_}[0..{lay['stream_tokens'][s_]})" for s_ in lay["prefix_streams"]] + ["bos", gen_desc],
+            "name": cfg["layout"],
             "prefix_streams": lay["prefix_streams"],
+            "stream_tokens": lay["stream_tokens"],
+            "generated": lay["generated"],
+            "pet_per_transl": lay["pet_per_transl"],
             "prefix_len": lay["prefix_len"],
             "seq_len": lay["seq_len"],
             "offsets": lay["offsets"],
@@ -316,7 +333,7 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             "bos": lay["bos"],
             "vocab": lay["vocab"],
             "mask": "query i sees key j iff j <= i or (i < prefix_len and j < prefix_len)",
-            "heads": "logits_transl at bos and pet positions (next = transl), logits_pet at transl positions (next = pet)",
+            "heads": "the logits of a position predict the next token of `generated` (repeated): logits_transl where the next token is a translation token, logits_pet where it is a pet token",
         },
         "gpt": {"layers": s.gpt.nl, "heads": s.gpt.heads, "head_dim": s.gpt.dh, "width": s.gpt.width, "max_positions": lay["seq_len"]},
         "audio": audio,
@@ -330,10 +347,32 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
     return m
 
 
-def export_bundle(sysm: System, out: str | Path, torchscript: bool = True, extra: dict | None = None, card_from: Path | None = None) -> dict:
+#: the ONNX models ``int8=True`` quantizes (the autoregressive loop; the tokenizers stay fp32)
+INT8_MODELS = ("gpt_prefix", "gpt_step")
+
+
+def quantize_int8(path: Path) -> None:
+    """Dynamic int8 quantization of an ONNX file in place (onnxruntime.quantization: int8
+    weights per output channel, activations quantized per call; MatMul / Gemm only)."""
+    from onnxruntime.quantization import QuantType, quantize_dynamic
+
+    q = path.with_suffix(".int8.onnx")
+    log = logging.getLogger()
+    level = log.level
+    log.setLevel(logging.ERROR)  # its "consider pre-processing" advice is for conv nets
+    try:
+        quantize_dynamic(str(path), str(q), weight_type=QuantType.QInt8, per_channel=True, op_types_to_quantize=["MatMul", "Gemm"])
+    finally:
+        log.setLevel(level)
+    q.replace(path)
+
+
+def export_bundle(sysm: System, out: str | Path, torchscript: bool = True, extra: dict | None = None, card_from: Path | None = None, int8: bool = False) -> dict:
     """Write the bundle atomically (a temporary sibling folder, then rename); returns the manifest.
 
-    ``card_from``: a run folder whose metrics give MODEL_CARD.md (else an existing card is kept)."""
+    ``card_from``: a run folder whose metrics give MODEL_CARD.md (else an existing card is kept).
+    ``int8``: quantize the ONNX files of :data:`INT8_MODELS` (:func:`quantize_int8`; ~2x faster
+    sampling on CPU, tokens no longer exactly PyTorch's; the TorchScript files stay fp32)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
@@ -356,12 +395,16 @@ def export_bundle(sysm: System, out: str | Path, torchscript: bool = True, extra
                     opset_version=OPSET,
                     dynamo=False,
                 )
+                if int8 and name in INT8_MODELS:
+                    quantize_int8(tmp / f"{name}.onnx")
                 if torchscript:
                     with torch.no_grad():
                         ts = torch.jit.freeze(torch.jit.trace(mod, args, check_trace=False))
                     ts.save(str(tmp / f"{name}.ts"))
         save_system(sysm, tmp / "model.pt")
         man = manifest(sysm, specs, extra)
+        if int8:
+            man["quantized"] = {n: "int8 dynamic, per-channel weights (onnxruntime.quantization.quantize_dynamic, MatMul/Gemm)" for n in INT8_MODELS}
         card = None
         if card_from is not None and (card_from / "metrics.json").exists():
             from .model_card import render
@@ -394,15 +437,15 @@ def export_bundle(sysm: System, out: str | Path, torchscript: bool = True, extra
     return man
 
 
-def export(run: str | Path, out: str | Path, torchscript: bool = True) -> dict:
-    """Export a run folder (or a ``model.pt``) to a bundle folder."""
+def export(run: str | Path, out: str | Path, torchscript: bool = True, int8: bool = False) -> dict:
+    """Export a run folder (or a ``model.pt``) to a bundle folder (``int8``: see :func:`export_bundle`)."""
     sysm = load_system(run)
     extra = {}
     p = Path(run)
     metrics = p / "metrics.json" if p.is_dir() else None
     if metrics is not None and metrics.exists():
         extra["metrics"] = json.loads(metrics.read_text())
-    return export_bundle(sysm, out, torchscript, extra, card_from=p if p.is_dir() else None)
+    return export_bundle(sysm, out, torchscript, extra, card_from=p if p.is_dir() else None, int8=int8)
 
 
 def read_manifest(bundle: str | Path) -> dict:
@@ -412,6 +455,9 @@ def read_manifest(bundle: str | Path) -> dict:
     m = json.loads(p.read_text())
     if m.get("format") != BUNDLE_FORMAT or m.get("version") != BUNDLE_VERSION:
         raise ValueError(f"{p}: format {m.get('format')!r} version {m.get('version')!r}, expected {BUNDLE_FORMAT!r} version {BUNDLE_VERSION}; re-export with this ipmg")
+    fv = m.get("features_version", 1)
+    if fv != FEATURES_VERSION:
+        raise ValueError(f"{p}: features_version {fv} (canonical body/hand positions), this ipmg uses {FEATURES_VERSION} (pelvis-relative body + root, wrist-relative hands); retrain or re-export the bundle with `ipmg export`")
     return m
 
 

@@ -13,6 +13,14 @@ constants are written into the bundle's ``manifest.json`` (docs/FORMATS.md, "Mod
   ignored by the models) and joint positions; hand finger local rotations (2, 15, 3) and hand
   keypoints (2, 21, 3); the pet-human translation ``withers_xy - pelvis_xy`` (T, 2); the dog pose
   ``keypoints - (withers_x, withers_y, 0)`` (T, 20, 3).
+- Tokenizer features (:data:`FEATURES_VERSION` 2, computed inside the exported encoder graphs
+  from the canonical streams above, reference: :func:`human_local`): the body position stream
+  is pelvis-relative per frame (joints 1..23 minus joint 0) plus the pelvis trajectory as its
+  own channel ``root`` (T, 3) = (pelvis_x[t] - pelvis_x[t-1], pelvis_y[t] - pelvis_y[t-1],
+  pelvis_z[t]) in the canonical ground plane (the previous pelvis of frame 0 is the canonical
+  origin; padding frames and the first padding frame's step are 0), so
+  ``pelvis_xy[t] = cumsum(root_xy)[t]`` (:func:`root_to_pelvis`); each hand's keypoints are
+  relative to its wrist (MANO keypoint 0, the body's wrist joint). Rotations are unchanged.
 - Audio: :func:`log_mel` with :data:`MEL` (the parameters of ``crates/synth/src/audio.rs``).
 """
 
@@ -29,6 +37,13 @@ SAMPLE_RATE = 16000
 MEL = {"n_fft": 400, "hop": 160, "n_mels": 80, "fmin": 0.0, "fmax": 8000.0, "log_floor": 1e-10}
 #: SMPL joint indices used for the facing direction.
 PELVIS, LEFT_HIP, RIGHT_HIP, LEFT_SHOULDER, RIGHT_SHOULDER = 0, 1, 2, 16, 17
+#: the tokenizer feature layout written to the bundle manifest (``features_version``); 1 fed
+#: canonical positions to the body / hand tokenizers, 2 = pelvis-relative body + root
+#: trajectory channel and wrist-relative hands (:func:`human_local`).
+FEATURES_VERSION = 2
+#: MANO keypoint of the wrist; SMPL joints of the left and right wrist.
+HAND_WRIST = 0
+BODY_WRISTS = (20, 21)
 #: AnimalPose (Table 7) index of the withers, the dog's root.
 WITHERS = 7
 #: parents of the 20 dog keypoints (docs/FORMATS.md "Skeletons", re-rooted at Withers).
@@ -88,6 +103,45 @@ def log_mel(samples: np.ndarray, sample_rate: int = SAMPLE_RATE, params: dict | 
 def mel_frames(window_frames: int, fps: float = FPS) -> int:
     """Log-mel frames of the audio of a window of ``window_frames`` motion frames."""
     return 1 + audio_samples(window_frames, fps) // MEL["hop"]
+
+
+def audio_frames(cfg: dict) -> int:
+    """Audio feature frames per window of a config: log-mel frames, or for
+    ``audio.features = "precomputed"`` ``round(T / FPS * rate)`` at the window rate."""
+    t = int(cfg["data"]["window"])
+    a = cfg["audio"]
+    if a["features"] == "precomputed":
+        return int(round(t / FPS * window_rate(a)))
+    return mel_frames(t)
+
+
+def window_rate(audio_cfg: dict) -> float:
+    """Rate (Hz) of the precomputed feature frames fed to the model (``audio.window_rate``,
+    0 = the file's ``audio.feature_rate``)."""
+    r = float(audio_cfg["window_rate"])
+    return r if r > 0 else float(audio_cfg["feature_rate"])
+
+
+def precomputed_window(feats: np.ndarray, rate: float, start: int, length: int, out_rate: float | None = None) -> np.ndarray:
+    """Precomputed audio features (F, D) at ``rate`` Hz (frame k at time k / rate, time 0 = motion
+    frame 0) -> the window ``[start, start + length)`` of motion frames at 30 fps as
+    ``round(length / FPS * out_rate)`` frames (``out_rate`` default ``rate``) at times
+    ``start / FPS + i / out_rate``, linearly interpolated between the two nearest feature
+    frames; times past the last feature frame are 0 (no audio)."""
+    out_rate = rate if out_rate is None else out_rate
+    n = int(round(length / FPS * out_rate))
+    f = np.asarray(feats, np.float32)
+    out = np.zeros((n, f.shape[1]), np.float32)
+    if f.shape[0] == 0:
+        return out
+    pos = (start / FPS + np.arange(n) / out_rate) * rate
+    ok = pos <= f.shape[0] - 1 + 1e-6
+    p = np.minimum(pos[ok], f.shape[0] - 1)
+    i0 = np.floor(p).astype(int)
+    i1 = np.minimum(i0 + 1, f.shape[0] - 1)
+    w = (p - i0)[:, None].astype(np.float32)
+    out[ok] = f[i0] * (1.0 - w) + f[i1] * w
+    return out
 
 
 def audio_samples(window_frames: int, fps: float = FPS) -> int:
@@ -194,7 +248,8 @@ def make_window(m: Motion, start: int, length: int) -> dict[str, np.ndarray]:
     """Canonicalised, zero-padded window ``[start, start+length)`` of a :class:`Motion`.
 
     Returns float32 arrays: ``body_rot`` (T,24,3), ``body_pos`` (T,24,3), ``hand_rot``
-    (T,2,15,3), ``hand_pos`` (T,2,21,3), ``mask`` (T,) 1 = real frame, ``mel`` (M,80) with
+    (T,2,15,3), ``hand_pos`` (T,2,21,3), ``mask`` (T,) 1 = real frame, ``body_local``,
+    ``root``, ``hand_local`` (the tokenizer features of :func:`human_local`), ``mel`` (M,80) with
     M = :func:`mel_frames` (silence when there is no audio), ``origin`` (3,), ``heading`` (),
     and when the dog is known ``dog`` (T,20,3) canonical keypoints, ``pet`` (T,20,3) pose
     relative to the withers ground point, ``transl`` (T,2) withers_xy - pelvis_xy.
@@ -219,12 +274,42 @@ def make_window(m: Motion, start: int, length: int) -> dict[str, np.ndarray]:
         seg = np.zeros(0, np.float32)
     seg = np.concatenate([seg, np.zeros(n_samples - seg.size, np.float32)]) if seg.size < n_samples else seg
     out["mel"] = log_mel(seg)
+    out.update(human_local(out["body_pos"], out["hand_pos"], out["mask"]))
     if m.dog is not None:
         dog = to_canonical(m.dog[start:end], origin, heading)
         pet, transl = split_dog(dog, out["body_pos"][:n, PELVIS])
         out["dog"] = _pad(dog, length)
         out["pet"] = _pad(pet, length)
         out["transl"] = _pad(transl, length)
+    return out
+
+
+def human_local(body_pos: np.ndarray, hand_pos: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
+    """Tokenizer features of :data:`FEATURES_VERSION` 2 from canonical streams (numpy reference of
+    the encoders' in-graph transform, ``ipmg.system.body_features`` / ``hand_features``).
+
+    ``body_pos`` (T,24,3), ``hand_pos`` (T,2,21,3), ``mask`` (T,) -> ``body_local`` (T,24,3)
+    joints minus the pelvis (row 0 is 0), ``root`` (T,3) pelvis step in x, y and height (see the
+    module docstring), ``hand_local`` (T,2,21,3) keypoints minus the hand's wrist."""
+    v = (np.asarray(mask) > 0).astype(np.float32)
+    pel = body_pos[:, PELVIS].astype(np.float32)
+    prev = np.concatenate([np.zeros((1, 3), np.float32), pel[:-1]])
+    vprev = np.concatenate([np.ones(1, np.float32), v[:-1]])
+    root = np.empty((pel.shape[0], 3), np.float32)
+    root[:, :2] = (pel[:, :2] - prev[:, :2]) * (v * vprev)[:, None]
+    root[:, 2] = pel[:, 2] * v
+    return {
+        "body_local": (body_pos - body_pos[:, PELVIS : PELVIS + 1]).astype(np.float32),
+        "root": root,
+        "hand_local": (hand_pos - hand_pos[:, :, HAND_WRIST : HAND_WRIST + 1]).astype(np.float32),
+    }
+
+
+def root_to_pelvis(root: np.ndarray) -> np.ndarray:
+    """Inverse of the ``root`` channel: (..., T, 3) -> canonical pelvis (..., T, 3)."""
+    out = np.empty_like(root)
+    out[..., :2] = np.cumsum(root[..., :2], axis=-2)
+    out[..., 2] = root[..., 2]
     return out
 
 

@@ -42,8 +42,8 @@ def render(run: Path, manifest: dict) -> str:
         f"- `python-train/configs/{cfg['name']}.toml`, seed {cfg['seed']}, git `{info.get('git', 'unknown')}`, torch {info.get('torch', '?')}",
         f"- PetVAE: base {cfg['petvae']['base']}, mults {cfg['petvae']['mults']}, down {cfg['petvae']['down']}, codebook {cfg['petvae']['codebook']} x {cfg['petvae']['code_dim']}, {cfg['petvae']['epochs']} epochs, bone loss {cfg['petvae']['bone_loss']}",
         f"- body / hand / translation tokenizers: codebooks {cfg['body']['codebook']} / {cfg['hand']['codebook']} / {cfg['transl']['codebook']}, {cfg['body']['epochs']} / {cfg['hand']['epochs']} / {cfg['transl']['epochs']} epochs",
-        f"- GPT: {g['layers']} layers, {g['heads']} heads, width {g['width']}, FFN {g['ffn']}, {g['epochs']} epochs, audio {'off' if cfg['ablation']['no_audio'] else 'log-mel cross-attention'} (audio dropout {cfg['audio']['dropout']})",
-        f"- token layout: {manifest['tokens']['seq_len']} tokens per window ({manifest['tokens']['prefix_len']} human + BOS + {2 * manifest['tokens_per_stream']} generated)",
+        f"- GPT: {g['layers']} layers, {g['heads']} heads, width {g['width']}, FFN {g['ffn']}, {g['epochs']} epochs, audio {'off' if cfg['ablation']['no_audio'] else cfg['audio']['features'] + ' cross-attention'} (audio dropout {cfg['audio']['dropout']})",
+        f"- token layout `{cfg.get('layout', '375')}`: {manifest['tokens']['seq_len']} tokens per window ({manifest['tokens']['prefix_len']} human + BOS + {manifest['tokens']['seq_len'] - manifest['tokens']['prefix_len'] - 1} generated); tokenizer features version {manifest.get('features_version', 1)} (pelvis-relative body + root trajectory, wrist-relative hands)",
         "",
         "## Metrics (validation sessions)",
         "",
@@ -55,11 +55,19 @@ def render(run: Path, manifest: dict) -> str:
         ("pet_vel_mm", "PetVAE velocity error (mm/frame)"),
         ("bone_mm", "Bone Length Regressor mean abs error (mm)"),
         ("transl_mm", "translation tokenizer error (mm)"),
-        ("body_mpjpe_mm", "body tokenizer MPJPE (mm)"),
-        ("hand_mpjpe_mm", "hand tokenizer MPJPE (mm)"),
     ]:
         if k in tv:
             lines.append(f"| {label} | {tv[k]:.1f} |")
+    for k, base, label in [
+        ("body_local_mpjpe_mm", "body_local_mean_pose_mm", "body tokenizer MPJPE, pelvis-relative, joints 1..23 (mm)"),
+        ("body_mpjpe_mm", "body_mean_pose_mm", "body tokenizer MPJPE, world (canonical frame, pelvis from the integrated root) (mm)"),
+        ("body_root_mm", None, "body tokenizer pelvis trajectory error (mm)"),
+        ("hand_local_mpjpe_mm", "hand_local_mean_pose_mm", "hand tokenizer MPJPE, wrist-relative, keypoints 1..20 (mm)"),
+        ("hand_mpjpe_mm", "hand_mean_pose_mm", "hand tokenizer MPJPE, world (wrist from the decoded body) (mm)"),
+    ]:
+        if k in tv:
+            ref = f" (mean pose: {tv[base]:.1f})" if base and base in tv else ""
+            lines.append(f"| {label} | {tv[k]:.1f}{ref} |")
     for k, label in [("val_ce_pet", "GPT cross-entropy, pet tokens (nats)"), ("val_ce_transl", "GPT cross-entropy, translation tokens"), ("val_acc_pet", "GPT next-token accuracy, pet"), ("val_acc_transl", "GPT next-token accuracy, translation")]:
         if k in gv:
             lines.append(f"| {label} | {gv[k]:.3f} |")
@@ -70,10 +78,11 @@ def render(run: Path, manifest: dict) -> str:
         "`training.png`: training loss against step, one panel per stage (left to right: PetVAE,",
         "body, hand, translation, GPT), y from 0 to the stage's maximum, grid lines at quarters.",
         "",
-        "Limits: a small model on synthetic data, trained for minutes; the body and hand tokenizers",
-        "encode canonical positions including the walking trajectory, so their MPJPE is large; the",
-        "GPT fits its training windows (train next-token accuracy ~0.4) but barely generalises to the",
-        "validation sessions (accuracy above). Use",
+        "Mean pose: the training windows' mean pose predicted for every validation frame, in the",
+        "same frame as the row (the number a tokenizer has to beat to carry any motion).",
+        "",
+        f"Limits: a small model on synthetic data, trained for minutes; the GPT fits its training windows (train next-token accuracy {m.get('gpt_train', {}).get('acc_pet', 0.0):.2f} pet / {m.get('gpt_train', {}).get('acc_transl', 0.0):.2f} translation)",
+        "and generalises weakly to the validation sessions (accuracy above). Use",
         "it for pipeline tests and demos, not as a reference for the paper's numbers (`ipmg tables`).",
         "",
     ]

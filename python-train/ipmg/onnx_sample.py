@@ -30,9 +30,11 @@ class OnnxBundle:
 
     def human_codes(self, a: dict) -> dict[str, np.ndarray]:
         f = lambda k: np.ascontiguousarray(a[k], dtype=np.float32)  # noqa: E731
+        body = self.run("body_encoder", rotations=f("body_rot"), positions=f("body_pos"))["codes"]
+        if "hands" in self.manifest["tokens"]["prefix_streams"]:
+            return {"hands": self.run("hand_encoder", rotations=f("hand_rot"), positions=f("hand_pos"))["codes"], "body": body}
         hl = self.run("hand_encoder", rotations=f("hand_rot")[:, :, 0], positions=f("hand_pos")[:, :, 0])["codes"]
         hr = self.run("hand_encoder", rotations=f("hand_rot")[:, :, 1], positions=f("hand_pos")[:, :, 1])["codes"]
-        body = self.run("body_encoder", rotations=f("body_rot"), positions=f("body_pos"))["codes"]
         return {"hand_left": hl, "hand_right": hr, "body": body}
 
     def generate(self, a: dict, top_k: int = 1, temperature: float = 1.0, seed: int = 0) -> dict[str, np.ndarray]:
@@ -59,17 +61,19 @@ class OnnxBundle:
         pk, pv = out["present_k"], out["present_v"]
         logits = out["logits_transl"][:, -1]
         rng = np.random.default_rng(seed)
+        order = tok.get("generated", ["transl", "pet"])
+        total = tok.get("stream_tokens", {"transl": n})["transl"] * len(order)
         tc, pc = [], []
-        for i in range(2 * n):
+        for i in range(total):
             c = _pick(logits, top_k, temperature, rng)
-            is_t = i % 2 == 0
+            is_t = order[i % len(order)] == "transl"
             (tc if is_t else pc).append(c)
-            if i == 2 * n - 1:
+            if i == total - 1:
                 break
             t = (c + tok["offsets"]["transl" if is_t else "pet"])[:, None].astype(np.int64)
             out = self.run("gpt_step", tokens=t, past_k=pk, past_v=pv, **extra)
             pk, pv = out["present_k"], out["present_v"]
-            logits = out["logits_pet"][:, -1] if is_t else out["logits_transl"][:, -1]
+            logits = out["logits_transl"][:, -1] if order[(i + 1) % len(order)] == "transl" else out["logits_pet"][:, -1]
         tcodes, pcodes = np.stack(tc, 1), np.stack(pc, 1)
         pet = self.run("pet_decoder", codes=pcodes)
         tr = self.run("transl_decoder", codes=tcodes)

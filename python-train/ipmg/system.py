@@ -15,11 +15,46 @@ import torch
 from torch import nn
 
 from .config import from_dict
-from .features import MEL
+from .features import HAND_WRIST, MEL, PELVIS
 from .models.gpt import IPMG
 from .models.tokenizer import PetVAE, body_tokenizer, hand_tokenizer, transl_tokenizer
 
 SILENCE = math.log(MEL["log_floor"])
+
+
+def silence_value(cfg: dict) -> float:
+    """The "no audio" feature value: ln(log_floor) for log-mel, 0 for precomputed features."""
+    return SILENCE if cfg["audio"]["features"] == "logmel" else 0.0
+
+
+def body_features(rot: torch.Tensor, pos: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Body tokenizer streams (features version 2) from canonical inputs: ``rot`` (B,T,24,3)
+    local axis-angle, ``pos`` (B,T,24,3) canonical joints -> ``rot`` joints 1..23, ``pos``
+    joints 1..23 minus the pelvis (B,T,23,3), ``root`` (B,T,3) pelvis step x, y and height.
+    A frame is padding when all its joint coordinates are exactly 0 (the zero padding).
+    Part of the exported ``body_encoder`` graph; numpy reference ``features.human_local``."""
+    pel = pos[:, :, PELVIS]
+    valid = (pos.abs().flatten(2).amax(-1) > 0).to(pos.dtype)
+    prev = torch.cat([torch.zeros_like(pel[:, :1]), pel[:, :-1]], 1)
+    vprev = torch.cat([torch.ones_like(valid[:, :1]), valid[:, :-1]], 1)
+    step = (pel[..., :2] - prev[..., :2]) * (valid * vprev)[..., None]
+    root = torch.cat([step, pel[..., 2:3] * valid[..., None]], -1)
+    return {"rot": rot[:, :, 1:], "pos": (pos - pel[:, :, None])[:, :, 1:], "root": root}
+
+
+def hand_features(rot: torch.Tensor, pos: torch.Tensor) -> dict[str, torch.Tensor]:
+    """One hand's tokenizer streams: ``rot`` (B,T,15,3), ``pos`` keypoints 1..20 minus the
+    wrist (B,T,20,3). With both hands (B,T,2,15,3) / (B,T,2,21,3): (B,T,30,3) / (B,T,40,3)."""
+    local = (pos - pos[..., HAND_WRIST : HAND_WRIST + 1, :])[..., 1:, :]
+    if rot.dim() == 5:
+        return {"rot": rot.flatten(2, 3), "pos": local.flatten(2, 3)}
+    return {"rot": rot, "pos": local}
+
+
+def body_world(pos_local: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+    """Decoded body streams -> canonical joints (B,T,24,3): pelvis from the integrated root."""
+    pel = torch.cat([torch.cumsum(root[..., :2], dim=1), root[..., 2:3]], -1)
+    return torch.cat([pel[:, :, None], pos_local + pel[:, :, None]], 2)
 
 
 def _t(a, device, dtype=torch.float32) -> torch.Tensor:
@@ -39,19 +74,26 @@ class System(nn.Module):
     # --- inputs of each tokenizer from window arrays (torch tensors) -------------------
     @staticmethod
     def body_inputs(a: dict) -> dict:
-        return {"rot": a["body_rot"][:, :, 1:], "pos": a["body_pos"]}
+        return body_features(a["body_rot"], a["body_pos"])
 
     @staticmethod
-    def hand_inputs(a: dict, side: int) -> dict:
-        return {"rot": a["hand_rot"][:, :, side], "pos": a["hand_pos"][:, :, side]}
+    def hand_inputs(a: dict, side: int | None) -> dict:
+        """One hand (``side`` 0 = left, 1 = right) or both (``side`` None, the joint-hands stream)."""
+        if side is None:
+            return hand_features(a["hand_rot"], a["hand_pos"])
+        return hand_features(a["hand_rot"][:, :, side], a["hand_pos"][:, :, side])
 
     @torch.no_grad()
     def human_codes(self, a: dict) -> dict[str, torch.Tensor]:
-        """Window arrays (torch) -> codes ``hand_left``, ``hand_right``, ``body`` (B, N)."""
+        """Window arrays (torch) -> codes ``hand_left``, ``hand_right`` (or ``hands`` with
+        ``hand.both``), ``body`` (B, N)."""
+        body = self.body.encode(self.body_inputs(a))
+        if self.cfg["hand"]["both"]:
+            return {"hands": self.hand.encode(self.hand_inputs(a, None)), "body": body}
         return {
             "hand_left": self.hand.encode(self.hand_inputs(a, 0)),
             "hand_right": self.hand.encode(self.hand_inputs(a, 1)),
-            "body": self.body.encode(self.body_inputs(a)),
+            "body": body,
         }
 
     @torch.no_grad()
@@ -88,7 +130,12 @@ class System(nn.Module):
         codes = self.human_codes(a)
         mel = None
         if self.gpt.use_audio:
-            mel = _t(arrays["mel"], dev) if audio else torch.full((b, _mel_len(arrays), MEL["n_mels"]), SILENCE, device=dev)
+            if audio:
+                mel = _t(arrays["mel"], dev)
+            else:
+                from .features import audio_frames
+
+                mel = torch.full((b, audio_frames(self.cfg), int(self.cfg["audio"]["feature_dim"])), silence_value(self.cfg), device=dev)
         rep = {k: v.repeat_interleave(samples, 0) for k, v in codes.items()}
         mel_r = None if mel is None else mel.repeat_interleave(samples, 0)
         gen = torch.Generator(device=dev)
@@ -105,14 +152,6 @@ class System(nn.Module):
                 dw[i] = from_canonical(res["dog"][i], np.asarray(arrays["origin"][i], np.float64), float(arrays["heading"][i]))
             res["dog_world"] = dw
         return res
-
-
-def _mel_len(arrays: dict) -> int:
-    if "mel" in arrays:
-        return int(np.asarray(arrays["mel"]).shape[1])
-    from .features import mel_frames
-
-    return mel_frames(int(np.asarray(arrays["body_pos"]).shape[1]))
 
 
 def save_system(sysm: System, path: str | Path, extra: dict | None = None) -> None:

@@ -28,7 +28,8 @@ from torch import nn
 
 from .config import downsampling
 from .models.tokenizer import dog_bone_lengths
-from .system import SILENCE, System, save_system
+from .features import BODY_WRISTS
+from .system import SILENCE, System, body_world, save_system, silence_value
 from .windows import Windows, load_windows
 
 STAGES = ("petvae", "body", "hand", "transl", "gpt")
@@ -132,15 +133,17 @@ class TokenizerLoss(nn.Module):
         return loss, parts
 
 
-def tokenizer_inputs(name: str, a: dict) -> list[tuple[dict, torch.Tensor]]:
+def tokenizer_inputs(name: str, a: dict, joint_hands: bool = False) -> list[tuple[dict, torch.Tensor]]:
     """Window arrays (torch) -> the tokenizer's input dicts (the hand tokenizer sees both hands,
-    stacked along the batch axis)."""
+    stacked along the batch axis, or with ``joint_hands`` (``hand.both``) both in one stream)."""
     if name == "petvae":
         return [({"pet": a["pet"]}, a["mask"])]
     if name == "transl":
         return [({"transl": a["transl"]}, a["mask"])]
     if name == "body":
         return [(System.body_inputs(a), a["mask"])]
+    if joint_hands:
+        return [(System.hand_inputs(a, None), a["mask"])]
     left, right = System.hand_inputs(a, 0), System.hand_inputs(a, 1)
     both = {k: torch.cat([left[k], right[k]], 0) for k in left}
     return [(both, torch.cat([a["mask"], a["mask"]], 0))]
@@ -154,7 +157,7 @@ def set_stats(sysm: System, w: Windows) -> dict:
     for name in ("petvae", "body", "hand", "transl"):
         tok = getattr(sysm, name)
         feats = []
-        for inp, m in tokenizer_inputs(name, a):
+        for inp, m in tokenizer_inputs(name, a, sysm.cfg["hand"]["both"]):
             tok.mean.zero_()
             tok.std.fill_(1.0)
             feats.append(tok.features(inp).permute(0, 2, 1)[m > 0])
@@ -220,7 +223,7 @@ def train_tokenizer(sysm: System, name: str, train_w: Windows, cfg: dict, device
             a = _to(train_w.arrays, idx, device)
             loss = torch.zeros((), device=device)
             parts: dict = {}
-            for inp, m in tokenizer_inputs(name, a):
+            for inp, m in tokenizer_inputs(name, a, cfg["hand"]["both"]):
                 with _autocast(device, cfg["train"]["amp"]):
                     l, parts = model(inp, m, beta, a.get("bones"))
                 loss = loss + l
@@ -241,7 +244,11 @@ def train_tokenizer(sysm: System, name: str, train_w: Windows, cfg: dict, device
 @torch.no_grad()
 def tokenizer_errors(sysm: System, w: Windows, device: str, batch: int = 32) -> dict:
     """Validation reconstruction errors through the codes (mm): ``pet_mpjpe_mm``,
-    ``pet_vel_mm`` (per-frame velocity error), ``body_mpjpe_mm``, ``hand_mpjpe_mm``,
+    ``pet_vel_mm`` (per-frame velocity error), ``body_local_mpjpe_mm`` (joints 1..23 relative
+    to the pelvis), ``body_mpjpe_mm`` (24 joints in the window's canonical frame, i.e. world up
+    to the window's rigid transform, the pelvis from the integrated ``root`` channel),
+    ``body_root_mm`` (pelvis), ``hand_local_mpjpe_mm`` (keypoints 1..20 relative to the wrist),
+    ``hand_mpjpe_mm`` (21 keypoints, canonical, the wrist taken from the decoded body),
     ``transl_mm``, ``bone_mm`` (regressor), and code usage per tokenizer."""
     sysm.eval()
     acc: dict[str, list[float]] = {}
@@ -261,13 +268,32 @@ def tokenizer_errors(sysm: System, w: Windows, device: str, batch: int = 32) -> 
         add("pet_vel_mm", vel.norm(dim=-1).mean(-1) * 1000, m[:, 1:] * m[:, :-1])
         add("bone_mm", (bones - a["bones"]).abs().mean(-1, keepdim=True) * 1000, torch.ones_like(bones[:, :1]))
         bc = sysm.body.encode(System.body_inputs(a))
-        bpos = sysm.body.denorm("pos", sysm.body.decode_norm(bc)["pos"])
-        add("body_mpjpe_mm", (bpos - a["body_pos"]).norm(dim=-1).mean(-1) * 1000, m)
-        for side in (0, 1):
-            hc = sysm.hand.encode(System.hand_inputs(a, side))
-            hpos = sysm.hand.denorm("pos", sysm.hand.decode_norm(hc)["pos"])
-            add("hand_mpjpe_mm", (hpos - a["hand_pos"][:, :, side]).norm(dim=-1).mean(-1) * 1000, m)
+        bdec = sysm.body.decode_norm(bc)
+        blocal = sysm.body.denorm("pos", bdec["pos"])
+        broot = sysm.body.denorm("root", bdec["root"])
+        true_local = (a["body_pos"] - a["body_pos"][:, :, :1])[:, :, 1:]
+        add("body_local_mpjpe_mm", (blocal - true_local).norm(dim=-1).mean(-1) * 1000, m)
+        bworld = body_world(blocal, broot)
+        add("body_mpjpe_mm", (bworld - a["body_pos"]).norm(dim=-1).mean(-1) * 1000, m)
+        add("body_root_mm", (bworld[:, :, 0] - a["body_pos"][:, :, 0]).norm(dim=-1) * 1000, m)
+        both = sysm.cfg["hand"].get("both", False)
+        hands = []
+        if both:
+            hc = sysm.hand.encode(System.hand_inputs(a, None))
+            hl = sysm.hand.denorm("pos", sysm.hand.decode_norm(hc)["pos"])
+            hands = [(0, hl[:, :, :20]), (1, hl[:, :, 20:])]
             used["hand"].update(hc.flatten().tolist())
+        else:
+            for side in (0, 1):
+                hc = sysm.hand.encode(System.hand_inputs(a, side))
+                hands.append((side, sysm.hand.denorm("pos", sysm.hand.decode_norm(hc)["pos"])))
+                used["hand"].update(hc.flatten().tolist())
+        for side, hl in hands:
+            hp = a["hand_pos"][:, :, side]
+            add("hand_local_mpjpe_mm", (hl - (hp - hp[:, :, :1])[:, :, 1:]).norm(dim=-1).mean(-1) * 1000, m)
+            wrist = bworld[:, :, BODY_WRISTS[side]]
+            hw = torch.cat([wrist[:, :, None], hl + wrist[:, :, None]], 2)
+            add("hand_mpjpe_mm", (hw - hp).norm(dim=-1).mean(-1) * 1000, m)
         tc = sysm.transl.encode({"transl": a["transl"]})
         tr = sysm.transl.denorm("transl", sysm.transl.decode_norm(tc)["transl"])
         add("transl_mm", (tr - a["transl"]).norm(dim=-1) * 1000, m)
@@ -280,17 +306,37 @@ def tokenizer_errors(sysm: System, w: Windows, device: str, batch: int = 32) -> 
     return out
 
 
+def mean_pose_baselines(train_w: Windows, val_w: Windows) -> dict:
+    """MPJPE (mm) of predicting the training windows' mean pose for every validation frame,
+    in the same frames as :func:`tokenizer_errors`: ``body_local_mean_pose_mm``,
+    ``body_mean_pose_mm`` (mean canonical pose), ``hand_local_mean_pose_mm``,
+    ``hand_mean_pose_mm``."""
+    mt, mv = train_w.arrays["mask"] > 0, val_w.arrays["mask"] > 0
+    out = {}
+    for key, sub, name in [("body_local", slice(1, None), "body_local"), ("body_pos", slice(None), "body"), ("hand_local", slice(1, None), "hand_local"), ("hand_pos", slice(None), "hand")]:
+        tr, va = train_w.arrays[key][mt], val_w.arrays[key][mv]
+        if key.startswith("hand"):
+            tr, va = tr.reshape(-1, 21, 3), va.reshape(-1, 21, 3)
+        mean = tr[:, sub].mean(0)
+        out[f"{name}_mean_pose_mm"] = float(np.linalg.norm(va[:, sub] - mean, axis=-1).mean() * 1000)
+    return out
+
+
 @torch.no_grad()
 def encode_all(sysm: System, w: Windows, device: str, batch: int = 64) -> dict[str, np.ndarray]:
     """Codes of every window: ``hand_left``, ``hand_right``, ``body``, ``transl``, ``pet`` (B, N)
-    int64 and ``token_mask`` (B, N) (a token is valid when any of its frames is)."""
+    int64 and ``token_mask`` (B, N) (a token is valid when any of its frames is); with the
+    525-token layout ``hands`` instead of the two hands and ``token_mask_transl`` (B, N / 2)."""
     sysm.eval()
     out: dict[str, list[np.ndarray]] = {}
     down = downsampling(sysm.cfg, "petvae")
+    down_t = downsampling(sysm.cfg, "transl")
     for i in range(0, len(w), batch):
         a = _to(w.arrays, np.arange(i, min(i + batch, len(w))), device)
         codes = {**sysm.human_codes(a), **sysm.dog_codes(a)}
         codes["token_mask"] = a["mask"].reshape(a["mask"].shape[0], -1, down).amax(-1)
+        if down_t != down:
+            codes["token_mask_transl"] = a["mask"].reshape(a["mask"].shape[0], -1, down_t).amax(-1)
         for k, v in codes.items():
             out.setdefault(k, []).append(v.cpu().numpy())
     return {k: np.concatenate(v) for k, v in out.items()}
@@ -305,7 +351,13 @@ class GPTLoss(nn.Module):
         return self.gpt.loss(codes, mel, token_mask)
 
 
-def _gpt_batch(codes: dict, mel: np.ndarray | None, idx, device, drop: float, rng: np.random.Generator | None):
+def audio_options(cfg: dict) -> dict:
+    """``load_windows`` keyword arguments for the config's audio features."""
+    a = cfg["audio"]
+    return {"audio_features": a["features"], "feature_file": a["feature_file"], "feature_rate": float(a["feature_rate"]), "window_rate": float(a["window_rate"])}
+
+
+def _gpt_batch(codes: dict, mel: np.ndarray | None, idx, device, drop: float, rng: np.random.Generator | None, silence: float = SILENCE):
     c = {k: torch.as_tensor(v[idx], device=device) for k, v in codes.items() if k != "token_mask"}
     tm = torch.as_tensor(codes["token_mask"][idx], device=device)
     m = None
@@ -313,7 +365,7 @@ def _gpt_batch(codes: dict, mel: np.ndarray | None, idx, device, drop: float, rn
         m = torch.as_tensor(mel[idx], device=device).clone()
         if rng is not None and drop > 0:
             d = torch.as_tensor(rng.random(len(idx)) < drop, device=device)
-            m[d] = SILENCE
+            m[d] = silence
     return c, m, tm
 
 
@@ -335,7 +387,7 @@ def train_gpt(sysm: System, codes: dict, mel: np.ndarray, cfg: dict, device: str
     gpt.train()
     for ep in range(epochs):
         for idx in _batches(n, g["batch"], rng, dist):
-            c, m, tm = _gpt_batch(codes, use_mel, idx, device, cfg["audio"]["dropout"], rng)
+            c, m, tm = _gpt_batch(codes, use_mel, idx, device, cfg["audio"]["dropout"], rng, silence_value(cfg))
             with _autocast(device, cfg["train"]["amp"]):
                 loss, parts = model(c, m, tm)
             opt.zero_grad(set_to_none=True)
@@ -409,12 +461,13 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
         _write_json(run / "run.json", {"git": git_revision(), "argv": sys.argv, "data": str(data), "device": device, "world_size": dist.world, "seed": cfg["seed"], "torch": torch.__version__})
     log = Logger(run if dist.main else None, quiet)
     d = cfg["data"]
-    af = cfg["audio"]["features"]
-    tr = load_windows(data, "train", d["window"], d["stride"], d["source"], audio_features=af)
+    tr = load_windows(data, "train", d["window"], d["stride"], d["source"], **audio_options(cfg))
     try:
-        va = load_windows(data, "val", d["window"], d["window"], d["source"], audio_features=af)
+        va = load_windows(data, "val", d["window"], d["window"], d["source"], **audio_options(cfg))
     except ValueError:
         va = tr
+    if tr.arrays["mel"].shape[-1] != int(cfg["audio"]["feature_dim"]):
+        raise ValueError(f"{data}: audio features have {tr.arrays['mel'].shape[-1]} dimensions, config audio.feature_dim = {cfg['audio']['feature_dim']}; set --set audio.feature_dim={tr.arrays['mel'].shape[-1]}")
     if init is not None:
         from .system import load_system
 
@@ -436,6 +489,7 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
             if dist.main:
                 torch.save(getattr(sysm, name).state_dict(), run / "checkpoints" / f"{name}.pt")
     metrics["tokenizers_val"] = tokenizer_errors(sysm, va, device)
+    metrics["tokenizers_val"].update(mean_pose_baselines(tr, va))
     if "gpt" in stages:
         ts = time.time()
         codes_tr = encode_all(sysm, tr, device)

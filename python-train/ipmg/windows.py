@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 
 from .data import Session, load_dataset
-from .features import FPS, Motion, make_window, resample_audio, resample_motion, window_starts
+from .features import FPS, Motion, make_window, precomputed_window, resample_audio, resample_motion, window_starts
 
 #: keys of the stacked arrays returned by :func:`load_windows` (B = windows)
-ARRAY_KEYS = ("body_rot", "body_pos", "hand_rot", "hand_pos", "mask", "mel", "origin", "heading", "dog", "pet", "transl", "bones", "behaviour")
+ARRAY_KEYS = ("body_rot", "body_pos", "hand_rot", "hand_pos", "body_local", "root", "hand_local", "mask", "mel", "origin", "heading", "dog", "pet", "transl", "bones", "behaviour")
 
 
 @dataclass
@@ -94,18 +94,6 @@ def session_motion(s: Session, source: str = "gt", with_audio: bool = True) -> t
     return m, extras
 
 
-MERT_RATE = 75.0  # MERT-v1 feature frames per second
-
-
-def _mert_window(feats: np.ndarray, start: int, window: int) -> np.ndarray:
-    a = int(round(start / FPS * MERT_RATE))
-    n = int(round(window / FPS * MERT_RATE))
-    out = np.zeros((n, feats.shape[1]), np.float32)
-    seg = feats[a : a + n]
-    out[: seg.shape[0]] = seg
-    return out
-
-
 def load_windows(
     root: str | Path,
     split: str | None = "train",
@@ -114,12 +102,16 @@ def load_windows(
     source: str = "gt",
     sessions: list[str] | None = None,
     audio_features: str = "logmel",
+    feature_file: str = "audio_features.npy",
+    feature_rate: float = 75.0,
+    window_rate: float = 0.0,
 ) -> Windows:
     """All windows of the sessions of ``split`` (``train`` | ``val`` | None = all), read from
     ``dataset.toml``. Arrays (B = windows, T = ``window``): ``body_rot`` (B,T,24,3),
     ``body_pos`` (B,T,24,3), ``hand_rot`` (B,T,2,15,3), ``hand_pos`` (B,T,2,21,3), ``mask``
-    (B,T), ``mel`` (B,M,80) (with ``audio_features="mert"``: (B, 750, D) from
-    ``<session>/audio_mert.npy``, 75 Hz), ``origin`` (B,3), ``heading`` (B,), ``dog``/``pet`` (B,T,20,3),
+    (B,T), ``mel`` (B,M,80) (with ``audio_features="precomputed"``: (B, round(T / 30 x R), D) from
+    ``<session>/<feature_file>`` (frames, D) at ``feature_rate`` Hz, resampled to R =
+    ``window_rate`` (0 = ``feature_rate``) by ``features.precomputed_window``), ``origin`` (B,3), ``heading`` (B,), ``dog``/``pet`` (B,T,20,3),
     ``transl`` (B,T,2), ``bones`` (B,20), ``behaviour`` (B,T) uint8 (255 = unknown/padding)."""
     ds = load_dataset(root)
     ids = sessions if sessions is not None else ds.session_ids(split)
@@ -129,21 +121,26 @@ def load_windows(
     meta: list[dict] = []
     for sid in ids:
         s = ds.session(sid)
-        m, extras = session_motion(s, source)
+        m, extras = session_motion(s, source, with_audio=audio_features == "logmel")
         if m.dog is None:
             raise ValueError(f"{s.root}: no dog motion (gt/dog.npz or triangulated/dog.npz); cannot train on it")
         beh = extras.get("behaviour")
-        mert = None
-        if audio_features == "mert":
-            mp = s.root / "audio_mert.npy"
+        pre = None
+        if audio_features == "precomputed":
+            mp = s.root / feature_file
             if not mp.exists():
-                raise FileNotFoundError(f"{mp}: missing; compute MERT features (frames at 75 Hz, (frames, 768) float32) or set audio.features = \"logmel\"")
-            mert = np.load(mp).astype(np.float32)
+                raise FileNotFoundError(f"{mp}: missing; write per-session audio features ((frames, D) at audio.feature_rate = {feature_rate} Hz, python-train/INTERFACES.md) or set audio.features = \"logmel\"")
+            pre = np.load(mp)
+            if pre.ndim != 2 or not np.isfinite(pre).all():
+                raise ValueError(f"{mp}: shape {pre.shape}, expected finite (frames, D) features; recompute them")
+            pre = pre.astype(np.float32)
+        elif audio_features != "logmel":
+            raise ValueError(f"audio_features = {audio_features!r}: use \"logmel\" or \"precomputed\"")
         for st in window_starts(m.frames, window, stride):
             w = make_window(m, st, window)
             w["bones"] = extras["bones"]
-            if mert is not None:
-                w["mel"] = _mert_window(mert, st, window)
+            if pre is not None:
+                w["mel"] = precomputed_window(pre, feature_rate, st, window, window_rate if window_rate > 0 else feature_rate)
             b = np.full(window, 255, np.uint8)
             if beh is not None:
                 seg = beh[st : st + window]

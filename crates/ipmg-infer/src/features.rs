@@ -4,6 +4,15 @@
 //! floor, `forward = (left_y, -left_x)`, `heading = atan2(forward)`,
 //! `x_c = Rz(-heading) (x_w - origin)`. Rotations are local and stay as they are; positions
 //! are canonical; frames past the end of the motion are zero.
+//!
+//! These are the inputs of the `body_encoder` / `hand_encoder` graphs. The tokenizer features
+//! of manifest `features_version` 2 (pelvis-relative body joints, the pelvis trajectory channel
+//! `root` = (step x, step y, height), wrist-relative hand keypoints; python-train
+//! `ipmg.features.human_local`) are computed from them *inside* those graphs, so every backend
+//! (ONNX Runtime, libtorch) gets exactly the training features without re-implementing them;
+//! the graphs tell padding frames (all coordinates exactly 0) from real ones, which is why
+//! padding here must stay exact zeros. [`crate::manifest::FEATURES_VERSION`] refuses bundles
+//! of the older layout.
 
 use crate::backend::ArrF;
 use crate::human::{HumanMotion, BODY_JOINTS, HAND_KEYPOINTS, HAND_ROTATIONS};

@@ -11,6 +11,10 @@ use std::path::{Path, PathBuf};
 pub const FORMAT: &str = "ipmg-bundle";
 /// The manifest version this build reads.
 pub const VERSION: u32 = 1;
+/// The tokenizer feature layout this build reads (`features_version`; absent = 1): 2 =
+/// pelvis-relative body positions + root trajectory and wrist-relative hands, computed inside
+/// the encoder graphs from the canonical window inputs (`crate::features`).
+pub const FEATURES_VERSION: u32 = 2;
 
 /// The manifest (fields `ipet generate` uses; others are ignored).
 #[derive(Debug, Clone, Deserialize)]
@@ -19,6 +23,9 @@ pub struct Manifest {
     pub format: String,
     /// Must be [`VERSION`].
     pub version: u32,
+    /// Must be [`FEATURES_VERSION`] (absent in bundles written before it existed: 1).
+    #[serde(default = "features_v1")]
+    pub features_version: u32,
     /// Config name (`small`, `paper`, ...).
     #[serde(default)]
     pub name: String,
@@ -120,6 +127,9 @@ pub struct AudioSpec {
     pub missing_audio: String,
 }
 
+fn features_v1() -> u32 {
+    1
+}
 fn floor() -> f64 {
     1e-10
 }
@@ -267,6 +277,12 @@ impl Manifest {
                 self.version
             ));
         }
+        if self.features_version != FEATURES_VERSION {
+            return bad(format!(
+                "features_version {} is not supported (this ipet reads {FEATURES_VERSION}: pelvis-relative body + root, wrist-relative hands); retrain and re-export the bundle with this python-train (`make train-small` or `ipmg train` + `ipmg export`)",
+                self.features_version
+            ));
+        }
         if !(self.fps > 0.0 && self.fps.is_finite()) || self.window == 0 || self.downsampling == 0 {
             return bad("fps, window and downsampling must be positive".into());
         }
@@ -369,5 +385,39 @@ impl Manifest {
                 .map(|m| m.onnx.as_str())
                 .unwrap_or(name),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    #[test]
+    fn older_feature_layouts_are_refused_with_a_re_export_hint() {
+        let bundle = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/ipmg-small");
+        let text = std::fs::read_to_string(bundle.join("manifest.json")).unwrap();
+        let mut m: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(m["features_version"], serde_json::json!(FEATURES_VERSION));
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("manifest.json");
+        for old in [None, Some(1)] {
+            match old {
+                None => m.as_object_mut().unwrap().remove("features_version"),
+                Some(v) => m
+                    .as_object_mut()
+                    .unwrap()
+                    .insert("features_version".into(), serde_json::json!(v)),
+            };
+            std::fs::write(&path, serde_json::to_string(&m).unwrap()).unwrap();
+            let e = Manifest::read(d.path()).unwrap_err().to_string();
+            assert!(
+                e.contains("manifest.json")
+                    && e.contains("features_version 1 is not supported")
+                    && e.contains("re-export")
+                    && !e.contains('\n'),
+                "{e}"
+            );
+        }
     }
 }

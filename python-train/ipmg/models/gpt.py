@@ -1,10 +1,13 @@
 """The IPMG GPT: a prefix-LM over human tokens with audio cross-attention (§5.3, Appendix A).
 
-Token layout of one window with N tokens per stream (N = T / downsampling):
+Token layout of one window with N tokens per stream (N = T / downsampling), the default
+375-token layout:
 
 ``[hand_L x N] [hand_R x N] [body x N] [BOS] [transl_0 pet_0 transl_1 pet_1 ... transl_{N-1} pet_{N-1}]``
 
-(body-only / hand-only ablations drop the missing streams from the prefix.) One global
+The 525-token layout (``layout = "525"``): ``[hands x 150] [body x 150] [BOS]
+[transl_0 pet_0 pet_1 transl_1 pet_2 pet_3 ...]`` (75 translation, 150 pet tokens; see
+:func:`vocab_layout`). Body-only / hand-only ablations drop the missing streams from the prefix. One global
 vocabulary: hand codes at ``offset.hand``, body at ``offset.body``, translation at
 ``offset.transl``, pet at ``offset.pet``, then ``BOS``. The prefix (human tokens, length P)
 attends bidirectionally within itself; every later token attends to the whole prefix and
@@ -25,33 +28,54 @@ from torch import nn
 
 
 def vocab_layout(cfg: dict) -> dict:
-    """Offsets, sizes and the token layout for a config (written to the manifest)."""
+    """Offsets, sizes and the token layout for a config (written to the manifest).
+
+    Streams may have different token counts (the 525-token layout: hands and body at 2x,
+    translation at 4x, pet at 2x): the generated part is ``pet_per_transl`` = r pet tokens
+    after each translation token, ``transl_t pet_{rt} .. pet_{rt+r-1}``; r = 1 is the
+    375-token layout ``transl_t pet_t``."""
     from ..config import tokens_per_window
 
     vh, vb = cfg["hand"]["codebook"], cfg["body"]["codebook"]
     vt, vp = cfg["transl"]["codebook"], cfg["petvae"]["codebook"]
     off = {"hand": 0, "body": vh, "transl": vh + vb, "pet": vh + vb + vt}
     bos = vh + vb + vt + vp
-    n = tokens_per_window(cfg, "petvae")
+    n_h, n_b = tokens_per_window(cfg, "hand"), tokens_per_window(cfg, "body")
+    n_t, n_p = tokens_per_window(cfg, "transl"), tokens_per_window(cfg, "petvae")
+    hands = ["hands"] if cfg["hand"].get("both", False) else ["hand_left", "hand_right"]
     ab = cfg["ablation"]
     if ab["body_only"]:
         prefix = ["body"]
     elif ab["hand_only"]:
-        prefix = ["hand_left", "hand_right"]
+        prefix = hands
     else:
-        prefix = ["hand_left", "hand_right", "body"]
-    p = len(prefix) * n
+        prefix = hands + ["body"]
+    counts = {s: (n_b if s == "body" else n_h) for s in prefix}
+    p = sum(counts.values())
+    r = n_p // n_t
     return {
-        "tokens_per_stream": n,
+        "tokens_per_stream": n_p,
+        "stream_tokens": {**counts, "transl": n_t, "pet": n_p},
+        "pet_per_transl": r,
         "prefix_streams": prefix,
         "prefix_len": p,
-        "generated": ["transl", "pet"],
-        "seq_len": p + 1 + 2 * n,
+        "generated": ["transl"] + ["pet"] * r,
+        "seq_len": p + 1 + n_t + n_p,
         "offsets": off,
         "sizes": {"hand": vh, "body": vb, "transl": vt, "pet": vp},
         "bos": bos,
         "vocab": bos + 1,
     }
+
+
+def generated_positions(layout: dict) -> tuple[list[int], list[int]]:
+    """Sequence positions of ``transl_t`` (t < n_transl) and ``pet_j`` (j < n_pet); the logits
+    predicting a token are those of the position before it."""
+    p, r = layout["prefix_len"], layout["pet_per_transl"]
+    n_t = layout["stream_tokens"]["transl"]
+    pt = [p + 1 + t * (1 + r) for t in range(n_t)]
+    pp = [pt[j // r] + 1 + j % r for j in range(n_t * r)]
+    return pt, pp
 
 
 class SelfAttention(nn.Module):
@@ -155,10 +179,10 @@ class IPMG(nn.Module):
         self.head_pet = nn.Linear(self.width, self.layout["sizes"]["pet"])
         self.drop = nn.Dropout(g["dropout"])
         if self.use_audio:
-            from ..features import mel_frames
+            from ..features import audio_frames
 
             a = cfg["audio"]
-            max_len = mel_frames(cfg["data"]["window"]) // a["pool"] + 16
+            max_len = audio_frames(cfg) // a["pool"] + 16
             self.audio = AudioProjection(a["feature_dim"], self.width, a["pool"], max_len)
         else:
             self.audio = None
@@ -234,39 +258,43 @@ class IPMG(nn.Module):
     def full_tokens(self, codes: dict[str, torch.Tensor]) -> torch.Tensor:
         """Training sequence (B, seq_len) from prefix codes and ``transl``/``pet`` codes."""
         off = self.layout["offsets"]
+        r = self.layout["pet_per_transl"]
         pre = self.prefix_tokens(codes)
         t = codes["transl"] + off["transl"]
-        p = codes["pet"] + off["pet"]
-        gen = torch.stack([t, p], dim=2).reshape(t.shape[0], -1)
+        p = (codes["pet"] + off["pet"]).reshape(t.shape[0], t.shape[1], r)
+        gen = torch.cat([t[:, :, None], p], dim=2).reshape(t.shape[0], -1)
         return torch.cat([pre, gen], dim=1)
 
     def loss(self, codes: dict[str, torch.Tensor], audio_feats, token_mask: torch.Tensor):
-        """CE(pet) + CE(transl) over valid tokens; returns (loss, metrics)."""
+        """CE(pet) + CE(transl) over valid tokens; returns (loss, metrics). ``token_mask``
+        (B, n_pet) marks valid pet tokens; ``codes["token_mask_transl"]`` (B, n_transl) the valid
+        translation tokens (default: ``token_mask``, the layouts with equal counts)."""
         tokens = self.full_tokens(codes)
         lt, lp = self(tokens, audio_feats)
-        p = self.prefix_len
-        n = self.layout["tokens_per_stream"]
-        # position p + 2t (BOS or pet_{t-1}) predicts transl_t; p + 1 + 2t (transl_t) predicts pet_t
-        it = p + 2 * torch.arange(n, device=tokens.device)
-        ip = it + 1
-        w = token_mask.float()
+        pt, pp = generated_positions(self.layout)
+        it = torch.as_tensor(pt, device=tokens.device) - 1
+        ip = torch.as_tensor(pp, device=tokens.device) - 1
+        w_p = token_mask.float()
+        w_t = codes.get("token_mask_transl", token_mask).float()
         ce_t = F.cross_entropy(lt[:, it].reshape(-1, lt.shape[-1]), codes["transl"].reshape(-1), reduction="none")
         ce_p = F.cross_entropy(lp[:, ip].reshape(-1, lp.shape[-1]), codes["pet"].reshape(-1), reduction="none")
-        wsum = w.sum().clamp_min(1.0)
-        l_t = (ce_t * w.reshape(-1)).sum() / wsum
-        l_p = (ce_p * w.reshape(-1)).sum() / wsum
+        st, sp = w_t.sum().clamp_min(1.0), w_p.sum().clamp_min(1.0)
+        l_t = (ce_t * w_t.reshape(-1)).sum() / st
+        l_p = (ce_p * w_p.reshape(-1)).sum() / sp
         with torch.no_grad():
-            acc_p = ((lp[:, ip].argmax(-1) == codes["pet"]).float() * w).sum() / wsum
-            acc_t = ((lt[:, it].argmax(-1) == codes["transl"]).float() * w).sum() / wsum
+            acc_p = ((lp[:, ip].argmax(-1) == codes["pet"]).float() * w_p).sum() / sp
+            acc_t = ((lt[:, it].argmax(-1) == codes["transl"]).float() * w_t).sum() / st
         return l_t + l_p, {"ce_transl": l_t.detach(), "ce_pet": l_p.detach(), "acc_pet": acc_p, "acc_transl": acc_t}
 
     @torch.no_grad()
     def sample(self, codes: dict[str, torch.Tensor], audio_feats=None, top_k: int = 50, temperature: float = 1.0, generator: torch.Generator | None = None):
-        """KV-cached sampling: returns ``transl`` and ``pet`` codes (B, N) (local ids).
+        """KV-cached sampling: returns ``transl`` (B, n_transl) and ``pet`` (B, n_pet) codes
+        (local ids), in the layout's order (``generated``, repeated).
 
         ``top_k = 1`` is greedy decoding (argmax, ties to the lowest id)."""
         off = self.layout["offsets"]
-        n = self.layout["tokens_per_stream"]
+        order = self.layout["generated"]
+        total = self.layout["stream_tokens"]["transl"] * len(order)
         pre = self.prefix_tokens(codes)
         b = pre.shape[0]
         past_k, past_v = self.empty_past(b, pre.device)
@@ -276,15 +304,16 @@ class IPMG(nn.Module):
         lt, lp, past_k, past_v = self.step(pre, past_k, past_v, ck, cv)
         out_t, out_p = [], []
         logits = lt[:, -1]
-        for i in range(2 * n):
+        for i in range(total):
             c = sample_logits(logits, top_k, temperature, generator)
-            is_t = i % 2 == 0
+            is_t = order[i % len(order)] == "transl"
             (out_t if is_t else out_p).append(c)
             tok = (c + (off["transl"] if is_t else off["pet"]))[:, None]
-            if i == 2 * n - 1:
+            if i == total - 1:
                 break
             lt, lp, past_k, past_v = self.step(tok, past_k, past_v, ck, cv)
-            logits = lp[:, -1] if is_t else lt[:, -1]
+            nxt = order[(i + 1) % len(order)]
+            logits = lt[:, -1] if nxt == "transl" else lp[:, -1]
         return torch.stack(out_t, 1), torch.stack(out_p, 1)
 
 

@@ -284,13 +284,18 @@ class BoneRegressor(nn.Module):
 
 
 def body_tokenizer(cfg: dict) -> VQTokenizer:
-    """SMPL body: local rotations of joints 1..23 (axis-angle) and 24 joint positions."""
-    return VQTokenizer({"rot": ("rot", (23, 3)), "pos": ("pos", (24, 3))}, cfg["body"])
+    """SMPL body (``ipmg.system.body_features``): local rotations of joints 1..23
+    (axis-angle), joints 1..23 relative to the pelvis, and the pelvis trajectory channel
+    ``root`` (step x, step y, height) — three decoder heads."""
+    return VQTokenizer({"rot": ("rot", (23, 3)), "pos": ("pos", (23, 3)), "root": ("pos", (3,))}, cfg["body"])
 
 
 def hand_tokenizer(cfg: dict) -> VQTokenizer:
-    """One MANO hand (shared by left and right): 15 finger rotations and 21 keypoints."""
-    return VQTokenizer({"rot": ("rot", (15, 3)), "pos": ("pos", (21, 3))}, cfg["hand"])
+    """MANO hand (``ipmg.system.hand_features``): 15 finger rotations and keypoints 1..20
+    relative to the wrist; one hand at a time (shared by left and right), or both hands in
+    one stream when ``hand.both`` (the 525-token layout)."""
+    k = 2 if cfg["hand"].get("both", False) else 1
+    return VQTokenizer({"rot": ("rot", (15 * k, 3)), "pos": ("pos", (20 * k, 3))}, cfg["hand"])
 
 
 def transl_tokenizer(cfg: dict) -> VQTokenizer:
