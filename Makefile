@@ -13,7 +13,7 @@ DEMO_OUT  ?= demo-out
 IPET      := target/release/ipet
 VIEWER_APT := mesa-vulkan-drivers libvulkan1 libegl1 libegl-mesa0 libgl1-mesa-dri xvfb x11-apps imagemagick libxkbcommon-x11-0 libxcursor1 libxrandr2 libxi6 libx11-xcb1
 
-.PHONY: bench-generate all setup setup-system setup-python build test test-rust test-python demo lint fmt clean bench-synth bench-triangulate bench-fit bench-render bench-sync train-small tables-small
+.PHONY: test-rust-tch bench-generate all setup setup-system setup-python build test test-rust test-python demo lint fmt clean bench-synth bench-triangulate bench-fit bench-render bench-sync train-small tables-small
 
 all: build
 
@@ -59,10 +59,19 @@ build: setup-system
 test-rust: setup-system setup-python
 	$(CARGO) test --workspace --release
 
+## The libtorch backend of ipet generate (cargo feature `tch`), built against the venv's
+## torch 2.13.0 (tch 0.26 needs exactly that version; never tch's download feature): lint of
+## the feature build, then its tests (parity with the ort backend, broken TorchScript files).
+TCH_ENV := LIBTORCH_USE_PYTORCH=1 PATH="$(abspath $(VENV))/bin:$$PATH"
+test-rust-tch: setup-system setup-python
+	$(TCH_ENV) $(CARGO) clippy --release -p ipmg-infer --features tch --all-targets -- -D warnings
+	$(TCH_ENV) $(CARGO) clippy --release -p ipet --features tch -- -D warnings
+	$(TCH_ENV) $(CARGO) test --release -p ipmg-infer --features tch
+
 test-python: setup-python build
 	IPET_BIN=$(abspath $(IPET)) $(PY) -m pytest -q python-train/tests
 
-test: setup lint test-rust test-python
+test: setup lint test-rust test-rust-tch test-python
 	@echo "all tests passed"
 
 lint:

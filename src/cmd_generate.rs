@@ -1,15 +1,28 @@
-//! `ipet generate`: dog motion from human motion (+ audio) through the ONNX bundle.
+//! `ipet generate`: dog motion from human motion (+ audio) through the model bundle, on ONNX
+//! Runtime (`--backend ort`, default) or libtorch over the TorchScript files (`--backend tch`,
+//! only in a build with the cargo feature `tch`).
 
 use anyhow::{bail, Result};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use ipmg_infer::pipeline::{generate, GenerateOptions};
+use ipmg_infer::backend::Backend;
+use ipmg_infer::human::HumanMotion;
+use ipmg_infer::pipeline::{generate, GenerateOptions, Generation};
 use ipmg_infer::{human, Manifest, OrtBackend, OrtOptions, SampleOptions};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// Which runtime executes the bundle's models.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BackendKind {
+    /// ONNX Runtime over the `.onnx` files.
+    Ort,
+    /// libtorch over the TorchScript `.ts` files (build with `--features tch`).
+    Tch,
+}
 
 #[derive(Args, Debug)]
 pub struct GenerateArgs {
-    /// Model bundle folder (manifest.json + ONNX files from `ipmg export`).
+    /// Model bundle folder (manifest.json + ONNX and TorchScript files from `ipmg export`).
     #[arg(long, default_value = "models/ipmg-small")]
     pub model: PathBuf,
     /// Human motion: a session folder (gt/human.npz + audio.wav), a human .npz or a .bvh.
@@ -42,9 +55,14 @@ pub struct GenerateArgs {
     /// Recompute the whole prefix at every step instead of using the KV cache (slow; for checks).
     #[arg(long)]
     pub no_kv_cache: bool,
-    /// Run on the CUDA execution provider (needs an ONNX Runtime with CUDA).
+    /// Run on CUDA (ort: the CUDA execution provider, needs onnxruntime-gpu; tch: the first
+    /// CUDA device libtorch sees).
     #[arg(long)]
     pub cuda: bool,
+    /// Runtime: ort (ONNX Runtime, .onnx files) or tch (libtorch, .ts files; needs a build
+    /// with `--features tch`).
+    #[arg(long, value_enum, default_value_t = BackendKind::Ort)]
+    pub backend: BackendKind,
 }
 
 pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
@@ -73,14 +91,6 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
         Some(p) => Some(ipmg_infer::audio::read_audio(p, man.audio.sample_rate)?),
         None => None,
     };
-    let mut backend = OrtBackend::open(
-        &a.model,
-        &man,
-        OrtOptions {
-            threads: threads.unwrap_or(0),
-            cuda: a.cuda,
-        },
-    )?;
     let opts = GenerateOptions {
         samples: a.samples,
         sample: SampleOptions {
@@ -101,17 +111,30 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
         b
     };
     let t0 = std::time::Instant::now();
-    let g = generate(
-        &mut backend,
-        &man,
-        &motion,
-        audio.as_deref(),
-        &opts,
-        |d, n| {
-            bar.set_length(n as u64);
-            bar.set_position(d as u64);
-        },
-    )?;
+    let threads = threads.unwrap_or(0);
+    let g = match a.backend {
+        BackendKind::Ort => {
+            let mut b = OrtBackend::open(
+                &a.model,
+                &man,
+                OrtOptions {
+                    threads,
+                    cuda: a.cuda,
+                },
+            )?;
+            run_on(&mut b, &man, &motion, audio.as_deref(), &opts, &bar)?
+        }
+        BackendKind::Tch => run_tch(
+            &a.model,
+            &man,
+            &motion,
+            audio.as_deref(),
+            &opts,
+            &bar,
+            threads,
+            a.cuda,
+        )?,
+    };
     bar.finish_and_clear();
     let out = match (&a.out, &input.session) {
         (Some(o), _) => o.clone(),
@@ -138,6 +161,54 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
     Ok(())
 }
 
+/// The generation on an opened backend, reporting windows on `bar`.
+fn run_on<B: Backend>(
+    b: &mut B,
+    man: &Manifest,
+    motion: &HumanMotion,
+    audio: Option<&[f32]>,
+    opts: &GenerateOptions,
+    bar: &ProgressBar,
+) -> Result<Generation> {
+    Ok(generate(b, man, motion, audio, opts, |d, n| {
+        bar.set_length(n as u64);
+        bar.set_position(d as u64);
+    })?)
+}
+
+#[cfg(feature = "tch")]
+#[allow(clippy::too_many_arguments)]
+fn run_tch(
+    model: &Path,
+    man: &Manifest,
+    motion: &HumanMotion,
+    audio: Option<&[f32]>,
+    opts: &GenerateOptions,
+    bar: &ProgressBar,
+    threads: usize,
+    cuda: bool,
+) -> Result<Generation> {
+    let mut b = ipmg_infer::TchBackend::open(model, man, ipmg_infer::TchOptions { threads, cuda })?;
+    run_on(&mut b, man, motion, audio, opts, bar)
+}
+
+#[cfg(not(feature = "tch"))]
+#[allow(clippy::too_many_arguments)]
+fn run_tch(
+    _model: &Path,
+    _man: &Manifest,
+    _motion: &HumanMotion,
+    _audio: Option<&[f32]>,
+    _opts: &GenerateOptions,
+    _bar: &ProgressBar,
+    _threads: usize,
+    _cuda: bool,
+) -> Result<Generation> {
+    bail!(
+        "--backend tch: this ipet was built without the libtorch backend; rebuild it with `LIBTORCH_USE_PYTORCH=1 PATH=$PWD/.venv/bin:$PATH cargo build --release --features tch` (torch 2.13.0 in .venv: `make setup-python`), or use --backend ort"
+    )
+}
+
 /// Fits the built-in dog model to sample 0 and writes it as a skinned, animated glTF.
 fn write_glb(path: &std::path::Path, g: &ipmg_infer::Generation, quiet: bool) -> Result<()> {
     let model = smal_fit::builtin::dog();
@@ -153,8 +224,16 @@ fn write_glb(path: &std::path::Path, g: &ipmg_infer::Generation, quiet: bool) ->
     )?;
     smal_fit::gltf::write_glb(path, &model, &res.betas, &res.poses, &res.trans, g.fps)?;
     if !quiet {
+        let err: Vec<f64> = res
+            .error
+            .iter()
+            .copied()
+            .filter(|e| e.is_finite())
+            .collect();
+        let mean_mm = 1000.0 * err.iter().sum::<f64>() / err.len().max(1) as f64;
         println!(
-            "fitted the dog body model to sample 0 -> {}",
+            "fitted the dog body model to sample 0 (mean keypoint error {mean_mm:.1} mm over {} frames) -> {}",
+            err.len(),
             path.display()
         );
     }

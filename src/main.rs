@@ -90,9 +90,9 @@ enum Cmd {
     )]
     Fit(cmd_fit::FitArgs),
     /// Generate dog motion from human motion and audio with an IPMG model bundle (ONNX
-    /// Runtime, KV-cached top-k sampling, N samples in one batch).
+    /// Runtime, or libtorch with --backend tch; KV-cached top-k sampling, N samples in one batch).
     #[command(
-        after_help = "Examples:\n  ipet generate --model models/ipmg-small --human data/sessions/s0001          # -> s0001/generated/ipmg.npz\n  ipet generate --human take.bvh --audio voice.wav --samples 4 --seed 7 --out dog.npz\n  ipet generate --human human.npz --fps 60 --top-k 1 --out greedy.npz              # greedy decoding"
+        after_help = "Examples:\n  ipet generate --model models/ipmg-small --human data/sessions/s0001          # -> s0001/generated/ipmg.npz\n  ipet generate --human take.bvh --audio voice.wav --samples 4 --seed 7 --out dog.npz\n  ipet generate --human human.npz --fps 60 --top-k 1 --out greedy.npz              # greedy decoding\n  ipet generate --human data/sessions/s0001 --backend tch                      # libtorch (build with --features tch)"
     )]
     Generate(cmd_generate::GenerateArgs),
     /// Open the interactive viewer: scrub a session, compare ground truth, triangulation, fit

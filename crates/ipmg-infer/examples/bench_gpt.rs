@@ -1,8 +1,9 @@
 //! Timing of the sampling loop for scripts/bench_generate.sh: one window (prefix pass + all
 //! translation/pet tokens, top-k 50) on a bundle, with the KV cache or recomputing the
-//! prefix at every step. Prints one JSON line.
+//! prefix at every step, on ONNX Runtime (default) or libtorch (`tch`, needs the cargo
+//! feature `tch` and the bundle's TorchScript files). Prints one JSON line.
 //!
-//!   cargo run --release -p ipmg-infer --example bench_gpt -- BUNDLE kv|recompute THREADS REPS
+//!   cargo run --release -p ipmg-infer --example bench_gpt -- BUNDLE kv|recompute THREADS REPS [ort|tch]
 
 use ipmg_infer::backend::{ArrF, Backend};
 use ipmg_infer::sample::{generate_window, sample_rngs, HumanTokens, SampleOptions};
@@ -13,21 +14,51 @@ use std::time::Instant;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().collect();
     if a.len() < 5 {
-        return Err("usage: bench_gpt BUNDLE kv|recompute THREADS REPS".into());
+        return Err("usage: bench_gpt BUNDLE kv|recompute THREADS REPS [ort|tch]".into());
     }
     let bundle = PathBuf::from(&a[1]);
     let kv = a[2] == "kv";
     let threads: usize = a[3].parse()?;
     let reps: usize = a[4].parse()?;
     let man = Manifest::read(&bundle)?;
-    let mut be = OrtBackend::open(
-        &bundle,
-        &man,
-        OrtOptions {
-            threads,
-            cuda: false,
-        },
-    )?;
+    match a.get(5).map(String::as_str).unwrap_or("ort") {
+        "ort" => {
+            let mut be = OrtBackend::open(
+                &bundle,
+                &man,
+                OrtOptions {
+                    threads,
+                    cuda: false,
+                },
+            )?;
+            bench(&mut be, &man, "ort", kv, threads, reps)
+        }
+        #[cfg(feature = "tch")]
+        "tch" => {
+            let mut be = ipmg_infer::TchBackend::open(
+                &bundle,
+                &man,
+                ipmg_infer::TchOptions {
+                    threads,
+                    cuda: false,
+                },
+            )?;
+            bench(&mut be, &man, "tch", kv, threads, reps)
+        }
+        other => {
+            Err(format!("backend `{other}`: ort, or tch in a build with --features tch").into())
+        }
+    }
+}
+
+fn bench<B: Backend>(
+    be: &mut B,
+    man: &Manifest,
+    name: &str,
+    kv: bool,
+    threads: usize,
+    reps: usize,
+) -> Result<(), Box<dyn std::error::Error>> {
     let n = man.tokens_per_stream;
     let codes = |k: usize, v: usize| (0..n).map(|i| ((i * 7 + k) % v) as i64).collect::<Vec<_>>();
     let h = HumanTokens {
@@ -57,16 +88,31 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for r in 0..reps + 1 {
         let mut rngs = sample_rngs(r as u64, 1);
         let t0 = Instant::now();
-        let g = generate_window(&mut be, &man, &h, memory.as_ref(), 1, &[], &opts, &mut rngs)?;
+        let g = generate_window(be, man, &h, memory.as_ref(), 1, &[], &opts, &mut rngs)?;
         let dt = t0.elapsed().as_secs_f64();
         assert_eq!(g.pet[0].len(), n);
         if r > 0 {
-            times.push(dt); // the first run warms ONNX Runtime up
+            times.push(dt); // the first run warms the runtime up
         }
     }
     times.sort_by(f64::total_cmp);
+    // The prefix pass alone (the rest of a window is the sampled steps).
+    let prefix_tokens = ipmg_infer::backend::ArrI {
+        shape: vec![1, man.tokens.prefix_len + 1],
+        data: (0..man.tokens.prefix_len as i64 + 1)
+            .map(|i| i % 100)
+            .collect(),
+    };
+    let mut pt = Vec::new();
+    for _ in 0..reps.max(1) {
+        let t0 = Instant::now();
+        be.prefix(&prefix_tokens, memory.as_ref())?;
+        pt.push(t0.elapsed().as_secs_f64());
+    }
+    pt.sort_by(f64::total_cmp);
+    eprintln!("prefix pass alone: median {:.4} s", pt[pt.len() / 2]);
     println!(
-        "{{\"backend\": \"rust-ort-{}\", \"prefix\": {}, \"sampled\": {}, \"threads\": {threads}, \"seconds_median\": {:.4}, \"seconds_min\": {:.4}}}",
+        "{{\"backend\": \"rust-{name}-{}\", \"prefix\": {}, \"sampled\": {}, \"threads\": {threads}, \"seconds_median\": {:.4}, \"seconds_min\": {:.4}}}",
         if kv { "kv" } else { "recompute" },
         man.tokens.prefix_len + 1,
         2 * n,

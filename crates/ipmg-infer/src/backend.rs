@@ -1,5 +1,6 @@
 //! The model interface the generation loop runs on, implemented by ONNX Runtime
-//! ([`crate::ort_backend`]).
+//! ([`crate::ort_backend`]) and, with the cargo feature `tch`, by libtorch over the
+//! TorchScript files (`crate::tch_backend`).
 
 use crate::error::Result;
 

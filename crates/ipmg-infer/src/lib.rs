@@ -1,4 +1,5 @@
-//! `ipet generate`: dog motion from human motion and audio through ONNX Runtime.
+//! `ipet generate`: dog motion from human motion and audio through ONNX Runtime, or libtorch
+//! (TorchScript) with the cargo feature `tch`.
 //!
 //! Paper §5.4 inference on the ONNX bundle python-train exports: human motion is resampled to
 //! the model rate, canonicalised and tokenised per 300-frame window, audio becomes log-mel
@@ -19,9 +20,13 @@ pub mod output;
 pub mod pipeline;
 pub mod runtime;
 pub mod sample;
+#[cfg(feature = "tch")]
+pub mod tch_backend;
 
 pub use error::{GenError, Result};
 pub use manifest::Manifest;
 pub use ort_backend::{OrtBackend, OrtOptions};
 pub use pipeline::{generate, GenerateOptions, Generation};
 pub use sample::SampleOptions;
+#[cfg(feature = "tch")]
+pub use tch_backend::{TchBackend, TchOptions};

@@ -14,30 +14,11 @@ use ipmg_infer::human::{read_input, resample, validate};
 use ipmg_infer::pipeline::{generate, human_codes, GenerateOptions};
 use ipmg_infer::sample::{generate_window, sample_rngs, SampleOptions};
 use ipmg_infer::{Manifest, OrtBackend, OrtOptions};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn bundle() -> PathBuf {
-    root().join("models/ipmg-small")
-}
-
-fn session(dir: &Path) -> PathBuf {
-    let cfg = synth::generate::SynthConfig {
-        out: dir.to_path_buf(),
-        sessions: 1,
-        seconds: 10.0,
-        fps: 60.0,
-        seed: 4,
-        cameras: 2,
-        ..Default::default()
-    };
-    synth::generate::generate_dataset(&cfg, &|_| {}).unwrap();
-    dir.join("sessions/s0001")
-}
+mod common;
+use common::{bundle, root, session};
 
 fn python_reference(session: &Path, out: &Path) {
     let py = root().join(".venv/bin/python");
