@@ -1,7 +1,7 @@
 """Helper of scripts/bench_generate.sh: exports an untrained paper-size IPMG bundle and times
 PyTorch KV-cached sampling of the same model (python-train's `GPT.sample`).
 
-  python bench_generate.py export OUT [--int8]   # paper config, random weights, no TorchScript
+  python bench_generate.py export OUT [--int8] [--layout 525]   # paper config, random weights, no TorchScript
   python bench_generate.py torch BUNDLE THREADS REPS
 """
 
@@ -13,13 +13,13 @@ import numpy as np
 import torch
 
 
-def export(out: str, int8: bool = False) -> None:
+def export(out: str, int8: bool = False, layout: str = "375") -> None:
     from ipmg.config import load_config
     from ipmg.export import export_bundle
     from ipmg.system import System
 
     torch.manual_seed(0)
-    sysm = System(load_config("paper")).eval()
+    sysm = System(load_config("paper", [f"layout={layout}"])).eval()
     export_bundle(sysm, out, torchscript=False, int8=int8)
     n = sum(p.numel() for p in sysm.gpt.parameters())
     print(json.dumps({"bundle": out, "gpt_parameters": n}))
@@ -58,6 +58,7 @@ def bench(bundle: str, threads: int, reps: int) -> None:
 
 if __name__ == "__main__":
     if sys.argv[1] == "export":
-        export(sys.argv[2], "--int8" in sys.argv[3:])
+        rest = sys.argv[3:]
+        export(sys.argv[2], "--int8" in rest, rest[rest.index("--layout") + 1] if "--layout" in rest else "375")
     else:
         bench(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))

@@ -26,8 +26,15 @@ if [ ! -f "$OUT/paper-int8/manifest.json" ]; then
   "$PY" scripts/bench_generate.py export "$OUT/paper-int8" --int8 2>/dev/null
 fi
 : > "$OUT/results.jsonl"
+# the paper's other token layout: 300-token prefix (both hands 150 + body 150), 225 generated
+for v in "paper-525 " "paper-525-int8 --int8"; do
+  set -- $v
+  if [ ! -f "$OUT/$1/manifest.json" ]; then
+    "$PY" scripts/bench_generate.py export "$OUT/$1" --layout 525 ${2:-} 2>/dev/null
+  fi
+done
 # bundle mode threads variant
-for run in "paper kv 2 fp32" "paper recompute 2 fp32" "paper kv 1 fp32" "paper-int8 kv 1 int8" "paper-int8 kv 2 int8"; do
+for run in "paper kv 2 fp32" "paper recompute 2 fp32" "paper kv 1 fp32" "paper-int8 kv 1 int8" "paper-int8 kv 2 int8" "paper-525 kv 2 fp32-525" "paper-525-int8 kv 1 int8-525"; do
   set -- $run
   r=$(nice /usr/bin/time -f 'RSS %M' "$BIN/examples/bench_gpt" "$OUT/$1" "$2" "$3" "$REPS" 2> "$OUT/rss.txt")
   echo "${r%\}}, \"variant\": \"$4\", \"max_rss_kb\": $(grep -o 'RSS [0-9]*' "$OUT/rss.txt" | cut -d' ' -f2)}" >> "$OUT/results.jsonl"
@@ -92,8 +99,9 @@ kv, rc, pt = by["rust-ort-kv fp32, 2 thr"], by["rust-ort-recompute fp32, 2 thr"]
 print()
 print(f"paper-size GPT, prefix {kv['prefix']} tokens + {kv['sampled']} sampled, {kv['threads']} threads:")
 print(f"  Rust KV cache: {kv['seconds_median']:.3f} s (target <= 1 s)")
-for k in ("rust-ort-kv fp32, 1 thr", "rust-ort-kv int8, 1 thr", "rust-ort-kv int8, 2 thr"):
-    print(f"  {k}: {by[k]['seconds_median']:.3f} s")
+for k in ("rust-ort-kv fp32, 1 thr", "rust-ort-kv int8, 1 thr", "rust-ort-kv int8, 2 thr", "rust-ort-kv fp32-525, 2 thr", "rust-ort-kv int8-525, 1 thr"):
+    r = by[k]
+    print(f"  {k}: prefix {r['prefix']} + {r['sampled']} sampled: {r['seconds_median']:.3f} s")
 print(f"  KV cache speed-up over recomputing the prefix: {rc['seconds_median']/kv['seconds_median']:.1f}x (target >= 4x)")
 print(f"  Rust/ort vs PyTorch KV-cached sampling: {pt['seconds_median']/kv['seconds_median']:.2f}x faster")
 q = by["int8 vs fp32 greedy, small bundle, 60 s"]

@@ -63,3 +63,24 @@ def test_greedy_generation_identical_in_onnxruntime_and_pytorch(windows) -> None
     assert np.array_equal(got["pet_codes"], ref["pet_codes"][:, 0])
     assert float(np.abs(got["pet"] - ref["pet"][:, 0]).max()) < 1e-4
     assert float(np.abs(got["transl"] - ref["transl"][:, 0]).max()) < 1e-4
+
+
+def test_int8_export_quantizes_the_gpt_and_keeps_most_greedy_tokens(windows, tmp_path: Path) -> None:
+    from ipmg.export import INT8_MODELS, export
+
+    out = tmp_path / "int8"
+    man = export(BUNDLE / "model.pt", out, torchscript=False, int8=True)
+    assert sorted(man["quantized"]) == sorted(INT8_MODELS)
+    for name in INT8_MODELS:
+        ops = {n.op_type for n in onnx.load(str(out / f"{name}.onnx")).graph.node}
+        assert {"DynamicQuantizeLinear", "MatMulInteger"} <= ops, (name, ops)
+        assert (out / f"{name}.onnx").stat().st_size < 0.5 * (BUNDLE / f"{name}.onnx").stat().st_size
+    # the tokenizers stay float32 and bit-identical
+    assert man["files"]["pet_decoder.onnx"] == read_manifest(BUNDLE)["files"]["pet_decoder.onnx"]
+    ref = OnnxBundle(BUNDLE).generate(windows.arrays, top_k=1)
+    got = OnnxBundle(out).generate(windows.arrays, top_k=1)
+    # greedy decoding compounds every flipped argmax, so compare the first tokens of each window
+    # (before any divergence) and the overall agreement
+    first = float((got["pet_codes"][:, :8] == ref["pet_codes"][:, :8]).mean())
+    assert first > 0.6, first
+    assert float((got["transl_codes"] == ref["transl_codes"]).mean()) > 0.3

@@ -59,12 +59,16 @@ fn bench<B: Backend>(
     threads: usize,
     reps: usize,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let n = man.tokens_per_stream;
-    let codes = |k: usize, v: usize| (0..n).map(|i| ((i * 7 + k) % v) as i64).collect::<Vec<_>>();
+    let codes = |s: &str, k: usize, v: usize| {
+        (0..man.stream_len(s))
+            .map(|i| ((i * 7 + k) % v) as i64)
+            .collect::<Vec<_>>()
+    };
     let h = HumanTokens {
-        hand_left: codes(1, man.tokens.sizes.hand),
-        hand_right: codes(2, man.tokens.sizes.hand),
-        body: codes(3, man.tokens.sizes.body),
+        hand_left: codes("hand_left", 1, man.tokens.sizes.hand),
+        hand_right: codes("hand_right", 2, man.tokens.sizes.hand),
+        body: codes("body", 3, man.tokens.sizes.body),
+        hands: codes("hands", 4, man.tokens.sizes.hand),
     };
     let memory = if man.audio.enabled {
         let m = man.audio.frames_per_window;
@@ -90,7 +94,7 @@ fn bench<B: Backend>(
         let t0 = Instant::now();
         let g = generate_window(be, man, &h, memory.as_ref(), 1, &[], &opts, &mut rngs)?;
         let dt = t0.elapsed().as_secs_f64();
-        assert_eq!(g.pet[0].len(), n);
+        assert_eq!(g.pet[0].len(), man.pet_tokens());
         if r > 0 {
             times.push(dt); // the first run warms the runtime up
         }
@@ -115,7 +119,7 @@ fn bench<B: Backend>(
         "{{\"backend\": \"rust-{name}-{}\", \"prefix\": {}, \"sampled\": {}, \"threads\": {threads}, \"seconds_median\": {:.4}, \"seconds_min\": {:.4}}}",
         if kv { "kv" } else { "recompute" },
         man.tokens.prefix_len + 1,
-        2 * n,
+        man.transl_tokens() + man.pet_tokens(),
         times[times.len() / 2],
         times[0]
     );

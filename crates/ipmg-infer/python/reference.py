@@ -38,8 +38,7 @@ def main() -> None:
         out,
         body_rot=w["body_rot"], body_pos=w["body_pos"], hand_rot=w["hand_rot"], hand_pos=w["hand_pos"],
         mel=w["mel"], origin=w["origin"], heading=w["heading"],
-        hand_left=codes["hand_left"][0].astype(np.int64), hand_right=codes["hand_right"][0].astype(np.int64),
-        body=codes["body"][0].astype(np.int64),
+        **{k: v[0].astype(np.int64) for k, v in codes.items()},  # hand_left, hand_right (or hands), body
         pet_codes=res["pet_codes"][0, 0].astype(np.int64), transl_codes=res["transl_codes"][0, 0].astype(np.int64),
         onnx_pet_codes=onnx["pet_codes"][0].astype(np.int64), onnx_transl_codes=onnx["transl_codes"][0].astype(np.int64),
         dog=res["dog"][0, 0].astype(np.float32), dog_world=res["dog_world"][0, 0].astype(np.float32),

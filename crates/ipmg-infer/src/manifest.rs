@@ -63,11 +63,21 @@ pub struct PerKind {
     pub pet: usize,
 }
 
-/// Token layout: prefix streams, BOS, then `transl_t, pet_t` interleaved.
+/// Token layout: prefix streams, BOS, then the generated tokens: `transl_t` followed by
+/// `pet_per_transl` pet tokens, for every translation token t (layout 375: `transl_t, pet_t`;
+/// layout 525: `transl_t, pet_2t, pet_2t+1`).
 #[derive(Debug, Clone, Deserialize)]
 pub struct Tokens {
-    /// Prefix streams in order (`hand_left`, `hand_right`, `body`; ablations use fewer).
+    /// Prefix streams in order (`hand_left`, `hand_right`, `body`, or `hands` = both hands in
+    /// one stream in the 525-token layout; ablations use fewer).
     pub prefix_streams: Vec<String>,
+    /// Tokens per window of each stream (absent in 375-layout bundles written before it:
+    /// every stream has `tokens_per_stream`).
+    #[serde(default)]
+    pub stream_tokens: BTreeMap<String, usize>,
+    /// Pet tokens after each translation token (absent = 1).
+    #[serde(default = "one")]
+    pub pet_per_transl: usize,
     /// Prefix length (tokens before BOS), bidirectional.
     pub prefix_len: usize,
     /// Full sequence length.
@@ -128,6 +138,9 @@ pub struct AudioSpec {
 }
 
 fn features_v1() -> u32 {
+    1
+}
+fn one() -> usize {
     1
 }
 fn floor() -> f64 {
@@ -258,6 +271,41 @@ impl Manifest {
         v
     }
 
+    /// Tokens per window of a stream (`hand_left`, `hands`, `body`, `transl`, `pet`, ...).
+    pub fn stream_len(&self, stream: &str) -> usize {
+        self.tokens
+            .stream_tokens
+            .get(stream)
+            .copied()
+            .unwrap_or(self.tokens_per_stream)
+    }
+
+    /// Translation tokens per window.
+    pub fn transl_tokens(&self) -> usize {
+        self.stream_len("transl")
+    }
+
+    /// Pet tokens per window.
+    pub fn pet_tokens(&self) -> usize {
+        self.stream_len("pet")
+    }
+
+    /// Index in the generated sequence (0 = the token after BOS) of translation token `k`.
+    pub fn transl_step(&self, k: usize) -> usize {
+        k * (1 + self.tokens.pet_per_transl)
+    }
+
+    /// Index in the generated sequence of pet token `j`.
+    pub fn pet_step(&self, j: usize) -> usize {
+        let r = self.tokens.pet_per_transl;
+        (j / r) * (1 + r) + 1 + j % r
+    }
+
+    /// True when generated token `i` (0 = after BOS) is a translation token.
+    pub fn is_transl_step(&self, i: usize) -> bool {
+        i.is_multiple_of(1 + self.tokens.pet_per_transl)
+    }
+
     /// True when the bundle has the encoders needed to re-encode context across windows.
     pub fn has_context_encoders(&self) -> bool {
         self.models.contains_key("pet_encoder") && self.models.contains_key("transl_encoder")
@@ -293,21 +341,32 @@ impl Manifest {
             ));
         }
         let t = &self.tokens;
-        let n = self.tokens_per_stream;
         for s in &t.prefix_streams {
-            if !matches!(s.as_str(), "hand_left" | "hand_right" | "body") {
+            if !matches!(s.as_str(), "hand_left" | "hand_right" | "hands" | "body") {
                 return bad(format!("tokens.prefix_streams: unknown stream `{s}`"));
             }
         }
-        if t.prefix_streams.is_empty()
-            || t.prefix_len != n * t.prefix_streams.len()
-            || t.seq_len != t.prefix_len + 1 + 2 * n
+        let (n_t, n_p, r) = (self.transl_tokens(), self.pet_tokens(), t.pet_per_transl);
+        if n_t == 0
+            || n_p != self.tokens_per_stream
+            || r == 0
+            || n_t * r != n_p
+            || !self.window.is_multiple_of(n_t)
+            || !self.window.is_multiple_of(n_p)
         {
             return bad(format!(
-                "tokens: prefix_len {} / seq_len {} do not fit {} streams of {n} tokens + BOS + 2x{n} generated",
-                t.prefix_len,
-                t.seq_len,
-                t.prefix_streams.len()
+                "tokens: {n_t} translation and {n_p} pet tokens per window with pet_per_transl {r} do not fit a window of {} frames with tokens_per_stream {}",
+                self.window, self.tokens_per_stream
+            ));
+        }
+        let prefix: usize = t.prefix_streams.iter().map(|s| self.stream_len(s)).sum();
+        if t.prefix_streams.is_empty()
+            || t.prefix_len != prefix
+            || t.seq_len != t.prefix_len + 1 + n_t + n_p
+        {
+            return bad(format!(
+                "tokens: prefix_len {} / seq_len {} do not fit the streams {:?} ({prefix} tokens) + BOS + {n_t} translation + {n_p} pet tokens",
+                t.prefix_len, t.seq_len, t.prefix_streams
             ));
         }
         let (o, z) = (t.offsets, t.sizes);

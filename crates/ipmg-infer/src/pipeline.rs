@@ -28,16 +28,23 @@ pub struct WindowPlan {
     pub starts: Vec<usize>,
     /// Frames per window.
     pub window: usize,
-    /// Tokens per stream shared with the previous window (context).
-    pub overlap_tokens: usize,
+    /// Frames shared with the previous window (context).
+    pub overlap_frames: usize,
+    /// Translation tokens shared with the previous window.
+    pub overlap_transl: usize,
+    /// Pet tokens shared with the previous window.
+    pub overlap_pet: usize,
 }
 
-/// One window when the motion fits, else windows overlapping by half their tokens (rounded
-/// down, so `stride = window - overlap_tokens * downsampling`), the last one reaching the end.
+/// One window when the motion fits, else windows overlapping by half their translation
+/// tokens (rounded down; `overlap_frames = overlap_transl * window / transl_tokens`, a whole
+/// number of pet tokens too, `stride = window - overlap_frames`), the last one reaching the end.
 pub fn plan_windows(man: &Manifest, frames: usize) -> WindowPlan {
     let w = man.window;
-    let overlap_tokens = man.tokens_per_stream / 2;
-    let stride = w - overlap_tokens * man.downsampling;
+    let overlap_transl = man.transl_tokens() / 2;
+    let overlap_frames = overlap_transl * (w / man.transl_tokens());
+    let overlap_pet = overlap_frames / (w / man.pet_tokens());
+    let stride = w - overlap_frames;
     let mut starts = vec![0usize];
     while let Some(&s) = starts.last() {
         if s + w >= frames || stride == 0 {
@@ -48,7 +55,9 @@ pub fn plan_windows(man: &Manifest, frames: usize) -> WindowPlan {
     WindowPlan {
         starts,
         window: w,
-        overlap_tokens,
+        overlap_frames,
+        overlap_transl,
+        overlap_pet,
     }
 }
 
@@ -82,15 +91,13 @@ pub fn human_codes<B: Backend>(
     w: &WindowInputs,
 ) -> Result<HumanTokens> {
     let mut h = HumanTokens::default();
-    let enc = |b: &mut B, name: &str, r: &ArrF, p: &ArrF| -> Result<Vec<i64>> {
+    let enc = |b: &mut B, name: &str, stream: &str, r: &ArrF, p: &ArrF| -> Result<Vec<i64>> {
         let c = b.encode(name, &[r, p])?;
-        if c.shape != [1, man.tokens_per_stream] {
+        let n = man.stream_len(stream);
+        if c.shape != [1, n] {
             return Err(GenError::infer(
                 name,
-                format!(
-                    "codes of shape {:?}, expected [1, {}]",
-                    c.shape, man.tokens_per_stream
-                ),
+                format!("codes of shape {:?}, expected [1, {n}]", c.shape),
             ));
         }
         Ok(c.data)
@@ -98,15 +105,35 @@ pub fn human_codes<B: Backend>(
     for s in &man.tokens.prefix_streams {
         match s.as_str() {
             "hand_left" => {
-                h.hand_left = enc(backend, "hand_encoder", &w.hand_rot[0], &w.hand_pos[0])?
+                h.hand_left = enc(backend, "hand_encoder", s, &w.hand_rot[0], &w.hand_pos[0])?
             }
             "hand_right" => {
-                h.hand_right = enc(backend, "hand_encoder", &w.hand_rot[1], &w.hand_pos[1])?
+                h.hand_right = enc(backend, "hand_encoder", s, &w.hand_rot[1], &w.hand_pos[1])?
             }
-            _ => h.body = enc(backend, "body_encoder", &w.body_rot, &w.body_pos)?,
+            "hands" => {
+                let (r, p) = (both_hands(&w.hand_rot), both_hands(&w.hand_pos));
+                h.hands = enc(backend, "hand_encoder", s, &r, &p)?
+            }
+            _ => h.body = enc(backend, "body_encoder", s, &w.body_rot, &w.body_pos)?,
         }
     }
     Ok(h)
+}
+
+/// The two hands' (1, F, J, 3) arrays as one (1, F, 2, J, 3) array (left, then right, per
+/// frame): the input of the 525 layout's `hand_encoder`.
+fn both_hands(a: &[ArrF; 2]) -> ArrF {
+    let f = a[0].shape[1];
+    let row = a[0].data.len() / f.max(1);
+    let mut data = Vec::with_capacity(2 * a[0].data.len());
+    for t in 0..f {
+        for h in a {
+            data.extend_from_slice(&h.data[t * row..(t + 1) * row]);
+        }
+    }
+    let mut shape = a[0].shape.clone();
+    shape.insert(2, 2);
+    ArrF { shape, data }
 }
 
 /// Per sample, the pet and translation codes of the previous window (context of the next).
@@ -134,10 +161,9 @@ pub fn generate<B: Backend>(
     let f30 = m.joints.len();
     let plan = plan_windows(man, f30);
     let w = man.window;
-    let nt = man.tokens_per_stream;
-    let ds = man.downsampling;
-    let ov_frames = plan.overlap_tokens * ds;
-    let stride_tokens = nt - plan.overlap_tokens;
+    let (n_t, n_p) = (man.transl_tokens(), man.pet_tokens());
+    let gen_len = n_t + n_p;
+    let ov_frames = plan.overlap_frames;
     let mut rngs = sample_rngs(opts.sample.seed, n);
     let mut acc = vec![0.0f64; n * f30 * DOG_JOINTS * 3];
     let mut wsum = vec![0.0f64; f30];
@@ -203,10 +229,12 @@ pub fn generate<B: Backend>(
             )?;
             (0..n)
                 .map(|i| {
-                    let mut f = vec![None; 2 * nt];
-                    for k in 0..plan.overlap_tokens {
-                        f[2 * k] = tc.data.get(i * nt + k).copied();
-                        f[2 * k + 1] = pc.data.get(i * nt + k).copied();
+                    let mut f = vec![None; gen_len];
+                    for k in 0..plan.overlap_transl {
+                        f[man.transl_step(k)] = tc.data.get(i * n_t + k).copied();
+                    }
+                    for j in 0..plan.overlap_pet {
+                        f[man.pet_step(j)] = pc.data.get(i * n_p + j).copied();
                     }
                     f
                 })
@@ -217,10 +245,12 @@ pub fn generate<B: Backend>(
                 .ok_or_else(|| GenError::Invalid("no previous window".into()))?;
             (0..n)
                 .map(|i| {
-                    let mut f = vec![None; 2 * nt];
-                    for k in 0..plan.overlap_tokens {
-                        f[2 * k] = pt[i].get(stride_tokens + k).copied();
-                        f[2 * k + 1] = pp[i].get(stride_tokens + k).copied();
+                    let mut f = vec![None; gen_len];
+                    for k in 0..plan.overlap_transl {
+                        f[man.transl_step(k)] = pt[i].get(n_t - plan.overlap_transl + k).copied();
+                    }
+                    for j in 0..plan.overlap_pet {
+                        f[man.pet_step(j)] = pp[i].get(n_p - plan.overlap_pet + j).copied();
                     }
                     f
                 })
@@ -239,22 +269,26 @@ pub fn generate<B: Backend>(
         if first_human.is_none() {
             first_human = Some(human_tokens.clone());
         }
-        let skip = if wi == 0 { 0 } else { plan.overlap_tokens };
+        let (skip_t, skip_p) = if wi == 0 {
+            (0, 0)
+        } else {
+            (plan.overlap_transl, plan.overlap_pet)
+        };
         for i in 0..n {
-            tokens[i].extend(g.pet[i][skip..].iter().map(|t| *t as i32));
-            ttokens[i].extend(g.translation[i][skip..].iter().map(|t| *t as i32));
+            tokens[i].extend(g.pet[i][skip_p..].iter().map(|t| *t as i32));
+            ttokens[i].extend(g.translation[i][skip_t..].iter().map(|t| *t as i32));
         }
         let tr = backend.decode(
             "transl_decoder",
             &ArrI {
-                shape: vec![n, nt],
+                shape: vec![n, n_t],
                 data: g.translation.concat(),
             },
         )?;
         let pet = backend.decode(
             "pet_decoder",
             &ArrI {
-                shape: vec![n, nt],
+                shape: vec![n, n_p],
                 data: g.pet.concat(),
             },
         )?;

@@ -71,9 +71,9 @@ pub fn pick(logits: &[f32], top_k: usize, temperature: f32, rng: &mut ChaCha8Rng
 /// What one window's generation produces, per sample (local codebook ids).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Generated {
-    /// Translation codes (N, tokens_per_stream).
+    /// Translation codes (N, translation tokens per window).
     pub translation: Vec<Vec<i64>>,
-    /// Pet codes (N, tokens_per_stream).
+    /// Pet codes (N, pet tokens per window).
     pub pet: Vec<Vec<i64>>,
 }
 
@@ -86,17 +86,20 @@ pub struct HumanTokens {
     pub hand_right: Vec<i64>,
     /// Body codes.
     pub body: Vec<i64>,
+    /// Codes of both hands in one stream (the 525-token layout; empty otherwise).
+    pub hands: Vec<i64>,
 }
 
 /// The prefix (global ids): the manifest's prefix streams with their offsets, then BOS.
 pub fn prefix_tokens(man: &Manifest, human: &HumanTokens) -> Result<Vec<i64>> {
     let t = &man.tokens;
-    let n = man.tokens_per_stream;
     let mut out = Vec::with_capacity(t.prefix_len + 1);
     for s in &t.prefix_streams {
+        let n = man.stream_len(s);
         let (src, off) = match s.as_str() {
             "hand_left" => (&human.hand_left, t.offsets.hand),
             "hand_right" => (&human.hand_right, t.offsets.hand),
+            "hands" => (&human.hands, t.offsets.hand),
             _ => (&human.body, t.offsets.body),
         };
         if src.len() != n {
@@ -112,10 +115,11 @@ pub fn prefix_tokens(man: &Manifest, human: &HumanTokens) -> Result<Vec<i64>> {
 }
 
 /// Runs the autoregressive loop for one window over `samples` sequences in one batch:
-/// prefix pass, then `transl_t, pet_t` for t in 0..N through the step model (KV cache) or by
+/// prefix pass, then the generated tokens in the manifest's order (`transl_t` and its
+/// `pet_per_transl` pet tokens, for every t) through the step model (KV cache) or by
 /// recomputing the whole sequence with the prefix model (`kv_cache: false`).
-/// `forced[i][slot]` (slot = 2t for transl_t, 2t+1 for pet_t) replaces the sampled code when
-/// `Some` (context from the previous window). RNG of sample i: `rngs[i]`.
+/// `forced[i][slot]` (slot = [`Manifest::transl_step`] / [`Manifest::pet_step`]) replaces
+/// the sampled code when `Some` (context from the previous window). RNG of sample i: `rngs[i]`.
 #[allow(clippy::too_many_arguments)]
 pub fn generate_window<B: Backend>(
     backend: &mut B,
@@ -128,19 +132,19 @@ pub fn generate_window<B: Backend>(
     rngs: &mut [ChaCha8Rng],
 ) -> Result<Generated> {
     let prefix = prefix_tokens(man, human)?;
-    let n = man.tokens_per_stream;
+    let total = man.transl_tokens() + man.pet_tokens();
     let off = man.tokens.offsets;
     let mut seqs: Vec<Vec<i64>> = vec![prefix.clone(); samples];
-    let mut out_t = vec![Vec::with_capacity(n); samples];
-    let mut out_p = vec![Vec::with_capacity(n); samples];
+    let mut out_t = vec![Vec::with_capacity(man.transl_tokens()); samples];
+    let mut out_p = vec![Vec::with_capacity(man.pet_tokens()); samples];
     let l = prefix.len();
     let first = ArrI {
         shape: vec![samples, l],
         data: seqs.concat(),
     };
     let (mut logits, mut cache) = backend.prefix(&first, memory)?;
-    for i in 0..2 * n {
-        let is_t = i % 2 == 0;
+    for i in 0..total {
+        let is_t = man.is_transl_step(i);
         let (head, size, offset) = if is_t {
             (&logits.transl, man.tokens.sizes.transl, off.transl)
         } else {
@@ -174,7 +178,7 @@ pub fn generate_window<B: Backend>(
             seq.push(code + offset as i64);
             step.push(code + offset as i64);
         }
-        if i == 2 * n - 1 {
+        if i == total - 1 {
             break;
         }
         let (lg, next) = if opts.kv_cache {

@@ -20,7 +20,7 @@ use std::process::Command;
 mod common;
 use common::{bundle, root, session};
 
-fn python_reference(session: &Path, out: &Path) {
+fn python_reference(bundle: &Path, session: &Path, out: &Path) {
     let py = root().join(".venv/bin/python");
     assert!(
         py.is_file(),
@@ -29,7 +29,7 @@ fn python_reference(session: &Path, out: &Path) {
     );
     let st = Command::new(&py)
         .arg(root().join("crates/ipmg-infer/python/reference.py"))
-        .args([bundle(), session.to_path_buf(), out.to_path_buf()])
+        .args([bundle, session, out])
         .status()
         .unwrap();
     assert!(st.success(), "reference.py failed");
@@ -64,11 +64,77 @@ fn ints(z: &mut NpzIn, key: &str) -> Vec<i64> {
 #[test]
 fn matches_python_train_features_tokens_and_motion() {
     let tmp = tempfile::tempdir().unwrap();
-    let s = session(tmp.path());
-    let refp = tmp.path().join("ref.npz");
-    python_reference(&s, &refp);
+    parity_of(&bundle(), tmp.path());
+}
+
+/// The 525-token layout (both hands in one stream, 150 pet tokens at 2x, 75 translation
+/// tokens at 4x, `transl_t pet_2t pet_2t+1`) on an untrained bundle exported by python-train:
+/// the same parity as the committed 375-layout bundle, then a 60 s input through overlapping
+/// windows.
+#[test]
+fn layout_525_matches_pytorch_and_runs_overlapping_windows() {
+    let tmp = tempfile::tempdir().unwrap();
+    let b = tmp.path().join("b525");
+    let st = Command::new(root().join(".venv/bin/python"))
+        .arg(root().join("crates/ipmg-infer/python/tiny_bundle.py"))
+        .arg("525")
+        .arg(&b)
+        .status()
+        .unwrap();
+    assert!(st.success(), "tiny_bundle.py failed");
+    let man = Manifest::read(&b).unwrap();
+    assert_eq!(man.tokens.prefix_streams, ["hands", "body"]);
+    assert_eq!((man.transl_tokens(), man.pet_tokens()), (75, 150));
+    assert_eq!((man.tokens.prefix_len, man.tokens.seq_len), (300, 526));
+    assert_eq!(
+        (man.transl_step(1), man.pet_step(0), man.pet_step(3)),
+        (3, 1, 5)
+    );
+    parity_of(&b, &tmp.path().join("p"));
+
+    let d = tmp.path().join("long");
+    let s = common::session_of(&d, 60.0, 5);
+    let mut motion = read_input(&s, None).unwrap().motion;
+    validate(&mut motion, 1.0).unwrap();
+    let mut be = OrtBackend::open(
+        &b,
+        &man,
+        OrtOptions {
+            threads: 1,
+            cuda: false,
+        },
+    )
+    .unwrap();
+    let opts = GenerateOptions {
+        samples: 2,
+        sample: SampleOptions {
+            top_k: 50,
+            temperature: 1.0,
+            seed: 3,
+            kv_cache: true,
+        },
+    };
+    let out = generate(&mut be, &man, &motion, None, &opts, |_, _| {}).unwrap();
+    let plan = ipmg_infer::pipeline::plan_windows(&man, 1800);
+    assert_eq!(
+        (plan.overlap_frames, plan.overlap_transl, plan.overlap_pet),
+        (148, 37, 74)
+    );
+    assert_eq!(out.windows, plan.starts.len());
+    assert_eq!(out.frames, 3600);
+    let w = out.windows;
+    assert_eq!(out.tokens[0].len(), w * 150 - (w - 1) * 74);
+    assert_eq!(out.translation_tokens[0].len(), w * 75 - (w - 1) * 37);
+    assert!(out.keypoints.iter().all(|v| v.is_finite()));
+}
+
+fn parity_of(bundle: &Path, dir: &Path) {
+    std::fs::create_dir_all(dir).unwrap();
+    let s = session(dir);
+    let refp = dir.join("ref.npz");
+    python_reference(bundle, &s, &refp);
     let mut z = NpzIn::open(&refp).unwrap();
-    let man = Manifest::read(&bundle()).unwrap();
+    let man = Manifest::read(bundle).unwrap();
     let input = read_input(&s, None).unwrap();
     let mut motion = input.motion;
     assert_eq!(validate(&mut motion, 1.0).unwrap(), 0);
@@ -95,7 +161,7 @@ fn matches_python_train_features_tokens_and_motion() {
     assert!(e < 2e-3, "log-mel: max |rust - numpy| = {e}");
 
     let mut be = OrtBackend::open(
-        &bundle(),
+        bundle,
         &man,
         OrtOptions {
             threads: 1,
@@ -104,9 +170,15 @@ fn matches_python_train_features_tokens_and_motion() {
     )
     .unwrap();
     let h = human_codes(&mut be, &man, &w).unwrap();
-    assert_eq!(h.hand_left, ints(&mut z, "hand_left"));
-    assert_eq!(h.hand_right, ints(&mut z, "hand_right"));
-    assert_eq!(h.body, ints(&mut z, "body"));
+    for stream in &man.tokens.prefix_streams {
+        let got = match stream.as_str() {
+            "hand_left" => &h.hand_left,
+            "hand_right" => &h.hand_right,
+            "hands" => &h.hands,
+            _ => &h.body,
+        };
+        assert_eq!(got, &ints(&mut z, stream), "{stream} codes");
+    }
     let memory = Some(be.audio(&mel).unwrap());
     let greedy = SampleOptions {
         top_k: 1,
