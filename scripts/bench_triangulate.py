@@ -60,6 +60,7 @@ def main() -> None:
     ap.add_argument("--optim-frames", type=int, default=300)
     ap.add_argument("--ransac-points", type=int, default=300)
     ap.add_argument("--ipet", default="target/release/ipet")
+    ap.add_argument("--ipet-reps", type=int, default=5, help="ipet runs per stage set (median time)")
     a = ap.parse_args()
     from aniposelib.cameras import CameraGroup
 
@@ -71,10 +72,15 @@ def main() -> None:
 
     # ipet, all stages, same session.
     tri_out = Path(a.session) / "triangulated" / "bench_dog.npz"
+    # a 600-frame run takes tens of milliseconds: the median of --ipet-reps runs (aniposelib's
+    # runs take seconds to minutes and are timed once)
     for stages in ["dlt", "robust", "robust,rts", "robust,rts,refine"]:
-        subprocess.run([a.ipet, "-q", "--threads", "2", "triangulate", str(a.session), "--stages", stages, "--out", str(tri_out)], check=True)
-        rep = tomllib.loads(tri_out.with_name("bench_dog_report.toml").read_text())
-        secs = sum(s["seconds"] for s in rep["stage"])
+        runs = []
+        for _ in range(a.ipet_reps):
+            subprocess.run([a.ipet, "-q", "--threads", "2", "triangulate", str(a.session), "--stages", stages, "--out", str(tri_out)], check=True)
+            rep = tomllib.loads(tri_out.with_name("bench_dog_report.toml").read_text())
+            runs.append(sum(s["seconds"] for s in rep["stage"]))
+        secs = float(np.median(runs))
         est = np.load(tri_out)["points"].astype(np.float64)
         out.append({"method": f"ipet {stages}", "frames": F, "seconds": secs, "fps": F / secs, **mpjpe(est, gt),
                     "optim_subset": mpjpe(est[: a.optim_frames], gt[: a.optim_frames])})

@@ -3,7 +3,10 @@
 For every "sit" / "down" command of the sessions, the withers height (keypoint 7, z) is
 compared between the second before the command and the 4 s after it starts: a drop of more
 than 5 cm (of the 0.25 s moving average) is a reaction. The same measure on the ground truth
-dog (gt/dog.npz) and the behaviour model's `complied` flag give the reference rates.
+dog (gt/dog.npz) and the behaviour model's `complied` flag give the reference rates. The
+control: the same measure at every whole second t with no command starting in [t - 3 s, t + 4 s]
+(the rate at which the withers drops anyway); a model that reacts to the
+command drops more often after it than at the control moments.
 Usage: python check_generate_reaction.py DATASET
 """
 
@@ -26,7 +29,7 @@ def drop(z: np.ndarray, fps: float, start: float) -> float:
 
 def main() -> None:
     root = Path(sys.argv[1])
-    rows = []
+    rows, controls = [], []
     for sdir in sorted((root / "sessions").iterdir()):
         info = tomllib.loads((sdir / "session.toml").read_text())
         gen = sdir / "generated" / "ipmg.npz"
@@ -35,7 +38,13 @@ def main() -> None:
         g = np.load(gen)
         gt = np.load(sdir / "gt" / "dog.npz")["keypoints"]
         fps = float(info["fps"])
-        for c in info.get("commands", []):
+        cmds = info.get("commands", [])
+        dur = gt.shape[0] / fps
+        for t in np.arange(1.0, dur - 4.0, 1.0):
+            if all(not (t - 3.0 <= o["start"] <= t + 4.0) for o in cmds):
+                controls.append({"gt_drop_m": drop(gt[:, 7, 2], fps, t),
+                                 "gen_drop_m": [drop(g["keypoints"][i, :, 7, 2], fps, t) for i in range(g["keypoints"].shape[0])]})
+        for c in cmds:
             if c["word"] not in ("sit", "down"):
                 continue
             d_gt = drop(gt[:, 7, 2], fps, c["start"])
@@ -50,11 +59,15 @@ def main() -> None:
            "gt_reaction_rate_complied": rate(comp, "gt_drop_m"),
            "generated_reaction_rate_complied": rate(comp, "gen_drop_m"),
            "generated_reaction_rate_not_complied": rate(non, "gen_drop_m"),
+           "control_moments": len(controls),
+           "gt_drop_rate_control": rate(controls, "gt_drop_m"),
+           "generated_drop_rate_control": rate(controls, "gen_drop_m"),
            "rows": rows}
     (root / "reaction.json").write_text(json.dumps(out, indent=1))
     print(f"sit/down commands: {len(rows)} ({len(comp)} complied by the behaviour model)")
     print(f"withers drop > {th*100:.0f} cm within 4 s: ground truth {out['gt_reaction_rate_complied']:.2f} of complied commands; "
           f"generated {out['generated_reaction_rate_complied']:.2f} (complied) / {out['generated_reaction_rate_not_complied']:.2f} (not complied) of samples")
+    print(f"control ({len(controls)} moments with no command from 3 s before to 4 s after): ground truth {out['gt_drop_rate_control']:.2f}, generated {out['generated_drop_rate_control']:.2f}")
 
 
 if __name__ == "__main__":

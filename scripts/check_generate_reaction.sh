@@ -5,8 +5,8 @@
 # target/react/data/reaction.json.  Usage: scripts/check_generate_reaction.sh [sessions] [seconds]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-N=${1:-16}
-SECS=${2:-20}
+N=${1:-40}
+SECS=${2:-60}
 export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-target}
 cargo build --release -q -p ipet
 IPET=$CARGO_TARGET_DIR/release/ipet
