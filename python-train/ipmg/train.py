@@ -32,6 +32,11 @@ from .features import BODY_WRISTS
 from .system import SILENCE, System, body_world, save_system, silence_value
 from .windows import Windows, load_windows
 
+#: OneCycleLR needs pct_start * total_steps != 1 (it divides by the warm-up length minus one):
+#: tiny runs (a few windows, one epoch) get a schedule of at least this many steps, of which
+#: they use the first part.
+MIN_SCHEDULE_STEPS = 20
+
 STAGES = ("petvae", "body", "hand", "transl", "gpt")
 
 
@@ -213,7 +218,7 @@ def train_tokenizer(sysm: System, name: str, train_w: Windows, cfg: dict, device
     rng = np.random.default_rng(cfg["seed"] + STAGES.index(name))
     epochs = int(c["epochs"])
     steps_per_epoch = max(1, -(-len(train_w) // c["batch"]))
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=c["lr"], total_steps=max(1, epochs * steps_per_epoch), pct_start=0.1)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=c["lr"], total_steps=max(MIN_SCHEDULE_STEPS, epochs * steps_per_epoch), pct_start=0.1)
     step = 0
     last: dict = {}
     tok.train()
@@ -380,7 +385,7 @@ def train_gpt(sysm: System, codes: dict, mel: np.ndarray, cfg: dict, device: str
     rng = np.random.default_rng(cfg["seed"] + 4)
     epochs = int(g["epochs"])
     spe = max(1, -(-n // g["batch"]))
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=g["lr"], total_steps=max(1, epochs * spe), pct_start=0.1)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=g["lr"], total_steps=max(MIN_SCHEDULE_STEPS, epochs * spe), pct_start=0.1)
     use_mel = mel if gpt.use_audio else None
     step = 0
     last: dict = {}

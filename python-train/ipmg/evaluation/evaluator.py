@@ -316,7 +316,7 @@ def _train(
 ) -> list[float]:
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps = max(1, epochs * math.ceil(n / cfg.batch))
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=steps, pct_start=0.1)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=max(20, steps), pct_start=0.1)  # see ipmg.train.MIN_SCHEDULE_STEPS
     net.train()
     losses = []
     for ep in range(epochs):
