@@ -210,6 +210,12 @@ class Logger:
             print(" ".join(f"{k}={v}" for k, v in rec.items()), file=sys.stderr, flush=True)
 
 
+def one_cycle(opt: torch.optim.Optimizer, lr: float, steps: int) -> torch.optim.lr_scheduler.OneCycleLR:
+    """The one-cycle schedule of every stage (10 % warm-up), over at least
+    :data:`MIN_SCHEDULE_STEPS` steps."""
+    return torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(MIN_SCHEDULE_STEPS, steps), pct_start=0.1)
+
+
 def train_tokenizer(sysm: System, name: str, train_w: Windows, cfg: dict, device: str, dist: Dist, log: Logger) -> dict:
     c = cfg[name]
     tok = getattr(sysm, name)
@@ -218,7 +224,7 @@ def train_tokenizer(sysm: System, name: str, train_w: Windows, cfg: dict, device
     rng = np.random.default_rng(cfg["seed"] + STAGES.index(name))
     epochs = int(c["epochs"])
     steps_per_epoch = max(1, -(-len(train_w) // c["batch"]))
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=c["lr"], total_steps=max(MIN_SCHEDULE_STEPS, epochs * steps_per_epoch), pct_start=0.1)
+    sched = one_cycle(opt, c["lr"], epochs * steps_per_epoch)
     step = 0
     last: dict = {}
     tok.train()
@@ -385,7 +391,7 @@ def train_gpt(sysm: System, codes: dict, mel: np.ndarray, cfg: dict, device: str
     rng = np.random.default_rng(cfg["seed"] + 4)
     epochs = int(g["epochs"])
     spe = max(1, -(-n // g["batch"]))
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=g["lr"], total_steps=max(MIN_SCHEDULE_STEPS, epochs * spe), pct_start=0.1)
+    sched = one_cycle(opt, g["lr"], epochs * spe)
     use_mel = mel if gpt.use_audio else None
     step = 0
     last: dict = {}

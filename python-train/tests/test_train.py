@@ -65,3 +65,19 @@ def test_train_writes_a_run_folder_and_learns(tmp_path: Path, dataset: Path) -> 
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and png[12:16] == b"IHDR"
     assert int.from_bytes(png[16:20], "big") == 5 * 240 and int.from_bytes(png[20:24], "big") == 180
     assert cli_main(["train", "--config", "small", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "x")]) == 2
+
+
+def test_one_cycle_schedule_survives_tiny_runs() -> None:
+    from ipmg.train import MIN_SCHEDULE_STEPS, one_cycle
+
+    # torch's OneCycleLR alone divides by zero at exactly 10 steps (pct_start 0.1)
+    for steps in (1, 3, 10, 11, 500):
+        opt = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
+        sched = one_cycle(opt, 1e-3, steps)
+        assert sched.total_steps == max(MIN_SCHEDULE_STEPS, steps)
+        lrs = []
+        for _ in range(steps):
+            opt.step()
+            sched.step()
+            lrs.append(opt.param_groups[0]["lr"])
+        assert all(np.isfinite(lrs)) and max(lrs) <= 1e-3 + 1e-12

@@ -22,6 +22,7 @@ import numpy as np
 import tomllib
 import torch
 
+from ..train import one_cycle
 from .features import kinetic_features
 from .metrics import diversity, frechet_distance, mean_ci95, r_precision
 from .nets import DogIdentityClassifier, Embedder, info_nce
@@ -316,7 +317,7 @@ def _train(
 ) -> list[float]:
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps = max(1, epochs * math.ceil(n / cfg.batch))
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=max(20, steps), pct_start=0.1)  # see ipmg.train.MIN_SCHEDULE_STEPS
+    sched = one_cycle(opt, cfg.lr, steps)
     net.train()
     losses = []
     for ep in range(epochs):
