@@ -238,6 +238,16 @@ impl Manifest {
                 ),
             )
         })?;
+        // Bundles trained on precomputed audio features (e.g. MERT) carry no log-mel
+        // parameters; say so before the missing fields would.
+        if let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) {
+            if v["audio"]["features"].as_str() == Some("precomputed") {
+                return Err(GenError::bundle(
+                    &path,
+                    "this bundle was trained on precomputed audio features (audio.features = \"precomputed\", e.g. MERT), which ipet generate cannot compute; sample it with python-train (`ipmg.onnx_sample.OnnxBundle`) or retrain with audio.features = \"logmel\"".to_string(),
+                ));
+            }
+        }
         let m: Manifest = serde_json::from_str(&text).map_err(|e| {
             GenError::bundle(
                 &path,
@@ -478,5 +488,29 @@ mod tests {
                 "{e}"
             );
         }
+    }
+
+    #[test]
+    fn precomputed_audio_bundles_get_a_clear_error() {
+        let bundle = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/ipmg-small");
+        let text = std::fs::read_to_string(bundle.join("manifest.json")).unwrap();
+        let mut m: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let a = m["audio"].as_object_mut().unwrap();
+        a.insert("features".into(), serde_json::json!("precomputed"));
+        a.remove("n_fft");
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(
+            d.path().join("manifest.json"),
+            serde_json::to_string(&m).unwrap(),
+        )
+        .unwrap();
+        let e = Manifest::read(d.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("manifest.json")
+                && e.contains("precomputed audio features")
+                && e.contains("logmel")
+                && !e.contains('\n'),
+            "{e}"
+        );
     }
 }
