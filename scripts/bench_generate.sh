@@ -5,7 +5,10 @@
 # Rust/ort with the KV cache vs recomputing the prefix at every step, vs PyTorch KV-cached
 # sampling of the same model (python-train's GPT.sample), threads = 2; memory peak (max RSS)
 # of each; the end-to-end `ipet generate` of a 60 s session with the committed small bundle;
-# the same clip and session on the libtorch backend (`--features tch`) when the venv has torch.
+# the same clip and session on the libtorch backend (`--features tch`) when the venv has torch;
+# the same weights int8-quantized (`ipmg export --int8`) at 1 and 2 threads and their greedy
+# agreement with fp32; the 525-token layout, and the issue's exact workload (a 300-token
+# prefix + 150 sampled KV-cached steps, `BENCH_STEPS=150` of bench_gpt).
 # Writes target/bench-gen/results.jsonl and prints a table with ratios.
 # Usage: scripts/bench_generate.sh [reps]
 set -euo pipefail
@@ -84,6 +87,13 @@ if [ "${BENCH_TCH:-1}" != 0 ] && "$PY" -c 'import torch' 2>/dev/null; then
   cargo build --release -q -p ipmg-infer --example bench_gpt
   cargo build --release -q -p ipet
 fi
+# the issue's exact workload: a 300-token prefix (525 layout) + 150 sampled KV-cached steps
+for v in "paper-525 fp32" "paper-525-int8 int8"; do
+  set -- $v
+  line=$(BENCH_STEPS=150 "$BIN/examples/bench_gpt" "$OUT/$1" kv 2 "$REPS" 2>&1 >/dev/null | grep 'sampled steps')
+  med=$(echo "$line" | sed -E 's/.*median ([0-9.]+) s.*/\1/')
+  echo "{\"backend\": \"rust-ort-kv 301-token prefix + 150 steps, $2, 2 thr\", \"seconds_median\": $med, \"max_rss_kb\": 0}" >> "$OUT/results.jsonl"
+done
 "$PY" - "$OUT/results.jsonl" <<'PY'
 import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1])]
@@ -104,6 +114,8 @@ for k in ("rust-ort-kv fp32, 1 thr", "rust-ort-kv int8, 1 thr", "rust-ort-kv int
     print(f"  {k}: prefix {r['prefix']} + {r['sampled']} sampled: {r['seconds_median']:.3f} s")
 print(f"  KV cache speed-up over recomputing the prefix: {rc['seconds_median']/kv['seconds_median']:.1f}x (target >= 4x)")
 print(f"  Rust/ort vs PyTorch KV-cached sampling: {pt['seconds_median']/kv['seconds_median']:.2f}x faster")
+for k in ("rust-ort-kv 301-token prefix + 150 steps, fp32, 2 thr", "rust-ort-kv 301-token prefix + 150 steps, int8, 2 thr"):
+    print(f"  {k}: {by[k]['seconds_median']:.3f} s (target <= 1 s)")
 q = by["int8 vs fp32 greedy, small bundle, 60 s"]
 print(f"  int8 vs fp32 (trained small bundle, greedy, 60 s session): pet tokens {100*q['pet_token_agreement']:.1f} % equal, translation {100*q['transl_token_agreement']:.1f} %, keypoints {q['keypoint_diff_mm']:.1f} mm apart")
 if "rust-tch-kv" in by:

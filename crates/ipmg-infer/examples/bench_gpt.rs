@@ -115,6 +115,43 @@ fn bench<B: Backend>(
     }
     pt.sort_by(f64::total_cmp);
     eprintln!("prefix pass alone: median {:.4} s", pt[pt.len() / 2]);
+    // BENCH_STEPS=N: the prefix pass plus exactly N KV-cached steps, each sampling (top-k 50)
+    // from the head the layout's order asks for: a fixed-size workload ("N sampled tokens
+    // after a prefix of prefix_len tokens") whatever the layout generates per window.
+    if let Some(steps) = std::env::var("BENCH_STEPS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        let off = man.tokens.offsets;
+        let mut rng = sample_rngs(7, 1).remove(0);
+        let mut ts = Vec::new();
+        for _ in 0..reps.max(1) {
+            let t0 = Instant::now();
+            let (mut lg, mut cache) = be.prefix(&prefix_tokens, memory.as_ref())?;
+            for i in 0..steps {
+                let is_t = man.is_transl_step(i);
+                let (row, o) = if is_t {
+                    (&lg.transl.data, off.transl)
+                } else {
+                    (&lg.pet.data, off.pet)
+                };
+                let c = ipmg_infer::sample::pick(row, 50, 1.0, &mut rng) as i64;
+                let tok = ipmg_infer::backend::ArrI {
+                    shape: vec![1, 1],
+                    data: vec![c + o as i64],
+                };
+                (lg, cache) = be.step(&tok, &cache)?;
+            }
+            ts.push(t0.elapsed().as_secs_f64());
+        }
+        ts.sort_by(f64::total_cmp);
+        eprintln!(
+            "prefix {} + {steps} sampled steps: median {:.4} s, min {:.4} s",
+            man.tokens.prefix_len + 1,
+            ts[ts.len() / 2],
+            ts[0]
+        );
+    }
     println!(
         "{{\"backend\": \"rust-{name}-{}\", \"prefix\": {}, \"sampled\": {}, \"threads\": {threads}, \"seconds_median\": {:.4}, \"seconds_min\": {:.4}}}",
         if kv { "kv" } else { "recompute" },
