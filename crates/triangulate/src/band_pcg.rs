@@ -145,38 +145,39 @@ impl BandSystem<'_> {
     fn apply(&self, v: &[f64], y: &mut [f64]) {
         let (tn, n) = (self.frames(), self.n());
         let jn = self.pattern.joints;
-        let v3 = |i: usize| Vector3::new(v[i], v[i + 1], v[i + 2]);
+        let lam = self.lambda;
         for t in 0..tn {
             let base = t * n;
-            y[base..base + n].iter_mut().for_each(|x| *x = 0.0);
-            for (&(a, b), blk) in self.pattern.pairs.iter().zip(&self.diag[t]) {
-                let r = blk * v3(base + 3 * b);
-                let o = base + 3 * a;
-                y[o] += r.x;
-                y[o + 1] += r.y;
-                y[o + 2] += r.z;
-                if a != b {
-                    let r = blk.tr_mul(&v3(base + 3 * a));
-                    let o = base + 3 * b;
-                    y[o] += r.x;
-                    y[o + 1] += r.y;
-                    y[o + 2] += r.z;
-                }
-            }
-            if self.lambda > 0.0 {
-                for j in 0..jn {
-                    let blk = &self.diag[t][j];
-                    for c in 0..3 {
-                        let i = base + 3 * j + c;
-                        y[i] += self.lambda * (blk[(c, c)] + 1.0) * v[i];
-                    }
-                }
-            }
+            let vt = &v[base..base + n];
             let yt = &mut y[base..base + n];
+            let blocks = &self.diag[t];
+            // The pattern lists the diagonal blocks first, in joint order; the damping adds
+            // λ (H_ii + 1) to their diagonals.
+            for (j, m) in blocks.iter().enumerate().take(jn) {
+                let x = &vt[3 * j..3 * j + 3];
+                let r = mat_vec(m, x);
+                let a = m.as_slice();
+                let out = &mut yt[3 * j..3 * j + 3];
+                out[0] = r[0] + lam * (a[0] + 1.0) * x[0];
+                out[1] = r[1] + lam * (a[4] + 1.0) * x[1];
+                out[2] = r[2] + lam * (a[8] + 1.0) * x[2];
+            }
+            for (&(a, b), m) in self.pattern.pairs.iter().zip(blocks).skip(jn) {
+                let r = mat_vec(m, &vt[3 * b..3 * b + 3]);
+                let q = mat_tr_vec(m, &vt[3 * a..3 * a + 3]);
+                add3(&mut yt[3 * a..3 * a + 3], &r);
+                add3(&mut yt[3 * b..3 * b + 3], &q);
+            }
             let mut band = |d: &Array1<f64>, other: usize| {
                 let vo = &v[other * n..(other + 1) * n];
-                for ((yi, di), vi) in yt.iter_mut().zip(d.iter()).zip(vo) {
-                    *yi += di * vi;
+                if let Some(d) = d.as_slice() {
+                    for ((yi, di), vi) in yt.iter_mut().zip(d).zip(vo) {
+                        *yi += di * vi;
+                    }
+                } else {
+                    for ((yi, di), vi) in yt.iter_mut().zip(d.iter()).zip(vo) {
+                        *yi += di * vi;
+                    }
                 }
             };
             if t >= 1 {
@@ -207,6 +208,35 @@ impl BandSystem<'_> {
     fn band(d: &Array1<f64>, j: usize) -> Matrix3<f64> {
         Matrix3::from_diagonal(&Vector3::new(d[3 * j], d[3 * j + 1], d[3 * j + 2]))
     }
+}
+
+/// `m x` for a 3-vector `x` given as a slice of 3 (nalgebra stores `m` column-major).
+#[inline(always)]
+fn mat_vec(m: &Matrix3<f64>, x: &[f64]) -> [f64; 3] {
+    let a = m.as_slice();
+    [
+        a[0] * x[0] + a[3] * x[1] + a[6] * x[2],
+        a[1] * x[0] + a[4] * x[1] + a[7] * x[2],
+        a[2] * x[0] + a[5] * x[1] + a[8] * x[2],
+    ]
+}
+
+/// `mᵀ x`.
+#[inline(always)]
+fn mat_tr_vec(m: &Matrix3<f64>, x: &[f64]) -> [f64; 3] {
+    let a = m.as_slice();
+    [
+        a[0] * x[0] + a[1] * x[1] + a[2] * x[2],
+        a[3] * x[0] + a[4] * x[1] + a[5] * x[2],
+        a[6] * x[0] + a[7] * x[1] + a[8] * x[2],
+    ]
+}
+
+#[inline(always)]
+fn add3(y: &mut [f64], r: &[f64; 3]) {
+    y[0] += r[0];
+    y[1] += r[1];
+    y[2] += r[2];
 }
 
 /// Inverse of a lower-triangular 3 x 3 matrix with positive diagonal.
@@ -270,39 +300,67 @@ impl JointBandPreconditioner {
         true
     }
 
-    /// `z = M⁻¹ r`.
-    fn apply(&self, r: &[f64], z: &mut [f64], y: &mut Vec<Vector3<f64>>) {
+    /// `z = M⁻¹ r`. `linv` is lower triangular and `l2` upper triangular (a diagonal band
+    /// times `linvᵀ`); both products skip the zero triangle.
+    fn apply(&self, r: &[f64], z: &mut [f64], y: &mut Vec<[f64; 3]>) {
         let (tn, jn) = (self.frames, self.joints);
         let n = 3 * jn;
-        y.resize(tn, Vector3::zeros());
+        y.resize(tn, [0.0; 3]);
         for j in 0..jn {
             let base = j * tn;
+            let (linv, l1, l2) = (
+                &self.linv[base..base + tn],
+                &self.l1[base..base + tn],
+                &self.l2[base..base + tn],
+            );
             for t in 0..tn {
                 let i = t * n + 3 * j;
-                let mut v = Vector3::new(r[i], r[i + 1], r[i + 2]);
+                let mut v = [r[i], r[i + 1], r[i + 2]];
                 if t >= 1 {
-                    v -= self.l1[base + t] * y[t - 1];
+                    let q = mat_vec(&l1[t], &y[t - 1]);
+                    v = [v[0] - q[0], v[1] - q[1], v[2] - q[2]];
                 }
                 if t >= 2 {
-                    v -= self.l2[base + t] * y[t - 2];
+                    let a = l2[t].as_slice();
+                    let w = &y[t - 2];
+                    // upper triangular: a[1], a[2], a[5] (below the diagonal) are zero
+                    v[0] -= a[0] * w[0] + a[3] * w[1] + a[6] * w[2];
+                    v[1] -= a[4] * w[1] + a[7] * w[2];
+                    v[2] -= a[8] * w[2];
                 }
-                y[t] = self.linv[base + t] * v;
+                let a = linv[t].as_slice();
+                y[t] = [
+                    a[0] * v[0],
+                    a[1] * v[0] + a[4] * v[1],
+                    a[2] * v[0] + a[5] * v[1] + a[8] * v[2],
+                ];
             }
-            let mut x1 = Vector3::zeros();
-            let mut x2 = Vector3::zeros();
+            let mut x1 = [0.0; 3];
+            let mut x2 = [0.0; 3];
             for t in (0..tn).rev() {
                 let mut v = y[t];
                 if t + 1 < tn {
-                    v -= self.l1[base + t + 1].transpose() * x1;
+                    let q = mat_tr_vec(&l1[t + 1], &x1);
+                    v = [v[0] - q[0], v[1] - q[1], v[2] - q[2]];
                 }
                 if t + 2 < tn {
-                    v -= self.l2[base + t + 2].transpose() * x2;
+                    let a = l2[t + 2].as_slice();
+                    // l2ᵀ is lower triangular
+                    v[0] -= a[0] * x2[0];
+                    v[1] -= a[3] * x2[0] + a[4] * x2[1];
+                    v[2] -= a[6] * x2[0] + a[7] * x2[1] + a[8] * x2[2];
                 }
-                let x = self.linv[base + t].transpose() * v;
+                let a = linv[t].as_slice();
+                // linvᵀ is upper triangular
+                let x = [
+                    a[0] * v[0] + a[1] * v[1] + a[2] * v[2],
+                    a[4] * v[1] + a[5] * v[2],
+                    a[8] * v[2],
+                ];
                 let i = t * n + 3 * j;
-                z[i] = x.x;
-                z[i + 1] = x.y;
-                z[i + 2] = x.z;
+                z[i] = x[0];
+                z[i + 1] = x[1];
+                z[i + 2] = x[2];
                 x2 = x1;
                 x1 = x;
             }
@@ -381,8 +439,8 @@ pub(crate) fn pcg(
         let rz_new = dot(&r, &z);
         let beta = rz_new / rz;
         rz = rz_new;
-        for i in 0..len {
-            p[i] = z[i] + beta * p[i];
+        for (pi, zi) in p.iter_mut().zip(&z) {
+            *pi = zi + beta * *pi;
         }
     }
     PcgResult {

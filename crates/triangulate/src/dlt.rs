@@ -157,16 +157,36 @@ fn ray_directions(cams: &[Camera], obs: &[Obs], x: &Vector3<f64>) -> Vec<Vector3
 
 /// Whether two of the viewing lines to `x` are at least `min_angle` apart (folded as in
 /// [`max_ray_angle`]); compares cosines and stops at the first such pair, so it costs one dot
-/// product per pair only for degenerate points.
+/// product per pair only for degenerate points. Allocates nothing for up to 32 views.
 pub fn rays_separated(cams: &[Camera], obs: &[Obs], x: &Vector3<f64>, min_angle: f64) -> bool {
-    let dirs = ray_directions(cams, obs, x);
     let cmax = min_angle.cos();
-    for i in 0..dirs.len() {
-        for j in i + 1..dirs.len() {
-            if dirs[i].dot(&dirs[j]).abs() <= cmax {
-                return true;
-            }
+    let dir = |o: &Obs| {
+        let d = x - cams[o.cam].center();
+        let n = d.norm();
+        (n > 1e-12).then(|| d / n)
+    };
+    let mut stack = [Vector3::<f64>::zeros(); 32];
+    let mut heap = Vec::new();
+    let mut seen = 0usize;
+    for o in obs {
+        let Some(d) = dir(o) else { continue };
+        let earlier = if seen <= stack.len() {
+            &stack[..seen]
+        } else {
+            &heap[..]
+        };
+        if earlier.iter().any(|e| e.dot(&d).abs() <= cmax) {
+            return true;
         }
+        if seen < stack.len() {
+            stack[seen] = d;
+        } else {
+            if seen == stack.len() {
+                heap.extend_from_slice(&stack);
+            }
+            heap.push(d);
+        }
+        seen += 1;
     }
     false
 }
@@ -251,13 +271,19 @@ pub fn triangulate_from(cams: &[Camera], obs: &[Obs], x0: Vector3<f64>) -> Optio
         return None;
     }
     let (x, inv) = polish(cams, obs, x0, POLISH_STEPS);
-    let errs = reprojection_errors(cams, obs, &x);
-    if errs.iter().any(|e| !e.is_finite()) {
-        return None;
+    let (mut sum, mut sum2, mut max_error) = (0.0, 0.0, 0.0f64);
+    for o in obs {
+        let e = cams[o.cam].project(&x).map(|p| (p - o.px).norm())?;
+        if !e.is_finite() {
+            return None;
+        }
+        sum += e;
+        sum2 += e * e;
+        max_error = max_error.max(e);
     }
-    let n = errs.len() as f64;
-    let error = errs.iter().sum::<f64>() / n;
-    let rms = (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+    let n = obs.len() as f64;
+    let error = sum / n;
+    let rms = (sum2 / n).sqrt();
     let wmean = obs.iter().map(|o| o.w.max(1e-6)).sum::<f64>() / n;
     let variance = inv
         .map(|m| m.trace() / 3.0 * rms.max(1.0).powi(2) * wmean)
@@ -265,7 +291,6 @@ pub fn triangulate_from(cams: &[Camera], obs: &[Obs], x0: Vector3<f64>) -> Optio
     let std_per_px = inv
         .map(|m| (max_eigenvalue_sym3(&m).max(0.0) * wmean).sqrt())
         .unwrap_or(f64::INFINITY);
-    let max_error = errs.iter().copied().fold(0.0, f64::max);
     Some(Point {
         x,
         error,

@@ -212,14 +212,28 @@ pub fn triangulate_clip(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustPara
     let joints = obs.first().map(|o| o.shape()[1]).unwrap_or(0);
     let nc = cams.len();
     let mut track = Track3d::empty(frames, joints, nc);
-    type Row = Vec<(Option<RobustPoint>, Vec<usize>, f32)>;
-    let rows: Vec<Row> = (0..frames)
+    /// One point's outcome.
+    struct Out {
+        point: Option<crate::dlt::Point>,
+        /// Usable views (before outlier rejection).
+        views: u8,
+        /// Inlier views.
+        n: u8,
+        /// Mean score over the inliers, or over the usable views when rejected.
+        score: f32,
+    }
+    // Per frame: the points and the (J, C) inlier marks. The observation buffers are reused
+    // across the joints of a frame.
+    let rows: Vec<(Vec<Out>, Vec<u8>)> = (0..frames)
         .into_par_iter()
         .map(|f| {
-            (0..joints)
+            let mut list = Vec::with_capacity(nc);
+            let mut cams_of = Vec::with_capacity(nc);
+            let mut used = vec![0u8; joints * nc];
+            let outs = (0..joints)
                 .map(|j| {
-                    let mut list = Vec::with_capacity(nc);
-                    let mut cams_of = Vec::with_capacity(nc);
+                    list.clear();
+                    cams_of.clear();
                     for (c, o) in obs.iter().enumerate() {
                         let (x, y, s) = (o[[f, j, 0]], o[[f, j, 1]], o[[f, j, 2]]);
                         if !(x.is_finite() && y.is_finite()) || (s as f64) < p.min_score {
@@ -232,46 +246,58 @@ pub fn triangulate_clip(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustPara
                             cams_of.push(c);
                         }
                     }
-                    let score_all = if list.is_empty() {
-                        0.0
-                    } else {
-                        (list.iter().map(|o| o.w).sum::<f64>() / list.len() as f64) as f32
-                    };
-                    let r = triangulate_robust(cams, &list, p);
-                    (r, cams_of, score_all)
+                    let views = cams_of.len().min(u8::MAX as usize) as u8;
+                    match triangulate_robust(cams, &list, p) {
+                        Some(rp) => {
+                            let (mut n, mut ssum) = (0u8, 0.0f32);
+                            for (k, &c) in cams_of.iter().enumerate() {
+                                if rp.inliers[k] {
+                                    used[j * nc + c] = 1;
+                                    n = n.saturating_add(1);
+                                    ssum += obs[c][[f, j, 2]];
+                                }
+                            }
+                            Out {
+                                point: Some(rp.point),
+                                views,
+                                n,
+                                score: ssum / n.max(1) as f32,
+                            }
+                        }
+                        None => Out {
+                            point: None,
+                            views,
+                            n: 0,
+                            score: if list.is_empty() {
+                                0.0
+                            } else {
+                                (list.iter().map(|o| o.w).sum::<f64>() / list.len() as f64) as f32
+                            },
+                        },
+                    }
                 })
-                .collect()
+                .collect();
+            (outs, used)
         })
         .collect();
-    for (f, row) in rows.into_iter().enumerate() {
-        for (j, (r, cams_of, score_all)) in row.into_iter().enumerate() {
-            match r {
-                Some(rp) => {
-                    let mut n = 0u8;
-                    let mut ssum = 0.0;
-                    for (k, &c) in cams_of.iter().enumerate() {
-                        if rp.inliers[k] {
-                            track.used[[f, j, c]] = 1;
-                            n += 1;
-                            ssum += obs[c][[f, j, 2]];
-                        }
+    for (f, (outs, used)) in rows.into_iter().enumerate() {
+        for (j, o) in outs.into_iter().enumerate() {
+            track.score[[f, j]] = o.score;
+            match o.point {
+                Some(pt) => {
+                    for c in 0..nc {
+                        track.used[[f, j, c]] = used[j * nc + c];
                     }
                     for a in 0..3 {
-                        track.points[[f, j, a]] = rp.point.x[a] as f32;
+                        track.points[[f, j, a]] = pt.x[a] as f32;
                     }
-                    track.error[[f, j]] = rp.point.error as f32;
-                    track.variance[[f, j]] = rp.point.variance as f32;
-                    track.n_views[[f, j]] = n;
-                    track.score[[f, j]] = ssum / n.max(1) as f32;
+                    track.error[[f, j]] = pt.error as f32;
+                    track.variance[[f, j]] = pt.variance as f32;
+                    track.n_views[[f, j]] = o.n;
                 }
                 None => {
                     // Fewer than two views: report how many there were; rejected: no inliers.
-                    track.n_views[[f, j]] = if cams_of.len() < 2 {
-                        cams_of.len() as u8
-                    } else {
-                        0
-                    };
-                    track.score[[f, j]] = score_all;
+                    track.n_views[[f, j]] = if o.views < 2 { o.views } else { 0 };
                 }
             }
         }
