@@ -8,6 +8,13 @@
 //! refit point. With `n` views this costs at most [`RobustParams::max_pairs`] two-view solves
 //! and `n` projections each — linear in `n`, unlike aniposelib's exhaustive subset search
 //! (`2^n`).
+//!
+//! Two shortcuts come first. When every view is within `tau` of the DLT point of all views, that
+//! point (polished) is the answer. When a majority of at least three is, the majority is refit
+//! and kept if the refit separates the views cleanly (every view within `tau` or beyond
+//! `2 tau`) and its inliers are again a majority that all fit it within `tau`; about half of the
+//! points of a synthetic session with gross outliers end here instead of in the pair search,
+//! with the same MPJPE. Anything else goes to the pair hypotheses.
 
 use crate::dlt::{observe, reprojection_errors, triangulate, Obs};
 use crate::track::Track3d;
@@ -86,25 +93,67 @@ const CONFIDENCE: f64 = 0.99;
 /// Pair hypotheses tried at least (when the views disagree).
 const MIN_PAIRS: usize = 4;
 
+/// The trimmed refit of [`triangulate_consensus`]: triangulate the views marked in `keep`,
+/// take as inliers the views within `tau` px of that point, and accept them when they are a
+/// majority of at least three whose own refit leaves every one of them within `tau`.
+fn trimmed_refit(cams: &[Camera], obs: &[Obs], keep: &[bool], tau: f64) -> Option<RobustPoint> {
+    let select = |inl: &[bool]| -> Vec<Obs> {
+        obs.iter()
+            .zip(inl)
+            .filter(|(_, &k)| k)
+            .map(|(o, _)| *o)
+            .collect()
+    };
+    let first = triangulate(cams, &select(keep))?;
+    let errs = reprojection_errors(cams, obs, &first.x);
+    // Every view is clearly in or out: an ambiguous one (between tau and 2 tau) is left to the
+    // pair hypotheses.
+    if errs.iter().any(|&e| e >= tau && e < 2.0 * tau) {
+        return None;
+    }
+    let inliers: Vec<bool> = errs.iter().map(|e| *e < tau).collect();
+    let n_in = inliers.iter().filter(|&&k| k).count();
+    if n_in < 3 || 2 * n_in <= obs.len() {
+        return None;
+    }
+    let point = if inliers == keep {
+        first
+    } else {
+        triangulate(cams, &select(&inliers))?
+    };
+    (point.max_error < tau).then_some(RobustPoint { point, inliers })
+}
+
 fn triangulate_consensus(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Option<RobustPoint> {
     let tau2 = p.threshold_px * p.threshold_px;
     // All views agree? Cheap path. The plain DLT decides (a gross outlier shows at the DLT
     // point already; the polish moves points by a fraction of a pixel), and only then is the
     // point polished and checked again.
     if let Some(x0) = crate::dlt::dlt(cams, obs) {
-        let agree = obs.iter().all(|o| {
-            cams[o.cam]
-                .project(&x0)
-                .is_some_and(|q| (q - o.px).norm_squared() < tau2)
-        });
-        if agree {
+        let near: Vec<bool> = obs
+            .iter()
+            .map(|o| {
+                cams[o.cam]
+                    .project(&x0)
+                    .is_some_and(|q| (q - o.px).norm_squared() < tau2)
+            })
+            .collect();
+        let n_near = near.iter().filter(|&&k| k).count();
+        if n_near == obs.len() {
             if let Some(all) = crate::dlt::triangulate_from(cams, obs, x0) {
                 if all.max_error < p.threshold_px {
                     return Some(RobustPoint {
                         point: all,
-                        inliers: vec![true; obs.len()],
+                        inliers: near,
                     });
                 }
+            }
+        } else if n_near >= 3 && 2 * n_near > obs.len() {
+            // A majority agrees with the DLT of all views (a few gross outliers pull the DLT
+            // point by a fraction of their error): refit on it, and keep the result if the
+            // views within the threshold of the refit are again a majority that all fit it.
+            if let Some(r) = trimmed_refit(cams, obs, &near, p.threshold_px) {
+                return Some(r);
             }
         }
     }
