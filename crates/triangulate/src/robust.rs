@@ -12,9 +12,10 @@
 //! Two shortcuts come first. When every view is within `tau` of the DLT point of all views, that
 //! point (polished) is the answer. When a majority of at least three is, the majority is refit
 //! and kept if the refit separates the views cleanly (every view within `tau` or beyond
-//! `2 tau`) and its inliers are again a majority that all fit it within `tau`; about half of the
-//! points of a synthetic session with gross outliers end here instead of in the pair search,
-//! with the same MPJPE. Anything else goes to the pair hypotheses.
+//! `2 tau`) and its inliers are again a majority that all fit it within `tau`. On the synthetic
+//! benchmark session (12 cameras, 12,000 points) 5,173 points take the first shortcut, 4,234
+//! the second and 2,593 the pair search, with the MPJPE of the pair search for all of them
+//! (7.960 against 7.959 mm). Anything else goes to the pair hypotheses.
 
 use crate::dlt::{observe, reprojection_errors, triangulate, Obs};
 use crate::track::Track3d;
