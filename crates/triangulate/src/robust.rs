@@ -12,10 +12,11 @@
 //! Two shortcuts come first. When every view is within `tau` of the DLT point of all views, that
 //! point (polished) is the answer. When a majority of at least three is, the majority is refit
 //! and kept if the refit separates the views cleanly (every view within `tau` or beyond
-//! `2 tau`) and its inliers are again a majority that all fit it within `tau`. On the synthetic
-//! benchmark session (12 cameras, 12,000 points) 5,173 points take the first shortcut, 4,234
-//! the second and 2,593 the pair search, with the MPJPE of the pair search for all of them
-//! (7.960 against 7.959 mm). Anything else goes to the pair hypotheses.
+//! `2 tau`) and its inliers are again a majority that all fit it within `tau`. Anything else
+//! goes to the pair hypotheses. Of the 6,827 points of the synthetic benchmark session (12
+//! cameras, 600 frames x 20 joints) that have a view beyond `tau` of the DLT point, 4,234 end
+//! in the trimmed refit and 2,593 in the pair search, and the stage's MPJPE stays that of the
+//! pair search for all of them (7.960 against 7.959 mm).
 
 use crate::dlt::{observe, reprojection_errors, triangulate, Obs};
 use crate::track::Track3d;
