@@ -667,12 +667,20 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
         }
     }
 
-    /// Rebuild the [`DataModel`] of every point that moved at least `min_move` (m) from where
-    /// its model was built; returns how many were rebuilt.
-    fn refresh(&mut self, x: &[f64]) -> usize {
+    /// Rebuild the [`DataModel`] of every point that moved far enough from where its model was
+    /// built ([`DATA_REFRESH_M`], [`DATA_REFRESH_HUBER_M`]), and update the normal equations
+    /// `h`, `g` at `x` (from [`Self::linearize`]) to the new models. Returns the change of the
+    /// energy at `x`.
+    fn refresh(
+        &mut self,
+        x: &[f64],
+        pat: &BlockPattern,
+        h: &mut [Vec<Matrix3<f64>>],
+        g: &mut [f64],
+    ) -> f64 {
         let jn = self.ctx.joints;
         let near_huber = HUBER_REFRESH_FRACTION * self.ctx.delta;
-        let mut n = 0;
+        let mut de = 0.0;
         for t in 0..self.frames {
             for j in 0..jn {
                 let i = t * jn + j;
@@ -680,27 +688,33 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                     continue;
                 }
                 let p = self.pt(x, t, j);
-                let m = &self.data[i];
-                let moved = (p - m.x0).norm();
-                let min_move = if m.max_r > near_huber {
+                let old = self.data[i];
+                let min_move = if old.max_r > near_huber {
                     DATA_REFRESH_HUBER_M
                 } else {
                     DATA_REFRESH_M
                 };
-                if moved < min_move {
+                if (p - old.x0).norm() < min_move {
                     continue;
                 }
-                n += 1;
-                self.data[i] = DataModel::new(
+                let new = DataModel::new(
                     self.ctx.cams,
                     &self.obs[self.start[i]..self.start[i + 1]],
                     p,
                     self.ctx.params.w_reproj,
                     self.ctx.delta,
                 );
+                let (e_old, g_old) = old.eval(&p);
+                let (e_new, g_new) = new.eval(&p);
+                de += e_new - e_old;
+                h[t][pat.at(j, j)] += new.h - old.h;
+                for a in 0..3 {
+                    g[(t * jn + j) * 3 + a] += g_new[a] - g_old[a];
+                }
+                self.data[i] = new;
             }
         }
-        n
+        de
     }
 
     fn n(&self) -> usize {
@@ -957,8 +971,8 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                     e = en;
                     std::mem::swap(&mut h, &mut hn);
                     std::mem::swap(&mut g, &mut gn);
-                    if !last && self.refresh(x) > 0 {
-                        e = self.linearize(x, pat, &mut h, &mut g);
+                    if !last {
+                        e += self.refresh(x, pat, &mut h, &mut g);
                     }
                     lambda = (lambda / 3.0).max(LM_LAMBDA_MIN);
                     if rel < LM_REL_TOL {
