@@ -95,17 +95,20 @@ const CONFIDENCE: f64 = 0.99;
 /// Pair hypotheses tried at least (when the views disagree).
 const MIN_PAIRS: usize = 4;
 
+/// The observations flagged in `keep` (parallel to `obs`).
+fn selected(obs: &[Obs], keep: &[bool]) -> Vec<Obs> {
+    obs.iter()
+        .zip(keep)
+        .filter(|(_, &k)| k)
+        .map(|(o, _)| *o)
+        .collect()
+}
+
 /// The trimmed refit of [`triangulate_consensus`]: triangulate the views marked in `keep`,
 /// take as inliers the views within `tau` px of that point, and accept them when they are a
 /// majority of at least three whose own refit leaves every one of them within `tau`.
 fn trimmed_refit(cams: &[Camera], obs: &[Obs], keep: &[bool], tau: f64) -> Option<RobustPoint> {
-    let select = |inl: &[bool]| -> Vec<Obs> {
-        obs.iter()
-            .zip(inl)
-            .filter(|(_, &k)| k)
-            .map(|(o, _)| *o)
-            .collect()
-    };
+    let select = |inl: &[bool]| selected(obs, inl);
     let first = triangulate(cams, &select(keep))?;
     let errs = reprojection_errors(cams, obs, &first.x);
     // Every view is clearly in or out: an ambiguous one (between tau and 2 tau) is left to the
@@ -221,13 +224,7 @@ fn triangulate_consensus(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Opti
         .map(|e| *e < p.threshold_px * 1.5)
         .collect();
     // One refit on the hypothesis' inliers, inliers recomputed, then the final refit below.
-    let select = |inl: &[bool]| -> Vec<Obs> {
-        obs.iter()
-            .zip(inl)
-            .filter(|(_, &k)| k)
-            .map(|(o, _)| *o)
-            .collect()
-    };
+    let select = |inl: &[bool]| selected(obs, inl);
     let sel = select(&inliers);
     if sel.len() < 2 {
         return None;
