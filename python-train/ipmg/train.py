@@ -5,9 +5,17 @@ seed, device, data), ``metrics.json`` (per stage: final train loss, validation e
 ``log.jsonl`` (every logged step), ``checkpoints/<stage>.pt`` and ``model.pt`` (the whole
 :class:`ipmg.system.System`).
 
-CUDA: ``--device cuda`` and ``train.amp = true`` (bf16 autocast). Several GPUs:
-``torchrun --nproc_per_node N -m ipmg.cli train ...`` (DDP; rank 0 writes the run folder; EMA
-codebook statistics are all-reduced).
+CUDA: ``--device cuda`` and ``train.amp = true`` (bf16 autocast). Several GPUs (or CPU
+processes, gloo): ``torchrun --nproc_per_node N -m ipmg.cli train ...`` (DDP; rank 0 writes the
+run folder). Every rank builds the same initial model (same seed; the rank offsets the seed only
+after that, for dropout), DDP averages the gradients, the EMA codebook statistics are
+all-reduced inside the quantizer and, since the codebook initialisation and dead-code resets draw
+encoder outputs of the rank's own batch, every tokenizer step ends by copying rank 0's buffers
+to all ranks (:meth:`Dist.sync_buffers`): the ranks hold bit-identical models after every step,
+so the GPT stage encodes its data with the same codebooks on every rank. The train losses in
+``metrics.json`` are means over the ranks. Debugging hook: ``IPMG_DUMP_PARAMS=folder`` makes
+every rank write its final state to ``folder/rank<R>.pt`` (:func:`dump_state`;
+``tests/test_distributed.py`` compares them).
 """
 
 from __future__ import annotations
@@ -96,6 +104,34 @@ class Dist:
         t = torch.tensor([x], device=self.device)
         torch.distributed.all_reduce(t)
         return float(t) / self.world
+
+    def mean_dict(self, d: dict[str, float]) -> dict[str, float]:
+        """Mean over the ranks of each value (every rank passes the same keys); one all-reduce."""
+        if self.world == 1 or not d:
+            return d
+        keys = sorted(d)
+        t = torch.tensor([float(d[k]) for k in keys], dtype=torch.float64, device=self.device)  # (K,)
+        torch.distributed.all_reduce(t)
+        return {k: float(v) / self.world for k, v in zip(keys, t.tolist())}
+
+    @torch.no_grad()
+    def sync_buffers(self, m: nn.Module) -> None:
+        """Copy rank 0's buffers of ``m`` to every rank, one broadcast per dtype. The EMA
+        quantizer all-reduces its statistics, but its data-dependent initialisation and its
+        dead-code resets pick encoder outputs of this rank's batch with this rank's generator;
+        without this the codebooks of the ranks drift apart."""
+        if self.world == 1:
+            return
+        groups: dict[torch.dtype, list[torch.Tensor]] = {}
+        for b in m.buffers():
+            groups.setdefault(torch.uint8 if b.dtype == torch.bool else b.dtype, []).append(b)
+        for dtype, bufs in groups.items():
+            flat = torch.cat([b.reshape(-1).to(dtype) for b in bufs])  # (sum of numels,)
+            torch.distributed.broadcast(flat, 0)
+            off = 0
+            for b in bufs:
+                b.copy_(flat[off : off + b.numel()].view(b.shape).to(b.dtype))
+                off += b.numel()
 
 
 def _masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -242,6 +278,7 @@ def train_tokenizer(sysm: System, name: str, train_w: Windows, cfg: dict, device
             loss.backward()
             torch.nn.utils.clip_grad_norm_(tok.parameters(), 1.0)
             opt.step()
+            dist.sync_buffers(tok)  # rank 0's codebooks everywhere (see Dist.sync_buffers)
             if step < epochs * steps_per_epoch:
                 sched.step()
             step += 1
@@ -249,7 +286,7 @@ def train_tokenizer(sysm: System, name: str, train_w: Windows, cfg: dict, device
             if dist.main and step % cfg["train"]["log_every"] == 0:
                 log({"stage": name, "epoch": ep, "step": step, "beta": beta, **last})
     tok.eval()
-    return last
+    return dist.mean_dict(last)
 
 
 @torch.no_grad()
@@ -412,7 +449,7 @@ def train_gpt(sysm: System, codes: dict, mel: np.ndarray, cfg: dict, device: str
             if dist.main and step % cfg["train"]["log_every"] == 0:
                 log({"stage": "gpt", "epoch": ep, "step": step, **last})
     gpt.eval()
-    return last
+    return dist.mean_dict(last)
 
 
 @torch.no_grad()
@@ -464,7 +501,7 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
     ``init`` starts from an existing run/bundle (e.g. train only ``gpt`` on frozen tokenizers)."""
     dist = Dist(device)
     device = dist.device
-    seed_everything(cfg["seed"] + dist.rank)
+    seed_everything(cfg["seed"])  # the same initial model on every rank
     run = Path(out)
     if dist.main:
         (run / "checkpoints").mkdir(parents=True, exist_ok=True)
@@ -489,6 +526,8 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
         stats = set_stats(sysm, tr)
         if dist.main:
             _write_json(run / "stats.json", stats)
+    if dist.rank:
+        seed_everything(cfg["seed"] + dist.rank)  # per-rank dropout (rank 0 keeps the single-process stream)
     metrics: dict = {"train_windows": len(tr), "val_windows": len(va), "train_sessions": len({m["session"] for m in tr.meta}), "val_sessions": len({m["session"] for m in va.meta})}
     t0 = time.time()
     for name in ("petvae", "body", "hand", "transl"):
@@ -515,6 +554,23 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
         save_system(sysm, run / "model.pt", {"metrics": metrics})
         _write_json(run / "metrics.json", metrics)
         log({"stage": "done", **{k: v for k, v in metrics.get("tokenizers_val", {}).items() if k.endswith("_mm")}})
+    dump = os.environ.get("IPMG_DUMP_PARAMS")
+    if dump:
+        dump_state(sysm, metrics, dist, dump)
     if dist.world > 1:
         torch.distributed.destroy_process_group()
     return metrics
+
+
+def dump_state(sysm: System, metrics: dict, dist: Dist, folder: str | Path) -> Path:
+    """Debugging hook (``IPMG_DUMP_PARAMS=folder``): every rank writes ``folder/rank<R>.pt``
+    with ``state`` (the System's state dict on CPU: parameters and buffers, EMA codebooks
+    included), ``metrics`` (this rank's), ``rank`` and ``world``, so that a test can check that
+    the ranks of a torchrun job trained one model (``tests/test_distributed.py``)."""
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"rank{dist.rank}.pt"
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save({"state": {k: v.detach().cpu().clone() for k, v in sysm.state_dict().items()}, "metrics": metrics, "rank": dist.rank, "world": dist.world}, tmp)
+    tmp.replace(path)
+    return path

@@ -1,20 +1,50 @@
 """Training windows from an ipet dataset (§6.1): 30 fps, T frames, stride, canonical frame.
 
 :func:`load_windows` is the loader part B (baselines, evaluation) and training share.
+
+Cache: the windows of one call (log-mels, canonical frames) are built once and kept in
+``<data>/.ipmg-cache/windows-<args>-<files>.npz`` (uncompressed npz: the arrays, the meta as
+JSON and the full cache key). ``<args>`` hashes the arguments (split or session list, window,
+stride, source, audio options), a format version and the source of ``windows.py``,
+``features.py`` and ``data.py``; ``<files>`` hashes ``dataset.toml`` and every session's
+``session.toml``, ``gt/*.npz``, audio file, ``triangulated/*.npz`` and precomputed feature file
+(size and mtime in ns). Touching or replacing any of them builds a new entry (the stale
+entries of the same arguments are deleted). Files are written to a temporary name and renamed,
+so concurrent writers (torchrun ranks) never see a partial file; an entry that cannot be read
+or whose key does not match is rebuilt with a warning, never trusted. Building prints one line
+on stderr. ``IPMG_CACHE=0`` disables the cache (no reads, no writes); a read-only dataset
+folder only loses the cache (a warning). ``rm -r <data>/.ipmg-cache`` clears it.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
+import os
+import sys
+import time
+import tomllib
+import uuid
+import warnings
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .data import Session, load_dataset
+from .data import Dataset, Session, load_dataset
 from .features import FPS, Motion, make_window, precomputed_window, resample_audio, resample_motion, window_starts
 
 #: keys of the stacked arrays returned by :func:`load_windows` (B = windows)
 ARRAY_KEYS = ("body_rot", "body_pos", "hand_rot", "hand_pos", "body_local", "root", "hand_local", "mask", "mel", "origin", "heading", "dog", "pet", "transl", "bones", "behaviour")
+
+#: folder of the window cache inside the dataset folder
+CACHE_DIR = ".ipmg-cache"
+#: bump when the cache file layout changes
+CACHE_VERSION = 1
+#: modules whose source decides the windows; editing one invalidates every cache entry
+_CODE_FILES = ("windows.py", "features.py", "data.py")
 
 
 @dataclass
@@ -114,9 +144,28 @@ def load_windows(
     ``window_rate`` (0 = ``feature_rate``) by ``features.precomputed_window``), ``origin`` (B,3), ``heading`` (B,), ``dog``/``pet`` (B,T,20,3),
     ``transl`` (B,T,2), ``bones`` (B,20), ``behaviour`` (B,T) uint8 (255 = unknown/padding)."""
     ds = load_dataset(root)
-    ids = sessions if sessions is not None else ds.session_ids(split)
+    ids = list(sessions) if sessions is not None else ds.session_ids(split)
     if not ids:
         raise ValueError(f"{Path(root) / 'dataset.toml'}: no sessions with split = {split!r}")
+    if audio_features not in ("logmel", "precomputed"):
+        raise ValueError(f"audio_features = {audio_features!r}: use \"logmel\" or \"precomputed\"")
+    opts = {"window": int(window), "stride": int(stride), "source": source, "audio_features": audio_features, "feature_file": feature_file, "feature_rate": float(feature_rate), "window_rate": float(window_rate)}
+    if not cache_enabled():
+        return _build_windows(ds, ids, **opts)
+    args = {"version": CACHE_VERSION, "code": _code_hash(), "split": split, "sessions": ids, **opts}
+    path, key = _cache_path(ds, args)
+    hit = _read_cache(path, key)
+    if hit is not None:
+        return hit
+    t0 = time.time()
+    w = _build_windows(ds, ids, **opts)
+    where = f"cached in {path}" if _write_cache(path, key, w) else "not cached"
+    print(f"ipmg: built {len(w)} windows ({split}, {len(ids)} sessions) in {time.time() - t0:.1f} s, {where}", file=sys.stderr, flush=True)
+    return w
+
+
+def _build_windows(ds: Dataset, ids: list[str], window: int, stride: int, source: str, audio_features: str, feature_file: str, feature_rate: float, window_rate: float) -> Windows:
+    """:func:`load_windows` without the cache."""
     cols: dict[str, list[np.ndarray]] = {k: [] for k in ARRAY_KEYS}
     meta: list[dict] = []
     for sid in ids:
@@ -134,8 +183,6 @@ def load_windows(
             if pre.ndim != 2 or not np.isfinite(pre).all():
                 raise ValueError(f"{mp}: shape {pre.shape}, expected finite (frames, D) features; recompute them")
             pre = pre.astype(np.float32)
-        elif audio_features != "logmel":
-            raise ValueError(f"audio_features = {audio_features!r}: use \"logmel\" or \"precomputed\"")
         for st in window_starts(m.frames, window, stride):
             w = make_window(m, st, window)
             w["bones"] = extras["bones"]
@@ -148,8 +195,107 @@ def load_windows(
             w["behaviour"] = b
             for k in ARRAY_KEYS:
                 cols[k].append(w[k])
-            meta.append({"session": sid, "dog": s.info["dog"], "human": s.info["human"], "category": s.info["category"], "start": st, "frames": int(w["mask"].sum())})
-    return Windows({k: np.stack(v) for k, v in cols.items()}, meta)
+            meta.append({"session": sid, "dog": s.info["dog"], "human": s.info["human"], "category": s.info["category"], "start": int(st), "frames": int(w["mask"].sum())})
+    # through JSON, as the cache stores it: a cached and a fresh load give equal meta of equal types
+    return Windows({k: np.stack(v) for k, v in cols.items()}, json.loads(json.dumps(meta)))
 
 
-__all__ = ["Windows", "load_windows", "session_motion", "FPS"]
+def cache_enabled() -> bool:
+    """False when the environment sets ``IPMG_CACHE=0``."""
+    return os.environ.get("IPMG_CACHE", "1").strip() != "0"
+
+
+def _code_hash() -> str:
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for name in _CODE_FILES:
+        h.update(name.encode() + b"\0" + (here / name).read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _stat(path: Path, rel: str) -> list:
+    """[relative name, size, mtime ns] of a file, or [name, None, None] when it is missing."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return [rel, None, None]
+    return [rel, st.st_size, st.st_mtime_ns]
+
+
+def _session_files(root: Path, sid: str, feature_file: str | None) -> list[list]:
+    """Size and mtime of every file of session ``sid`` that :func:`session_motion` may read,
+    and of ``feature_file`` (precomputed audio features) unless None."""
+    s = root / "sessions" / sid
+    rel = lambda p: p.relative_to(root).as_posix()  # noqa: E731
+    out = [_stat(s / "session.toml", rel(s / "session.toml"))]
+    try:
+        with open(s / "session.toml", "rb") as f:
+            audio = tomllib.load(f).get("audio", {}).get("file")
+    except (OSError, tomllib.TOMLDecodeError):
+        audio = None
+    for p in [*sorted((s / "gt").glob("*.npz")), *sorted((s / "triangulated").glob("*.npz"))]:
+        out.append(_stat(p, rel(p)))
+    if isinstance(audio, str):
+        out.append(_stat(s / audio, rel(s / audio)))
+    if feature_file is not None:
+        out.append(_stat(s / feature_file, rel(s / feature_file)))
+    return out
+
+
+def _cache_path(ds: Dataset, args: dict) -> tuple[Path, str]:
+    """The cache file of one :func:`load_windows` call and its full key (JSON)."""
+    files = [_stat(ds.root / "dataset.toml", "dataset.toml")]
+    for sid in args["sessions"]:
+        files += _session_files(ds.root, sid, args["feature_file"] if args["audio_features"] == "precomputed" else None)
+    a = json.dumps(args, sort_keys=True)
+    f = json.dumps(files)
+    name = f"windows-{hashlib.sha256(a.encode()).hexdigest()[:16]}-{hashlib.sha256(f.encode()).hexdigest()[:16]}.npz"
+    return ds.root / CACHE_DIR / name, json.dumps({"args": json.loads(a), "files": files}, sort_keys=True)
+
+
+def _read_cache(path: Path, key: str) -> Windows | None:
+    """The cached windows, or None when there are none; a damaged or mismatched entry warns and
+    reads as None (it is then rebuilt and replaced)."""
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if str(z["__key__"]) != key:
+                raise ValueError("its key does not match the request")
+            meta = json.loads(str(z["__meta__"]))
+            arrays = {k: z[k] for k in ARRAY_KEYS}  # reading a member checks its zip CRC
+        if not isinstance(meta, list) or any(v.shape[:1] != (len(meta),) for v in arrays.values()):
+            raise ValueError(f"{len(meta)} meta records do not match the arrays' leading axis")
+    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as e:
+        warnings.warn(f"{path}: unreadable window cache ({type(e).__name__}: {e}); rebuilding it", RuntimeWarning, stacklevel=3)
+        return None
+    return Windows(arrays, meta)
+
+
+def _write_cache(path: Path, key: str, w: Windows) -> bool:
+    """Write ``w`` to ``path`` atomically (temporary file + rename) and delete the stale entries
+    of the same arguments; a folder that cannot be written only warns (returns False)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ignore = path.parent / ".gitignore"
+        if not ignore.exists():
+            ignore.write_text("# ipmg window cache (ipmg/windows.py); safe to delete\n*\n")
+        with open(tmp, "wb") as f:
+            np.savez(f, __key__=np.array(key), __meta__=np.array(json.dumps(w.meta)), **w.arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        args_part = path.name.rsplit("-", 1)[0]
+        for old in path.parent.glob(f"{args_part}-*.npz"):
+            if old.name != path.name:
+                old.unlink(missing_ok=True)
+    except OSError as e:
+        warnings.warn(f"{path}: cannot write the window cache ({e}); continuing without it", RuntimeWarning, stacklevel=3)
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        return False
+    return True
+
+
+__all__ = ["Windows", "load_windows", "session_motion", "cache_enabled", "CACHE_DIR", "FPS"]
