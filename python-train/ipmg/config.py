@@ -39,7 +39,10 @@ DEFAULTS: dict[str, Any] = {
         "stride": 50,
         "source": "gt",  # gt | triangulated
     },
-    "petvae": dict(_TOKENIZER, codebook=1024, beta=0.02, beta_warmup_epochs=50, bone_loss=True, bone_weight=1.0),
+    # frame: "canonical" = the pose as the window's canonical frame sees it (the dog's heading is
+    # part of every code); "dog" = per frame in the dog's own heading (TailBase -> Withers) plus
+    # the heading as its own (cos, sin) channel, composed back inside the decoder graph
+    "petvae": dict(_TOKENIZER, codebook=1024, beta=0.02, beta_warmup_epochs=50, bone_loss=True, bone_weight=1.0, frame="canonical"),
     "body": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),
     "hand": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50, both=False),  # both: one stream with both hands (525 layout)
     "transl": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),
@@ -207,5 +210,7 @@ def validate(cfg: dict) -> None:
         raise ValueError("`audio.feature_dim` must be 80 (mel bands) with `audio.features = \"logmel\"`")
     if a["features"] == "precomputed" and not (float(a["feature_rate"]) > 0 and float(a["window_rate"]) >= 0):
         raise ValueError("`audio.feature_rate` must be > 0 and `audio.window_rate` >= 0")
+    if cfg["petvae"]["frame"] not in ("canonical", "dog"):
+        raise ValueError(f"`petvae.frame` must be \"canonical\" or \"dog\", got {cfg['petvae']['frame']!r}")
     if cfg["data"]["source"] not in ("gt", "triangulated"):
         raise ValueError("`data.source` must be `gt` or `triangulated`")

@@ -10,6 +10,8 @@ Run folder::
     RUN/run.json              argv, git revision, data, configs (IPMG, evaluator, baselines)
     RUN/evaluator.pt          the evaluator's networks (identity classifier, contrastive pairs)
     RUN/evaluator.json        its own numbers: identity accuracy on val, GT R-precision
+RUN/behaviour.pt          the behaviour classifier of the reaction table (ipmg.evaluation.reaction)
+RUN/reaction.json         per row: the full reaction report (per word, per modality, per event)
     RUN/models/ipmg/          the full IPMG run (``ipmg train`` layout)
     RUN/models/<row>.pt       GPT of each ablation / k-means variant, seq2seq, dit; PetVAE w/o bone
     RUN/samples/<row>.npz     generated canonical dog motion ``dog`` (seeds, N, T, 20, 3)
@@ -55,7 +57,10 @@ TITLES = {
     "4": "Table 4: ablation on input modalities",
     "5": "Table 5: ablation on the PetVAE bone constraint (reconstruction of the val windows)",
     "8": "Table 8: audio modality ablation",
+    "R": "Reaction to commands (command following, ipmg.evaluation.reaction)",
 }
+#: columns of the reaction table: overall fidelity, per modality, dominant-behaviour agreement
+COLUMNS_R = [("fidelity", "Fidelity ↑"), ("fidelity_voice", "voice only ↑"), ("fidelity_gesture", "gesture only ↑"), ("fidelity_both", "both ↑"), ("agreement", "Agreement ↑")]
 
 
 class TablesError(ValueError):
@@ -180,6 +185,19 @@ class Tables:
         _write_json(self.out / "evaluator.json", info)
         _log(f"evaluator: val identity accuracy {acc:.3f}; GT R-precision hand {gt['rprec_hand']['mean']:.3f} body {gt['rprec_body']['mean']:.3f}")
         return ev
+
+    def behaviour_classifier(self) -> Any:
+        from .evaluation.reaction import BehaviourClassifier, fit_classifier
+
+        path = self.out / "behaviour.pt"
+        if self.resume and path.exists():
+            _log("reaction: reusing behaviour.pt")
+            return BehaviourClassifier.load(path)
+        t0 = time.time()
+        clf = fit_classifier(self.train_w, self.val_w)
+        clf.save(path)
+        _log(f"reaction: behaviour classifier val frame accuracy {clf.info['val_accuracy']:.3f} (majority {clf.info['val_majority_rate']:.3f}, {time.time() - t0:.0f} s)")
+        return clf
 
     # ------------------------------------------------------------------ models
     def full_ipmg(self) -> Any:
@@ -306,13 +324,28 @@ class Tables:
             "dit": lambda: self.baseline("dit"),
         }
         results: dict[str, dict] = {}
+        reactions: dict[str, dict] = {}
         seeds = list(range(self.seeds))
+        clf, gt_reaction, reaction_note = None, None, None
+        if ev is not None and "R" in self.tables:
+            from .evaluation.reaction import ReactionError
+
+            clf = self.behaviour_classifier()
+            try:
+                gt_reaction = self.reaction(clf, None)
+            except ReactionError as e:
+                clf, reaction_note = None, f"reaction table skipped: {e}"
+                _log(reaction_note)
         for key in [k for k in makers if k in need]:
             dog = self.samples(key, makers[key])
             if ev is None:
                 continue
             results[key] = ev.score_runs(list(dog), self.val_clips, seeds)
             _log(f"{key}: " + ", ".join(f"{m} {results[key][m]['mean']:.3f}" for m, _ in COLUMNS))
+            if clf is not None and key in TABLES["R"]:
+                reactions[key] = self.reaction(clf, dog)
+                results[key].update(reaction_cells(reactions[key]))
+                _log(f"{key}: reaction fidelity {reactions[key]['fidelity']:.3f}, agreement {reactions[key]['agreement']:.3f}")
         if ev is None:
             if "petvae_no_bone" in need:
                 self.petvae_no_bone()
@@ -336,10 +369,29 @@ class Tables:
             "tables": {t: TABLES[t] for t in self.tables},
             "checks": orderings(results, self.tables),
         }
+        if reaction_note:
+            report["reaction_note"] = reaction_note
+        if reactions and gt_reaction is not None:
+            gt_rep = gt_reaction
+            report["reaction"] = {
+                "classifier": gt_rep["classifier"],
+                "events": gt_rep["events"],
+                "control_moments": gt_rep["control_moments"],
+                "gt_per_word": gt_rep["per_word"],
+                "gt_base_rate": gt_rep["base_rate_gt"],
+            }
+            _write_json(self.out / "reaction.json", {"gt": gt_rep, **reactions})
         _write_json(self.out / "tables.json", report)
         _write_text(self.out / "tables.md", markdown(report))
         _log(f"wrote {self.out / 'tables.md'} and tables.json ({report['seconds']:.0f} s)")
         return report
+
+    def reaction(self, clf: Any, dog: np.ndarray | None) -> dict:
+        """Reaction report (:func:`ipmg.evaluation.reaction.score_tracks`) of samples ``dog``
+        (seeds, N, T, 20, 3) on the val windows; None: the ground truth alone."""
+        from .evaluation.reaction import score_tracks, window_tracks
+
+        return score_tracks(clf, window_tracks(self.val_w, self.data, dog))
 
     @torch.no_grad()
     def reconstruction(self, ev: Evaluator, petvae: Any) -> dict:
@@ -371,8 +423,19 @@ class Tables:
         return summarise(runs)
 
 
+def reaction_cells(rep: dict) -> dict:
+    """Cells of the reaction table from a report: {"fidelity": {"mean", "ci95", "values"}, ...};
+    per-modality cells are the mean over seeds (CI 0 where only the mean is known)."""
+    cells = {"fidelity": {"mean": rep["fidelity"], "ci95": rep["fidelity_ci95"], "values": rep["fidelity_per_seed"]}, "agreement": {"mean": rep["agreement"], "ci95": rep["agreement_ci95"]}}
+    for m in ("voice", "gesture", "both"):
+        cell = rep["per_modality"].get(m)
+        cells[f"fidelity_{m}"] = {"mean": float(cell["fidelity"]) if cell else float("nan"), "ci95": 0.0}
+    return cells
+
+
 def orderings(rows: dict[str, dict], tables: list[str]) -> list[dict]:
-    """The paper's claims as checks on the means: ``better`` has the lower FID (or error)."""
+    """The paper's claims as checks on the means: ``better`` has the lower FID (or error);
+    for the reaction table (higher is better) IPMG has a higher fidelity than every other row."""
     claims: list[tuple[str, str, str, str]] = []
     if "3" in tables:
         for m in ("fid_k", "fid_s"):
@@ -383,12 +446,16 @@ def orderings(rows: dict[str, dict], tables: list[str]) -> list[dict]:
         claims += [("5", m, "petvae", "petvae_no_bone") for m in ("fid_s", "mpjpe_mm", "vel_mm")]
     if "8" in tables:
         claims += [("8", m, "ipmg", "ipmg_no_audio") for m in ("fid_k", "fid_s")]
+    if "R" in tables:
+        claims += [("R", "fidelity", "ipmg", o) for o in TABLES["R"] if o != "ipmg"]
     out = []
     for table, metric, better, worse in claims:
-        if better not in rows or worse not in rows:
+        if better not in rows or worse not in rows or metric not in rows[better] or metric not in rows[worse]:
             continue
         b, w = rows[better][metric], rows[worse][metric]
         gap = w["mean"] - b["mean"]
+        if table == "R":  # higher is better
+            gap = -gap
         out.append(
             {
                 "table": table,
@@ -421,7 +488,7 @@ def markdown(rep: dict) -> str:
     ]
     rows = rep["rows"]
     for t, keys in rep["tables"].items():
-        cols = COLUMNS_5 if t == "5" else COLUMNS
+        cols = COLUMNS_5 if t == "5" else (COLUMNS_R if t == "R" else COLUMNS)
         lines += [f"## {TITLES[t]}", "", "| | " + " | ".join(h for _, h in cols) + " |", "|---" * (len(cols) + 1) + "|"]
         for k in keys:
             if k not in rows:
@@ -431,11 +498,22 @@ def markdown(rep: dict) -> str:
         if t == "3":
             gt = rep["reference_gt"]
             lines.append("| *val ground truth* | 0 | 0 | " + " | ".join(_fmt(gt[m]) for m in ("rprec_hand", "rprec_body", "div_k", "div_s")) + " |")
+        if t == "R" and "reaction" in rep:
+            r = rep["reaction"]
+            c = r["classifier"]
+            lines += [
+                "",
+                f"Fidelity: sum over the {r['events']} val command events of (generated carried out - generated base rate) / the same for the ground-truth dog "
+                f"(1 = reacts like the real dog, 0 = no more than at the {r['control_moments']} control moments); agreement: dominant behaviour in the response window equals the ground truth's. "
+                f"Behaviour classifier: val frame accuracy {c.get('val_accuracy', float('nan')):.3f} (majority class {c.get('val_majority_rate', float('nan')):.3f}). "
+                "Ground truth per command (carried out / at control): " + ", ".join(f"{w} {v['gt']:.2f} / {v['gt_control']:.2f} (n={v['n']})" for w, v in r["gt_per_word"].items()) + ". Per-word rates of every row: reaction.json.",
+            ]
         lines.append("")
     lines += ["## The paper's orderings", "", "| table | metric | claim | holds | beyond CI |", "|---|---|---|---|---|"]
     for c in rep["checks"]:
+        rel = ">" if c["table"] == "R" else "<"
         lines.append(
-            f"| {c['table']} | {c['metric']} | {c['better']} ({c['values'][0]:.2f}) < {c['worse']} ({c['values'][1]:.2f}) | "
+            f"| {c['table']} | {c['metric']} | {c['better']} ({c['values'][0]:.2f}) {rel} {c['worse']} ({c['values'][1]:.2f}) | "
             f"{'yes' if c['holds'] else '**no**'} | {'yes' if c['significant'] else 'no'} |"
         )
     lines.append("")
@@ -454,7 +532,7 @@ def cli_main(argv: list[str]) -> int:
     p.add_argument("--eval-config", default=None, help="evaluator config (default configs/eval_<config>.toml)")
     p.add_argument("--baseline-config", default=None, help="baseline config (default configs/baseline_<config>.toml)")
     p.add_argument("--seeds", type=int, default=None, help="sampling seeds per model (default: the eval config's `repeats`)")
-    p.add_argument("--tables", default="3,4,5,8", help="comma-separated subset of 3,4,5,8")
+    p.add_argument("--tables", default="3,4,5,8,R", help="comma-separated subset of 3,4,5,8,R (R: reaction to commands)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="IPMG config override, e.g. gpt.epochs=5")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
@@ -466,7 +544,7 @@ def cli_main(argv: list[str]) -> int:
     tables = [t.strip() for t in a.tables.split(",") if t.strip()]
     bad = [t for t in tables if t not in TABLES]
     if bad:
-        print(f"error: --tables {a.tables}: unknown table(s) {bad}; choose from 3,4,5,8", file=sys.stderr)
+        print(f"error: --tables {a.tables}: unknown table(s) {bad}; choose from 3,4,5,8,R", file=sys.stderr)
         return 2
     try:
         tb = Tables(Path(a.data), Path(a.out), a.config, a.eval_config, a.baseline_config, a.seeds, a.device, a.resume, tables, a.set)

@@ -163,7 +163,7 @@ class TokenizerLoss(nn.Module):
         parts["perplexity"] = vq["perplexity"]
         c = self.cfg[self.name]
         if self.name == "petvae" and c["bone_loss"] and bones is not None:
-            pet = self.tok.denorm("pet", out["pet"])
+            pet = self.tok.denorm("pet", out["pet"])  # (B,T,20,3), bone lengths do not depend on the frame
             bl = dog_bone_lengths(pet)
             lb = _masked_mse(bl, bones[:, None, :].expand_as(bl), mask)
             q = self.tok.vq.lookup(self.tok.vq.codes(_z.detach()))

@@ -7,7 +7,7 @@ import torch
 from tiny import tiny_config
 
 from ipmg.models.gpt import IPMG, vocab_layout
-from ipmg.models.tokenizer import EMAQuantizer, PetVAE, rot6d
+from ipmg.models.tokenizer import EMAQuantizer, PetVAE, pet_from_dog_frame, pet_to_dog_frame, rot6d
 from ipmg.system import System
 
 
@@ -57,6 +57,31 @@ def test_tokenizer_shapes_and_bone_regressor() -> None:
         pet, bones = pv.decode(codes)
     assert pet.shape == (3, 120, 20, 3) and bones.shape == (3, 20)
     assert float(bones[:, 7].abs().max()) == 0.0 and float(bones.min()) >= 0.0
+
+
+def test_dog_frame_round_trip_and_heading_invariance() -> None:
+    torch.manual_seed(0)
+    pet = torch.randn(2, 50, 20, 3) * 0.3
+    pet[..., 7, :2] = 0.0  # the pet pose is relative to the withers ground point
+    local, heading = pet_to_dog_frame(pet)
+    assert heading.shape == (2, 50, 2)
+    assert torch.allclose(heading.norm(dim=-1), torch.ones(2, 50), atol=1e-5)
+    assert torch.allclose(pet_from_dog_frame(local, 3.0 * heading), pet, atol=1e-5)  # any heading length
+    # the local pose does not depend on which way the dog faces; TailBase lies on -x
+    th = torch.tensor(1.1)
+    rot = torch.tensor([[torch.cos(th), -torch.sin(th), 0.0], [torch.sin(th), torch.cos(th), 0.0], [0.0, 0.0, 1.0]])
+    local2, _ = pet_to_dog_frame(pet @ rot.T)
+    assert torch.allclose(local, local2, atol=1e-5)
+    assert float(local[..., 6, 1].abs().max()) < 1e-5 and float(local[..., 6, 0].max()) <= 0.0
+    zero_local, zero_heading = pet_to_dog_frame(torch.zeros(1, 4, 20, 3))  # padding stays zero
+    assert float(zero_local.abs().max()) == 0.0 and float(zero_heading.abs().max()) == 0.0
+    cfg = tiny_config()
+    cfg["petvae"]["frame"] = "dog"
+    pv = PetVAE(cfg)
+    assert pv.dims == {"pet": 60, "heading": 2}
+    with torch.no_grad():
+        out, _ = pv.decode(pv.encode({"pet": pet[:, :48]}))
+    assert out.shape == (2, 48, 20, 3)
 
 
 def _gpt(**ab) -> tuple[IPMG, dict]:

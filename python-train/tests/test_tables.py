@@ -78,6 +78,8 @@ def test_tables_files_and_numbers(tiny):
     # seq2seq is greedy: both seeds share the samples, so its FIDs have no spread
     assert rows["seq2seq"]["fid_s"]["ci95"] == 0.0
     assert len(rep["checks"]) == 15
+    # 4 s sessions hold no command with a whole 4 s response window: no reaction table, said so
+    assert "no scorable command events" in rep["reaction_note"]
     md = (out / "tables.md").read_text()
     for title in ("Table 3", "Table 4", "Table 5", "Table 8", "The paper's orderings"):
         assert title in md
@@ -104,7 +106,7 @@ def test_resume_reuses_everything(tiny):
 def test_bad_arguments(tiny, tmp_path, capsys):
     _root, _out, args = tiny
     assert cli_main([*args, "--tables", "9"]) == 2
-    assert "choose from 3,4,5,8" in capsys.readouterr().err
+    assert "choose from 3,4,5,8,R" in capsys.readouterr().err
     bad = list(args)
     bad[bad.index("--eval-config") + 1] = str(tmp_path / "missing.toml")
     assert cli_main(bad) == 1

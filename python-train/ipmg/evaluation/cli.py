@@ -3,6 +3,8 @@
     ipmg eval fit   --data D --out runs/eval [--config small|paper|FILE]
     ipmg eval score --evaluator runs/eval/evaluator.pt --data D --run runs/small [--seeds 3]
     ipmg eval score --evaluator runs/eval/evaluator.pt --data D --generated gen.npz
+    ipmg eval reaction --data D --run runs/small --out runs/reaction [--classifier behaviour.pt]
+    ipmg eval reaction --data D --sessions --classifier runs/reaction/behaviour.pt --split all
 
 Scores are computed on the validation windows of ``D`` (T and stride from ``--config``'s
 IPMG config, val stride ``--val-stride``). ``--generated`` is an npz with ``dog``
@@ -76,12 +78,30 @@ def main(argv: list[str]) -> int:
     s.add_argument("--seeds", type=int, default=None, help="default: the evaluator's `repeats`")
     s.add_argument("--out", default=None, help="write the metrics JSON here")
     s.add_argument("--threads", type=int, default=None)
+    r = sub.add_parser("reaction", help="command following: does the generated dog carry out the commands? (fidelity, per word and modality)")
+    r.add_argument("--data", required=True, help="dataset whose --split sessions are scored")
+    r.add_argument("--out", default=None, help="folder for reaction.json, reaction.md (and behaviour.pt when trained here)")
+    r.add_argument("--classifier", default=None, help="behaviour.pt from an earlier run; default: train one on --train-data's train split")
+    r.add_argument("--train-data", default=None, help="dataset the behaviour classifier is trained on (default --data)")
+    rg = r.add_mutually_exclusive_group(required=True)
+    rg.add_argument("--run", help="IPMG run folder or model.pt, sampled on the windows with --seeds seeds")
+    rg.add_argument("--generated", help="npz with `dog` (S, N, T, 20, 3): canonical dog motion for the windows")
+    rg.add_argument("--sessions", action="store_true", help="score generated/<--name>.npz of each session (from `ipet generate`)")
+    rg.add_argument("--gt-only", action="store_true", help="only the ground-truth rates (classifier check, base rates)")
+    r.add_argument("--name", default="ipmg", help="with --sessions: generated/<name>.npz")
+    r.add_argument("--split", default="val", choices=("val", "train", "all"))
+    r.add_argument("--config", default="small", help="IPMG config giving the window length T")
+    r.add_argument("--val-stride", type=int, default=50)
+    r.add_argument("--seeds", type=int, default=3)
+    r.add_argument("--threads", type=int, default=None)
     a = p.parse_args(argv)
     if a.threads:
         torch.set_num_threads(a.threads)
     try:
         if a.cmd == "fit":
             return _fit(a)
+        if a.cmd == "reaction":
+            return _reaction(a)
         return _score(a)
     except (EvalError, FileNotFoundError, ValueError, KeyError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -142,6 +162,59 @@ def _score(a: argparse.Namespace) -> int:
         tmp = path.with_name(f".{path.name}.tmp")
         tmp.write_text(json.dumps({"seeds": seeds, "val_windows": len(va), "metrics": summary}, indent=2) + "\n")
         tmp.replace(path)
+    return 0
+
+
+def _reaction(a: argparse.Namespace) -> int:
+    from ..config import load_config
+    from ..data import load_dataset
+    from ..windows import load_windows
+    from . import reaction as R
+
+    out = Path(a.out) if a.out else None
+    if out:
+        out.mkdir(parents=True, exist_ok=True)
+    cfg = load_config(a.config)
+    d = cfg["data"]
+    if a.classifier:
+        clf = R.BehaviourClassifier.load(a.classifier)
+    else:
+        src = a.train_data or a.data
+        print(f"training the behaviour classifier on {src} (train split)", file=sys.stderr)
+        tr = load_windows(src, "train", d["window"], d["stride"], "gt")
+        try:
+            va = load_windows(src, "val", d["window"], a.val_stride, "gt")
+        except ValueError:
+            va = None
+        clf = R.fit_classifier(tr, va)
+        if out:
+            clf.save(out / "behaviour.pt")
+    split = None if a.split == "all" else a.split
+    if a.sessions:
+        tracks = R.session_tracks(a.data, load_dataset(a.data).session_ids(split), a.name)
+    else:
+        w = load_windows(a.data, split, d["window"], a.val_stride, "gt")
+        gen = None
+        if a.run:
+            from ..system import load_system
+
+            sysm = load_system(a.run)
+            gen = np.stack([sysm.generate(w.arrays, samples=1, seed=s)["dog"][:, 0] for s in range(a.seeds)])
+        elif a.generated:
+            with np.load(a.generated) as z:
+                if "dog" not in z.files:
+                    raise EvalError(f"{a.generated}: no array `dog`; expected (S, N, T, 20, 3) canonical dog motion")
+                gen = z["dog"]
+            gen = gen[None] if gen.ndim == 4 else gen
+        tracks = R.window_tracks(w, a.data, gen)
+    rep = R.score_tracks(clf, tracks)
+    md = R.markdown(rep)
+    print(md)
+    if out:
+        from ..tables import _write_json, _write_text
+
+        _write_json(out / "reaction.json", rep)
+        _write_text(out / "reaction.md", md)
     return 0
 
 

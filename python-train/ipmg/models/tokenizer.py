@@ -304,17 +304,63 @@ def transl_tokenizer(cfg: dict) -> VQTokenizer:
 
 
 class PetVAE(VQTokenizer):
-    """The dog-motion tokenizer: (T, 20, 3) pose -> codes, with the Bone Length Regressor."""
+    """The dog-motion tokenizer: (T, 20, 3) pose -> codes, with the Bone Length Regressor.
+
+    Input and output are always the pet pose of the canonical frame (relative to the withers
+    ground point). With ``petvae.frame = "dog"`` the encoder first turns each frame into the
+    dog's own heading (:func:`pet_to_dog_frame`) and adds the heading as a (cos, sin) stream;
+    the decoder predicts both and composes them back (:func:`pet_from_dog_frame`), so a code
+    means a posture whatever way the dog faces, and the exported graphs keep their interface."""
 
     def __init__(self, cfg: dict):
-        super().__init__({"pet": ("pos", (20, 3))}, cfg["petvae"])
+        frame = cfg["petvae"].get("frame", "canonical")
+        streams: dict[str, tuple[str, tuple[int, ...]]] = {"pet": ("pos", (20, 3))}
+        if frame == "dog":
+            streams["heading"] = ("pos", (2,))
+        super().__init__(streams, cfg["petvae"])
+        self.frame = frame
         self.bones = BoneRegressor(cfg["petvae"]["code_dim"])
+
+    def features(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
+        if self.frame == "dog":
+            local, heading = pet_to_dog_frame(inputs["pet"])
+            inputs = {"pet": local, "heading": heading}
+        return super().features(inputs)
+
+    def compose(self, out: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Normalised decoder heads -> canonical pet pose (B, T, 20, 3) m."""
+        pet = self.denorm("pet", out["pet"])  # (B,T,20,3)
+        if self.frame == "dog":
+            pet = pet_from_dog_frame(pet, self.denorm("heading", out["heading"]))  # (B,T,20,3)
+        return pet
 
     def decode(self, codes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """codes (B, N) -> pet pose (B, T, 20, 3) m and bone lengths (B, 20) m."""
-        q = self.vq.lookup(codes)
-        out = self.split(self.decoder(q))
-        return self.denorm("pet", out["pet"]), self.bones(q)
+        q = self.vq.lookup(codes)  # (B,D,N)
+        return self.compose(self.split(self.decoder(q))), self.bones(q)
+
+
+#: AnimalPose index of the tail base (the heading is TailBase -> Withers on the floor)
+TAIL = 6
+
+
+def pet_to_dog_frame(pet: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Canonical pet pose (..., 20, 3) -> the pose rotated about z into the dog's heading
+    (..., 20, 3) and the heading (cos, sin) (..., 2). No trigonometry (exports to any opset);
+    an all-zero (padding) frame gives zeros."""
+    v = pet[..., WITHERS, :2] - pet[..., TAIL, :2]  # (...,2)
+    h = v * torch.rsqrt((v * v).sum(-1, keepdim=True) + 1e-8)  # (...,2) unit heading
+    c, s = h[..., 0:1], h[..., 1:2]  # (...,1) broadcast over the 20 keypoints
+    x, y, z = pet[..., 0], pet[..., 1], pet[..., 2]  # (...,20)
+    return torch.stack([c * x + s * y, -s * x + c * y, z], -1), h
+
+
+def pet_from_dog_frame(local: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`pet_to_dog_frame`: (..., 20, 3), (..., 2) (any length) -> (..., 20, 3)."""
+    h = heading * torch.rsqrt((heading * heading).sum(-1, keepdim=True) + 1e-8)  # (...,2)
+    c, s = h[..., 0:1], h[..., 1:2]
+    x, y, z = local[..., 0], local[..., 1], local[..., 2]  # (...,20)
+    return torch.stack([c * x - s * y, s * x + c * y, z], -1)
 
 
 def dog_bone_lengths(kp: torch.Tensor) -> torch.Tensor:
