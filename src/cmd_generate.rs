@@ -7,8 +7,9 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use ipmg_infer::backend::Backend;
 use ipmg_infer::human::HumanMotion;
+use ipmg_infer::output::PostInfo;
 use ipmg_infer::pipeline::{generate, GenerateOptions, Generation};
-use ipmg_infer::{human, Manifest, OrtBackend, OrtOptions, SampleOptions};
+use ipmg_infer::{contact, dog_size, human, Manifest, OrtBackend, OrtOptions, SampleOptions};
 use std::path::{Path, PathBuf};
 
 /// Which runtime executes the bundle's models.
@@ -49,6 +50,16 @@ pub struct GenerateArgs {
     /// Output npz (default <session>/generated/ipmg.npz for a session, else dog.npz beside the input).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Target dog, whose bone lengths the generated dog takes: a dog npz (`gt/dog.npz`
+    /// `bone_lengths`, `triangulated/dog.npz` `points`, `fit/dog.npz` `keypoints`). Default for
+    /// a session: its own dog (gt, then triangulated, then fit); none: the model's dog size.
+    #[arg(long)]
+    pub dog: Option<PathBuf>,
+    /// Leave generated dogs inside the human's body capsules as they are (default: push the
+    /// dog out horizontally when it penetrates more often than the ground truth, or at all
+    /// without one).
+    #[arg(long)]
+    pub no_push_out: bool,
     /// Also fit the built-in dog body model (smal-fit) to sample 0 and write it as binary glTF.
     #[arg(long)]
     pub glb: Option<PathBuf>,
@@ -86,6 +97,20 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
             motion.source.display()
         );
     }
+    // the target dog and the ground truth first: a bad --dog fails before generating
+    let target = match (&a.dog, &input.session) {
+        (Some(p), _) => Some(dog_size::read_target(p)?),
+        (None, Some(s)) => dog_size::session_target(s)
+            .map(|p| dog_size::read_target(&p))
+            .transpose()?,
+        (None, None) => None,
+    };
+    let gt_dog = match &input.session {
+        Some(s) if s.join("gt/dog.npz").is_file() => {
+            Some(dog_size::read_keypoints(&s.join("gt/dog.npz"))?)
+        }
+        _ => None,
+    };
     let audio_path = a.audio.clone().or(input.session_audio.clone());
     let audio = match &audio_path {
         Some(p) => Some(ipmg_infer::audio::read_audio(p, man.audio.sample_rate)?),
@@ -112,7 +137,7 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
     };
     let t0 = std::time::Instant::now();
     let threads = threads.unwrap_or(0);
-    let g = match a.backend {
+    let mut g = match a.backend {
         BackendKind::Ort => {
             let mut b = OrtBackend::open(
                 &a.model,
@@ -136,12 +161,60 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
         )?,
     };
     bar.finish_and_clear();
+    let size_line = match &target {
+        Some(t) => {
+            let r = dog_size::rescale_generation(&mut g, &t.lengths);
+            let th = t
+                .withers_height
+                .map(|h| format!(", withers {h:.3} m"))
+                .unwrap_or_default();
+            format!(
+                "dog size: target {:.3} m of bones{th} from {} `{}`; generated {:.3} m, withers height {:.3} -> {:.3} m, bone-length error {:.1} -> {:.1} mm",
+                r.target_size,
+                t.source.display(),
+                t.key,
+                r.generated_size,
+                r.withers_before,
+                r.withers_after,
+                1000.0 * r.bone_error_before,
+                1000.0 * r.bone_error_after,
+            )
+        }
+        None => format!(
+            "dog size: no target dog (no --dog{}), keeping the model's dog size",
+            if input.session.is_some() {
+                " and no gt/, triangulated/ or fit/ dog.npz in the session"
+            } else {
+                ", and the input is not a session"
+            }
+        ),
+    };
+    let pen = contact::resolve(&mut g, &motion.joints, gt_dog.as_deref(), !a.no_push_out);
+    let pct = |v: f64| format!("{:.1} %", 100.0 * v);
+    let before = contact::PenetrationReport::mean(&pen.before);
+    let after = contact::PenetrationReport::mean(&pen.after);
+    let pen_line = format!(
+        "penetration (frames with a dog keypoint inside the human's body capsules): ground truth {}, generated {}{}",
+        pen.gt.map(pct).unwrap_or_else(|| "n/a (no gt/dog.npz)".into()),
+        pct(before),
+        if pen.pushed.iter().any(|p| *p) {
+            format!(" -> {} after push-out (max shift {:.3} m)", pct(after), pen.max_shift)
+        } else if a.no_push_out {
+            " (--no-push-out)".to_string()
+        } else {
+            " (no push-out needed)".to_string()
+        }
+    );
     let out = match (&a.out, &input.session) {
         (Some(o), _) => o.clone(),
         (None, Some(s)) => s.join("generated").join("ipmg.npz"),
         (None, None) => a.human.with_extension("dog.npz"),
     };
-    ipmg_infer::output::write_npz(&out, &g)?;
+    let post = PostInfo {
+        target,
+        penetration: Some(pen),
+    };
+    ipmg_infer::output::write_npz_with(&out, &g, &post)?;
     if let Some(glb) = &a.glb {
         write_glb(glb, &g, quiet)?;
     }
@@ -157,6 +230,8 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
             t0.elapsed().as_secs_f64(),
             out.display()
         );
+        println!("{size_line}");
+        println!("{pen_line}");
     }
     Ok(())
 }

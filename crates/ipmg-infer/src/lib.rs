@@ -7,10 +7,15 @@
 //! temperature, seeded ChaCha8, N samples in one batch), decoded and mapped back to world
 //! coordinates at the input frame rate. Long inputs run as windows overlapping by half their
 //! tokens, the previous window's tokens forced as context.
+//!
+//! After sampling, [`dog_size`] fits the generated dog to a target dog's bone lengths and
+//! [`contact`] measures (and pushes out of) the dog keypoints inside the human's body capsules.
 
 pub mod audio;
 pub mod backend;
 pub mod bvh;
+pub mod contact;
+pub mod dog_size;
 pub mod error;
 pub mod features;
 pub mod human;

@@ -1,6 +1,7 @@
 //! Generation on the committed bundle `models/ipmg-small`: seeded batched sampling,
-//! 60 s inputs through overlapping windows, other frame and sample rates, and the one-line
-//! errors for bad inputs and broken bundles.
+//! 60 s inputs through overlapping windows, other frame and sample rates, the dog at the
+//! session dog's size and out of the human's body, and the one-line errors for bad inputs and
+//! broken bundles.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use ipet_core::npz::NpzOut;
@@ -340,4 +341,90 @@ fn bvh_motion_capture_is_read_as_smpl() {
     let g = generate(&mut be, &man, &m, None, &opts(1, 0), |_, _| {}).unwrap();
     assert_eq!(g.frames, 995);
     assert!(g.keypoints.iter().all(|v| v.is_finite()));
+}
+
+/// Per-bone median over the frames of sample `i` (m).
+fn median_bones(kp: &[f64], i: usize, f: usize) -> [f64; DOG_JOINTS] {
+    use ipmg_infer::dog_size::{bone_lengths, DogFrame};
+    let mut per: Vec<[f64; DOG_JOINTS]> = (0..f)
+        .map(|t| {
+            let o = (i * f + t) * DOG_JOINTS * 3;
+            let fr: DogFrame =
+                std::array::from_fn(|j| [kp[o + j * 3], kp[o + j * 3 + 1], kp[o + j * 3 + 2]]);
+            bone_lengths(&fr)
+        })
+        .collect();
+    std::array::from_fn(|j| {
+        per.sort_by(|a, b| a[j].total_cmp(&b[j]));
+        per[f / 2][j]
+    })
+}
+
+#[test]
+fn generated_dog_takes_the_session_dogs_size_and_stays_out_of_the_human() {
+    use ipmg_infer::{contact, dog_size};
+    let (man, mut be) = open();
+    let inp = read_input(session(), None).unwrap();
+    let audio = ipmg_infer::audio::read_audio(inp.session_audio.as_ref().unwrap(), 16000).unwrap();
+    let mut g = generate(
+        &mut be,
+        &man,
+        &inp.motion,
+        Some(&audio),
+        &opts(2, 3),
+        |_, _| {},
+    )
+    .unwrap();
+    let gt_path = session().join("gt/dog.npz");
+    assert_eq!(dog_size::session_target(session()), Some(gt_path.clone()));
+    let target = dog_size::read_target(&gt_path).unwrap();
+    let gt_bones = ipet_core::npz::read_one::<f32>(&gt_path, "bone_lengths", &[Some(20)]).unwrap();
+    let r = dog_size::rescale_generation(&mut g, &target.lengths);
+    println!(
+        "dog size: target {:.3} m, generated {:.3} m; withers {:.3} -> {:.3} m (gt {:.3}); bone-length error {:.1} -> {:.4} mm",
+        r.target_size,
+        r.generated_size,
+        r.withers_before,
+        r.withers_after,
+        target.withers_height.unwrap(),
+        1000.0 * r.bone_error_before,
+        1000.0 * r.bone_error_after
+    );
+    assert!(r.bone_error_after < 1e-6, "{}", r.bone_error_after);
+    for i in 0..2 {
+        let med = median_bones(&g.keypoints, i, g.frames);
+        for j in 0..DOG_JOINTS {
+            let want = f64::from(gt_bones[j]);
+            assert!(
+                (med[j] - want).abs() < 1e-3,
+                "sample {i} bone {j}: median {:.4} m, gt {want:.4} m",
+                med[j]
+            );
+        }
+    }
+    // the withers trajectory follows the rescaled keypoints
+    for t in (0..g.frames).step_by(50) {
+        let o = (t * DOG_JOINTS + 7) * 3;
+        assert_eq!(&g.translation[t * 3..t * 3 + 3], &g.keypoints[o..o + 3]);
+    }
+    let gt_dog = dog_size::read_keypoints(&gt_path).unwrap();
+    let p = contact::resolve(&mut g, &inp.motion.joints, Some(&gt_dog), true);
+    println!(
+        "penetration: gt {:.2} %, generated {:?} -> {:?} % (max shift {:.3} m)",
+        100.0 * p.gt.unwrap(),
+        p.before.iter().map(|v| 100.0 * v).collect::<Vec<_>>(),
+        p.after.iter().map(|v| 100.0 * v).collect::<Vec<_>>(),
+        p.max_shift
+    );
+    let gt_rate = p.gt.unwrap();
+    for i in 0..2 {
+        assert!(p.after[i] <= p.before[i].max(gt_rate) + 1e-12);
+        assert_eq!(p.pushed[i], p.before[i] > gt_rate);
+        if p.pushed[i] {
+            assert_eq!(p.after[i], 0.0);
+        }
+    }
+    // push-out is horizontal: bone lengths are untouched
+    let med = median_bones(&g.keypoints, 0, g.frames);
+    assert!((med[16] - f64::from(gt_bones[16])).abs() < 1e-3);
 }
