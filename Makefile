@@ -13,7 +13,7 @@ DEMO_OUT  ?= demo-out
 IPET      := target/release/ipet
 VIEWER_APT := mesa-vulkan-drivers libvulkan1 libegl1 libegl-mesa0 libgl1-mesa-dri xvfb x11-apps imagemagick libxkbcommon-x11-0 libxcursor1 libxrandr2 libxi6 libx11-xcb1
 
-.PHONY: test-rust-tch bench-generate all setup setup-system setup-python build test test-rust test-python demo lint fmt clean bench-synth bench-triangulate bench-fit bench-render bench-sync train-small tables-small
+.PHONY: test-rust-tch bench-generate all setup setup-system setup-python build test test-rust test-python demo lint fmt clean bench-synth bench-triangulate bench-fit bench-render bench-sync train-small train-medium tables-small
 
 all: build
 
@@ -132,6 +132,18 @@ train-small: setup-python build
 	nice -n 10 $(VENV)/bin/ipmg train --config small --data $(TRAIN_OUT)/data --out $(TRAIN_OUT)/run --threads 1
 	$(VENV)/bin/ipmg export --run $(TRAIN_OUT)/run --out models/ipmg-small
 	@echo "model bundle: models/ipmg-small (run folder: $(TRAIN_OUT)/run)"
+
+## The committed medium bundle: 161 x 60 s synthetic sessions (the paper's count), config
+## `medium`, then the bundle; the run ends with `ipmg eval reaction` on its val sessions and on
+## a fresh synthetic set of another seed (reaction.md in the run folder and the bundle).
+MEDIUM_OUT ?= out/train-medium
+train-medium: setup-python build
+	$(IPET) -q synth --out $(MEDIUM_OUT)/data --sessions 161 --seconds 60 --fps 30 --seed 11 --cameras 2
+	nice -n 10 $(VENV)/bin/ipmg train --config medium --data $(MEDIUM_OUT)/data --out $(MEDIUM_OUT)/run --threads 2
+	$(IPET) -q synth --out $(MEDIUM_OUT)/fresh --sessions 40 --seconds 60 --fps 30 --seed 99 --cameras 2
+	$(VENV)/bin/ipmg eval reaction --data $(MEDIUM_OUT)/fresh --split all --run $(MEDIUM_OUT)/run --classifier $(MEDIUM_OUT)/run/behaviour.pt --config medium --val-stride 150 --out $(MEDIUM_OUT)/run/fresh --threads 2
+	$(VENV)/bin/ipmg export --run $(MEDIUM_OUT)/run --out models/ipmg-medium
+	@echo "model bundle: models/ipmg-medium (run folder: $(MEDIUM_OUT)/run)"
 
 ## Regenerate python-train/results/ (Tables 3, 4, 5, 8 on synthetic data, config `small`).
 TABLES_OUT ?= out/tables-small

@@ -232,6 +232,7 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
         );
         println!("{size_line}");
         println!("{pen_line}");
+        println!("{}", man.reaction_line());
     }
     Ok(())
 }

@@ -42,7 +42,11 @@ DEFAULTS: dict[str, Any] = {
     # frame: "canonical" = the pose as the window's canonical frame sees it (the dog's heading is
     # part of every code); "dog" = per frame in the dog's own heading (TailBase -> Withers) plus
     # the heading as its own (cos, sin) channel, composed back inside the decoder graph
-    "petvae": dict(_TOKENIZER, codebook=1024, beta=0.02, beta_warmup_epochs=50, bone_loss=True, bone_weight=1.0, frame="canonical"),
+    # size_norm: the encoder sees the pose scaled to the training dogs' mean size (sum of the 19
+    # bone lengths of the window, `ref_size`) and the decoder returns that size; callers scale
+    # back to the dog's own size (its bone lengths, known from the capture: the paper's Bone
+    # Length Regressor conditioning), so a code means a posture whatever the dog's size
+    "petvae": dict(_TOKENIZER, codebook=1024, beta=0.02, beta_warmup_epochs=50, bone_loss=True, bone_weight=1.0, frame="canonical", size_norm=False),
     "body": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),
     "hand": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50, both=False),  # both: one stream with both hands (525 layout)
     "transl": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),

@@ -318,6 +318,11 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             "root": WITHERS,
             "parents": DOG_PARENTS,
             "combine": "dog_canonical = pet + (pelvis_xy + transl, 0) per frame, pelvis = body positions[:, 0]",
+            # pet_decoder output: with size_norm the pose of a dog whose bone lengths sum to
+            # ref_size (m); scale it to the dog's own size (ipet generate: --dog / the session's dog)
+            "pet_frame": s.petvae.frame,
+            "size_norm": bool(s.petvae.size_norm),
+            "ref_size": round(float(s.petvae.ref_size), 6),
         },
         "tokens": {
             "layout": [f"{s_}[0..{lay['stream_tokens'][s_]})" for s_ in lay["prefix_streams"]] + ["bos", gen_desc],

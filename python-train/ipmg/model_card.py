@@ -30,7 +30,7 @@ def render(run: Path, manifest: dict) -> str:
     lines = [
         f"# {manifest['name']} — IPMG model bundle",
         "",
-        "Trained with `make train-small` (python-train, CPU). Format: docs/FORMATS.md, \"Model bundle\".",
+        f"Trained with `make train-{cfg['name']}` (python-train, CPU). Format: docs/FORMATS.md, \"Model bundle\".",
         "",
         "## Data",
         "",
@@ -40,7 +40,7 @@ def render(run: Path, manifest: dict) -> str:
         "## Config",
         "",
         f"- `python-train/configs/{cfg['name']}.toml`, seed {cfg['seed']}, git `{info.get('git', 'unknown')}`, torch {info.get('torch', '?')}",
-        f"- PetVAE: base {cfg['petvae']['base']}, mults {cfg['petvae']['mults']}, down {cfg['petvae']['down']}, codebook {cfg['petvae']['codebook']} x {cfg['petvae']['code_dim']}, {cfg['petvae']['epochs']} epochs, bone loss {cfg['petvae']['bone_loss']}",
+        f"- PetVAE: base {cfg['petvae']['base']}, mults {cfg['petvae']['mults']}, down {cfg['petvae']['down']}, codebook {cfg['petvae']['codebook']} x {cfg['petvae']['code_dim']}, {cfg['petvae']['epochs']} epochs, bone loss {cfg['petvae']['bone_loss']}, frame `{cfg['petvae'].get('frame', 'canonical')}`, size normalised {cfg['petvae'].get('size_norm', False)}",
         f"- body / hand / translation tokenizers: codebooks {cfg['body']['codebook']} / {cfg['hand']['codebook']} / {cfg['transl']['codebook']}, {cfg['body']['epochs']} / {cfg['hand']['epochs']} / {cfg['transl']['epochs']} epochs",
         f"- GPT: {g['layers']} layers, {g['heads']} heads, width {g['width']}, FFN {g['ffn']}, {g['epochs']} epochs, audio {'off' if cfg['ablation']['no_audio'] else cfg['audio']['features'] + ' cross-attention'} (audio dropout {cfg['audio']['dropout']})",
         f"- token layout `{cfg.get('layout', '375')}`: {manifest['tokens']['seq_len']} tokens per window ({manifest['tokens']['prefix_len']} human + BOS + {manifest['tokens']['seq_len'] - manifest['tokens']['prefix_len'] - 1} generated); tokenizer features version {manifest.get('features_version', 1)} (pelvis-relative body + root trajectory, wrist-relative hands)",
@@ -71,6 +71,31 @@ def render(run: Path, manifest: dict) -> str:
     for k, label in [("val_ce_pet", "GPT cross-entropy, pet tokens (nats)"), ("val_ce_transl", "GPT cross-entropy, translation tokens"), ("val_acc_pet", "GPT next-token accuracy, pet"), ("val_acc_transl", "GPT next-token accuracy, translation")]:
         if k in gv:
             lines.append(f"| {label} | {gv[k]:.3f} |")
+    rx = m.get("reaction", {})
+    if "fidelity" in rx:
+        c = rx["classifier"]
+        lines += [
+            "",
+            "## Reaction to commands (validation sessions)",
+            "",
+            f"**Fidelity {rx['fidelity']:.2f} ± {rx['fidelity_ci95']:.2f}** (1 = carries out the commands as often as the ground-truth dog beyond its base rate, 0 = no more than at random moments), "
+            f"agreement of the dominant behaviour with the ground truth {rx['agreement']:.2f} ± {rx['agreement_ci95']:.2f}; {rx['events']} command events, {rx['seeds']} samples each, "
+            f"{rx['control_moments']} control moments (`ipmg eval reaction`, behaviour classifier val frame accuracy {c.get('val_accuracy', float('nan')):.3f}).",
+            "",
+            "| command | events | generated | generated at control | ground truth | ground truth at control |",
+            "|---|---|---|---|---|---|",
+        ]
+        for w, cell in rx["per_word"].items():
+            lines.append(f"| {w} | {cell['n']} | {cell.get('gen', float('nan')):.2f} | {cell.get('gen_control', float('nan')):.2f} | {cell['gt']:.2f} | {cell['gt_control']:.2f} |")
+        lines += ["", "| modality | events | fidelity |", "|---|---|---|"]
+        for mod, cell in rx["per_modality"].items():
+            lines.append(f"| {mod} | {cell['n']} | {cell.get('fidelity', float('nan')):.2f} |")
+        fresh = run / "fresh" / "reaction.json"
+        if fresh.exists():
+            fr = json.loads(fresh.read_text())
+            lines += ["", f"On a freshly generated synthetic set of another seed (`make train-{cfg['name']}`: `fresh/`, {fr['events']} events): **fidelity {fr['fidelity']:.2f} ± {fr['fidelity_ci95']:.2f}**, agreement {fr['agreement']:.2f} ± {fr['agreement_ci95']:.2f}."]
+    elif "skipped" in rx:
+        lines += ["", f"Reaction to commands: not measured ({rx['skipped']})."]
     lines += [
         "",
         f"Training time: {m.get('seconds', 0):.0f} s on the CPU of the build machine (tokenizers {sum(m.get(f'{k}_seconds', 0) for k in ('petvae', 'body', 'hand', 'transl')):.0f} s, GPT {m.get('gpt_seconds', 0):.0f} s); model.pt {size:.1f} MB.",

@@ -101,10 +101,14 @@ class System(nn.Module):
         return {"pet": self.petvae.encode({"pet": a["pet"]}), "transl": self.transl.encode({"transl": a["transl"]})}
 
     @torch.no_grad()
-    def decode(self, pet_codes: torch.Tensor, transl_codes: torch.Tensor, body_pos: torch.Tensor) -> dict[str, torch.Tensor]:
+    def decode(self, pet_codes: torch.Tensor, transl_codes: torch.Tensor, body_pos: torch.Tensor, size: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Codes (B, N) -> ``pet`` (B,T,20,3), ``bones`` (B,20), ``transl`` (B,T,2), ``dog``
-        (B,T,20,3) canonical (pet + (pelvis_xy + transl, 0))."""
+        (B,T,20,3) canonical (pet + (pelvis_xy + transl, 0)). ``size`` (B,): the dog's size (sum
+        of its bone lengths, m) that a ``petvae.size_norm`` PetVAE's reference-size pose is
+        scaled to (``ipet generate`` does the same with the session dog's bone lengths)."""
         pet, bones = self.petvae.decode(pet_codes)
+        pet = self.petvae.rescale(pet, size)
+        bones = self.petvae.rescale(bones[:, None, :, None], size)[:, 0, :, 0]
         out = self.transl.decode_norm(transl_codes)
         transl = self.transl.denorm("transl", out["transl"])
         dog = pet.clone()
@@ -141,7 +145,8 @@ class System(nn.Module):
         gen = torch.Generator(device=dev)
         gen.manual_seed(seed)
         tc, pc = self.gpt.sample(rep, mel_r, top_k=top_k, temperature=temperature, generator=gen)
-        dec = self.decode(pc, tc, a["body_pos"].repeat_interleave(samples, 0))
+        size = _t(arrays["bones"], dev).sum(-1).repeat_interleave(samples, 0) if "bones" in arrays else None  # (B*samples,)
+        dec = self.decode(pc, tc, a["body_pos"].repeat_interleave(samples, 0), size)
         out = {"pet_codes": pc, "transl_codes": tc, **dec}
         res = {k: v.cpu().numpy().reshape((b, samples) + tuple(v.shape[1:])) for k, v in out.items()}
         if "origin" in arrays and "heading" in arrays:

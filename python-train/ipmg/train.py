@@ -158,12 +158,22 @@ class TokenizerLoss(nn.Module):
             parts[f"rec_{k}"] = lk.detach()
             loss = loss + lk
             off += d
+        if self.name == "petvae" and getattr(self.tok, "frame", "canonical") == "dog":
+            # the pose the way it is scored (canonical frame, heading composed back): a heading
+            # error moves the tail and the hind paws by its angle times their distance
+            target = inputs["pet"] * self.tok.window_scale(inputs["pet"])[:, None, None, None]  # (B,T,20,3)
+            scale = self.tok.std[:60].mean()  # mean per-coordinate spread of the local pose (m)
+            err = (self.tok.compose(out) - target).flatten(2) / scale  # (B,T,60)
+            lc = _masked_mse(err, torch.zeros_like(err), mask)
+            parts["rec_canonical"] = lc.detach()
+            loss = loss + lc
         loss = loss + beta * vq["commit"]
         parts["commit"] = vq["commit"].detach()
         parts["perplexity"] = vq["perplexity"]
         c = self.cfg[self.name]
         if self.name == "petvae" and c["bone_loss"] and bones is not None:
             pet = self.tok.denorm("pet", out["pet"])  # (B,T,20,3), bone lengths do not depend on the frame
+            bones = bones * self.tok.window_scale(inputs["pet"])[:, None]  # (B,20) at the encoder's size
             bl = dog_bone_lengths(pet)
             lb = _masked_mse(bl, bones[:, None, :].expand_as(bl), mask)
             q = self.tok.vq.lookup(self.tok.vq.codes(_z.detach()))
@@ -195,6 +205,7 @@ def set_stats(sysm: System, w: Windows) -> dict:
     """Per-feature normalisation statistics from the training windows (valid frames only)."""
     a = {k: torch.as_tensor(v) for k, v in w.arrays.items()}
     stats = {}
+    sysm.petvae.ref_size.copy_(a["bones"].sum(-1).mean().clamp_min(1e-3))  # before the features: they use it
     for name in ("petvae", "body", "hand", "transl"):
         tok = getattr(sysm, name)
         feats = []
@@ -311,6 +322,9 @@ def tokenizer_errors(sysm: System, w: Windows, device: str, batch: int = 32) -> 
         m = a["mask"]
         pc = sysm.petvae.encode({"pet": a["pet"]})
         pet, bones = sysm.petvae.decode(pc)
+        size = a["bones"].sum(-1)  # (B,) the dog's own size (size_norm decodes at ref_size)
+        pet = sysm.petvae.rescale(pet, size)
+        bones = sysm.petvae.rescale(bones[:, None, :, None], size)[:, 0, :, 0]
         add("pet_mpjpe_mm", (pet - a["pet"]).norm(dim=-1).mean(-1) * 1000, m)
         vel = (pet[:, 1:] - pet[:, :-1]) - (a["pet"][:, 1:] - a["pet"][:, :-1])
         add("pet_vel_mm", vel.norm(dim=-1).mean(-1) * 1000, m[:, 1:] * m[:, :-1])
@@ -549,6 +563,10 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
         metrics["gpt_val"] = gpt_errors(sysm, encode_all(sysm, va, device), va.arrays["mel"], device)
         if dist.main:
             torch.save(sysm.gpt.state_dict(), run / "checkpoints" / "gpt.pt")
+        if dist.main and va is not tr and reaction_enabled():
+            ts = time.time()
+            metrics["reaction"] = reaction_metrics(sysm, data, tr, run, device)
+            metrics["reaction_seconds"] = round(time.time() - ts, 1)
     metrics["seconds"] = round(time.time() - t0, 1)
     if dist.main:
         save_system(sysm, run / "model.pt", {"metrics": metrics})
@@ -560,6 +578,39 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
     if dist.world > 1:
         torch.distributed.destroy_process_group()
     return metrics
+
+
+def reaction_enabled() -> bool:
+    """``IPMG_REACTION=0`` skips the reaction check at the end of ``ipmg train`` (tests)."""
+    return os.environ.get("IPMG_REACTION", "1") != "0"
+
+
+def reaction_metrics(sysm: System, data: str | Path, tr: Windows, run: Path, device: str, seeds: int = 3) -> dict:
+    """Command following of the trained model on the val sessions
+    (:mod:`ipmg.evaluation.reaction`): a behaviour classifier fit on the train windows' ground
+    truth, ``seeds`` samples per val window (stride T/2), fidelity and agreement; writes
+    ``run/behaviour.pt``, ``run/reaction.json`` and ``run/reaction.md``. Data without
+    behaviour labels or without scorable commands give ``{"skipped": reason}``."""
+    from .evaluation import reaction as R
+
+    d = sysm.cfg["data"]
+    try:
+        va = load_windows(data, "val", d["window"], d["window"] // 2, d["source"], **audio_options(sysm.cfg))
+        if not any(t.events for t in R.window_tracks(va, data, None)):
+            raise R.ReactionError("no val command has a whole response window inside a val window (sessions too short?)")
+        if not (tr.arrays["behaviour"] != R.UNKNOWN).any():
+            raise R.ReactionError("no behaviour labels in the train windows (gt/dog.npz `behaviour`)")
+        clf = R.fit_classifier(tr, va)
+        gen = np.stack([sysm.generate(va.arrays, samples=1, seed=s)["dog"][:, 0] for s in range(seeds)])  # (S,N,T,20,3)
+        rep = R.score_tracks(clf, R.window_tracks(va, data, gen))
+    except (R.ReactionError, ValueError) as e:
+        return {"skipped": str(e)}
+    clf.save(run / "behaviour.pt")
+    _write_json(run / "reaction.json", rep)
+    tmp = run / ".reaction.md.tmp"
+    tmp.write_text(R.markdown(rep))
+    tmp.replace(run / "reaction.md")
+    return {k: rep[k] for k in ("fidelity", "fidelity_ci95", "agreement", "agreement_ci95", "events", "control_moments", "seeds", "classifier", "per_word", "per_modality")}
 
 
 def dump_state(sysm: System, metrics: dict, dist: Dist, folder: str | Path) -> Path:

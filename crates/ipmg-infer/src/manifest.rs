@@ -48,6 +48,54 @@ pub struct Manifest {
     /// Default sampling parameters.
     #[serde(default)]
     pub sampling: Option<Sampling>,
+    /// The training run's `metrics.json` (only the parts `ipet generate` reports).
+    #[serde(default)]
+    pub metrics: Option<RunMetrics>,
+}
+
+/// What a bundle's training run measured (`metrics` in the manifest).
+#[derive(Debug, Clone, Default, Deserialize)]
+pub struct RunMetrics {
+    /// Command following on the run's val sessions (`ipmg eval reaction`).
+    #[serde(default)]
+    pub reaction: Option<ReactionMetrics>,
+}
+
+/// Reaction to commands: fidelity 1 = the generated dog carries out commands as often as the
+/// ground-truth dog beyond its base rate, 0 = no more than at random moments.
+#[derive(Debug, Clone, Default, Deserialize)]
+pub struct ReactionMetrics {
+    /// Fidelity, mean over samples.
+    pub fidelity: Option<f64>,
+    /// 95 % CI half-width over samples.
+    #[serde(default)]
+    pub fidelity_ci95: Option<f64>,
+    /// Scored command events.
+    #[serde(default)]
+    pub events: Option<usize>,
+    /// Why it was not measured.
+    #[serde(default)]
+    pub skipped: Option<String>,
+}
+
+impl Manifest {
+    /// One line on the bundle's recorded command following, for the generate summary.
+    pub fn reaction_line(&self) -> String {
+        let name = if self.name.is_empty() {
+            "bundle"
+        } else {
+            &self.name
+        };
+        match self.metrics.as_ref().and_then(|m| m.reaction.as_ref()) {
+            Some(ReactionMetrics { fidelity: Some(f), fidelity_ci95, events, .. }) => format!(
+                "model {name}: reaction fidelity {f:.2} ± {:.2} on its val sessions ({} command events; 1 = obeys like the real dog, 0 = ignores commands)",
+                fidelity_ci95.unwrap_or(0.0),
+                events.unwrap_or(0)
+            ),
+            Some(ReactionMetrics { skipped: Some(why), .. }) => format!("model {name}: reaction fidelity not measured ({why})"),
+            _ => format!("model {name}: reaction fidelity not recorded (exported before `ipmg eval reaction`; retrain or see its MODEL_CARD.md)"),
+        }
+    }
 }
 
 /// Per-modality vocabulary offsets or sizes.
@@ -461,6 +509,30 @@ impl Manifest {
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
+
+    #[test]
+    fn the_recorded_reaction_fidelity_is_reported() {
+        let bundle = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/ipmg-small");
+        let text = std::fs::read_to_string(bundle.join("manifest.json")).unwrap();
+        let mut m: serde_json::Value = serde_json::from_str(&text).unwrap();
+        m["metrics"]["reaction"] =
+            serde_json::json!({"fidelity": 0.8123, "fidelity_ci95": 0.05, "events": 57});
+        let man: Manifest = serde_json::from_value(m.clone()).unwrap();
+        assert!(
+            man.reaction_line()
+                .contains("reaction fidelity 0.81 ± 0.05 on its val sessions (57 command events"),
+            "{}",
+            man.reaction_line()
+        );
+        m["metrics"]["reaction"] = serde_json::json!({"skipped": "no val command"});
+        let man: Manifest = serde_json::from_value(m.clone()).unwrap();
+        assert!(man
+            .reaction_line()
+            .ends_with("not measured (no val command)"));
+        m["metrics"] = serde_json::json!({"seconds": 3.0});
+        let man: Manifest = serde_json::from_value(m).unwrap();
+        assert!(man.reaction_line().contains("not recorded"));
+    }
 
     #[test]
     fn older_feature_layouts_are_refused_with_a_re_export_hint() {

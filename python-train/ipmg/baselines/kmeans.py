@@ -83,3 +83,7 @@ class KMeansPetTokenizer(nn.Module):
         par = torch.tensor([q if q >= 0 else i for i, q in enumerate(DOG_PARENTS)])
         bl = (pet - pet[:, :, par]).norm(dim=-1).median(dim=1).values * (torch.arange(20) != WITHERS)
         return pet, bl
+
+    def rescale(self, pet: torch.Tensor, size: torch.Tensor | None) -> torch.Tensor:
+        """The centroids are poses of the training dogs as they were: no size to restore."""
+        return pet

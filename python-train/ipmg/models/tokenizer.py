@@ -319,13 +319,35 @@ class PetVAE(VQTokenizer):
             streams["heading"] = ("pos", (2,))
         super().__init__(streams, cfg["petvae"])
         self.frame = frame
+        self.size_norm = bool(cfg["petvae"].get("size_norm", False))
         self.bones = BoneRegressor(cfg["petvae"]["code_dim"])
+        #: size_norm: the mean dog size of the training windows (sum of 19 bone lengths, m)
+        self.register_buffer("ref_size", torch.ones(()))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):  # type: ignore[no-untyped-def]
+        # checkpoints from before `size_norm` have no ref_size (their PetVAE never uses it)
+        state_dict.setdefault(prefix + "ref_size", torch.ones(()))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def window_scale(self, pet: torch.Tensor) -> torch.Tensor:
+        """(B, T, 20, 3) pet pose -> (B,) factor ``ref_size / size`` that brings each window's
+        dog to the reference size (1 without ``size_norm``). ``size`` = mean over the frames
+        that are not padding of the sum of the keypoint-to-parent distances."""
+        if not self.size_norm:
+            return torch.ones(pet.shape[0], device=pet.device, dtype=pet.dtype)
+        per_frame = dog_bone_lengths(pet).sum(-1)  # (B,T)
+        valid = (per_frame > 1e-4).to(pet.dtype)  # padding frames are all-zero poses
+        size = (per_frame * valid).sum(-1) / valid.sum(-1).clamp_min(1.0)  # (B,)
+        return self.ref_size / size.clamp_min(1e-3)
 
     def features(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
+        pet = inputs["pet"]
+        if self.size_norm:
+            pet = pet * self.window_scale(pet)[:, None, None, None]  # (B,T,20,3) at ref_size
         if self.frame == "dog":
-            local, heading = pet_to_dog_frame(inputs["pet"])
-            inputs = {"pet": local, "heading": heading}
-        return super().features(inputs)
+            local, heading = pet_to_dog_frame(pet)
+            return super().features({"pet": local, "heading": heading})
+        return super().features({"pet": pet})
 
     def compose(self, out: dict[str, torch.Tensor]) -> torch.Tensor:
         """Normalised decoder heads -> canonical pet pose (B, T, 20, 3) m."""
@@ -335,9 +357,17 @@ class PetVAE(VQTokenizer):
         return pet
 
     def decode(self, codes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """codes (B, N) -> pet pose (B, T, 20, 3) m and bone lengths (B, 20) m."""
+        """codes (B, N) -> pet pose (B, T, 20, 3) m and bone lengths (B, 20) m (with
+        ``size_norm``: of a dog of the reference size ``ref_size``; see :meth:`rescale`)."""
         q = self.vq.lookup(codes)  # (B,D,N)
         return self.compose(self.split(self.decoder(q))), self.bones(q)
+
+    def rescale(self, pet: torch.Tensor, size: torch.Tensor | None) -> torch.Tensor:
+        """Decoded pose (B, T, 20, 3) -> the pose of a dog of ``size`` (B,) m (sum of its 19
+        bone lengths); unchanged without ``size_norm`` or without a size."""
+        if not self.size_norm or size is None:
+            return pet
+        return pet * (size / self.ref_size)[:, None, None, None]
 
 
 #: AnimalPose index of the tail base (the heading is TailBase -> Withers on the floor)
