@@ -77,7 +77,12 @@ class OnnxBundle:
         tcodes, pcodes = np.stack(tc, 1), np.stack(pc, 1)
         pet = self.run("pet_decoder", codes=pcodes)
         tr = self.run("transl_decoder", codes=tcodes)
-        return {"transl_codes": tcodes, "pet_codes": pcodes, "pet": pet["pet"], "bone_lengths": pet["bone_lengths"], "transl": tr["transl"]}
+        pose, bones = pet["pet"], pet["bone_lengths"]
+        dog = man.get("dog", {})
+        if dog.get("size_norm") and "bones" in a:  # a ref_size dog -> the window's dog (System.generate does the same)
+            k = (np.asarray(a["bones"], np.float32).sum(-1) / np.float32(dog["ref_size"])).astype(np.float32)  # (B,)
+            pose, bones = pose * k[:, None, None, None], bones * k[:, None]
+        return {"transl_codes": tcodes, "pet_codes": pcodes, "pet": pose, "bone_lengths": bones, "transl": tr["transl"]}
 
 
 def _pick(logits: np.ndarray, top_k: int, temperature: float, rng: np.random.Generator) -> np.ndarray:

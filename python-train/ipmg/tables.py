@@ -489,6 +489,9 @@ def markdown(rep: dict) -> str:
     ]
     rows = rep["rows"]
     for t, keys in rep["tables"].items():
+        if t == "R" and "reaction" not in rep:
+            lines += [f"## {TITLES[t]}", "", rep.get("reaction_note", "not measured"), ""]
+            continue
         cols = COLUMNS_5 if t == "5" else (COLUMNS_R if t == "R" else COLUMNS)
         lines += [f"## {TITLES[t]}", "", "| | " + " | ".join(h for _, h in cols) + " |", "|---" * (len(cols) + 1) + "|"]
         for k in keys:

@@ -20,10 +20,15 @@ from ipmg.train import set_stats
 from ipmg.windows import load_windows
 
 
-@pytest.fixture(scope="module", params=[{}, {"no_audio": True}], ids=["audio", "no_audio"])
+@pytest.fixture(scope="module", params=[{}, {"no_audio": True}, {"pet_dog_frame": True}], ids=["audio", "no_audio", "pet_dog_frame_size_norm"])
 def bundle(request, tmp_path_factory, dataset: Path) -> tuple[Path, System]:
     torch.manual_seed(0)
-    s = System(tiny_config(**request.param)).eval()
+    ab = dict(request.param)
+    dog_frame = ab.pop("pet_dog_frame", False)
+    cfg = tiny_config(**ab)
+    if dog_frame:  # the PetVAE of small / medium: dog heading frame, size-normalised
+        cfg["petvae"]["frame"], cfg["petvae"]["size_norm"] = "dog", True
+    s = System(cfg).eval()
     set_stats(s, load_windows(dataset, None, 120, 60))
     out = tmp_path_factory.mktemp("bundle") / "b"
     export_bundle(s, out)

@@ -139,3 +139,24 @@ def test_classifier_labels_held_out_ground_truth(tmp_path):
     with pytest.raises(R.ReactionError, match="not a behaviour classifier"):
         (tmp_path / "bad.pt").write_bytes(b"nope")
         R.BehaviourClassifier.load(tmp_path / "bad.pt")
+
+
+def test_reaction_table_rows_and_ordering():
+    """Table R: cells from a report, the 'IPMG has the highest fidelity' check (higher is
+    better), and a report without a reaction table says why instead of failing."""
+    from ipmg.tables import markdown, orderings, reaction_cells
+
+    def rep(f: list[float]) -> dict:
+        return {"fidelity": float(np.mean(f)), "fidelity_ci95": 0.05, "fidelity_per_seed": f, "agreement": 0.5, "agreement_ci95": 0.1, "per_modality": {"voice": {"fidelity": 0.4}, "both": {"fidelity": 0.7}}}
+
+    rows = {"ipmg": reaction_cells(rep([0.8, 0.9])), "ipmg_no_audio": reaction_cells(rep([0.2, 0.3])), "dit": reaction_cells(rep([0.85, 0.95]))}
+    assert rows["ipmg"]["fidelity_voice"]["mean"] == 0.4 and np.isnan(rows["ipmg"]["fidelity_gesture"]["mean"])
+    checks = {c["worse"]: c for c in orderings(rows, ["R"])}
+    assert checks["ipmg_no_audio"]["holds"] and checks["ipmg_no_audio"]["significant"]
+    assert not checks["dit"]["holds"]
+    base = {"data": "d", "dogs": 1, "train_windows": 1, "val_windows": 1, "window": 300, "config": "c", "seeds": 2, "rows": rows, "tables": {"R": ["dit", "ipmg", "ipmg_no_audio"]}, "checks": list(checks.values())}
+    md = markdown({**base, "reaction": {"events": 9, "control_moments": 40, "classifier": {"val_accuracy": 0.97, "val_majority_rate": 0.4}, "gt_per_word": {"sit": {"gt": 0.5, "gt_control": 0.0, "n": 4}}}})
+    assert "| IPMG (Ours) | 0.85 ± 0.05 | 0.40 ± 0.00 | nan ± 0.00 | 0.70 ± 0.00 | 0.50 ± 0.10 |" in md
+    assert "ipmg (0.85) > dit (0.90) | **no**" in md
+    md = markdown({**base, "rows": {}, "checks": [], "reaction_note": "reaction table skipped: no scorable command events"})
+    assert "reaction table skipped: no scorable command events" in md
