@@ -90,10 +90,16 @@ def render(run: Path, manifest: dict) -> str:
         lines += ["", "| modality | events | fidelity |", "|---|---|---|"]
         for mod, cell in rx["per_modality"].items():
             lines.append(f"| {mod} | {cell['n']} | {cell.get('fidelity', float('nan')):.2f} |")
+        ps = rx.get("posture_survival")
+        if ps:
+            lines += ["", f"Postures through the PetVAE: the behaviour classifier labels val ground truth at {ps['accuracy_gt']:.3f} frame accuracy and the same dogs reconstructed from their PetVAE codes at {ps['accuracy_petvae']:.3f} (ratio {ps['ratio']:.2f})."]
         fresh = run / "fresh" / "reaction.json"
         if fresh.exists():
             fr = json.loads(fresh.read_text())
             lines += ["", f"On a freshly generated synthetic set of another seed (`make train-{cfg['name']}`: `fresh/`, {fr['events']} events): **fidelity {fr['fidelity']:.2f} ± {fr['fidelity_ci95']:.2f}**, agreement {fr['agreement']:.2f} ± {fr['agreement_ci95']:.2f}."]
+            fps = fr.get("posture_survival")
+            if fps:
+                lines[-1] += f" Postures through the PetVAE there: classifier accuracy {fps['accuracy_gt']:.3f} on ground truth, {fps['accuracy_petvae']:.3f} reconstructed (ratio {fps['ratio']:.2f})."
     elif "skipped" in rx:
         lines += ["", f"Reaction to commands: not measured ({rx['skipped']})."]
     lines += [

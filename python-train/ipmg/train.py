@@ -603,6 +603,7 @@ def reaction_metrics(sysm: System, data: str | Path, tr: Windows, run: Path, dev
         clf = R.fit_classifier(tr, va)
         gen = np.stack([sysm.generate(va.arrays, samples=1, seed=s)["dog"][:, 0] for s in range(seeds)])  # (S,N,T,20,3)
         rep = R.score_tracks(clf, R.window_tracks(va, data, gen))
+        rep["posture_survival"] = R.posture_survival(clf, sysm.petvae, va)
     except (R.ReactionError, ValueError) as e:
         return {"skipped": str(e)}
     clf.save(run / "behaviour.pt")
@@ -610,7 +611,7 @@ def reaction_metrics(sysm: System, data: str | Path, tr: Windows, run: Path, dev
     tmp = run / ".reaction.md.tmp"
     tmp.write_text(R.markdown(rep))
     tmp.replace(run / "reaction.md")
-    return {k: rep[k] for k in ("fidelity", "fidelity_ci95", "agreement", "agreement_ci95", "events", "control_moments", "seeds", "classifier", "per_word", "per_modality")}
+    return {k: rep[k] for k in ("fidelity", "fidelity_ci95", "agreement", "agreement_ci95", "events", "control_moments", "seeds", "classifier", "per_word", "per_modality", "posture_survival")}
 
 
 def dump_state(sysm: System, metrics: dict, dist: Dist, folder: str | Path) -> Path:

@@ -208,6 +208,8 @@ def _reaction(a: argparse.Namespace) -> int:
             gen = gen[None] if gen.ndim == 4 else gen
         tracks = R.window_tracks(w, a.data, gen)
     rep = R.score_tracks(clf, tracks)
+    if a.run:
+        rep["posture_survival"] = R.posture_survival(clf, sysm.petvae, w)
     md = R.markdown(rep)
     print(md)
     if out:

@@ -533,6 +533,23 @@ def fit_classifier(train_windows: Any, val_windows: Any | None = None, cfg: Clas
     return clf
 
 
+@torch.no_grad()
+def posture_survival(clf: BehaviourClassifier, petvae: Any, windows: Any, batch: int = 64) -> dict[str, float]:
+    """Do postures survive the PetVAE? The classifier's frame accuracy on the windows' ground
+    truth and on the same dogs passed through the PetVAE's codes (pose reconstructed, true
+    translation added back, a ``size_norm`` pose scaled to the window's dog), and their ratio."""
+    a = windows.arrays
+    rec = []
+    for i in range(0, len(windows), batch):
+        pet = torch.as_tensor(a["pet"][i : i + batch])
+        size = torch.as_tensor(a["bones"][i : i + batch]).sum(-1)  # (b,) the dog's own size
+        rec.append(petvae.rescale(petvae.decode(petvae.encode({"pet": pet}))[0], size).numpy())
+    dog_rec = np.concatenate(rec) + (a["dog"] - a["pet"])  # (N,T,20,3) true translation added back
+    lab = np.where(a["mask"] > 0, a["behaviour"], UNKNOWN).astype(np.uint8)
+    orig, recon = clf.accuracy(a["dog"], lab), clf.accuracy(dog_rec, lab)
+    return {"accuracy_gt": orig, "accuracy_petvae": recon, "ratio": recon / orig if orig > 0 else float("nan")}
+
+
 def markdown(report: dict[str, Any], title: str = "Reaction to commands") -> str:
     """Per-word and per-modality table of one report."""
     c = report["classifier"]
@@ -543,6 +560,9 @@ def markdown(report: dict[str, Any], title: str = "Reaction to commands") -> str
         f"behaviour classifier val frame accuracy {c.get('val_accuracy', float('nan')):.3f} (majority class {c.get('val_majority_rate', float('nan')):.3f}).",
         "",
     ]
+    ps = report.get("posture_survival")
+    if ps:
+        lines += [f"Postures through the PetVAE: classifier accuracy {ps['accuracy_gt']:.3f} on ground truth, {ps['accuracy_petvae']:.3f} on the same dogs through the PetVAE's codes (ratio {ps['ratio']:.2f}).", ""]
     if "fidelity" in report:
         lines += [f"**Fidelity {report['fidelity']:.2f} ± {report['fidelity_ci95']:.2f}**, agreement of the dominant behaviour {report['agreement']:.2f} ± {report['agreement_ci95']:.2f}.", ""]
     lines += ["| command | events | generated | generated at control | ground truth | ground truth at control | fidelity |", "|---|---|---|---|---|---|---|"]
