@@ -403,7 +403,7 @@ class Tables:
         for i in range(0, len(self.val_w), 64):
             pet = torch.as_tensor(a["pet"][i : i + 64], device=self.device)
             size = torch.as_tensor(a["bones"][i : i + 64], device=self.device).sum(-1)  # (b,) the dog's own size
-            pet_rec.append(petvae.rescale(petvae.decode(petvae.encode({"pet": pet}))[0], size).cpu().numpy())
+            pet_rec.append(petvae.reconstruct(pet, size)[0].cpu().numpy())
         rec = np.concatenate(pet_rec)
         dog_rec = rec + (a["dog"] - a["pet"])
         m = a["mask"] > 0

@@ -543,7 +543,7 @@ def posture_survival(clf: BehaviourClassifier, petvae: Any, windows: Any, batch:
     for i in range(0, len(windows), batch):
         pet = torch.as_tensor(a["pet"][i : i + batch])
         size = torch.as_tensor(a["bones"][i : i + batch]).sum(-1)  # (b,) the dog's own size
-        rec.append(petvae.rescale(petvae.decode(petvae.encode({"pet": pet}))[0], size).numpy())
+        rec.append(petvae.reconstruct(pet, size)[0].numpy())
     dog_rec = np.concatenate(rec) + (a["dog"] - a["pet"])  # (N,T,20,3) true translation added back
     lab = np.where(a["mask"] > 0, a["behaviour"], UNKNOWN).astype(np.uint8)
     orig, recon = clf.accuracy(a["dog"], lab), clf.accuracy(dog_rec, lab)

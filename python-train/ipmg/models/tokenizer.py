@@ -362,6 +362,13 @@ class PetVAE(VQTokenizer):
         q = self.vq.lookup(codes)  # (B,D,N)
         return self.compose(self.split(self.decoder(q))), self.bones(q)
 
+    @torch.no_grad()
+    def reconstruct(self, pet: torch.Tensor, size: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pet pose (B, T, 20, 3) through its codes -> the reconstructed pose and bone lengths
+        (B, 20) of a dog of ``size`` (B,) m (sum of its bone lengths; see :meth:`rescale`)."""
+        rec, bones = self.decode(self.encode({"pet": pet}))  # (B,T,20,3), (B,20)
+        return self.rescale(rec, size), self.rescale(bones[:, None, :, None], size)[:, 0, :, 0]
+
     def rescale(self, pet: torch.Tensor, size: torch.Tensor | None) -> torch.Tensor:
         """Decoded pose (B, T, 20, 3) -> the pose of a dog of ``size`` (B,) m (sum of its 19
         bone lengths); unchanged without ``size_norm`` or without a size."""
