@@ -26,7 +26,8 @@ pub struct GenerateArgs {
     /// Model bundle folder (manifest.json + ONNX and TorchScript files from `ipmg export`).
     #[arg(long, default_value = "models/ipmg-small")]
     pub model: PathBuf,
-    /// Human motion: a session folder (gt/human.npz + audio.wav), a human .npz or a .bvh.
+    /// Human motion: a session folder (gt/human.npz, or without it the capture: fit/body.npz +
+    /// triangulated/hands.npz; audio.wav), a human .npz or a .bvh.
     #[arg(long)]
     pub human: PathBuf,
     /// Audio WAV (any rate, resampled); default: the session's audio.wav.
@@ -88,6 +89,9 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
     }
     let man = Manifest::read(&a.model)?;
     let input = human::read_input(&a.human, a.fps)?;
+    if !quiet {
+        println!("{}", input.origin.line());
+    }
     let mut motion = input.motion;
     let min_s = 1.0;
     let filled = human::validate(&mut motion, min_s)?;

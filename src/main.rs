@@ -92,7 +92,7 @@ enum Cmd {
     /// Generate dog motion from human motion and audio with an IPMG model bundle (ONNX
     /// Runtime, or libtorch with --backend tch; KV-cached top-k sampling, N samples in one batch).
     #[command(
-        after_help = "Examples:\n  ipet generate --model models/ipmg-small --human data/sessions/s0001          # -> s0001/generated/ipmg.npz\n  ipet generate --human take.bvh --audio voice.wav --samples 4 --seed 7 --out dog.npz\n  ipet generate --human human.npz --fps 60 --top-k 1 --out greedy.npz              # greedy decoding\n  ipet generate --human data/sessions/s0001 --backend tch                      # libtorch (build with --features tch)"
+        after_help = "Examples:\n  ipet generate --model models/ipmg-small --human data/sessions/s0001          # -> s0001/generated/ipmg.npz\n  ipet generate --human myexp/day1                                             # a capture without gt/: fit/body.npz (ipet fit --skeleton body) + triangulated/hands.npz\n  ipet generate --human take.bvh --audio voice.wav --samples 4 --seed 7 --out dog.npz\n  ipet generate --human human.npz --fps 60 --top-k 1 --out greedy.npz              # greedy decoding\n  ipet generate --human data/sessions/s0001 --backend tch                      # libtorch (build with --features tch)"
     )]
     Generate(cmd_generate::GenerateArgs),
     /// Open the interactive viewer: scrub a session, compare ground truth, triangulation, fit

@@ -1,8 +1,9 @@
-//! Human motion input: `gt/human.npz`-style archives, session folders and BVH files;
+//! Human motion input: `gt/human.npz`-style archives (float32 or float64), session folders
+//! (their ground truth or, without it, their capture: [`crate::capture`]) and BVH files;
 //! validation (joint counts, length, NaN frames) and resampling to the model frame rate.
 
 use crate::error::{GenError, Result};
-use ipet_core::npz::NpzIn;
+use ipet_core::npz::{Dim, NpzIn};
 use ipet_core::skeleton::Skeleton;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
@@ -40,20 +41,53 @@ pub struct HumanInput {
     pub session_audio: Option<PathBuf>,
     /// The session folder when the input is one.
     pub session: Option<PathBuf>,
+    /// Which files the motion was built from.
+    pub origin: HumanSource,
 }
 
-fn rows<const N: usize>(a: &ndarray::ArrayD<f32>) -> Vec<[[f64; 3]; N]> {
-    let f = a.shape()[0];
-    let flat: Vec<f64> = a.iter().map(|v| f64::from(*v)).collect();
-    (0..f)
-        .map(|i| {
-            let mut r = [[0.0; 3]; N];
-            for (j, p) in r.iter_mut().enumerate() {
-                let o = (i * N + j) * 3;
-                *p = [flat[o], flat[o + 1], flat[o + 2]];
-            }
-            r
-        })
+/// The files a [`HumanMotion`] was built from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum HumanSource {
+    /// A session's ground truth `gt/human.npz` (synthetic sessions).
+    GroundTruth(PathBuf),
+    /// A captured session without `gt/`: `fit/body.npz` and `triangulated/hands.npz`.
+    Capture(crate::capture::CaptureInfo),
+    /// A human npz or BVH file given directly.
+    File(PathBuf),
+}
+
+impl HumanSource {
+    /// One line for the generate summary: which human motion was used.
+    pub fn line(&self) -> String {
+        match self {
+            HumanSource::GroundTruth(p) => format!("human: ground truth {}", p.display()),
+            HumanSource::Capture(c) => c.line(),
+            HumanSource::File(p) => format!("human: {}", p.display()),
+        }
+    }
+}
+
+/// Reads `key` as float64 whether the archive stores it as float32 or float64, checking the
+/// shape; returns the shape and the values in C order.
+pub fn read_floats(z: &mut NpzIn, key: &str, shape: &[Dim]) -> Result<(Vec<usize>, Vec<f64>)> {
+    match z.read::<f32>(key, shape) {
+        Ok(a) => Ok((
+            a.shape().to_vec(),
+            a.iter().map(|v| f64::from(*v)).collect(),
+        )),
+        Err(e32) => match z.read::<f64>(key, shape) {
+            Ok(a) => Ok((a.shape().to_vec(), a.iter().copied().collect())),
+            // a float64 array of the wrong shape: say so rather than "not float32"
+            Err(e64) if e32.to_string().contains("unreadable") => Err(e64.into()),
+            Err(_) => Err(e32.into()),
+        },
+    }
+}
+
+/// Per-frame rows of `N` points from C-order values of shape (F, N, 3).
+pub(crate) fn rows<const N: usize>(flat: &[f64]) -> Vec<[[f64; 3]; N]> {
+    flat.chunks_exact(N * 3)
+        .map(|c| std::array::from_fn(|j| [c[j * 3], c[j * 3 + 1], c[j * 3 + 2]]))
         .collect()
 }
 
@@ -67,17 +101,26 @@ pub fn read_npz(path: &Path, fps: Option<f64>) -> Result<HumanMotion> {
     } else {
         "keypoints"
     };
-    let joints = z.f32(key, &[None, Some(BODY_JOINTS), Some(3)])?;
-    let f = joints.shape()[0];
-    let rot = z.f32("local_rotations", &[Some(f), Some(BODY_JOINTS), Some(3)])?;
-    let hands = z.f32("hands", &[Some(f), Some(2 * HAND_KEYPOINTS), Some(3)])?;
-    let hp = z.f32(
+    let (shape, joints) = read_floats(&mut z, key, &[None, Some(BODY_JOINTS), Some(3)])?;
+    let f = shape[0];
+    let (_, rot) = read_floats(
+        &mut z,
+        "local_rotations",
+        &[Some(f), Some(BODY_JOINTS), Some(3)],
+    )?;
+    let (_, hands) = read_floats(
+        &mut z,
+        "hands",
+        &[Some(f), Some(2 * HAND_KEYPOINTS), Some(3)],
+    )?;
+    let (_, hp) = read_floats(
+        &mut z,
         "hand_pose",
         &[Some(f), Some(2), Some(HAND_ROTATIONS), Some(3)],
     )?;
     let fps = if z.has("fps") {
-        let a = z.f32("fps", &[Some(1)])?;
-        Some(f64::from(a.iter().next().copied().unwrap_or(0.0)))
+        let (_, a) = read_floats(&mut z, "fps", &[Some(1)])?;
+        Some(a.first().copied().unwrap_or(0.0))
     } else {
         fps
     };
@@ -103,20 +146,21 @@ pub fn read_npz(path: &Path, fps: Option<f64>) -> Result<HumanMotion> {
     })
 }
 
-/// Reads `--human`: a session folder (uses `gt/human.npz` and `session.toml`'s fps), a
+/// Reads `--human`: a session folder (its `gt/human.npz`, or without one the captured human
+/// of [`crate::capture::read_capture`]; the frame rate from `session.toml` unless `fps`), a
 /// human `.npz`, or a `.bvh`.
 pub fn read_input(path: &Path, fps: Option<f64>) -> Result<HumanInput> {
     if path.is_dir() {
         let toml = path.join("session.toml");
         let info = ipet_core::session::SessionInfo::read(&toml)?;
         let npz = path.join("gt").join("human.npz");
-        if !npz.is_file() {
-            return Err(GenError::input(
-                path,
-                "session has no gt/human.npz (human motion); give --human a human npz or BVH file instead",
-            ));
-        }
-        let motion = read_npz(&npz, Some(fps.unwrap_or(info.fps)))?;
+        let (motion, origin) = if npz.is_file() {
+            let m = read_npz(&npz, Some(fps.unwrap_or(info.fps)))?;
+            (m, HumanSource::GroundTruth(npz))
+        } else {
+            let (m, c) = crate::capture::read_capture(path, fps.unwrap_or(info.fps))?;
+            (m, HumanSource::Capture(c))
+        };
         let audio = info
             .audio
             .as_ref()
@@ -126,6 +170,7 @@ pub fn read_input(path: &Path, fps: Option<f64>) -> Result<HumanInput> {
             motion,
             session_audio: audio,
             session: Some(path.to_path_buf()),
+            origin,
         });
     }
     let ext = path
@@ -147,6 +192,7 @@ pub fn read_input(path: &Path, fps: Option<f64>) -> Result<HumanInput> {
         motion,
         session_audio: None,
         session: None,
+        origin: HumanSource::File(path.to_path_buf()),
     })
 }
 
@@ -315,6 +361,51 @@ mod tests {
             hand_pose: vec![[[0.0; 3]; 2 * HAND_ROTATIONS]; f],
             source: PathBuf::from("x.npz"),
         }
+    }
+
+    #[test]
+    fn float64_and_float32_human_archives_read_alike() {
+        let d = tempfile::tempdir().unwrap();
+        let f = 8;
+        let joints = ndarray::Array3::<f64>::from_shape_fn((f, BODY_JOINTS, 3), |(t, j, k)| {
+            0.1 * t as f64 + 0.01 * j as f64 + k as f64
+        });
+        let write = |name: &str, wide: bool| {
+            let p = d.path().join(name);
+            let mut z = ipet_core::npz::NpzOut::new();
+            let hp = ndarray::Array4::<f64>::from_elem((f, 2, HAND_ROTATIONS, 3), 0.25);
+            let hands = ndarray::Array3::<f64>::from_elem((f, 2 * HAND_KEYPOINTS, 3), 0.5);
+            if wide {
+                z.add("joints", joints.clone())
+                    .add("local_rotations", joints.mapv(|v| v * 0.5))
+                    .add("hands", hands)
+                    .add("hand_pose", hp)
+                    .add("fps", ndarray::Array1::from_elem(1, 30.0f64));
+            } else {
+                z.add("joints", joints.mapv(|v| v as f32))
+                    .add("local_rotations", joints.mapv(|v| (v * 0.5) as f32))
+                    .add("hands", hands.mapv(|v| v as f32))
+                    .add("hand_pose", hp.mapv(|v| v as f32))
+                    .add("fps", ndarray::Array1::from_elem(1, 30.0f32));
+            }
+            z.write(&p).unwrap();
+            read_npz(&p, None).unwrap()
+        };
+        let a = write("f64.npz", true);
+        let b = write("f32.npz", false);
+        assert_eq!((a.fps, a.joints.len()), (30.0, f));
+        assert!((a.joints[3][5][2] - 2.35).abs() < 1e-15);
+        assert!((a.joints[3][5][2] - b.joints[3][5][2]).abs() < 1e-6);
+        assert_eq!(a.hand_pose[7][29], [0.25; 3]);
+        assert_eq!(a.hands, b.hands);
+        // a float64 array of the wrong shape says so
+        let p = d.path().join("bad.npz");
+        ipet_core::npz::NpzOut::new()
+            .add("joints", ndarray::Array3::<f64>::zeros((f, 20, 3)))
+            .write(&p)
+            .unwrap();
+        let e = read_npz(&p, Some(30.0)).unwrap_err().to_string();
+        assert!(e.contains("joints") && e.contains("shape"), "{e}");
     }
 
     #[test]

@@ -8,16 +8,21 @@
 //! coordinates at the input frame rate. Long inputs run as windows overlapping by half their
 //! tokens, the previous window's tokens forced as context.
 //!
+//! Without ground truth, a session's human comes from its capture ([`capture`]: the body fit
+//! and the triangulated hands, finger rotations by [`hand_ik`]).
+//!
 //! After sampling, [`dog_size`] fits the generated dog to a target dog's bone lengths and
 //! [`contact`] measures (and pushes out of) the dog keypoints inside the human's body capsules.
 
 pub mod audio;
 pub mod backend;
 pub mod bvh;
+pub mod capture;
 pub mod contact;
 pub mod dog_size;
 pub mod error;
 pub mod features;
+pub mod hand_ik;
 pub mod human;
 pub mod manifest;
 pub mod ort_backend;
