@@ -10,7 +10,7 @@
 //! - [`mask_png`]: human masks as one binary PNG per frame (real recordings).
 //! - [`import`]: DeepLabCut CSV, MMPose JSON, OpenPose JSON, Pose2Sim / EasyMocap calibration.
 
-mod band_pcg;
+mod banded;
 pub mod bundle;
 pub mod dlt;
 pub mod import;
