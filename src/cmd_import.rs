@@ -6,10 +6,10 @@ use clap::{Args, ValueEnum};
 use ipet_core::npz::NpzOut;
 use ipet_core::session::{SessionInfo, SessionPaths};
 use ipet_core::{Calibration, Skeleton};
+use ipet_import::{self as import, InstancePick, OpenPoseKind};
 use ndarray::{s, Array3};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use triangulate::import::{self, InstancePick, OpenPoseKind};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum Format {

@@ -8,12 +8,13 @@
 //!   bone-length constancy + left/right symmetry.
 //! - [`bundle`]: bundle adjustment of a calibration from multi-view correspondences.
 //! - [`mask_png`]: human masks as one binary PNG per frame (real recordings).
-//! - [`import`]: DeepLabCut CSV, MMPose JSON, OpenPose JSON, Pose2Sim / EasyMocap calibration.
+//!
+//! The readers of other tools' files (DeepLabCut, MMPose, OpenPose, Pose2Sim, EasyMocap) are the
+//! `ipet-import` crate.
 
 mod banded;
 pub mod bundle;
 pub mod dlt;
-pub mod import;
 pub mod mask_png;
 pub mod pipeline;
 pub mod refine;

@@ -28,7 +28,7 @@
 //! face points are `face_0` ... `face_69`.
 
 use super::{input_err, one_line, read_text, InstancePick, Keypoints2d};
-use crate::TriError;
+use crate::ImportError;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
@@ -170,7 +170,7 @@ impl OpenPoseKind {
 }
 
 /// Read an OpenPose JSON folder, keeping `people[0]` of each frame.
-pub fn read_openpose_folder(dir: &Path, kind: OpenPoseKind) -> Result<Keypoints2d, TriError> {
+pub fn read_openpose_folder(dir: &Path, kind: OpenPoseKind) -> Result<Keypoints2d, ImportError> {
     read_openpose_folder_pick(dir, kind, InstancePick::Index(0))
 }
 
@@ -179,7 +179,7 @@ pub fn read_openpose_folder_pick(
     dir: &Path,
     kind: OpenPoseKind,
     pick: InstancePick,
-) -> Result<Keypoints2d, TriError> {
+) -> Result<Keypoints2d, ImportError> {
     let files = frame_files(dir)?;
     let names = kind.joint_names();
     let j = names.len();
@@ -261,7 +261,7 @@ pub fn read_openpose_folder_pick(
 }
 
 /// `(frame number, path)` of every `*_keypoints.json` in `dir`, sorted by number.
-fn frame_files(dir: &Path) -> Result<Vec<(u64, PathBuf)>, TriError> {
+fn frame_files(dir: &Path) -> Result<Vec<(u64, PathBuf)>, ImportError> {
     let rd = std::fs::read_dir(dir)
         .map_err(|e| input_err(dir, format!("cannot list the folder: {e}")))?;
     let mut out: Vec<(u64, PathBuf, String)> = Vec::new();

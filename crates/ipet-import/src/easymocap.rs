@@ -37,14 +37,14 @@
 use super::opencv_yaml::{self, Doc, Node};
 use super::pose2sim::check_k;
 use super::{input_err, read_text};
-use crate::TriError;
+use crate::ImportError;
 use ipet_core::camera::{rodrigues, rodrigues_inv};
 use ipet_core::{Calibration, Camera};
 use nalgebra::{Matrix3, Vector3};
 use std::path::Path;
 
 /// Read EasyMocap `intri.yml` + `extri.yml`; image sizes from `W_`/`H_` or estimated.
-pub fn read_easymocap_calibration(intri: &Path, extri: &Path) -> Result<Calibration, TriError> {
+pub fn read_easymocap_calibration(intri: &Path, extri: &Path) -> Result<Calibration, ImportError> {
     read_easymocap_calibration_sized(intri, extri, None)
 }
 
@@ -54,10 +54,10 @@ pub fn read_easymocap_calibration_sized(
     intri: &Path,
     extri: &Path,
     size: Option<[u32; 2]>,
-) -> Result<Calibration, TriError> {
+) -> Result<Calibration, ImportError> {
     if let Some([w, h]) = size {
         if w == 0 || h == 0 {
-            return Err(TriError::Invalid(format!(
+            return Err(ImportError::Invalid(format!(
                 "image size override {w} x {h}: width and height must be positive"
             )));
         }
@@ -208,7 +208,7 @@ pub fn read_easymocap_calibration_sized(
     Ok(Calibration { cameras, metadata })
 }
 
-fn missing(path: &Path, key: &str, name: &str) -> TriError {
+fn missing(path: &Path, key: &str, name: &str) -> ImportError {
     input_err(
         path,
         format!("no `{key}` for camera `{name}` listed in `names`"),
@@ -221,7 +221,7 @@ fn mat(
     path: &Path,
     key: &str,
     shapes: &[(usize, usize)],
-) -> Result<Option<(usize, Vec<f64>)>, TriError> {
+) -> Result<Option<(usize, Vec<f64>)>, ImportError> {
     let Some(e) = doc.get(key) else {
         return Ok(None);
     };
@@ -248,7 +248,11 @@ fn mat(
 }
 
 /// `k1 k2 p1 p2 k3` from a row or column vector of 4, 5 or more (extras 0) values.
-fn distortion(path: &Path, key: &str, (line, d): &(usize, Vec<f64>)) -> Result<[f64; 5], TriError> {
+fn distortion(
+    path: &Path,
+    key: &str,
+    (line, d): &(usize, Vec<f64>),
+) -> Result<[f64; 5], ImportError> {
     let n = d.len();
     if n < 4 {
         return Err(input_err(
@@ -271,7 +275,7 @@ fn distortion(path: &Path, key: &str, (line, d): &(usize, Vec<f64>)) -> Result<[
 }
 
 /// A positive whole-number scalar entry (`W_` / `H_`).
-fn whole(doc: &Doc, path: &Path, key: &str) -> Result<Option<u32>, TriError> {
+fn whole(doc: &Doc, path: &Path, key: &str) -> Result<Option<u32>, ImportError> {
     let Some(e) = doc.get(key) else {
         return Ok(None);
     };

@@ -23,13 +23,13 @@
 //! ipet (`x_cam = R(rvec) X + t`).
 
 use super::{input_err, line_of, one_line, read_text};
-use crate::TriError;
+use crate::ImportError;
 use ipet_core::{Calibration, Camera};
 use nalgebra::{Matrix3, Vector3};
 use std::path::Path;
 
 /// Read a Pose2Sim `Calib.toml`.
-pub fn read_pose2sim_calibration(path: &Path) -> Result<Calibration, TriError> {
+pub fn read_pose2sim_calibration(path: &Path) -> Result<Calibration, ImportError> {
     let text = read_text(path)?;
     let table: toml::Table = toml::from_str(&text).map_err(|e| {
         input_err(

@@ -21,7 +21,7 @@
 //!   is an error naming the line.
 
 use super::input_err;
-use crate::TriError;
+use crate::ImportError;
 use std::path::Path;
 
 /// A top-level value.
@@ -66,7 +66,7 @@ struct Line<'a> {
 }
 
 /// Parse the subset; errors are `path: line N: ...`.
-pub(crate) fn parse(text: &str, path: &Path) -> Result<Doc, TriError> {
+pub(crate) fn parse(text: &str, path: &Path) -> Result<Doc, ImportError> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let err = |no: usize, m: String| input_err(path, format!("line {no}: {m}"));
     let mut lines: Vec<Line> = Vec::new();
@@ -209,7 +209,7 @@ fn split_key(text: &str) -> Option<(&str, &str)> {
     Some((key, rest.trim()))
 }
 
-type ErrFn<'a> = dyn Fn(usize, String) -> TriError + 'a;
+type ErrFn<'a> = dyn Fn(usize, String) -> ImportError + 'a;
 
 fn matrix(
     lines: &[Line],
@@ -217,7 +217,7 @@ fn matrix(
     key: &str,
     no: usize,
     err: &ErrFn,
-) -> Result<Node, TriError> {
+) -> Result<Node, ImportError> {
     let mut rows: Option<usize> = None;
     let mut cols: Option<usize> = None;
     let mut dt: Option<String> = None;
@@ -330,7 +330,7 @@ fn block_list(
     key: &str,
     no: usize,
     err: &ErrFn,
-) -> Result<Node, TriError> {
+) -> Result<Node, ImportError> {
     let mut items = Vec::new();
     while let Some(l) = lines.get(*pos) {
         if l.indent == 0 {
@@ -363,7 +363,7 @@ fn flow(
     no: usize,
     first: &str,
     err: &ErrFn,
-) -> Result<Vec<(String, usize)>, TriError> {
+) -> Result<Vec<(String, usize)>, ImportError> {
     let mut items: Vec<(String, usize)> = Vec::new();
     let mut cur = String::new();
     let mut cur_line = no;

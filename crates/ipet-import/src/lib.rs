@@ -1,4 +1,5 @@
-//! Importers for the files other capture tools write.
+//! `ipet import`'s readers: the files other capture tools write, as ipet's 2D keypoints and
+//! calibrations (a crate of its own, apart from the triangulation it feeds).
 //!
 //! | tool | reader | what |
 //! |---|---|---|
@@ -18,9 +19,9 @@
 //! Across all readers: a score of exactly 0 (after clamping, for MMPose) means *missing*, so
 //! its `x, y` become NaN; any other non-finite number in a file is an error.
 //!
-//! Every error is a [`TriError::Input`] whose one-line message names the file, the place
+//! Every error is an [`ImportError::Input`] whose one-line message names the file, the place
 //! (line, column, key, frame, person) and what is wrong or what to do. [`map_joints`] returns
-//! [`TriError::Invalid`] (it reads no file).
+//! [`ImportError::Invalid`] (it reads no file).
 
 mod deeplabcut;
 mod easymocap;
@@ -38,11 +39,27 @@ pub use openpose::{
 };
 pub use pose2sim::read_pose2sim_calibration;
 
-use crate::TriError;
 use ipet_core::Skeleton;
 use ndarray::Array3;
 use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// Errors of the importers.
+#[derive(Debug, thiserror::Error)]
+pub enum ImportError {
+    /// A file that cannot be read or is not what its reader expects; `message` names the place
+    /// (line, column, key, frame, person) and what is wrong or what to do, on one line.
+    #[error("{path}: {message}")]
+    Input {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong there, on one line.
+        message: String,
+    },
+    /// Arguments that do not fit together (no file involved), e.g. a joint mapping.
+    #[error("{0}")]
+    Invalid(String),
+}
 
 /// 2D keypoints of one camera, as read from another tool's files.
 #[derive(Debug, Clone, PartialEq)]
@@ -133,11 +150,11 @@ pub fn map_joints(
     kp: &Keypoints2d,
     skeleton: &Skeleton,
     mapping: Option<&HashMap<String, String>>,
-) -> Result<Array3<f32>, TriError> {
+) -> Result<Array3<f32>, ImportError> {
     let mut source_of: Vec<Option<usize>> = vec![None; skeleton.len()];
-    let mut assign = |src: usize, target: usize| -> Result<(), TriError> {
+    let mut assign = |src: usize, target: usize| -> Result<(), ImportError> {
         if let Some(prev) = source_of[target] {
-            return Err(TriError::Invalid(format!(
+            return Err(ImportError::Invalid(format!(
                 "source joints `{}` and `{}` both map to skeleton joint `{}`; map each skeleton \
                  joint from one source only",
                 kp.joints[prev], kp.joints[src], skeleton.joints[target]
@@ -159,14 +176,14 @@ pub fn map_joints(
             entries.sort();
             for (src, dst) in entries {
                 let s = kp.joints.iter().position(|j| j == src).ok_or_else(|| {
-                    TriError::Invalid(format!(
+                    ImportError::Invalid(format!(
                         "joint mapping: source joint `{src}` is not in the keypoints (they have {}); \
                          fix the mapping's key",
                         name_list(&kp.joints)
                     ))
                 })?;
                 let t = skeleton.index_of(dst).ok_or_else(|| {
-                    TriError::Invalid(format!(
+                    ImportError::Invalid(format!(
                         "joint mapping: `{src}` -> `{dst}`, but skeleton `{}` has no joint `{dst}` \
                          (it has {}); fix the mapping's value",
                         skeleton.name,
@@ -183,7 +200,7 @@ pub fn map_joints(
         } else {
             "pass a joint mapping (source name -> skeleton name)"
         };
-        return Err(TriError::Invalid(format!(
+        return Err(ImportError::Invalid(format!(
             "none of the {} source joints ({}) matches a joint of skeleton `{}` ({}); {how}",
             kp.joints.len(),
             name_list(&kp.joints),
@@ -256,16 +273,16 @@ pub(crate) fn name_list(names: &[String]) -> String {
     }
 }
 
-/// A [`TriError::Input`] about `path`.
-pub(crate) fn input_err(path: &Path, message: impl Into<String>) -> TriError {
-    TriError::Input {
+/// A [`ImportError::Input`] about `path`.
+pub(crate) fn input_err(path: &Path, message: impl Into<String>) -> ImportError {
+    ImportError::Input {
         path: path.to_path_buf(),
         message: message.into(),
     }
 }
 
 /// Read a UTF-8 text file; errors name the file.
-pub(crate) fn read_text(path: &Path) -> Result<String, TriError> {
+pub(crate) fn read_text(path: &Path) -> Result<String, ImportError> {
     let bytes = std::fs::read(path).map_err(|e| input_err(path, format!("cannot read: {e}")))?;
     let mut text = String::from_utf8(bytes).map_err(|e| {
         input_err(
@@ -300,10 +317,10 @@ pub(crate) fn line_of(text: &str, offset: usize) -> usize {
 pub(crate) mod test_util {
     use std::path::PathBuf;
 
-    /// Path of a fixture under `tests/fixtures/import/`.
+    /// Path of a fixture under `tests/fixtures/`.
     pub fn fixture(name: &str) -> PathBuf {
         PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/fixtures/import")
+            .join("tests/fixtures")
             .join(name)
     }
 

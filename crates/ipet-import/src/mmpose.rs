@@ -28,12 +28,12 @@
 //! with no instance at all needs `meta_info` for `J`.
 
 use super::{input_err, one_line, read_text, InstancePick, Keypoints2d};
-use crate::TriError;
+use crate::ImportError;
 use serde_json::Value;
 use std::path::Path;
 
 /// Read an MMPose prediction JSON, keeping one instance per frame.
-pub fn read_mmpose_json(path: &Path, instance: InstancePick) -> Result<Keypoints2d, TriError> {
+pub fn read_mmpose_json(path: &Path, instance: InstancePick) -> Result<Keypoints2d, ImportError> {
     let text = read_text(path)?;
     let root: Value = serde_json::from_str(&text).map_err(|e| {
         input_err(

@@ -26,11 +26,11 @@
 //! have no likelihood) and the `.h5` files.
 
 use super::{input_err, name_list, read_text, Keypoints2d};
-use crate::TriError;
+use crate::ImportError;
 use std::path::Path;
 
 /// Read a DeepLabCut prediction CSV; for a multi-animal file, the first individual.
-pub fn read_deeplabcut_csv(path: &Path) -> Result<Keypoints2d, TriError> {
+pub fn read_deeplabcut_csv(path: &Path) -> Result<Keypoints2d, ImportError> {
     read(path, None)
 }
 
@@ -38,7 +38,7 @@ pub fn read_deeplabcut_csv(path: &Path) -> Result<Keypoints2d, TriError> {
 pub fn read_deeplabcut_csv_individual(
     path: &Path,
     individual: &str,
-) -> Result<Keypoints2d, TriError> {
+) -> Result<Keypoints2d, ImportError> {
     read(path, Some(individual))
 }
 
@@ -120,7 +120,7 @@ struct Part {
     col: usize,
 }
 
-fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, TriError> {
+fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
     let text = read_text(path)?;
     let err = |line: usize, msg: String| input_err(path, format!("line {line}: {msg}"));
     // Non-blank lines with their 1-based numbers.
@@ -129,7 +129,7 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, TriError> {
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| (i + 1, l));
-    let mut header = |expect: &[&str]| -> Result<(usize, Vec<String>), TriError> {
+    let mut header = |expect: &[&str]| -> Result<(usize, Vec<String>), ImportError> {
         let Some((n, l)) = lines.next() else {
             return Err(input_err(
                 path,
