@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
 # ipet triangulate vs aniposelib on the same synthetic sessions (12 cameras, dog, default
-# noise): MPJPE (mean/median/p95 mm) and throughput (frames/s) side by side with ratios, plus
-# scaling with cameras (4..24) and frames. Installs aniposelib into target/bench-venv.
+# noise): MPJPE (mean/median/p95 mm) and throughput (frames/s) side by side with ratios, the
+# robust stage's branches (how many points the all-view DLT, the trimmed refit and the pair
+# search decide, and the MPJPE with and without the trimmed refit: the numbers behind
+# crates/triangulate/src/robust.rs), plus scaling with cameras (4..24) and frames. Installs
+# aniposelib into target/bench-venv.
 # Usage: scripts/bench_triangulate.sh [seconds-per-session]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECS=${1:-20}
 cargo build --release -q --bin ipet
+cargo build --release -q -p triangulate --example robust_paths
 IPET=$PWD/target/release/ipet
 VENV=target/bench-venv
 if ! "$VENV/bin/python" -c "import aniposelib" 2>/dev/null; then
@@ -43,6 +47,9 @@ pps_ipet = avg("ipet robust", "fps") * 20
 print(f"robust vs triangulate_ransac (same points): MPJPE {avg(rob,'mean_mm'):.2f} vs {avg(ran,'mean_mm'):.2f} mm; "
       f"speed {pps_ipet:.0f} vs {avg(ran,'points_per_s'):.1f} points/s -> {pps_ipet/avg(ran,'points_per_s'):.0f}x (target >= 10000x)")
 PY
+echo
+echo "== robust stage branches (dog, 12 cameras, first session) =="
+target/release/examples/robust_paths "$(ls -d "$DATA"/main/sessions/s000* | head -1)"
 echo
 echo "== scaling with cameras (ipet robust,rts,refine; 1 session x ${SECS} s) =="
 printf '%8s %12s %10s\n' cameras frames/s "mean mm"

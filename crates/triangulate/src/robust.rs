@@ -13,10 +13,10 @@
 //! point (polished) is the answer. When a majority of at least three is, the majority is refit
 //! and kept if the refit separates the views cleanly (every view within `tau` or beyond
 //! `2 tau`) and its inliers are again a majority that all fit it within `tau`. Anything else
-//! goes to the pair hypotheses. Of the 6,827 points of the synthetic benchmark session (12
-//! cameras, 600 frames x 20 joints) that have a view beyond `tau` of the DLT point, 4,234 end
-//! in the trimmed refit and 2,593 in the pair search, and the stage's MPJPE stays that of the
-//! pair search for all of them (7.960 against 7.959 mm).
+//! goes to the pair hypotheses. On synthetic sessions the trimmed refit decides most of the
+//! points with a view beyond `tau` of the DLT point, and the stage's MPJPE stays that of the
+//! pair search for all of them: `scripts/bench_triangulate.sh` prints how many points each
+//! branch decides and both MPJPEs (example `robust_paths`).
 
 use crate::dlt::{observe, reprojection_errors, triangulate, Obs};
 use crate::track::Track3d;
@@ -69,24 +69,62 @@ pub struct RobustPoint {
 
 /// Triangulate one point from its observations, rejecting outlier views.
 pub fn triangulate_robust(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Option<RobustPoint> {
+    robust_traced(cams, obs, p, true).0
+}
+
+/// Which branch of the outlier rejection (module documentation) decided a point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Branch {
+    /// Every view within `tau` of the DLT point of all views.
+    AllViews,
+    /// A majority agreed with that point and its trimmed refit was kept.
+    TrimmedRefit,
+    /// The pair hypotheses (tried, or for two disagreeing views, none to try).
+    PairSearch,
+}
+
+/// How many points each branch of the outlier rejection decided (module documentation), over
+/// the points with at least two usable views. For `scripts/bench_triangulate.sh`.
+#[doc(hidden)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BranchCounts {
+    pub all_views: usize,
+    pub trimmed_refit: usize,
+    pub pair_search: usize,
+}
+
+/// [`triangulate_robust`], with the trimmed refit on or off, and the branch that decided the
+/// point (`None` without outlier rejection or with fewer than two views).
+fn robust_traced(
+    cams: &[Camera],
+    obs: &[Obs],
+    p: &RobustParams,
+    trimmed: bool,
+) -> (Option<RobustPoint>, Option<Branch>) {
     if obs.len() < 2 {
-        return None;
+        return (None, None);
     }
     if !p.reject {
-        let point = triangulate(cams, obs)?;
-        return Some(RobustPoint {
+        let point = triangulate(cams, obs).map(|point| RobustPoint {
             point,
             inliers: vec![true; obs.len()],
         });
+        return (point, None);
     }
-    let r = triangulate_consensus(cams, obs, p)?;
+    let (r, branch) = triangulate_consensus(cams, obs, p, trimmed);
+    let Some(r) = r else {
+        return (None, Some(branch));
+    };
     let n_in = r.inliers.iter().filter(|&&k| k).count();
     let weak_pair = n_in == 2
         && obs
             .iter()
             .zip(&r.inliers)
             .any(|(o, &k)| k && o.w < p.two_view_min_score);
-    (r.point.std_per_px <= p.max_std_per_px && !weak_pair).then_some(r)
+    (
+        (r.point.std_per_px <= p.max_std_per_px && !weak_pair).then_some(r),
+        Some(branch),
+    )
 }
 
 /// Confidence of the adaptive stopping rule of the pair hypotheses.
@@ -129,7 +167,14 @@ fn trimmed_refit(cams: &[Camera], obs: &[Obs], keep: &[bool], tau: f64) -> Optio
     (point.max_error < tau).then_some(RobustPoint { point, inliers })
 }
 
-fn triangulate_consensus(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Option<RobustPoint> {
+/// The outlier rejection of the module documentation (the trimmed refit only with `trimmed`),
+/// and the branch that decided.
+fn triangulate_consensus(
+    cams: &[Camera],
+    obs: &[Obs],
+    p: &RobustParams,
+    trimmed: bool,
+) -> (Option<RobustPoint>, Branch) {
     let tau2 = p.threshold_px * p.threshold_px;
     // All views agree? Cheap path. The plain DLT decides (a gross outlier shows at the DLT
     // point already; the polish moves points by a fraction of a pixel), and only then is the
@@ -147,21 +192,28 @@ fn triangulate_consensus(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Opti
         if n_near == obs.len() {
             if let Some(all) = crate::dlt::triangulate_from(cams, obs, x0) {
                 if all.max_error < p.threshold_px {
-                    return Some(RobustPoint {
+                    let point = RobustPoint {
                         point: all,
                         inliers: near,
-                    });
+                    };
+                    return (Some(point), Branch::AllViews);
                 }
             }
-        } else if n_near >= 3 && 2 * n_near > obs.len() {
+        } else if trimmed && n_near >= 3 && 2 * n_near > obs.len() {
             // A majority agrees with the DLT of all views (a few gross outliers pull the DLT
             // point by a fraction of their error): refit on it, and keep the result if the
             // views within the threshold of the refit are again a majority that all fit it.
             if let Some(r) = trimmed_refit(cams, obs, &near, p.threshold_px) {
-                return Some(r);
+                return (Some(r), Branch::TrimmedRefit);
             }
         }
     }
+    (pair_search(cams, obs, p), Branch::PairSearch)
+}
+
+/// The pair hypotheses and the inlier refit of the best one (module documentation).
+fn pair_search(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Option<RobustPoint> {
+    let tau2 = p.threshold_px * p.threshold_px;
     if obs.len() == 2 {
         return None;
     }
@@ -256,6 +308,19 @@ fn triangulate_consensus(cams: &[Camera], obs: &[Obs], p: &RobustParams) -> Opti
 /// `n_views` equal to the number of views it had (0 or 1); a point whose views could not be
 /// reconciled is NaN with `n_views` 0.
 pub fn triangulate_clip(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustParams) -> Track3d {
+    triangulate_clip_traced(cams, obs, p, true).0
+}
+
+/// [`triangulate_clip`] with the trimmed refit on (as there) or off (the pair search for every
+/// point whose views disagree with their all-view DLT point), and how many points each branch
+/// decided. For `scripts/bench_triangulate.sh` (example `robust_paths`).
+#[doc(hidden)]
+pub fn triangulate_clip_traced(
+    cams: &[Camera],
+    obs: &[ArrayView3<f32>],
+    p: &RobustParams,
+    trimmed_refit: bool,
+) -> (Track3d, BranchCounts) {
     let frames = obs.first().map(|o| o.shape()[0]).unwrap_or(0);
     let joints = obs.first().map(|o| o.shape()[1]).unwrap_or(0);
     let nc = cams.len();
@@ -269,6 +334,7 @@ pub fn triangulate_clip(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustPara
         n: u8,
         /// Mean score over the inliers, or over the usable views when rejected.
         score: f32,
+        branch: Option<Branch>,
     }
     // Per frame: the points and the (J, C) inlier marks. The observation buffers are reused
     // across the joints of a frame.
@@ -295,7 +361,8 @@ pub fn triangulate_clip(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustPara
                         }
                     }
                     let views = cams_of.len().min(u8::MAX as usize) as u8;
-                    match triangulate_robust(cams, &list, p) {
+                    let (point, branch) = robust_traced(cams, &list, p, trimmed_refit);
+                    match point {
                         Some(rp) => {
                             let (mut n, mut ssum) = (0u8, 0.0f32);
                             for (k, &c) in cams_of.iter().enumerate() {
@@ -310,6 +377,7 @@ pub fn triangulate_clip(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustPara
                                 views,
                                 n,
                                 score: ssum / n.max(1) as f32,
+                                branch,
                             }
                         }
                         None => Out {
@@ -321,6 +389,7 @@ pub fn triangulate_clip(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustPara
                             } else {
                                 (list.iter().map(|o| o.w).sum::<f64>() / list.len() as f64) as f32
                             },
+                            branch,
                         },
                     }
                 })
@@ -328,8 +397,15 @@ pub fn triangulate_clip(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustPara
             (outs, used)
         })
         .collect();
+    let mut counts = BranchCounts::default();
     for (f, (outs, used)) in rows.into_iter().enumerate() {
         for (j, o) in outs.into_iter().enumerate() {
+            match o.branch {
+                Some(Branch::AllViews) => counts.all_views += 1,
+                Some(Branch::TrimmedRefit) => counts.trimmed_refit += 1,
+                Some(Branch::PairSearch) => counts.pair_search += 1,
+                None => {}
+            }
             track.score[[f, j]] = o.score;
             match o.point {
                 Some(pt) => {
@@ -350,7 +426,7 @@ pub fn triangulate_clip(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustPara
             }
         }
     }
-    track
+    (track, counts)
 }
 
 /// Drop (set NaN, score 0) detections inside the human mask of their view. `mask` is
