@@ -74,9 +74,11 @@ test-python: setup-python build
 test: setup lint test-rust test-rust-tch test-python
 	@echo "all tests passed"
 
-lint:
+lint: setup-python
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
+	$(VENV)/bin/ruff check python-train
+	$(VENV)/bin/ruff format --check python-train
 
 fmt:
 	$(CARGO) fmt --all

@@ -48,7 +48,10 @@ def main() -> None:
     g = s.gpt
     n = g.layout["tokens_per_stream"]
     rng = np.random.default_rng(0)
-    codes = {k: torch.as_tensor(rng.integers(0, 128, (1, n))) for k in ("hand_left", "hand_right", "body")}
+    codes = {
+        k: torch.as_tensor(rng.integers(0, 128, (1, n)))
+        for k in ("hand_left", "hand_right", "body")
+    }
     mel = torch.as_tensor(rng.normal(-8, 2, (1, 1001, 80)).astype(np.float32))
 
     def torch_cached():
@@ -89,11 +92,15 @@ def main() -> None:
         t_ort = median_time(ort_cached, args.repeat)
     t_full = None if args.no_recompute else median_time(torch_recompute, max(1, args.repeat // 3))
     params = sum(p.numel() for p in g.parameters())
-    print(f"config {args.config}: GPT {g.nl} layers x {g.width} wide, {params / 1e6:.1f} M parameters, threads {args.threads}")
+    print(
+        f"config {args.config}: GPT {g.nl} layers x {g.width} wide, {params / 1e6:.1f} M parameters, threads {args.threads}"
+    )
     print(f"window: prefix {g.layout['prefix_len'] + 1} tokens, {2 * n} sampled tokens")
     print(f"torch KV cache      {t_cached:8.3f} s/window")
     if t_full is not None:
-        print(f"torch recompute     {t_full:8.3f} s/window   (cache speed-up {t_full / t_cached:.1f}x)")
+        print(
+            f"torch recompute     {t_full:8.3f} s/window   (cache speed-up {t_full / t_cached:.1f}x)"
+        )
     print(f"onnxruntime cache   {t_ort:8.3f} s/window   (vs torch cache {t_cached / t_ort:.2f}x)")
 
 

@@ -20,11 +20,11 @@ position channels)``.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 
 class BVHError(ValueError):
@@ -152,7 +152,19 @@ def load_bvh(path: str | Path) -> BVH:
             need(2 + n)
             j = joints[stack[-1]]
             j.channels = tok[i + 2 : i + 2 + n]
-            bad = [c for c in j.channels if c not in ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")]
+            bad = [
+                c
+                for c in j.channels
+                if c
+                not in (
+                    "Xposition",
+                    "Yposition",
+                    "Zposition",
+                    "Xrotation",
+                    "Yrotation",
+                    "Zrotation",
+                )
+            ]
             if bad:
                 raise BVHError(f"{path}: joint {j.name}: unknown channel(s) {bad}")
             j.channel_start = nch
@@ -174,7 +186,9 @@ def load_bvh(path: str | Path) -> BVH:
     if ft <= 0:
         raise BVHError(f"{path}: Frame Time {ft} must be positive")
     if vals.size != frames * nch:
-        raise BVHError(f"{path}: MOTION has {vals.size} values, expected {frames} frames x {nch} channels = {frames * nch}")
+        raise BVHError(
+            f"{path}: MOTION has {vals.size} values, expected {frames} frames x {nch} channels = {frames * nch}"
+        )
     return BVH(joints, ft, vals.reshape(frames, nch))
 
 
@@ -197,10 +211,12 @@ def read_keypoint_map(path: str | Path) -> KeypointMap:
         raise BVHError(f"{path}: cannot read keypoint map: {e}") from e
     kps = d.get("keypoint")
     if not kps:
-        raise BVHError(f"{path}: no [[keypoint]] entries; add name, joint and optional offset per keypoint")
+        raise BVHError(
+            f"{path}: no [[keypoint]] entries; add name, joint and optional offset per keypoint"
+        )
     up = d.get("up", "y")
     if up not in ("y", "z"):
-        raise BVHError(f"{path}: `up` must be \"y\" or \"z\", got {up!r}")
+        raise BVHError(f'{path}: `up` must be "y" or "z", got {up!r}')
     offs = []
     for k, e in enumerate(kps):
         if "name" not in e or "joint" not in e:
@@ -209,10 +225,19 @@ def read_keypoint_map(path: str | Path) -> KeypointMap:
         if len(o) != 3:
             raise BVHError(f"{path}: keypoint {e['name']}: `offset` must have 3 numbers")
         offs.append([float(x) for x in o])
-    return KeypointMap([e["name"] for e in kps], [e["joint"] for e in kps], np.array(offs), up, float(d.get("scale", 1.0)), d.get("fps"))
+    return KeypointMap(
+        [e["name"] for e in kps],
+        [e["joint"] for e in kps],
+        np.array(offs),
+        up,
+        float(d.get("scale", 1.0)),
+        d.get("fps"),
+    )
 
 
-def load_keypoints(bvh_path: str | Path, map_path: str | Path) -> tuple[np.ndarray, float, list[str]]:
+def load_keypoints(
+    bvh_path: str | Path, map_path: str | Path
+) -> tuple[np.ndarray, float, list[str]]:
     """Keypoints (F, K, 3) in metres, z up, at the map's ``fps`` (or the file's), plus fps and
     names."""
     b = load_bvh(bvh_path)

@@ -5,11 +5,11 @@ Reads anipose ``calibration.toml`` (cameras ordered by the number N of ``[cam_N]
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 
 def rodrigues(rvec: np.ndarray) -> np.ndarray:

@@ -33,11 +33,21 @@ def _train(args: argparse.Namespace) -> int:
     if bad:
         raise ValueError(f"--stages: unknown stage(s) {', '.join(bad)}; use {', '.join(STAGES)}")
     if not (Path(args.data) / "dataset.toml").exists():
-        raise FileNotFoundError(f"{Path(args.data) / 'dataset.toml'}: missing; make a dataset with `ipet synth --out {args.data}`")
+        raise FileNotFoundError(
+            f"{Path(args.data) / 'dataset.toml'}: missing; make a dataset with `ipet synth --out {args.data}`"
+        )
     import torch
 
     torch.set_num_threads(args.threads) if args.threads else None
-    metrics = train(cfg, args.data, args.out, device=args.device, stages=stages, init=args.init, quiet=args.quiet)
+    metrics = train(
+        cfg,
+        args.data,
+        args.out,
+        device=args.device,
+        stages=stages,
+        init=args.init,
+        quiet=args.quiet,
+    )
     print(json.dumps(metrics.get("tokenizers_val", {}), indent=1))
     if "gpt_val" in metrics:
         print(json.dumps(metrics["gpt_val"], indent=1))
@@ -50,7 +60,9 @@ def _export(args: argparse.Namespace) -> int:
 
     man = export(args.run, args.out, torchscript=not args.no_torchscript, int8=args.int8)
     q = ", GPT int8" if args.int8 else ""
-    print(f"bundle: {args.out} ({len(man['models'])} models, {man['tokens']['seq_len']} tokens per window{q})")
+    print(
+        f"bundle: {args.out} ({len(man['models'])} models, {man['tokens']['seq_len']} tokens per window{q})"
+    )
     return 0
 
 
@@ -71,25 +83,53 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in ("eval", "tables"):
         return _delegate("ipmg.evaluation" if argv[0] == "eval" else "ipmg.tables", argv[1:])
-    p = argparse.ArgumentParser(prog="ipmg", description="InterPetMoGen training side of ipet", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="ipmg",
+        description="InterPetMoGen training side of ipet",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = p.add_subparsers(dest="cmd", required=True)
-    t = sub.add_parser("train", help="train the tokenizers and the GPT into a run folder", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    t = sub.add_parser(
+        "train",
+        help="train the tokenizers and the GPT into a run folder",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     t.add_argument("--config", default="small", help="paper | small | path to a TOML file")
     t.add_argument("--data", required=True, help="dataset folder (dataset.toml)")
     t.add_argument("--out", required=True, help="run folder to write")
     t.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
-    t.add_argument("--source", choices=["gt", "triangulated"], help="dog motion from gt/ (default) or triangulated/")
+    t.add_argument(
+        "--source",
+        choices=["gt", "triangulated"],
+        help="dog motion from gt/ (default) or triangulated/",
+    )
     t.add_argument("--seed", type=int)
     t.add_argument("--stages", help="comma list of petvae,body,hand,transl,gpt (default: all)")
-    t.add_argument("--init", help="start from this run folder / bundle (e.g. --stages gpt on frozen tokenizers)")
-    t.add_argument("--set", action="append", metavar="KEY=VALUE", help="config override, e.g. gpt.layers=2 (repeatable)")
+    t.add_argument(
+        "--init",
+        help="start from this run folder / bundle (e.g. --stages gpt on frozen tokenizers)",
+    )
+    t.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="config override, e.g. gpt.layers=2 (repeatable)",
+    )
     t.add_argument("--threads", type=int, help="torch CPU threads")
     t.add_argument("-q", "--quiet", action="store_true")
-    e = sub.add_parser("export", help="export a run to an ONNX + TorchScript bundle with manifest.json")
+    e = sub.add_parser(
+        "export", help="export a run to an ONNX + TorchScript bundle with manifest.json"
+    )
     e.add_argument("--run", required=True, help="run folder or model.pt")
     e.add_argument("--out", required=True, help="bundle folder to write (replaced atomically)")
     e.add_argument("--no-torchscript", action="store_true")
-    e.add_argument("--int8", action="store_true", help="int8-quantize the GPT prefix/step ONNX files (faster CPU sampling; tokens then differ slightly from PyTorch)")
+    e.add_argument(
+        "--int8",
+        action="store_true",
+        help="int8-quantize the GPT prefix/step ONNX files (faster CPU sampling; tokens then differ slightly from PyTorch)",
+    )
     sub.add_parser("eval", help="evaluation metrics (ipmg.evaluation)")
     sub.add_parser("tables", help="the paper's tables on our data (ipmg.tables)")
     args = p.parse_args(argv)

@@ -7,9 +7,10 @@ the command line: ``--set gpt.layers=2 --set ablation.no_audio=true`` (values pa
 from __future__ import annotations
 
 import copy
-import tomllib
 from pathlib import Path
 from typing import Any
+
+import tomllib
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
@@ -46,9 +47,20 @@ DEFAULTS: dict[str, Any] = {
     # bone lengths of the window, `ref_size`) and the decoder returns that size; callers scale
     # back to the dog's own size (its bone lengths, known from the capture: the paper's Bone
     # Length Regressor conditioning), so a code means a posture whatever the dog's size
-    "petvae": dict(_TOKENIZER, codebook=1024, beta=0.02, beta_warmup_epochs=50, bone_loss=True, bone_weight=1.0, frame="canonical", size_norm=False),
+    "petvae": dict(
+        _TOKENIZER,
+        codebook=1024,
+        beta=0.02,
+        beta_warmup_epochs=50,
+        bone_loss=True,
+        bone_weight=1.0,
+        frame="canonical",
+        size_norm=False,
+    ),
     "body": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),
-    "hand": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50, both=False),  # both: one stream with both hands (525 layout)
+    "hand": dict(
+        _TOKENIZER, beta=0.02, beta_warmup_epochs=50, both=False
+    ),  # both: one stream with both hands (525 layout)
     "transl": dict(_TOKENIZER, beta=0.02, beta_warmup_epochs=50),
     "audio": {
         "features": "logmel",  # logmel (built in) | precomputed (e.g. MERT embeddings, see INTERFACES.md)
@@ -93,7 +105,7 @@ def _merge(base: dict, over: dict, path: str = "") -> dict:
             raise ValueError(f"unknown config key `{key}`; known keys: {', '.join(sorted(base))}")
         if isinstance(base[k], dict):
             if not isinstance(v, dict):
-                raise ValueError(f"config key `{key}` must be a table")
+                raise ValueError(f"config key `{key}` must be a table")  # noqa: TRY004
             out[k] = _merge(base[k], v, key + ".")
         else:
             out[k] = v
@@ -125,7 +137,9 @@ def resolve_path(name: str | Path) -> Path:
     q = CONFIG_DIR / f"{name}.toml"
     if q.exists():
         return q
-    raise FileNotFoundError(f"config {name}: no such file, and no {q}; use `paper`, `small` or a TOML path")
+    raise FileNotFoundError(
+        f"config {name}: no such file, and no {q}; use `paper`, `small` or a TOML path"
+    )
 
 
 def load_config(name: str | Path = "small", overrides: list[str] | None = None) -> dict:
@@ -148,7 +162,12 @@ def load_config(name: str | Path = "small", overrides: list[str] | None = None) 
 
 
 #: what ``layout = "525"`` sets (2x temporal downsampling, 4x for the relative translation)
-LAYOUT_525 = {"petvae": [2, 1, 1, 1], "body": [2, 1, 1, 1], "hand": [2, 1, 1, 1], "transl": [2, 2, 1, 1]}
+LAYOUT_525 = {
+    "petvae": [2, 1, 1, 1],
+    "body": [2, 1, 1, 1],
+    "hand": [2, 1, 1, 1],
+    "transl": [2, 2, 1, 1],
+}
 
 
 def apply_layout(cfg: dict) -> dict:
@@ -193,28 +212,42 @@ def validate(cfg: dict) -> None:
             raise ValueError(f"`{name}.mults` and `{name}.down` must have the same length")
         d = downsampling(cfg, name)
         if t % d:
-            raise ValueError(f"`data.window` = {t} is not divisible by the `{name}` downsampling {d}")
+            raise ValueError(
+                f"`data.window` = {t} is not divisible by the `{name}` downsampling {d}"
+            )
     if cfg["ablation"]["body_only"] and cfg["ablation"]["hand_only"]:
         raise ValueError("`ablation.body_only` and `ablation.hand_only` exclude each other")
     n = {k: tokens_per_window(cfg, k) for k in ("petvae", "body", "hand", "transl")}
     if cfg["layout"] == "375":
         if len(set(n.values())) != 1 or cfg["hand"]["both"]:
-            raise ValueError("`layout = \"375\"`: all tokenizers must give the same number of tokens per window (same downsampling product) and `hand.both` must be false; use `layout = \"525\"` for the other layout")
+            raise ValueError(
+                '`layout = "375"`: all tokenizers must give the same number of tokens per window (same downsampling product) and `hand.both` must be false; use `layout = "525"` for the other layout'
+            )
     elif cfg["layout"] == "525":
         if not (n["petvae"] == n["body"] == n["hand"] == 2 * n["transl"]):
-            raise ValueError(f"`layout = \"525\"`: tokens per window must be hands = body = pet = 2 x translation, got {n}")
+            raise ValueError(
+                f'`layout = "525"`: tokens per window must be hands = body = pet = 2 x translation, got {n}'
+            )
     else:
-        raise ValueError(f"`layout` must be \"375\" or \"525\", got {cfg['layout']!r}")
+        raise ValueError(f'`layout` must be "375" or "525", got {cfg["layout"]!r}')
     if cfg["gpt"]["width"] % cfg["gpt"]["heads"]:
         raise ValueError("`gpt.width` must be divisible by `gpt.heads`")
     a = cfg["audio"]
     if a["features"] not in ("logmel", "precomputed"):
-        raise ValueError(f"`audio.features` must be `logmel` or `precomputed`, got {a['features']!r}")
+        raise ValueError(
+            f"`audio.features` must be `logmel` or `precomputed`, got {a['features']!r}"
+        )
     if a["features"] == "logmel" and int(a["feature_dim"]) != 80:
-        raise ValueError("`audio.feature_dim` must be 80 (mel bands) with `audio.features = \"logmel\"`")
-    if a["features"] == "precomputed" and not (float(a["feature_rate"]) > 0 and float(a["window_rate"]) >= 0):
+        raise ValueError(
+            '`audio.feature_dim` must be 80 (mel bands) with `audio.features = "logmel"`'
+        )
+    if a["features"] == "precomputed" and not (
+        float(a["feature_rate"]) > 0 and float(a["window_rate"]) >= 0
+    ):
         raise ValueError("`audio.feature_rate` must be > 0 and `audio.window_rate` >= 0")
     if cfg["petvae"]["frame"] not in ("canonical", "dog"):
-        raise ValueError(f"`petvae.frame` must be \"canonical\" or \"dog\", got {cfg['petvae']['frame']!r}")
+        raise ValueError(
+            f'`petvae.frame` must be "canonical" or "dog", got {cfg["petvae"]["frame"]!r}'
+        )
     if cfg["data"]["source"] not in ("gt", "triangulated"):
         raise ValueError("`data.source` must be `gt` or `triangulated`")

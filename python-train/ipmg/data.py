@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import tomllib
 import wave
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 from .camera import Camera, read_calibration
 
@@ -58,7 +58,9 @@ class Session:
             out = {k: z[k] for k in KEYPOINTS2D}
         for k, j in KEYPOINTS2D.items():
             if out[k].shape != (self.frames, j, 3):
-                raise ValueError(f"{path}: array `{k}` has shape {out[k].shape}, expected ({self.frames}, {j}, 3)")
+                raise ValueError(
+                    f"{path}: array `{k}` has shape {out[k].shape}, expected ({self.frames}, {j}, 3)"
+                )
         return out
 
     def mask(self, camera: str) -> tuple[np.ndarray, int]:

@@ -21,7 +21,22 @@ import torch
 from torch import nn
 
 from .config import downsampling
-from .features import DOG_PARENTS, FEATURES_VERSION, FPS, LEFT_HIP, LEFT_SHOULDER, MEL, PELVIS, RIGHT_HIP, RIGHT_SHOULDER, SAMPLE_RATE, WITHERS, audio_frames, mel_frames, window_rate
+from .features import (
+    DOG_PARENTS,
+    FEATURES_VERSION,
+    FPS,
+    LEFT_HIP,
+    LEFT_SHOULDER,
+    MEL,
+    PELVIS,
+    RIGHT_HIP,
+    RIGHT_SHOULDER,
+    SAMPLE_RATE,
+    WITHERS,
+    audio_frames,
+    mel_frames,
+    window_rate,
+)
 from .system import SILENCE, System, body_features, hand_features, load_system, save_system
 
 BUNDLE_FORMAT = "ipmg-bundle"
@@ -101,7 +116,15 @@ class GPTPrefix(nn.Module):
 
     def forward(self, tokens, audio_memory=None):
         b = tokens.shape[0]
-        z = torch.zeros(self.gpt.nl, b, self.gpt.heads, 0, self.gpt.dh, dtype=torch.float32, device=tokens.device)
+        z = torch.zeros(
+            self.gpt.nl,
+            b,
+            self.gpt.heads,
+            0,
+            self.gpt.dh,
+            dtype=torch.float32,
+            device=tokens.device,
+        )
         if self.gpt.use_audio:
             ck, cv = self.gpt.cross_memory(audio_memory)
             lt, lp, k, v = self.gpt.step(tokens, z, z, ck, cv)
@@ -132,45 +155,109 @@ def model_specs(s: System) -> dict[str, dict]:
     specs: dict[str, dict] = {
         "body_encoder": {
             "cls": BodyEncoder,
-            "inputs": [_spec("rotations", "float32", ["batch", "frames", 24, 3]), _spec("positions", "float32", ["batch", "frames", 24, 3])],
+            "inputs": [
+                _spec("rotations", "float32", ["batch", "frames", 24, 3]),
+                _spec("positions", "float32", ["batch", "frames", 24, 3]),
+            ],
             "outputs": [_spec("codes", "int64", ["batch", "tokens"])],
         },
         "hand_encoder": {
             "cls": HandEncoder,
-            "inputs": [_spec("rotations", "float32", ["batch", "frames"] + hands + [15, 3]), _spec("positions", "float32", ["batch", "frames"] + hands + [21, 3])],
+            "inputs": [
+                _spec("rotations", "float32", ["batch", "frames"] + hands + [15, 3]),
+                _spec("positions", "float32", ["batch", "frames"] + hands + [21, 3]),
+            ],
             "outputs": [_spec("codes", "int64", ["batch", "tokens"])],
         },
-        "transl_encoder": {"cls": TranslEncoder, "inputs": [_spec("transl", "float32", ["batch", "frames", 2])], "outputs": [_spec("codes", "int64", ["batch", "tokens"])]},
-        "transl_decoder": {"cls": TranslDecoder, "inputs": [_spec("codes", "int64", ["batch", "tokens"])], "outputs": [_spec("transl", "float32", ["batch", "frames", 2])]},
-        "pet_encoder": {"cls": PetEncoder, "inputs": [_spec("pet", "float32", ["batch", "frames", 20, 3])], "outputs": [_spec("codes", "int64", ["batch", "tokens"])]},
+        "transl_encoder": {
+            "cls": TranslEncoder,
+            "inputs": [_spec("transl", "float32", ["batch", "frames", 2])],
+            "outputs": [_spec("codes", "int64", ["batch", "tokens"])],
+        },
+        "transl_decoder": {
+            "cls": TranslDecoder,
+            "inputs": [_spec("codes", "int64", ["batch", "tokens"])],
+            "outputs": [_spec("transl", "float32", ["batch", "frames", 2])],
+        },
+        "pet_encoder": {
+            "cls": PetEncoder,
+            "inputs": [_spec("pet", "float32", ["batch", "frames", 20, 3])],
+            "outputs": [_spec("codes", "int64", ["batch", "tokens"])],
+        },
         "pet_decoder": {
             "cls": PetDecoder,
             "inputs": [_spec("codes", "int64", ["batch", "tokens"])],
-            "outputs": [_spec("pet", "float32", ["batch", "frames", 20, 3]), _spec("bone_lengths", "float32", ["batch", 20])],
+            "outputs": [
+                _spec("pet", "float32", ["batch", "frames", 20, 3]),
+                _spec("bone_lengths", "float32", ["batch", 20]),
+            ],
         },
     }
-    logits = [_spec("logits_transl", "float32", ["batch", "seq", lay["sizes"]["transl"]]), _spec("logits_pet", "float32", ["batch", "seq", lay["sizes"]["pet"]])]
-    present = [_spec("present_k", "float32", [g.nl, "batch", g.heads, "total", g.dh]), _spec("present_v", "float32", [g.nl, "batch", g.heads, "total", g.dh])]
-    cross = [_spec("cross_k", "float32", [g.nl, "batch", g.heads, "audio", g.dh]), _spec("cross_v", "float32", [g.nl, "batch", g.heads, "audio", g.dh])]
+    logits = [
+        _spec("logits_transl", "float32", ["batch", "seq", lay["sizes"]["transl"]]),
+        _spec("logits_pet", "float32", ["batch", "seq", lay["sizes"]["pet"]]),
+    ]
+    present = [
+        _spec("present_k", "float32", [g.nl, "batch", g.heads, "total", g.dh]),
+        _spec("present_v", "float32", [g.nl, "batch", g.heads, "total", g.dh]),
+    ]
+    cross = [
+        _spec("cross_k", "float32", [g.nl, "batch", g.heads, "audio", g.dh]),
+        _spec("cross_v", "float32", [g.nl, "batch", g.heads, "audio", g.dh]),
+    ]
     if g.use_audio:
         specs["audio_proj"] = {
             "cls": AudioProj,
-            "inputs": [_spec("features", "float32", ["batch", "mel_frames", s.cfg["audio"]["feature_dim"]])],
+            "inputs": [
+                _spec("features", "float32", ["batch", "mel_frames", s.cfg["audio"]["feature_dim"]])
+            ],
             "outputs": [_spec("audio_memory", "float32", ["batch", "audio", g.width])],
         }
-        specs["gpt_prefix"] = {"cls": GPTPrefix, "inputs": [_spec("tokens", "int64", ["batch", "seq"]), _spec("audio_memory", "float32", ["batch", "audio", g.width])], "outputs": logits + present + cross}
+        specs["gpt_prefix"] = {
+            "cls": GPTPrefix,
+            "inputs": [
+                _spec("tokens", "int64", ["batch", "seq"]),
+                _spec("audio_memory", "float32", ["batch", "audio", g.width]),
+            ],
+            "outputs": logits + present + cross,
+        }
         specs["gpt_step"] = {
             "cls": GPTStep,
-            "inputs": [_spec("tokens", "int64", ["batch", "seq"]), _spec("past_k", "float32", kv), _spec("past_v", "float32", kv)] + cross,
+            "inputs": [
+                _spec("tokens", "int64", ["batch", "seq"]),
+                _spec("past_k", "float32", kv),
+                _spec("past_v", "float32", kv),
+            ]
+            + cross,
             "outputs": logits + present,
         }
     else:
-        specs["gpt_prefix"] = {"cls": GPTPrefix, "inputs": [_spec("tokens", "int64", ["batch", "seq"])], "outputs": logits + present}
-        specs["gpt_step"] = {"cls": GPTStep, "inputs": [_spec("tokens", "int64", ["batch", "seq"]), _spec("past_k", "float32", kv), _spec("past_v", "float32", kv)], "outputs": logits + present}
+        specs["gpt_prefix"] = {
+            "cls": GPTPrefix,
+            "inputs": [_spec("tokens", "int64", ["batch", "seq"])],
+            "outputs": logits + present,
+        }
+        specs["gpt_step"] = {
+            "cls": GPTStep,
+            "inputs": [
+                _spec("tokens", "int64", ["batch", "seq"]),
+                _spec("past_k", "float32", kv),
+                _spec("past_v", "float32", kv),
+            ],
+            "outputs": logits + present,
+        }
     return specs
 
 
-def example_inputs(s: System, name: str, batch: int = 2, frames: int | None = None, past: int = 3, seq: int | None = None, seed: int = 0) -> tuple[torch.Tensor, ...]:
+def example_inputs(
+    s: System,
+    name: str,
+    batch: int = 2,
+    frames: int | None = None,
+    past: int = 3,
+    seq: int | None = None,
+    seed: int = 0,
+) -> tuple[torch.Tensor, ...]:
     """Deterministic example inputs for a model (also used by the parity tests)."""
     gen = torch.Generator().manual_seed(seed)
     t = frames or s.cfg["data"]["window"]
@@ -189,7 +276,10 @@ def example_inputs(s: System, name: str, batch: int = 2, frames: int | None = No
         return (rnd(batch, t, 24, 3), rnd(batch, t, 24, 3) + torch.tensor([0.0, 0.0, 1.0]))
     if name == "hand_encoder":
         hands = (2,) if s.cfg["hand"]["both"] else ()
-        return (rnd(batch, t, *hands, 15, 3), rnd(batch, t, *hands, 21, 3) + torch.tensor([0.2, 0.0, 1.0]))
+        return (
+            rnd(batch, t, *hands, 15, 3),
+            rnd(batch, t, *hands, 21, 3) + torch.tensor([0.2, 0.0, 1.0]),
+        )
     if name == "transl_encoder":
         return (rnd(batch, t, 2, scale=1.0),)
     if name == "pet_encoder":
@@ -220,7 +310,11 @@ def example_inputs(s: System, name: str, batch: int = 2, frames: int | None = No
 def _dynamic_axes(spec: dict) -> dict:
     out = {}
     for io in spec["inputs"] + spec["outputs"]:
-        axes = {i: d for i, d in enumerate(io["shape"]) if isinstance(d, str) and d not in ("layers", "heads", "head_dim")}
+        axes = {
+            i: d
+            for i, d in enumerate(io["shape"])
+            if isinstance(d, str) and d not in ("layers", "heads", "head_dim")
+        }
         if axes:
             out[io["name"]] = axes
     return out
@@ -240,14 +334,29 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
     t = cfg["data"]["window"]
 
     r = lay["pet_per_transl"]
-    gen_desc = "interleaved transl_t, pet_t for t in 0..N" if r == 1 else f"transl_t then pet_{r}t..pet_{r}t+{r - 1} for t in 0..{lay['stream_tokens']['transl']}"
+    gen_desc = (
+        "interleaved transl_t, pet_t for t in 0..N"
+        if r == 1
+        else f"transl_t then pet_{r}t..pet_{r}t+{r - 1} for t in 0..{lay['stream_tokens']['transl']}"
+    )
 
     def stats(tok, features: str) -> dict:
-        return {"features": features, "mean": [round(float(x), 7) for x in tok.mean], "std": [round(float(x), 7) for x in tok.std]}
+        return {
+            "features": features,
+            "mean": [round(float(x), 7) for x in tok.mean],
+            "std": [round(float(x), 7) for x in tok.std],
+        }
 
     norm = {
-        "body": stats(s.body, "6D rotations (first two rotation-matrix columns, column-major) of joints 1..23, then 23x3 positions of joints 1..23 minus the pelvis, then root (pelvis step x, step y, height)"),
-        "hand": stats(s.hand, "6D rotations of 15 finger joints, then 20x3 keypoints 1..20 minus the wrist" + (" (left hand, then right hand)" if cfg["hand"]["both"] else "")),
+        "body": stats(
+            s.body,
+            "6D rotations (first two rotation-matrix columns, column-major) of joints 1..23, then 23x3 positions of joints 1..23 minus the pelvis, then root (pelvis step x, step y, height)",
+        ),
+        "hand": stats(
+            s.hand,
+            "6D rotations of 15 finger joints, then 20x3 keypoints 1..20 minus the wrist"
+            + (" (left hand, then right hand)" if cfg["hand"]["both"] else ""),
+        ),
         "transl": stats(s.transl, "withers_xy - pelvis_xy"),
         "pet": stats(s.petvae, "20x3 dog pose relative to (withers_x, withers_y, 0)"),
         "applied": "inside the ONNX graphs (encoders normalise, decoders denormalise); listed for reference",
@@ -279,16 +388,51 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
     if cfg["audio"]["features"] == "precomputed":
         ac = cfg["audio"]
         n = audio_frames(cfg)
-        audio.update({"features": "precomputed", "feature_file": ac["feature_file"], "feature_rate_hz": float(ac["feature_rate"]), "window_rate_hz": window_rate(ac), "feature_dim": ac["feature_dim"], "frames_per_window": n, "memory_len": n // ac["pool"], "silence_value": 0.0})
-        audio["resampling"] = "python-train ipmg.features.precomputed_window: linear in time, 0 past the end"
-        for k in ("n_fft", "hop", "n_mels", "fmin", "fmax", "log_floor", "log", "window", "center", "pad_mode", "mel_scale", "mel_norm", "power"):
+        audio.update(
+            {
+                "features": "precomputed",
+                "feature_file": ac["feature_file"],
+                "feature_rate_hz": float(ac["feature_rate"]),
+                "window_rate_hz": window_rate(ac),
+                "feature_dim": ac["feature_dim"],
+                "frames_per_window": n,
+                "memory_len": n // ac["pool"],
+                "silence_value": 0.0,
+            }
+        )
+        audio["resampling"] = (
+            "python-train ipmg.features.precomputed_window: linear in time, 0 past the end"
+        )
+        for k in (
+            "n_fft",
+            "hop",
+            "n_mels",
+            "fmin",
+            "fmax",
+            "log_floor",
+            "log",
+            "window",
+            "center",
+            "pad_mode",
+            "mel_scale",
+            "mel_norm",
+            "power",
+        ):
             audio.pop(k, None)
         audio["missing_audio"] = "error"
     if s.gpt.use_audio:
-        audio["normalisation"] = {"mean": [round(float(x), 7) for x in s.gpt.audio.mean], "std": [round(float(x), 7) for x in s.gpt.audio.std]}
+        audio["normalisation"] = {
+            "mean": [round(float(x), 7) for x in s.gpt.audio.mean],
+            "std": [round(float(x), 7) for x in s.gpt.audio.std],
+        }
     models = {}
     for name, sp in specs.items():
-        models[name] = {"onnx": f"{name}.onnx", "torchscript": f"{name}.ts", "inputs": sp["inputs"], "outputs": sp["outputs"]}
+        models[name] = {
+            "onnx": f"{name}.onnx",
+            "torchscript": f"{name}.ts",
+            "inputs": sp["inputs"],
+            "outputs": sp["outputs"],
+        }
     m = {
         "format": BUNDLE_FORMAT,
         "version": BUNDLE_VERSION,
@@ -310,7 +454,13 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             "origin": "human pelvis (SMPL joint 0) of the window's first frame, z set to 0",
             "facing": "left = (J[1]-J[2]) + (J[16]-J[17]) on the floor; forward = (left_y, -left_x); heading = atan2(forward)",
             "transform": "x_canonical = Rz(-heading) (x_world - origin)",
-            "joints": {"pelvis": PELVIS, "left_hip": LEFT_HIP, "right_hip": RIGHT_HIP, "left_shoulder": LEFT_SHOULDER, "right_shoulder": RIGHT_SHOULDER},
+            "joints": {
+                "pelvis": PELVIS,
+                "left_hip": LEFT_HIP,
+                "right_hip": RIGHT_HIP,
+                "left_shoulder": LEFT_SHOULDER,
+                "right_shoulder": RIGHT_SHOULDER,
+            },
             "padding": "windows shorter than `window` are zero-padded after canonicalisation",
         },
         "dog": {
@@ -325,7 +475,8 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             "ref_size": round(float(s.petvae.ref_size), 6),
         },
         "tokens": {
-            "layout": [f"{s_}[0..{lay['stream_tokens'][s_]})" for s_ in lay["prefix_streams"]] + ["bos", gen_desc],
+            "layout": [f"{s_}[0..{lay['stream_tokens'][s_]})" for s_ in lay["prefix_streams"]]
+            + ["bos", gen_desc],
             "name": cfg["layout"],
             "prefix_streams": lay["prefix_streams"],
             "stream_tokens": lay["stream_tokens"],
@@ -340,7 +491,13 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             "mask": "query i sees key j iff j <= i or (i < prefix_len and j < prefix_len)",
             "heads": "the logits of a position predict the next token of `generated` (repeated): logits_transl where the next token is a translation token, logits_pet where it is a pet token",
         },
-        "gpt": {"layers": s.gpt.nl, "heads": s.gpt.heads, "head_dim": s.gpt.dh, "width": s.gpt.width, "max_positions": lay["seq_len"]},
+        "gpt": {
+            "layers": s.gpt.nl,
+            "heads": s.gpt.heads,
+            "head_dim": s.gpt.dh,
+            "width": s.gpt.width,
+            "max_positions": lay["seq_len"],
+        },
         "audio": audio,
         "sampling": {"top_k": cfg["gpt"]["top_k"], "temperature": cfg["gpt"]["temperature"]},
         "normalisation": norm,
@@ -366,13 +523,26 @@ def quantize_int8(path: Path) -> None:
     level = log.level
     log.setLevel(logging.ERROR)  # its "consider pre-processing" advice is for conv nets
     try:
-        quantize_dynamic(str(path), str(q), weight_type=QuantType.QInt8, per_channel=True, op_types_to_quantize=["MatMul", "Gemm"])
+        quantize_dynamic(
+            str(path),
+            str(q),
+            weight_type=QuantType.QInt8,
+            per_channel=True,
+            op_types_to_quantize=["MatMul", "Gemm"],
+        )
     finally:
         log.setLevel(level)
     q.replace(path)
 
 
-def export_bundle(sysm: System, out: str | Path, torchscript: bool = True, extra: dict | None = None, card_from: Path | None = None, int8: bool = False) -> dict:
+def export_bundle(
+    sysm: System,
+    out: str | Path,
+    torchscript: bool = True,
+    extra: dict | None = None,
+    card_from: Path | None = None,
+    int8: bool = False,
+) -> dict:
     """Write the bundle atomically (a temporary sibling folder, then rename); returns the manifest.
 
     ``card_from``: a run folder whose metrics give MODEL_CARD.md (else an existing card is kept).
@@ -409,7 +579,10 @@ def export_bundle(sysm: System, out: str | Path, torchscript: bool = True, extra
         save_system(sysm, tmp / "model.pt")
         man = manifest(sysm, specs, extra)
         if int8:
-            man["quantized"] = {n: "int8 dynamic, per-channel weights (onnxruntime.quantization.quantize_dynamic, MatMul/Gemm)" for n in INT8_MODELS}
+            man["quantized"] = {
+                n: "int8 dynamic, per-channel weights (onnxruntime.quantization.quantize_dynamic, MatMul/Gemm)"
+                for n in INT8_MODELS
+            }
         card = None
         if card_from is not None and (card_from / "metrics.json").exists():
             from .model_card import render
@@ -450,7 +623,9 @@ def export(run: str | Path, out: str | Path, torchscript: bool = True, int8: boo
     metrics = p / "metrics.json" if p.is_dir() else None
     if metrics is not None and metrics.exists():
         extra["metrics"] = json.loads(metrics.read_text())
-    return export_bundle(sysm, out, torchscript, extra, card_from=p if p.is_dir() else None, int8=int8)
+    return export_bundle(
+        sysm, out, torchscript, extra, card_from=p if p.is_dir() else None, int8=int8
+    )
 
 
 def read_manifest(bundle: str | Path) -> dict:
@@ -459,11 +634,15 @@ def read_manifest(bundle: str | Path) -> dict:
         raise FileNotFoundError(f"{p}: missing; export a bundle with `ipmg export`")
     m = json.loads(p.read_text())
     if m.get("format") != BUNDLE_FORMAT or m.get("version") != BUNDLE_VERSION:
-        raise ValueError(f"{p}: format {m.get('format')!r} version {m.get('version')!r}, expected {BUNDLE_FORMAT!r} version {BUNDLE_VERSION}; re-export with this ipmg")
+        raise ValueError(
+            f"{p}: format {m.get('format')!r} version {m.get('version')!r}, expected {BUNDLE_FORMAT!r} version {BUNDLE_VERSION}; re-export with this ipmg"
+        )
     fv = m.get("features_version", 1)
     if fv != FEATURES_VERSION:
-        raise ValueError(f"{p}: features_version {fv} (canonical body/hand positions), this ipmg uses {FEATURES_VERSION} (pelvis-relative body + root, wrist-relative hands); retrain or re-export the bundle with `ipmg export`")
+        raise ValueError(
+            f"{p}: features_version {fv} (canonical body/hand positions), this ipmg uses {FEATURES_VERSION} (pelvis-relative body + root, wrist-relative hands); retrain or re-export the bundle with `ipmg export`"
+        )
     return m
 
 
-__all__ = ["export", "export_bundle", "read_manifest", "model_specs", "example_inputs"]
+__all__ = ["example_inputs", "export", "export_bundle", "model_specs", "read_manifest"]

@@ -53,7 +53,9 @@ DOG_PARENTS = [5, 0, 0, 1, 2, 7, 7, -1, 5, 5, 6, 6, 8, 9, 10, 11, 12, 13, 14, 15
 def _hz_to_mel(f: np.ndarray) -> np.ndarray:
     f = np.asarray(f, dtype=np.float64)
     logstep = math.log(6.4) / 27.0
-    return np.where(f >= 1000.0, 15.0 + np.log(np.maximum(f, 1e-300) / 1000.0) / logstep, f * 3.0 / 200.0)
+    return np.where(
+        f >= 1000.0, 15.0 + np.log(np.maximum(f, 1e-300) / 1000.0) / logstep, f * 3.0 / 200.0
+    )
 
 
 def _mel_to_hz(m: np.ndarray) -> np.ndarray:
@@ -62,7 +64,13 @@ def _mel_to_hz(m: np.ndarray) -> np.ndarray:
     return np.where(m >= 15.0, 1000.0 * np.exp(logstep * (m - 15.0)), m * 200.0 / 3.0)
 
 
-def mel_filterbank(sample_rate: int = SAMPLE_RATE, n_fft: int = 400, n_mels: int = 80, fmin: float = 0.0, fmax: float = 8000.0) -> np.ndarray:
+def mel_filterbank(
+    sample_rate: int = SAMPLE_RATE,
+    n_fft: int = 400,
+    n_mels: int = 80,
+    fmin: float = 0.0,
+    fmax: float = 8000.0,
+) -> np.ndarray:
     """(n_mels, n_fft/2+1) float64, librosa ``filters.mel(htk=False, norm="slaney")``."""
     n_freqs = n_fft // 2 + 1
     edges = _mel_to_hz(np.linspace(_hz_to_mel(fmin), _hz_to_mel(fmax), n_mels + 2))
@@ -78,7 +86,9 @@ def mel_filterbank(sample_rate: int = SAMPLE_RATE, n_fft: int = 400, n_mels: int
     return w
 
 
-def log_mel(samples: np.ndarray, sample_rate: int = SAMPLE_RATE, params: dict | None = None) -> np.ndarray:
+def log_mel(
+    samples: np.ndarray, sample_rate: int = SAMPLE_RATE, params: dict | None = None
+) -> np.ndarray:
     """(frames, n_mels) float32; frames = 1 + len // hop (centre padding with zeros).
 
     The same definition as ``ipet_synth::audio::log_mel``: periodic Hann, exact n_fft DFT,
@@ -111,7 +121,7 @@ def audio_frames(cfg: dict) -> int:
     t = int(cfg["data"]["window"])
     a = cfg["audio"]
     if a["features"] == "precomputed":
-        return int(round(t / FPS * window_rate(a)))
+        return round(t / FPS * window_rate(a))
     return mel_frames(t)
 
 
@@ -122,14 +132,16 @@ def window_rate(audio_cfg: dict) -> float:
     return r if r > 0 else float(audio_cfg["feature_rate"])
 
 
-def precomputed_window(feats: np.ndarray, rate: float, start: int, length: int, out_rate: float | None = None) -> np.ndarray:
+def precomputed_window(
+    feats: np.ndarray, rate: float, start: int, length: int, out_rate: float | None = None
+) -> np.ndarray:
     """Precomputed audio features (F, D) at ``rate`` Hz (frame k at time k / rate, time 0 = motion
     frame 0) -> the window ``[start, start + length)`` of motion frames at 30 fps as
     ``round(length / FPS * out_rate)`` frames (``out_rate`` default ``rate``) at times
     ``start / FPS + i / out_rate``, linearly interpolated between the two nearest feature
     frames; times past the last feature frame are 0 (no audio)."""
     out_rate = rate if out_rate is None else out_rate
-    n = int(round(length / FPS * out_rate))
+    n = round(length / FPS * out_rate)
     f = np.asarray(feats, np.float32)
     out = np.zeros((n, f.shape[1]), np.float32)
     if f.shape[0] == 0:
@@ -145,14 +157,14 @@ def precomputed_window(feats: np.ndarray, rate: float, start: int, length: int, 
 
 
 def audio_samples(window_frames: int, fps: float = FPS) -> int:
-    return int(round(window_frames / fps * SAMPLE_RATE))
+    return round(window_frames / fps * SAMPLE_RATE)
 
 
 def resample_audio(x: np.ndarray, sr: int) -> np.ndarray:
     """Linear-interpolation resampling to 16 kHz (identity when sr == 16000)."""
     if sr == SAMPLE_RATE:
         return np.asarray(x, np.float32)
-    n = int(round(len(x) * SAMPLE_RATE / sr))
+    n = round(len(x) * SAMPLE_RATE / sr)
     t = np.arange(n) * (sr / SAMPLE_RATE)
     return np.interp(t, np.arange(len(x)), x).astype(np.float32)
 
@@ -162,8 +174,8 @@ def resample_motion(a: np.ndarray, fps: float, target: float = FPS) -> np.ndarra
     else linear interpolation at times ``k / target``."""
     ratio = fps / target
     if abs(ratio - round(ratio)) < 1e-3 and round(ratio) >= 1:
-        return a[:: int(round(ratio))]
-    n = int(math.floor((a.shape[0] - 1) / ratio)) + 1
+        return a[:: round(ratio)]
+    n = math.floor((a.shape[0] - 1) / ratio) + 1
     t = np.arange(n) * ratio
     i0 = np.clip(np.floor(t).astype(int), 0, a.shape[0] - 1)
     i1 = np.clip(i0 + 1, 0, a.shape[0] - 1)
@@ -272,7 +284,11 @@ def make_window(m: Motion, start: int, length: int) -> dict[str, np.ndarray]:
         seg = m.audio[s0 : s0 + n_samples]
     else:
         seg = np.zeros(0, np.float32)
-    seg = np.concatenate([seg, np.zeros(n_samples - seg.size, np.float32)]) if seg.size < n_samples else seg
+    seg = (
+        np.concatenate([seg, np.zeros(n_samples - seg.size, np.float32)])
+        if seg.size < n_samples
+        else seg
+    )
     out["mel"] = log_mel(seg)
     out.update(human_local(out["body_pos"], out["hand_pos"], out["mask"]))
     if m.dog is not None:
@@ -284,7 +300,9 @@ def make_window(m: Motion, start: int, length: int) -> dict[str, np.ndarray]:
     return out
 
 
-def human_local(body_pos: np.ndarray, hand_pos: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
+def human_local(
+    body_pos: np.ndarray, hand_pos: np.ndarray, mask: np.ndarray
+) -> dict[str, np.ndarray]:
     """Tokenizer features of :data:`FEATURES_VERSION` 2 from canonical streams (numpy reference of
     the encoders' in-graph transform, ``ipmg.system.body_features`` / ``hand_features``).
 

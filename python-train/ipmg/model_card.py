@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import json
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 
 def _data_summary(data: str) -> str:
@@ -26,11 +27,15 @@ def render(run: Path, manifest: dict) -> str:
     tv = m.get("tokenizers_val", {})
     gv = m.get("gpt_val", {})
     g = cfg["gpt"]
-    size = sum((run / "model.pt").stat().st_size for _ in [0]) / 1e6 if (run / "model.pt").exists() else 0.0
+    size = (
+        sum((run / "model.pt").stat().st_size for _ in [0]) / 1e6
+        if (run / "model.pt").exists()
+        else 0.0
+    )
     lines = [
         f"# {manifest['name']} — IPMG model bundle",
         "",
-        f"Trained with `make train-{cfg['name']}` (python-train, CPU). Format: docs/FORMATS.md, \"Model bundle\".",
+        f'Trained with `make train-{cfg["name"]}` (python-train, CPU). Format: docs/FORMATS.md, "Model bundle".',
         "",
         "## Data",
         "",
@@ -59,16 +64,37 @@ def render(run: Path, manifest: dict) -> str:
         if k in tv:
             lines.append(f"| {label} | {tv[k]:.1f} |")
     for k, base, label in [
-        ("body_local_mpjpe_mm", "body_local_mean_pose_mm", "body tokenizer MPJPE, pelvis-relative, joints 1..23 (mm)"),
-        ("body_mpjpe_mm", "body_mean_pose_mm", "body tokenizer MPJPE, world (canonical frame, pelvis from the integrated root) (mm)"),
+        (
+            "body_local_mpjpe_mm",
+            "body_local_mean_pose_mm",
+            "body tokenizer MPJPE, pelvis-relative, joints 1..23 (mm)",
+        ),
+        (
+            "body_mpjpe_mm",
+            "body_mean_pose_mm",
+            "body tokenizer MPJPE, world (canonical frame, pelvis from the integrated root) (mm)",
+        ),
         ("body_root_mm", None, "body tokenizer pelvis trajectory error (mm)"),
-        ("hand_local_mpjpe_mm", "hand_local_mean_pose_mm", "hand tokenizer MPJPE, wrist-relative, keypoints 1..20 (mm)"),
-        ("hand_mpjpe_mm", "hand_mean_pose_mm", "hand tokenizer MPJPE, world (wrist from the decoded body) (mm)"),
+        (
+            "hand_local_mpjpe_mm",
+            "hand_local_mean_pose_mm",
+            "hand tokenizer MPJPE, wrist-relative, keypoints 1..20 (mm)",
+        ),
+        (
+            "hand_mpjpe_mm",
+            "hand_mean_pose_mm",
+            "hand tokenizer MPJPE, world (wrist from the decoded body) (mm)",
+        ),
     ]:
         if k in tv:
             ref = f" (mean pose: {tv[base]:.1f})" if base and base in tv else ""
             lines.append(f"| {label} | {tv[k]:.1f}{ref} |")
-    for k, label in [("val_ce_pet", "GPT cross-entropy, pet tokens (nats)"), ("val_ce_transl", "GPT cross-entropy, translation tokens"), ("val_acc_pet", "GPT next-token accuracy, pet"), ("val_acc_transl", "GPT next-token accuracy, translation")]:
+    for k, label in [
+        ("val_ce_pet", "GPT cross-entropy, pet tokens (nats)"),
+        ("val_ce_transl", "GPT cross-entropy, translation tokens"),
+        ("val_acc_pet", "GPT next-token accuracy, pet"),
+        ("val_acc_transl", "GPT next-token accuracy, translation"),
+    ]:
         if k in gv:
             lines.append(f"| {label} | {gv[k]:.3f} |")
     rx = m.get("reaction", {})
@@ -78,28 +104,40 @@ def render(run: Path, manifest: dict) -> str:
             "",
             "## Reaction to commands (validation sessions)",
             "",
-            f"**Fidelity {rx['fidelity']:.2f} ± {rx['fidelity_ci95']:.2f}** (1 = carries out the commands as often as the ground-truth dog beyond its base rate, 0 = no more than at random moments), "
-            f"agreement of the dominant behaviour with the ground truth {rx['agreement']:.2f} ± {rx['agreement_ci95']:.2f}; {rx['events']} command events, {rx['seeds']} samples each, "
-            f"{rx['control_moments']} control moments (`ipmg eval reaction`, behaviour classifier val frame accuracy {c.get('val_accuracy', float('nan')):.3f}).",
+            (
+                f"**Fidelity {rx['fidelity']:.2f} ± {rx['fidelity_ci95']:.2f}** (1 = carries out the commands as often as the ground-truth dog beyond its base rate, 0 = no more than at random moments), "
+                f"agreement of the dominant behaviour with the ground truth {rx['agreement']:.2f} ± {rx['agreement_ci95']:.2f}; {rx['events']} command events, {rx['seeds']} samples each, "
+                f"{rx['control_moments']} control moments (`ipmg eval reaction`, behaviour classifier val frame accuracy {c.get('val_accuracy', float('nan')):.3f})."
+            ),
             "",
             "| command | events | generated | generated at control | ground truth | ground truth at control |",
             "|---|---|---|---|---|---|",
         ]
         for w, cell in rx["per_word"].items():
-            lines.append(f"| {w} | {cell['n']} | {cell.get('gen', float('nan')):.2f} | {cell.get('gen_control', float('nan')):.2f} | {cell['gt']:.2f} | {cell['gt_control']:.2f} |")
+            lines.append(
+                f"| {w} | {cell['n']} | {cell.get('gen', float('nan')):.2f} | {cell.get('gen_control', float('nan')):.2f} | {cell['gt']:.2f} | {cell['gt_control']:.2f} |"
+            )
         lines += ["", "| modality | events | fidelity |", "|---|---|---|"]
         for mod, cell in rx["per_modality"].items():
             lines.append(f"| {mod} | {cell['n']} | {cell.get('fidelity', float('nan')):.2f} |")
         ps = rx.get("posture_survival")
         if ps:
-            lines += ["", f"Postures through the PetVAE: the behaviour classifier labels val ground truth at {ps['accuracy_gt']:.3f} frame accuracy and the same dogs reconstructed from their PetVAE codes at {ps['accuracy_petvae']:.3f} (ratio {ps['ratio']:.2f})."]
+            lines += [
+                "",
+                f"Postures through the PetVAE: the behaviour classifier labels val ground truth at {ps['accuracy_gt']:.3f} frame accuracy and the same dogs reconstructed from their PetVAE codes at {ps['accuracy_petvae']:.3f} (ratio {ps['ratio']:.2f}).",
+            ]
         fresh = run / "fresh" / "reaction.json"
         if fresh.exists():
             fr = json.loads(fresh.read_text())
-            lines += ["", f"On a freshly generated synthetic set of another seed (`make train-{cfg['name']}`: `fresh/`, {fr['events']} events): **fidelity {fr['fidelity']:.2f} ± {fr['fidelity_ci95']:.2f}**, agreement {fr['agreement']:.2f} ± {fr['agreement_ci95']:.2f}."]
+            lines += [
+                "",
+                f"On a freshly generated synthetic set of another seed (`make train-{cfg['name']}`: `fresh/`, {fr['events']} events): **fidelity {fr['fidelity']:.2f} ± {fr['fidelity_ci95']:.2f}**, agreement {fr['agreement']:.2f} ± {fr['agreement_ci95']:.2f}.",
+            ]
             fps = fr.get("posture_survival")
             if fps:
-                lines[-1] += f" Postures through the PetVAE there: classifier accuracy {fps['accuracy_gt']:.3f} on ground truth, {fps['accuracy_petvae']:.3f} reconstructed (ratio {fps['ratio']:.2f})."
+                lines[-1] += (
+                    f" Postures through the PetVAE there: classifier accuracy {fps['accuracy_gt']:.3f} on ground truth, {fps['accuracy_petvae']:.3f} reconstructed (ratio {fps['ratio']:.2f})."
+                )
     elif "skipped" in rx:
         lines += ["", f"Reaction to commands: not measured ({rx['skipped']})."]
     lines += [

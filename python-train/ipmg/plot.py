@@ -9,7 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-COLOURS = {"petvae": (214, 39, 40), "body": (31, 119, 180), "hand": (44, 160, 44), "transl": (148, 103, 189), "gpt": (255, 127, 14)}
+COLOURS = {
+    "petvae": (214, 39, 40),
+    "body": (31, 119, 180),
+    "hand": (44, 160, 44),
+    "transl": (148, 103, 189),
+    "gpt": (255, 127, 14),
+}
 
 
 def write_png(path: Path, img: np.ndarray) -> None:
@@ -20,7 +26,12 @@ def write_png(path: Path, img: np.ndarray) -> None:
     def chunk(t: bytes, d: bytes) -> bytes:
         return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d) & 0xFFFFFFFF)
 
-    data = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)) + chunk(b"IDAT", zlib.compress(raw, 9)) + chunk(b"IEND", b"")
+    data = (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+        + chunk(b"IDAT", zlib.compress(raw, 9))
+        + chunk(b"IEND", b"")
+    )
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_bytes(data)
     tmp.replace(path)

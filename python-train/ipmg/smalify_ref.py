@@ -44,7 +44,9 @@ class Model:
 def load_model(path: str) -> Model:
     z = np.load(path)
     if "J_template" not in z or "kp_joint" not in z:
-        raise ValueError(f"{path}: needs J_template and kp_joint (write it with ipet fit --export-model)")
+        raise ValueError(
+            f"{path}: needs J_template and kp_joint (write it with ipet fit --export-model)"
+        )
     kp = [int(x) for x in z["kp_joint"]]
     if min(kp) < 0:
         raise ValueError(f"{path}: vertex keypoints are not supported by the reference fitter")
@@ -72,7 +74,9 @@ def rodrigues(w: torch.Tensor) -> torch.Tensor:
     return eye + s * kmat + (1 - c) * (kmat @ kmat)
 
 
-def keypoints(m: Model, poses: torch.Tensor, trans: torch.Tensor, betas: torch.Tensor) -> torch.Tensor:
+def keypoints(
+    m: Model, poses: torch.Tensor, trans: torch.Tensor, betas: torch.Tensor
+) -> torch.Tensor:
     """poses (F, J, 3), trans (F, 3), betas (B,) -> keypoints (F, K, 3)."""
     joints = m.j_template + (m.j_shapedirs @ betas)  # (J, 3)
     rl = rodrigues(poses)  # (F, J, 3, 3)
@@ -94,8 +98,12 @@ def kabsch_init(m: Model, y: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.
     f = y.shape[0]
     nj = len(m.parents)
     with torch.no_grad():
-        rest = keypoints(m, torch.zeros(1, nj, 3, dtype=torch.float64), torch.zeros(1, 3, dtype=torch.float64),
-                         torch.zeros(m.j_shapedirs.shape[2], dtype=torch.float64))[0].numpy()
+        rest = keypoints(
+            m,
+            torch.zeros(1, nj, 3, dtype=torch.float64),
+            torch.zeros(1, 3, dtype=torch.float64),
+            torch.zeros(m.j_shapedirs.shape[2], dtype=torch.float64),
+        )[0].numpy()
     j0 = m.j_template[0].numpy()
     rots = np.zeros((f, 3))
     trans = np.zeros((f, 3))
@@ -121,11 +129,19 @@ def kabsch_init(m: Model, y: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.
     return rots, trans
 
 
-def fit(m: Model, y: np.ndarray, c: np.ndarray, fps: float = 60.0, robust: float = 0.04,
-        sigma: float = 0.01, temporal: float = 1.0, lr: float = 0.02,
-        stages: list[tuple[int, float, bool]] | None = None) -> dict[str, np.ndarray]:
+def fit(
+    m: Model,
+    y: np.ndarray,
+    c: np.ndarray,
+    fps: float = 60.0,
+    robust: float = 0.04,
+    sigma: float = 0.01,
+    temporal: float = 1.0,
+    lr: float = 0.02,
+    stages: list[tuple[int, float, bool]] | None = None,
+) -> dict[str, np.ndarray]:
     """Fit all frames jointly with SMALify's 4-stage Adam schedule."""
-    f, k, _ = y.shape
+    f, _k, _ = y.shape
     nj = len(m.parents)
     nb = m.j_shapedirs.shape[2]
     valid = np.isfinite(y).all(-1) & (c > 0)
@@ -189,11 +205,17 @@ def main(argv: list[str] | None = None) -> int:
     t = time.perf_counter()
     res = fit(m, y.astype(np.float64), c, fps=a.fps)
     secs = time.perf_counter() - t
-    out = {"frames": int(y.shape[0]), "seconds": secs, "frames_per_second": y.shape[0] / secs,
-           "keypoint_error_mm": float(np.nanmean(res["error"]) * 1000)}
+    out = {
+        "frames": int(y.shape[0]),
+        "seconds": secs,
+        "frames_per_second": y.shape[0] / secs,
+        "keypoint_error_mm": float(np.nanmean(res["error"]) * 1000),
+    }
     if a.gt:
         g = np.load(a.gt)["keypoints"][: y.shape[0]]
-        out["fit_gt_error_mm"] = float(np.nanmean(np.linalg.norm(res["keypoints"] - g, axis=-1)) * 1000)
+        out["fit_gt_error_mm"] = float(
+            np.nanmean(np.linalg.norm(res["keypoints"] - g, axis=-1)) * 1000
+        )
     if a.out:
         np.savez_compressed(a.out, **res)
     print(json.dumps(out))

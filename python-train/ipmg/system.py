@@ -98,10 +98,19 @@ class System(nn.Module):
 
     @torch.no_grad()
     def dog_codes(self, a: dict) -> dict[str, torch.Tensor]:
-        return {"pet": self.petvae.encode({"pet": a["pet"]}), "transl": self.transl.encode({"transl": a["transl"]})}
+        return {
+            "pet": self.petvae.encode({"pet": a["pet"]}),
+            "transl": self.transl.encode({"transl": a["transl"]}),
+        }
 
     @torch.no_grad()
-    def decode(self, pet_codes: torch.Tensor, transl_codes: torch.Tensor, body_pos: torch.Tensor, size: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def decode(
+        self,
+        pet_codes: torch.Tensor,
+        transl_codes: torch.Tensor,
+        body_pos: torch.Tensor,
+        size: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
         """Codes (B, N) -> ``pet`` (B,T,20,3), ``bones`` (B,20), ``transl`` (B,T,2), ``dog``
         (B,T,20,3) canonical (pet + (pelvis_xy + transl, 0)). ``size`` (B,): the dog's size (sum
         of its bone lengths, m) that a ``petvae.size_norm`` PetVAE's reference-size pose is
@@ -117,7 +126,15 @@ class System(nn.Module):
         return {"pet": pet, "bones": bones, "transl": transl, "dog": dog}
 
     @torch.no_grad()
-    def generate(self, arrays: dict, samples: int = 1, top_k: int | None = None, temperature: float | None = None, seed: int = 0, audio: bool = True) -> dict[str, np.ndarray]:
+    def generate(
+        self,
+        arrays: dict,
+        samples: int = 1,
+        top_k: int | None = None,
+        temperature: float | None = None,
+        seed: int = 0,
+        audio: bool = True,
+    ) -> dict[str, np.ndarray]:
         """Sample dog motion for window arrays (numpy, as :func:`ipmg.windows.load_windows`).
 
         Returns numpy arrays with a (B, samples) leading shape: ``pet_codes``/``transl_codes``
@@ -139,22 +156,36 @@ class System(nn.Module):
             else:
                 from .features import audio_frames
 
-                mel = torch.full((b, audio_frames(self.cfg), int(self.cfg["audio"]["feature_dim"])), silence_value(self.cfg), device=dev)
+                mel = torch.full(
+                    (b, audio_frames(self.cfg), int(self.cfg["audio"]["feature_dim"])),
+                    silence_value(self.cfg),
+                    device=dev,
+                )
         rep = {k: v.repeat_interleave(samples, 0) for k, v in codes.items()}
         mel_r = None if mel is None else mel.repeat_interleave(samples, 0)
         gen = torch.Generator(device=dev)
         gen.manual_seed(seed)
         tc, pc = self.gpt.sample(rep, mel_r, top_k=top_k, temperature=temperature, generator=gen)
-        size = _t(arrays["bones"], dev).sum(-1).repeat_interleave(samples, 0) if "bones" in arrays else None  # (B*samples,)
+        size = (
+            _t(arrays["bones"], dev).sum(-1).repeat_interleave(samples, 0)
+            if "bones" in arrays
+            else None
+        )  # (B*samples,)
         dec = self.decode(pc, tc, a["body_pos"].repeat_interleave(samples, 0), size)
         out = {"pet_codes": pc, "transl_codes": tc, **dec}
-        res = {k: v.cpu().numpy().reshape((b, samples) + tuple(v.shape[1:])) for k, v in out.items()}
+        res = {
+            k: v.cpu().numpy().reshape((b, samples) + tuple(v.shape[1:])) for k, v in out.items()
+        }
         if "origin" in arrays and "heading" in arrays:
             from .features import from_canonical
 
             dw = np.empty_like(res["dog"])
             for i in range(b):
-                dw[i] = from_canonical(res["dog"][i], np.asarray(arrays["origin"][i], np.float64), float(arrays["heading"][i]))
+                dw[i] = from_canonical(
+                    res["dog"][i],
+                    np.asarray(arrays["origin"][i], np.float64),
+                    float(arrays["heading"][i]),
+                )
             res["dog_world"] = dw
         return res
 
@@ -182,4 +213,4 @@ def load_system(path: str | Path, device: str = "cpu") -> System:
     return sysm
 
 
-__all__ = ["System", "save_system", "load_system", "SILENCE"]
+__all__ = ["SILENCE", "System", "load_system", "save_system"]

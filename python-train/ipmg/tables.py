@@ -60,7 +60,13 @@ TITLES = {
     "R": "Reaction to commands (command following, ipmg.evaluation.reaction)",
 }
 #: columns of the reaction table: overall fidelity, per modality, dominant-behaviour agreement
-COLUMNS_R = [("fidelity", "Fidelity ↑"), ("fidelity_voice", "voice only ↑"), ("fidelity_gesture", "gesture only ↑"), ("fidelity_both", "both ↑"), ("agreement", "Agreement ↑")]
+COLUMNS_R = [
+    ("fidelity", "Fidelity ↑"),
+    ("fidelity_voice", "voice only ↑"),
+    ("fidelity_gesture", "gesture only ↑"),
+    ("fidelity_both", "both ↑"),
+    ("agreement", "Agreement ↑"),
+]
 
 
 class TablesError(ValueError):
@@ -116,7 +122,9 @@ def eval_clips(w: Any, dog_index: dict[str, int], dog: np.ndarray | None = None)
     a = w.arrays
     n, t = a["mask"].shape
     hand = np.concatenate([a["hand_rot"].reshape(n, t, -1), a["hand_pos"].reshape(n, t, -1)], -1)
-    body = np.concatenate([a["body_rot"].reshape(n, t, -1)[:, :, 3:], a["body_pos"].reshape(n, t, -1)], -1)
+    body = np.concatenate(
+        [a["body_rot"].reshape(n, t, -1)[:, :, 3:], a["body_pos"].reshape(n, t, -1)], -1
+    )
     ids = np.array([dog_index[m["dog"]] for m in w.meta], np.int64)
     return EvalClips(a["dog"] if dog is None else dog, a["mask"] > 0, ids, hand, body)
 
@@ -124,7 +132,19 @@ def eval_clips(w: Any, dog_index: dict[str, int], dog: np.ndarray | None = None)
 class Tables:
     """The whole ``ipmg tables`` pipeline (see the module docstring)."""
 
-    def __init__(self, data: Path, out: Path, config: str, eval_config: str | None, baseline_config: str | None, seeds: int | None, device: str, resume: bool, tables: list[str], overrides: list[str] | None = None) -> None:
+    def __init__(
+        self,
+        data: Path,
+        out: Path,
+        config: str,
+        eval_config: str | None,
+        baseline_config: str | None,
+        seeds: int | None,
+        device: str,
+        resume: bool,
+        tables: list[str],
+        overrides: list[str] | None = None,
+    ) -> None:
         from .config import load_config
 
         self.data, self.out, self.device, self.resume = Path(data), Path(out), device, resume
@@ -134,7 +154,9 @@ class Tables:
         self.eval_cfg_raw = ec.get("eval", ec)
         self.bcfg = load_section_config(baseline_config or config, "baseline")
         self.seeds = int(seeds if seeds is not None else self.eval_cfg_raw.get("repeats", 3))
-        self.eval_stride = int(self.bcfg.get("eval", {}).get("val_stride", self.cfg["data"]["stride"]))
+        self.eval_stride = int(
+            self.bcfg.get("eval", {}).get("val_stride", self.cfg["data"]["stride"])
+        )
         (self.out / "models").mkdir(parents=True, exist_ok=True)
         (self.out / "samples").mkdir(parents=True, exist_ok=True)
 
@@ -147,16 +169,24 @@ class Tables:
         ds = load_dataset(self.data)
         self.dog_ids = sorted({s["dog"] for s in ds.info["sessions"]})
         self.dog_index = {k: i for i, k in enumerate(self.dog_ids)}
-        _log(f"loading windows from {self.data} (T={d['window']}, train stride {d['stride']}, val stride {self.eval_stride})")
+        _log(
+            f"loading windows from {self.data} (T={d['window']}, train stride {d['stride']}, val stride {self.eval_stride})"
+        )
         self.train_w = load_windows(self.data, "train", d["window"], d["stride"], d["source"])
         try:
             self.val_w = load_windows(self.data, "val", d["window"], self.eval_stride, d["source"])
         except ValueError as e:
-            raise TablesError(f"{self.data / 'dataset.toml'}: no validation sessions ({e}); generate at least 5 sessions per dog (ipet synth) so the 80/20 split has a val part") from e
+            raise TablesError(
+                f"{self.data / 'dataset.toml'}: no validation sessions ({e}); generate at least 5 sessions per dog (ipet synth) so the 80/20 split has a val part"
+            ) from e
         pool = int(self.eval_cfg_raw.get("pool", 32))
         if len(self.val_w) < pool:
-            raise TablesError(f"{self.data}: {len(self.val_w)} validation windows < R-precision pool {pool}; use more or longer val sessions, or a smaller `val_stride`")
-        _log(f"{len(self.train_w)} train windows, {len(self.val_w)} val windows, {len(self.dog_ids)} dogs")
+            raise TablesError(
+                f"{self.data}: {len(self.val_w)} validation windows < R-precision pool {pool}; use more or longer val sessions, or a smaller `val_stride`"
+            )
+        _log(
+            f"{len(self.train_w)} train windows, {len(self.val_w)} val windows, {len(self.dog_ids)} dogs"
+        )
         self.val_clips = eval_clips(self.val_w, self.dog_index)
 
     # ------------------------------------------------------------------ evaluator
@@ -168,22 +198,38 @@ class Tables:
         raw = dict(self.eval_cfg_raw)
         raw["n_classes"] = int(raw.get("n_classes") or len(self.dog_ids))
         if raw["n_classes"] < len(self.dog_ids):
-            raise TablesError(f"eval config: n_classes = {raw['n_classes']} < {len(self.dog_ids)} dogs in {self.data / 'dataset.toml'}")
+            raise TablesError(
+                f"eval config: n_classes = {raw['n_classes']} < {len(self.dog_ids)} dogs in {self.data / 'dataset.toml'}"
+            )
         from dataclasses import fields
 
         unknown = sorted(set(raw) - {f.name for f in fields(EvalConfig)})
         if unknown:
             raise TablesError(f"eval config: unknown settings {unknown}")
         cfg = EvalConfig(**raw)
-        _log(f"evaluator: training identity classifier ({cfg.channels} ch, {cfg.epochs} epochs) and contrastive pairs ({cfg.emb_epochs} epochs)")
+        _log(
+            f"evaluator: training identity classifier ({cfg.channels} ch, {cfg.epochs} epochs) and contrastive pairs ({cfg.emb_epochs} epochs)"
+        )
         t0 = time.time()
         ev = Evaluator.fit(eval_clips(self.train_w, self.dog_index), cfg)
         ev.save(path)
-        acc = float((ev.classify(self.val_clips.dog, self.val_clips.mask) == self.val_clips.dog_id).mean())
-        gt = ev.score_runs([self.val_clips.dog] * self.seeds, self.val_clips, list(range(self.seeds)))
-        info = {"seconds": round(time.time() - t0, 1), "val_identity_accuracy": acc, "chance": 1.0 / len(self.dog_ids), "val_gt_metrics": gt, "history_last": {k: v[-1] for k, v in ev.history.items()}}
+        acc = float(
+            (ev.classify(self.val_clips.dog, self.val_clips.mask) == self.val_clips.dog_id).mean()
+        )
+        gt = ev.score_runs(
+            [self.val_clips.dog] * self.seeds, self.val_clips, list(range(self.seeds))
+        )
+        info = {
+            "seconds": round(time.time() - t0, 1),
+            "val_identity_accuracy": acc,
+            "chance": 1.0 / len(self.dog_ids),
+            "val_gt_metrics": gt,
+            "history_last": {k: v[-1] for k, v in ev.history.items()},
+        }
         _write_json(self.out / "evaluator.json", info)
-        _log(f"evaluator: val identity accuracy {acc:.3f}; GT R-precision hand {gt['rprec_hand']['mean']:.3f} body {gt['rprec_body']['mean']:.3f}")
+        _log(
+            f"evaluator: val identity accuracy {acc:.3f}; GT R-precision hand {gt['rprec_hand']['mean']:.3f} body {gt['rprec_body']['mean']:.3f}"
+        )
         return ev
 
     def behaviour_classifier(self) -> Any:
@@ -196,7 +242,9 @@ class Tables:
         t0 = time.time()
         clf = fit_classifier(self.train_w, self.val_w)
         clf.save(path)
-        _log(f"reaction: behaviour classifier val frame accuracy {clf.info['val_accuracy']:.3f} (majority {clf.info['val_majority_rate']:.3f}, {time.time() - t0:.0f} s)")
+        _log(
+            f"reaction: behaviour classifier val frame accuracy {clf.info['val_accuracy']:.3f} (majority {clf.info['val_majority_rate']:.3f}, {time.time() - t0:.0f} s)"
+        )
         return clf
 
     # ------------------------------------------------------------------ models
@@ -225,13 +273,23 @@ class Tables:
         path = self.out / "models" / f"{key}.pt"
         if self.resume and path.exists():
             _log(f"{key}: reusing {path.name}")
-            sysm.gpt.load_state_dict(torch.load(path, map_location=self.device, weights_only=False)["gpt"])
+            sysm.gpt.load_state_dict(
+                torch.load(path, map_location=self.device, weights_only=False)["gpt"]
+            )
             sysm.eval()
             return sysm
         _log(f"{key}: training the GPT ({cfg['gpt']['epochs']} epochs)")
         torch.manual_seed(cfg["seed"])
         codes = encode_all(sysm, self.train_w, self.device)
-        last = train_gpt(sysm, codes, self.train_w.arrays["mel"], cfg, self.device, Dist(self.device), Logger(None, quiet=True))
+        last = train_gpt(
+            sysm,
+            codes,
+            self.train_w.arrays["mel"],
+            cfg,
+            self.device,
+            Dist(self.device),
+            Logger(None, quiet=True),
+        )
         state = {"gpt": sysm.gpt.state_dict(), "config": cfg, "train": last}
         if pet_tok is not None:
             state["kmeans"] = pet_tok.state_dict()
@@ -250,7 +308,12 @@ class Tables:
             km.load_state_dict(torch.load(path, map_location="cpu", weights_only=False)["kmeans"])
             return km
         kc = self.bcfg.get("kmeans", {})
-        stats = km.fit(self.train_w.arrays["pet"], self.train_w.arrays["mask"], int(kc.get("iters", 25)), self.cfg["seed"])
+        stats = km.fit(
+            self.train_w.arrays["pet"],
+            self.train_w.arrays["mask"],
+            int(kc.get("iters", 25)),
+            self.cfg["seed"],
+        )
         _log(f"ipmg_no_petvae: k-means pet tokenizer {stats}")
         return km
 
@@ -273,7 +336,14 @@ class Tables:
         run = self.out / "models" / "petvae_no_bone"
         if not (self.resume and (run / "model.pt").exists()):
             _log("petvae_no_bone: training PetVAE with petvae.bone_loss = false")
-            train(apply_overrides(self.cfg, VARIANTS["petvae_no_bone"].overrides), self.data, run, self.device, stages=("petvae",), quiet=True)
+            train(
+                apply_overrides(self.cfg, VARIANTS["petvae_no_bone"].overrides),
+                self.data,
+                run,
+                self.device,
+                stages=("petvae",),
+                quiet=True,
+            )
         return load_system(run, self.device)
 
     # ------------------------------------------------------------------ sampling
@@ -292,7 +362,12 @@ class Tables:
         elif isinstance(model, DiTBaseline):
             dog = np.stack([model.sample(self.val_w.arrays, s) for s in range(self.seeds)])
         else:
-            dog = np.stack([model.generate(self.val_w.arrays, samples=1, seed=s)["dog"][:, 0] for s in range(self.seeds)])
+            dog = np.stack(
+                [
+                    model.generate(self.val_w.arrays, samples=1, seed=s)["dog"][:, 0]
+                    for s in range(self.seeds)
+                ]
+            )
         _log(f"{key}: sampled {self.seeds} x {dog.shape[1]} windows in {time.time() - t0:.1f} s")
         _savez(path, dog=dog.astype(np.float32))
         return dog
@@ -316,7 +391,9 @@ class Tables:
 
         makers = {
             "ipmg": full,
-            "ipmg_no_petvae": lambda: self.gpt_variant("ipmg_no_petvae", full(), self.kmeans_tokenizer()),
+            "ipmg_no_petvae": lambda: self.gpt_variant(
+                "ipmg_no_petvae", full(), self.kmeans_tokenizer()
+            ),
             "ipmg_body_only": lambda: self.gpt_variant("ipmg_body_only", full()),
             "ipmg_hand_only": lambda: self.gpt_variant("ipmg_hand_only", full()),
             "ipmg_no_audio": lambda: self.gpt_variant("ipmg_no_audio", full()),
@@ -345,11 +422,15 @@ class Tables:
             if clf is not None and key in TABLES["R"]:
                 reactions[key] = self.reaction(clf, dog)
                 results[key].update(reaction_cells(reactions[key]))
-                _log(f"{key}: reaction fidelity {reactions[key]['fidelity']:.3f}, agreement {reactions[key]['agreement']:.3f}")
+                _log(
+                    f"{key}: reaction fidelity {reactions[key]['fidelity']:.3f}, agreement {reactions[key]['agreement']:.3f}"
+                )
         if ev is None:
             if "petvae_no_bone" in need:
                 self.petvae_no_bone()
-            _log(f"trained and sampled {sorted(need)} ({time.time() - t_start:.0f} s); score them with --resume")
+            _log(
+                f"trained and sampled {sorted(need)} ({time.time() - t_start:.0f} s); score them with --resume"
+            )
             return {}
         if "5" in self.tables:
             results["petvae"] = self.reconstruction(ev, full().petvae)
@@ -402,7 +483,9 @@ class Tables:
         pet_rec = []
         for i in range(0, len(self.val_w), 64):
             pet = torch.as_tensor(a["pet"][i : i + 64], device=self.device)
-            size = torch.as_tensor(a["bones"][i : i + 64], device=self.device).sum(-1)  # (b,) the dog's own size
+            size = torch.as_tensor(a["bones"][i : i + 64], device=self.device).sum(
+                -1
+            )  # (b,) the dog's own size
             pet_rec.append(petvae.reconstruct(pet, size)[0].cpu().numpy())
         rec = np.concatenate(pet_rec)
         dog_rec = rec + (a["dog"] - a["pet"])
@@ -427,10 +510,20 @@ class Tables:
 def reaction_cells(rep: dict) -> dict:
     """Cells of the reaction table from a report: {"fidelity": {"mean", "ci95", "values"}, ...};
     per-modality cells are the mean over seeds (CI 0 where only the mean is known)."""
-    cells = {"fidelity": {"mean": rep["fidelity"], "ci95": rep["fidelity_ci95"], "values": rep["fidelity_per_seed"]}, "agreement": {"mean": rep["agreement"], "ci95": rep["agreement_ci95"]}}
+    cells = {
+        "fidelity": {
+            "mean": rep["fidelity"],
+            "ci95": rep["fidelity_ci95"],
+            "values": rep["fidelity_per_seed"],
+        },
+        "agreement": {"mean": rep["agreement"], "ci95": rep["agreement_ci95"]},
+    }
     for m in ("voice", "gesture", "both"):
         cell = rep["per_modality"].get(m)
-        cells[f"fidelity_{m}"] = {"mean": float(cell["fidelity"]) if cell else float("nan"), "ci95": 0.0}
+        cells[f"fidelity_{m}"] = {
+            "mean": float(cell["fidelity"]) if cell else float("nan"),
+            "ci95": 0.0,
+        }
     return cells
 
 
@@ -440,9 +533,17 @@ def orderings(rows: dict[str, dict], tables: list[str]) -> list[dict]:
     claims: list[tuple[str, str, str, str]] = []
     if "3" in tables:
         for m in ("fid_k", "fid_s"):
-            claims += [("3", m, "ipmg", "seq2seq"), ("3", m, "seq2seq", "dit"), ("3", m, "ipmg", "ipmg_no_petvae")]
+            claims += [
+                ("3", m, "ipmg", "seq2seq"),
+                ("3", m, "seq2seq", "dit"),
+                ("3", m, "ipmg", "ipmg_no_petvae"),
+            ]
     if "4" in tables:
-        claims += [("4", m, "ipmg", o) for m in ("fid_k", "fid_s") for o in ("ipmg_body_only", "ipmg_hand_only")]
+        claims += [
+            ("4", m, "ipmg", o)
+            for m in ("fid_k", "fid_s")
+            for o in ("ipmg_body_only", "ipmg_hand_only")
+        ]
     if "5" in tables:
         claims += [("5", m, "petvae", "petvae_no_bone") for m in ("fid_s", "mpjpe_mm", "vel_mm")]
     if "8" in tables:
@@ -451,7 +552,12 @@ def orderings(rows: dict[str, dict], tables: list[str]) -> list[dict]:
         claims += [("R", "fidelity", "ipmg", o) for o in TABLES["R"] if o != "ipmg"]
     out = []
     for table, metric, better, worse in claims:
-        if better not in rows or worse not in rows or metric not in rows[better] or metric not in rows[worse]:
+        if (
+            better not in rows
+            or worse not in rows
+            or metric not in rows[better]
+            or metric not in rows[worse]
+        ):
             continue
         b, w = rows[better][metric], rows[worse][metric]
         gap = w["mean"] - b["mean"]
@@ -493,15 +599,32 @@ def markdown(rep: dict) -> str:
             lines += [f"## {TITLES[t]}", "", rep.get("reaction_note", "not measured"), ""]
             continue
         cols = COLUMNS_5 if t == "5" else (COLUMNS_R if t == "R" else COLUMNS)
-        lines += [f"## {TITLES[t]}", "", "| | " + " | ".join(h for _, h in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+        lines += [
+            f"## {TITLES[t]}",
+            "",
+            "| | " + " | ".join(h for _, h in cols) + " |",
+            "|---" * (len(cols) + 1) + "|",
+        ]
         for k in keys:
             if k not in rows:
                 continue
-            label = "PetVAE" if k == "petvae" else ("Body+Hand" if (t == "4" and k == "ipmg") else ("IPMG (Full)" if (t == "8" and k == "ipmg") else VARIANTS[k].label))
+            label = (
+                "PetVAE"
+                if k == "petvae"
+                else (
+                    "Body+Hand"
+                    if (t == "4" and k == "ipmg")
+                    else ("IPMG (Full)" if (t == "8" and k == "ipmg") else VARIANTS[k].label)
+                )
+            )
             lines.append(f"| {label} | " + " | ".join(_fmt(rows[k][m]) for m, _ in cols) + " |")
         if t == "3":
             gt = rep["reference_gt"]
-            lines.append("| *val ground truth* | 0 | 0 | " + " | ".join(_fmt(gt[m]) for m in ("rprec_hand", "rprec_body", "div_k", "div_s")) + " |")
+            lines.append(
+                "| *val ground truth* | 0 | 0 | "
+                + " | ".join(_fmt(gt[m]) for m in ("rprec_hand", "rprec_body", "div_k", "div_s"))
+                + " |"
+            )
         if t == "R" and "reaction" in rep:
             r = rep["reaction"]
             c = r["classifier"]
@@ -510,10 +633,20 @@ def markdown(rep: dict) -> str:
                 f"Fidelity: sum over the {r['events']} val command events of (generated carried out - generated base rate) / the same for the ground-truth dog "
                 f"(1 = reacts like the real dog, 0 = no more than at the {r['control_moments']} control moments); agreement: dominant behaviour in the response window equals the ground truth's. "
                 f"Behaviour classifier: val frame accuracy {c.get('val_accuracy', float('nan')):.3f} (majority class {c.get('val_majority_rate', float('nan')):.3f}). "
-                "Ground truth per command (carried out / at control): " + ", ".join(f"{w} {v['gt']:.2f} / {v['gt_control']:.2f} (n={v['n']})" for w, v in r["gt_per_word"].items()) + ". Per-word rates of every row: reaction.json.",
+                "Ground truth per command (carried out / at control): "
+                + ", ".join(
+                    f"{w} {v['gt']:.2f} / {v['gt_control']:.2f} (n={v['n']})"
+                    for w, v in r["gt_per_word"].items()
+                )
+                + ". Per-word rates of every row: reaction.json.",
             ]
         lines.append("")
-    lines += ["## The paper's orderings", "", "| table | metric | claim | holds | beyond CI |", "|---|---|---|---|---|"]
+    lines += [
+        "## The paper's orderings",
+        "",
+        "| table | metric | claim | holds | beyond CI |",
+        "|---|---|---|---|---|",
+    ]
     for c in rep["checks"]:
         rel = ">" if c["table"] == "R" else "<"
         lines.append(
@@ -530,31 +663,88 @@ def cli_main(argv: list[str]) -> int:
         description="Regenerate Tables 3, 4, 5 and 8 of the paper (Markdown + JSON) on an ipet dataset.",
         epilog="Example: ipmg tables --data data --out runs/tables --config small --seeds 3",
     )
-    p.add_argument("--data", required=True, help="dataset folder (dataset.toml), e.g. from `ipet synth`")
+    p.add_argument(
+        "--data", required=True, help="dataset folder (dataset.toml), e.g. from `ipet synth`"
+    )
     p.add_argument("--out", required=True, help="run folder to write")
     p.add_argument("--config", default="small", help="small | paper | a TOML path (IPMG config)")
-    p.add_argument("--eval-config", default=None, help="evaluator config (default configs/eval_<config>.toml)")
-    p.add_argument("--baseline-config", default=None, help="baseline config (default configs/baseline_<config>.toml)")
-    p.add_argument("--seeds", type=int, default=None, help="sampling seeds per model (default: the eval config's `repeats`)")
-    p.add_argument("--tables", default="3,4,5,8,R", help="comma-separated subset of 3,4,5,8,R (R: reaction to commands)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="IPMG config override, e.g. gpt.epochs=5")
+    p.add_argument(
+        "--eval-config", default=None, help="evaluator config (default configs/eval_<config>.toml)"
+    )
+    p.add_argument(
+        "--baseline-config",
+        default=None,
+        help="baseline config (default configs/baseline_<config>.toml)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        help="sampling seeds per model (default: the eval config's `repeats`)",
+    )
+    p.add_argument(
+        "--tables",
+        default="3,4,5,8,R",
+        help="comma-separated subset of 3,4,5,8,R (R: reaction to commands)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="IPMG config override, e.g. gpt.epochs=5",
+    )
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    p.add_argument("--resume", action="store_true", help="reuse the models, samples and evaluator already in --out")
-    p.add_argument("--only", default=None, help="comma-separated rows to train and sample without scoring (parallel runs into one --out, then --resume)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="reuse the models, samples and evaluator already in --out",
+    )
+    p.add_argument(
+        "--only",
+        default=None,
+        help="comma-separated rows to train and sample without scoring (parallel runs into one --out, then --resume)",
+    )
     a = p.parse_args(argv)
     if a.threads:
         torch.set_num_threads(a.threads)
     tables = [t.strip() for t in a.tables.split(",") if t.strip()]
     bad = [t for t in tables if t not in TABLES]
     if bad:
-        print(f"error: --tables {a.tables}: unknown table(s) {bad}; choose from 3,4,5,8,R", file=sys.stderr)
+        print(
+            f"error: --tables {a.tables}: unknown table(s) {bad}; choose from 3,4,5,8,R",
+            file=sys.stderr,
+        )
         return 2
     try:
-        tb = Tables(Path(a.data), Path(a.out), a.config, a.eval_config, a.baseline_config, a.seeds, a.device, a.resume, tables, a.set)
+        tb = Tables(
+            Path(a.data),
+            Path(a.out),
+            a.config,
+            a.eval_config,
+            a.baseline_config,
+            a.seeds,
+            a.device,
+            a.resume,
+            tables,
+            a.set,
+        )
         from .train import git_revision
 
-        _write_json(tb.out / "run.json", {"argv": ["ipmg", "tables", *argv], "git": git_revision(), "data": str(a.data), "ipmg_config": tb.cfg, "eval_config": tb.eval_cfg_raw, "baseline_config": tb.bcfg, "seeds": tb.seeds, "torch": torch.__version__})
+        _write_json(
+            tb.out / "run.json",
+            {
+                "argv": ["ipmg", "tables", *argv],
+                "git": git_revision(),
+                "data": str(a.data),
+                "ipmg_config": tb.cfg,
+                "eval_config": tb.eval_cfg_raw,
+                "baseline_config": tb.bcfg,
+                "seeds": tb.seeds,
+                "torch": torch.__version__,
+            },
+        )
         only = None if a.only is None else [r.strip() for r in a.only.split(",") if r.strip()]
         unknown = sorted(set(only or []) - set(VARIANTS))
         if unknown:
@@ -568,7 +758,10 @@ def cli_main(argv: list[str]) -> int:
     print(markdown(rep))
     bad_checks = [c for c in rep["checks"] if not c["holds"]]
     if bad_checks:
-        print(f"note: {len(bad_checks)} of the paper's orderings do not hold on this data (see tables.md)", file=sys.stderr)
+        print(
+            f"note: {len(bad_checks)} of the paper's orderings do not hold on this data (see tables.md)",
+            file=sys.stderr,
+        )
     return 0
 
 

@@ -35,8 +35,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from .config import downsampling
-from .models.tokenizer import dog_bone_lengths
 from .features import BODY_WRISTS
+from .models.tokenizer import dog_bone_lengths
 from .system import SILENCE, System, body_world, save_system, silence_value
 from .windows import Windows, load_windows
 
@@ -57,8 +57,22 @@ def seed_everything(seed: int) -> None:
 def git_revision() -> str:
     try:
         root = Path(__file__).resolve().parents[2]
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "python-train"], cwd=root, capture_output=True, text=True, timeout=10)
+        rev = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=False,
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "python-train"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=False,
+        )
         if rev.returncode != 0:
             return "unknown"
         return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
@@ -88,7 +102,9 @@ class Dist:
     def wrap(self, m: nn.Module) -> nn.Module:
         if self.world > 1:
             ids = [self.local] if self.device.startswith("cuda") else None
-            return nn.parallel.DistributedDataParallel(m, device_ids=ids, find_unused_parameters=True)
+            return nn.parallel.DistributedDataParallel(
+                m, device_ids=ids, find_unused_parameters=True
+            )
         return m
 
     def shard(self, idx: np.ndarray) -> np.ndarray:
@@ -110,7 +126,9 @@ class Dist:
         if self.world == 1 or not d:
             return d
         keys = sorted(d)
-        t = torch.tensor([float(d[k]) for k in keys], dtype=torch.float64, device=self.device)  # (K,)
+        t = torch.tensor(
+            [float(d[k]) for k in keys], dtype=torch.float64, device=self.device
+        )  # (K,)
         torch.distributed.all_reduce(t)
         return {k: float(v) / self.world for k, v in zip(keys, t.tolist())}
 
@@ -148,7 +166,9 @@ class TokenizerLoss(nn.Module):
         super().__init__()
         self.tok, self.name, self.cfg = tok, name, cfg
 
-    def forward(self, inputs: dict, mask: torch.Tensor, beta: float, bones: torch.Tensor | None = None):
+    def forward(
+        self, inputs: dict, mask: torch.Tensor, beta: float, bones: torch.Tensor | None = None
+    ):
         f, out, _codes, vq, _z = self.tok(inputs, mask)
         loss = torch.zeros((), device=mask.device)
         off = 0
@@ -161,7 +181,9 @@ class TokenizerLoss(nn.Module):
         if self.name == "petvae" and getattr(self.tok, "frame", "canonical") == "dog":
             # the pose the way it is scored (canonical frame, heading composed back): a heading
             # error moves the tail and the hind paws by its angle times their distance
-            target = inputs["pet"] * self.tok.window_scale(inputs["pet"])[:, None, None, None]  # (B,T,20,3)
+            target = (
+                inputs["pet"] * self.tok.window_scale(inputs["pet"])[:, None, None, None]
+            )  # (B,T,20,3)
             scale = self.tok.std[:60].mean()  # mean per-coordinate spread of the local pose (m)
             err = (self.tok.compose(out) - target).flatten(2) / scale  # (B,T,60)
             lc = _masked_mse(err, torch.zeros_like(err), mask)
@@ -172,8 +194,12 @@ class TokenizerLoss(nn.Module):
         parts["perplexity"] = vq["perplexity"]
         c = self.cfg[self.name]
         if self.name == "petvae" and c["bone_loss"] and bones is not None:
-            pet = self.tok.denorm("pet", out["pet"])  # (B,T,20,3), bone lengths do not depend on the frame
-            bones = bones * self.tok.window_scale(inputs["pet"])[:, None]  # (B,20) at the encoder's size
+            pet = self.tok.denorm(
+                "pet", out["pet"]
+            )  # (B,T,20,3), bone lengths do not depend on the frame
+            bones = (
+                bones * self.tok.window_scale(inputs["pet"])[:, None]
+            )  # (B,20) at the encoder's size
             bl = dog_bone_lengths(pet)
             lb = _masked_mse(bl, bones[:, None, :].expand_as(bl), mask)
             q = self.tok.vq.lookup(self.tok.vq.codes(_z.detach()))
@@ -184,7 +210,9 @@ class TokenizerLoss(nn.Module):
         return loss, parts
 
 
-def tokenizer_inputs(name: str, a: dict, joint_hands: bool = False) -> list[tuple[dict, torch.Tensor]]:
+def tokenizer_inputs(
+    name: str, a: dict, joint_hands: bool = False
+) -> list[tuple[dict, torch.Tensor]]:
     """Window arrays (torch) -> the tokenizer's input dicts (the hand tokenizer sees both hands,
     stacked along the batch axis, or with ``joint_hands`` (``hand.both``) both in one stream)."""
     if name == "petvae":
@@ -205,7 +233,9 @@ def set_stats(sysm: System, w: Windows) -> dict:
     """Per-feature normalisation statistics from the training windows (valid frames only)."""
     a = {k: torch.as_tensor(v) for k, v in w.arrays.items()}
     stats = {}
-    sysm.petvae.ref_size.copy_(a["bones"].sum(-1).mean().clamp_min(1e-3))  # before the features: they use it
+    sysm.petvae.ref_size.copy_(
+        a["bones"].sum(-1).mean().clamp_min(1e-3)
+    )  # before the features: they use it
     for name in ("petvae", "body", "hand", "transl"):
         tok = getattr(sysm, name)
         feats = []
@@ -249,7 +279,13 @@ class Logger:
         self.t0 = time.time()
 
     def __call__(self, rec: dict) -> None:
-        rec = {"t": round(time.time() - self.t0, 2), **{k: (round(float(v), 6) if isinstance(v, (float, torch.Tensor, np.floating)) else v) for k, v in rec.items()}}
+        rec = {
+            "t": round(time.time() - self.t0, 2),
+            **{
+                k: (round(float(v), 6) if isinstance(v, (float, torch.Tensor, np.floating)) else v)
+                for k, v in rec.items()
+            },
+        }
         if self.run is not None:
             with open(self.run / "log.jsonl", "a") as f:
                 f.write(json.dumps(rec) + "\n")
@@ -257,13 +293,19 @@ class Logger:
             print(" ".join(f"{k}={v}" for k, v in rec.items()), file=sys.stderr, flush=True)
 
 
-def one_cycle(opt: torch.optim.Optimizer, lr: float, steps: int) -> torch.optim.lr_scheduler.OneCycleLR:
+def one_cycle(
+    opt: torch.optim.Optimizer, lr: float, steps: int
+) -> torch.optim.lr_scheduler.OneCycleLR:
     """The one-cycle schedule of every stage (10 % warm-up), over at least
     :data:`MIN_SCHEDULE_STEPS` steps."""
-    return torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(MIN_SCHEDULE_STEPS, steps), pct_start=0.1)
+    return torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=lr, total_steps=max(MIN_SCHEDULE_STEPS, steps), pct_start=0.1
+    )
 
 
-def train_tokenizer(sysm: System, name: str, train_w: Windows, cfg: dict, device: str, dist: Dist, log: Logger) -> dict:
+def train_tokenizer(
+    sysm: System, name: str, train_w: Windows, cfg: dict, device: str, dist: Dist, log: Logger
+) -> dict:
     c = cfg[name]
     tok = getattr(sysm, name)
     model = dist.wrap(TokenizerLoss(tok, name, cfg).to(device))
@@ -323,11 +365,18 @@ def tokenizer_errors(sysm: System, w: Windows, device: str, batch: int = 32) -> 
         pc = sysm.petvae.encode({"pet": a["pet"]})
         pet, bones = sysm.petvae.decode(pc)
         size = a["bones"].sum(-1)  # (B,) the dog's own size (size_norm decodes at ref_size)
-        pet, bones = sysm.petvae.rescale(pet, size), sysm.petvae.rescale(bones[:, None, :, None], size)[:, 0, :, 0]
+        pet, bones = (
+            sysm.petvae.rescale(pet, size),
+            sysm.petvae.rescale(bones[:, None, :, None], size)[:, 0, :, 0],
+        )
         add("pet_mpjpe_mm", (pet - a["pet"]).norm(dim=-1).mean(-1) * 1000, m)
         vel = (pet[:, 1:] - pet[:, :-1]) - (a["pet"][:, 1:] - a["pet"][:, :-1])
         add("pet_vel_mm", vel.norm(dim=-1).mean(-1) * 1000, m[:, 1:] * m[:, :-1])
-        add("bone_mm", (bones - a["bones"]).abs().mean(-1, keepdim=True) * 1000, torch.ones_like(bones[:, :1]))
+        add(
+            "bone_mm",
+            (bones - a["bones"]).abs().mean(-1, keepdim=True) * 1000,
+            torch.ones_like(bones[:, :1]),
+        )
         bc = sysm.body.encode(System.body_inputs(a))
         bdec = sysm.body.decode_norm(bc)
         blocal = sysm.body.denorm("pos", bdec["pos"])
@@ -351,7 +400,11 @@ def tokenizer_errors(sysm: System, w: Windows, device: str, batch: int = 32) -> 
                 used["hand"].update(hc.flatten().tolist())
         for side, hl in hands:
             hp = a["hand_pos"][:, :, side]
-            add("hand_local_mpjpe_mm", (hl - (hp - hp[:, :, :1])[:, :, 1:]).norm(dim=-1).mean(-1) * 1000, m)
+            add(
+                "hand_local_mpjpe_mm",
+                (hl - (hp - hp[:, :, :1])[:, :, 1:]).norm(dim=-1).mean(-1) * 1000,
+                m,
+            )
             wrist = bworld[:, :, BODY_WRISTS[side]]
             hw = torch.cat([wrist[:, :, None], hl + wrist[:, :, None]], 2)
             add("hand_mpjpe_mm", (hw - hp).norm(dim=-1).mean(-1) * 1000, m)
@@ -374,12 +427,19 @@ def mean_pose_baselines(train_w: Windows, val_w: Windows) -> dict:
     ``hand_mean_pose_mm``."""
     mt, mv = train_w.arrays["mask"] > 0, val_w.arrays["mask"] > 0
     out = {}
-    for key, sub, name in [("body_local", slice(1, None), "body_local"), ("body_pos", slice(None), "body"), ("hand_local", slice(1, None), "hand_local"), ("hand_pos", slice(None), "hand")]:
+    for key, sub, name in [
+        ("body_local", slice(1, None), "body_local"),
+        ("body_pos", slice(None), "body"),
+        ("hand_local", slice(1, None), "hand_local"),
+        ("hand_pos", slice(None), "hand"),
+    ]:
         tr, va = train_w.arrays[key][mt], val_w.arrays[key][mv]
         if key.startswith("hand"):
             tr, va = tr.reshape(-1, 21, 3), va.reshape(-1, 21, 3)
         mean = tr[:, sub].mean(0)
-        out[f"{name}_mean_pose_mm"] = float(np.linalg.norm(va[:, sub] - mean, axis=-1).mean() * 1000)
+        out[f"{name}_mean_pose_mm"] = float(
+            np.linalg.norm(va[:, sub] - mean, axis=-1).mean() * 1000
+        )
     return out
 
 
@@ -415,10 +475,23 @@ class GPTLoss(nn.Module):
 def audio_options(cfg: dict) -> dict:
     """``load_windows`` keyword arguments for the config's audio features."""
     a = cfg["audio"]
-    return {"audio_features": a["features"], "feature_file": a["feature_file"], "feature_rate": float(a["feature_rate"]), "window_rate": float(a["window_rate"])}
+    return {
+        "audio_features": a["features"],
+        "feature_file": a["feature_file"],
+        "feature_rate": float(a["feature_rate"]),
+        "window_rate": float(a["window_rate"]),
+    }
 
 
-def _gpt_batch(codes: dict, mel: np.ndarray | None, idx, device, drop: float, rng: np.random.Generator | None, silence: float = SILENCE):
+def _gpt_batch(
+    codes: dict,
+    mel: np.ndarray | None,
+    idx,
+    device,
+    drop: float,
+    rng: np.random.Generator | None,
+    silence: float = SILENCE,
+):
     c = {k: torch.as_tensor(v[idx], device=device) for k, v in codes.items() if k != "token_mask"}
     tm = torch.as_tensor(codes["token_mask"][idx], device=device)
     m = None
@@ -430,13 +503,22 @@ def _gpt_batch(codes: dict, mel: np.ndarray | None, idx, device, drop: float, rn
     return c, m, tm
 
 
-def train_gpt(sysm: System, codes: dict, mel: np.ndarray, cfg: dict, device: str, dist: Dist, log: Logger) -> dict:
+def train_gpt(
+    sysm: System, codes: dict, mel: np.ndarray, cfg: dict, device: str, dist: Dist, log: Logger
+) -> dict:
     g = cfg["gpt"]
     gpt = sysm.gpt
     model = dist.wrap(GPTLoss(gpt).to(device))
     decay = [p for n, p in gpt.named_parameters() if p.ndim >= 2 and "pos" not in n]
     no_decay = [p for n, p in gpt.named_parameters() if not (p.ndim >= 2 and "pos" not in n)]
-    opt = torch.optim.AdamW([{"params": decay, "weight_decay": g["weight_decay"]}, {"params": no_decay, "weight_decay": 0.0}], lr=g["lr"], betas=(0.9, 0.99))
+    opt = torch.optim.AdamW(
+        [
+            {"params": decay, "weight_decay": g["weight_decay"]},
+            {"params": no_decay, "weight_decay": 0.0},
+        ],
+        lr=g["lr"],
+        betas=(0.9, 0.99),
+    )
     n = len(codes["pet"])
     rng = np.random.default_rng(cfg["seed"] + 4)
     epochs = int(g["epochs"])
@@ -448,7 +530,9 @@ def train_gpt(sysm: System, codes: dict, mel: np.ndarray, cfg: dict, device: str
     gpt.train()
     for ep in range(epochs):
         for idx in _batches(n, g["batch"], rng, dist):
-            c, m, tm = _gpt_batch(codes, use_mel, idx, device, cfg["audio"]["dropout"], rng, silence_value(cfg))
+            c, m, tm = _gpt_batch(
+                codes, use_mel, idx, device, cfg["audio"]["dropout"], rng, silence_value(cfg)
+            )
             with _autocast(device, cfg["train"]["amp"]):
                 loss, parts = model(c, m, tm)
             opt.zero_grad(set_to_none=True)
@@ -508,7 +592,15 @@ def _write_toml(path: Path, cfg: dict) -> None:
     tmp.replace(path)
 
 
-def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", stages: tuple[str, ...] = STAGES, init: str | Path | None = None, quiet: bool = False) -> dict:
+def train(
+    cfg: dict,
+    data: str | Path,
+    out: str | Path,
+    device: str = "cpu",
+    stages: tuple[str, ...] = STAGES,
+    init: str | Path | None = None,
+    quiet: bool = False,
+) -> dict:
     """Train the stages in order into the run folder ``out``; returns the metrics.
 
     ``init`` starts from an existing run/bundle (e.g. train only ``gpt`` on frozen tokenizers)."""
@@ -519,7 +611,18 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
     if dist.main:
         (run / "checkpoints").mkdir(parents=True, exist_ok=True)
         _write_toml(run / "config.toml", cfg)
-        _write_json(run / "run.json", {"git": git_revision(), "argv": sys.argv, "data": str(data), "device": device, "world_size": dist.world, "seed": cfg["seed"], "torch": torch.__version__})
+        _write_json(
+            run / "run.json",
+            {
+                "git": git_revision(),
+                "argv": sys.argv,
+                "data": str(data),
+                "device": device,
+                "world_size": dist.world,
+                "seed": cfg["seed"],
+                "torch": torch.__version__,
+            },
+        )
     log = Logger(run if dist.main else None, quiet)
     d = cfg["data"]
     tr = load_windows(data, "train", d["window"], d["stride"], d["source"], **audio_options(cfg))
@@ -528,7 +631,9 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
     except ValueError:
         va = tr
     if tr.arrays["mel"].shape[-1] != int(cfg["audio"]["feature_dim"]):
-        raise ValueError(f"{data}: audio features have {tr.arrays['mel'].shape[-1]} dimensions, config audio.feature_dim = {cfg['audio']['feature_dim']}; set --set audio.feature_dim={tr.arrays['mel'].shape[-1]}")
+        raise ValueError(
+            f"{data}: audio features have {tr.arrays['mel'].shape[-1]} dimensions, config audio.feature_dim = {cfg['audio']['feature_dim']}; set --set audio.feature_dim={tr.arrays['mel'].shape[-1]}"
+        )
     if init is not None:
         from .system import load_system
 
@@ -540,8 +645,15 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
         if dist.main:
             _write_json(run / "stats.json", stats)
     if dist.rank:
-        seed_everything(cfg["seed"] + dist.rank)  # per-rank dropout (rank 0 keeps the single-process stream)
-    metrics: dict = {"train_windows": len(tr), "val_windows": len(va), "train_sessions": len({m["session"] for m in tr.meta}), "val_sessions": len({m["session"] for m in va.meta})}
+        seed_everything(
+            cfg["seed"] + dist.rank
+        )  # per-rank dropout (rank 0 keeps the single-process stream)
+    metrics: dict = {
+        "train_windows": len(tr),
+        "val_windows": len(va),
+        "train_sessions": len({m["session"] for m in tr.meta}),
+        "val_sessions": len({m["session"] for m in va.meta}),
+    }
     t0 = time.time()
     for name in ("petvae", "body", "hand", "transl"):
         if name in stages:
@@ -559,7 +671,9 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
         last = train_gpt(sysm, codes_tr, tr.arrays["mel"], cfg, device, dist, log)
         metrics["gpt_train"] = last
         metrics["gpt_seconds"] = round(time.time() - ts, 1)
-        metrics["gpt_val"] = gpt_errors(sysm, encode_all(sysm, va, device), va.arrays["mel"], device)
+        metrics["gpt_val"] = gpt_errors(
+            sysm, encode_all(sysm, va, device), va.arrays["mel"], device
+        )
         if dist.main:
             torch.save(sysm.gpt.state_dict(), run / "checkpoints" / "gpt.pt")
         if dist.main and va is not tr and reaction_enabled():
@@ -570,7 +684,12 @@ def train(cfg: dict, data: str | Path, out: str | Path, device: str = "cpu", sta
     if dist.main:
         save_system(sysm, run / "model.pt", {"metrics": metrics})
         _write_json(run / "metrics.json", metrics)
-        log({"stage": "done", **{k: v for k, v in metrics.get("tokenizers_val", {}).items() if k.endswith("_mm")}})
+        log(
+            {
+                "stage": "done",
+                **{k: v for k, v in metrics.get("tokenizers_val", {}).items() if k.endswith("_mm")},
+            }
+        )
     dump = os.environ.get("IPMG_DUMP_PARAMS")
     if dump:
         dump_state(sysm, metrics, dist, dump)
@@ -584,7 +703,9 @@ def reaction_enabled() -> bool:
     return os.environ.get("IPMG_REACTION", "1") != "0"
 
 
-def reaction_metrics(sysm: System, data: str | Path, tr: Windows, run: Path, device: str, seeds: int = 3) -> dict:
+def reaction_metrics(
+    sysm: System, data: str | Path, tr: Windows, run: Path, device: str, seeds: int = 3
+) -> dict:
     """Command following of the trained model on the val sessions
     (:mod:`ipmg.evaluation.reaction`): a behaviour classifier fit on the train windows' ground
     truth, ``seeds`` samples per val window (stride T/2), fidelity and agreement; writes
@@ -594,13 +715,21 @@ def reaction_metrics(sysm: System, data: str | Path, tr: Windows, run: Path, dev
 
     d = sysm.cfg["data"]
     try:
-        va = load_windows(data, "val", d["window"], d["window"] // 2, d["source"], **audio_options(sysm.cfg))
+        va = load_windows(
+            data, "val", d["window"], d["window"] // 2, d["source"], **audio_options(sysm.cfg)
+        )
         if not any(t.events for t in R.window_tracks(va, data, None)):
-            raise R.ReactionError("no val command has a whole response window inside a val window (sessions too short?)")
+            raise R.ReactionError(
+                "no val command has a whole response window inside a val window (sessions too short?)"
+            )
         if not (tr.arrays["behaviour"] != R.UNKNOWN).any():
-            raise R.ReactionError("no behaviour labels in the train windows (gt/dog.npz `behaviour`)")
+            raise R.ReactionError(
+                "no behaviour labels in the train windows (gt/dog.npz `behaviour`)"
+            )
         clf = R.fit_classifier(tr, va)
-        gen = np.stack([sysm.generate(va.arrays, samples=1, seed=s)["dog"][:, 0] for s in range(seeds)])  # (S,N,T,20,3)
+        gen = np.stack(
+            [sysm.generate(va.arrays, samples=1, seed=s)["dog"][:, 0] for s in range(seeds)]
+        )  # (S,N,T,20,3)
         rep = R.score_tracks(clf, R.window_tracks(va, data, gen))
         rep["posture_survival"] = R.posture_survival(clf, sysm.petvae, va)
     except (R.ReactionError, ValueError) as e:
@@ -610,7 +739,22 @@ def reaction_metrics(sysm: System, data: str | Path, tr: Windows, run: Path, dev
     tmp = run / ".reaction.md.tmp"
     tmp.write_text(R.markdown(rep))
     tmp.replace(run / "reaction.md")
-    return {k: rep[k] for k in ("fidelity", "fidelity_ci95", "agreement", "agreement_ci95", "events", "control_moments", "seeds", "classifier", "per_word", "per_modality", "posture_survival")}
+    return {
+        k: rep[k]
+        for k in (
+            "fidelity",
+            "fidelity_ci95",
+            "agreement",
+            "agreement_ci95",
+            "events",
+            "control_moments",
+            "seeds",
+            "classifier",
+            "per_word",
+            "per_modality",
+            "posture_survival",
+        )
+    }
 
 
 def dump_state(sysm: System, metrics: dict, dist: Dist, folder: str | Path) -> Path:
@@ -622,6 +766,14 @@ def dump_state(sysm: System, metrics: dict, dist: Dist, folder: str | Path) -> P
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"rank{dist.rank}.pt"
     tmp = path.with_name(f".{path.name}.tmp")
-    torch.save({"state": {k: v.detach().cpu().clone() for k, v in sysm.state_dict().items()}, "metrics": metrics, "rank": dist.rank, "world": dist.world}, tmp)
+    torch.save(
+        {
+            "state": {k: v.detach().cpu().clone() for k, v in sysm.state_dict().items()},
+            "metrics": metrics,
+            "rank": dist.rank,
+            "world": dist.world,
+        },
+        tmp,
+    )
     tmp.replace(path)
     return path

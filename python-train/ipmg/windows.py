@@ -24,7 +24,6 @@ import json
 import os
 import sys
 import time
-import tomllib
 import uuid
 import warnings
 import zipfile
@@ -32,12 +31,38 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 from .data import Dataset, Session, load_dataset
-from .features import FPS, Motion, make_window, precomputed_window, resample_audio, resample_motion, window_starts
+from .features import (
+    FPS,
+    Motion,
+    make_window,
+    precomputed_window,
+    resample_audio,
+    resample_motion,
+    window_starts,
+)
 
 #: keys of the stacked arrays returned by :func:`load_windows` (B = windows)
-ARRAY_KEYS = ("body_rot", "body_pos", "hand_rot", "hand_pos", "body_local", "root", "hand_local", "mask", "mel", "origin", "heading", "dog", "pet", "transl", "bones", "behaviour")
+ARRAY_KEYS = (
+    "body_rot",
+    "body_pos",
+    "hand_rot",
+    "hand_pos",
+    "body_local",
+    "root",
+    "hand_local",
+    "mask",
+    "mel",
+    "origin",
+    "heading",
+    "dog",
+    "pet",
+    "transl",
+    "bones",
+    "behaviour",
+)
 
 #: folder of the window cache inside the dataset folder
 CACHE_DIR = ".ipmg-cache"
@@ -59,7 +84,7 @@ class Windows:
     def __len__(self) -> int:
         return len(self.meta)
 
-    def subset(self, idx) -> "Windows":
+    def subset(self, idx) -> Windows:
         idx = np.asarray(idx)
         return Windows({k: v[idx] for k, v in self.arrays.items()}, [self.meta[i] for i in idx])
 
@@ -71,7 +96,9 @@ def _interp_nan(a: np.ndarray, path: Path) -> np.ndarray:
     for c in range(flat.shape[1]):
         ok = np.isfinite(flat[:, c])
         if not ok.any():
-            raise ValueError(f"{path}: channel {c} is NaN in every frame; re-run `ipet triangulate` or use --source gt")
+            raise ValueError(
+                f"{path}: channel {c} is NaN in every frame; re-run `ipet triangulate` or use --source gt"
+            )
         if not ok.all():
             flat[:, c] = np.interp(t, t[ok], flat[ok, c])
     return flat.reshape(a.shape).astype(np.float32)
@@ -81,14 +108,18 @@ def session_motion(s: Session, source: str = "gt", with_audio: bool = True) -> t
     """A session as a 30 fps :class:`Motion` plus extras (``bones`` (20,), ``behaviour`` (F,))."""
     gt_dir = s.root / "gt"
     if not (gt_dir / "human.npz").exists():
-        raise FileNotFoundError(f"{gt_dir / 'human.npz'}: missing; training needs the human motion (body rotations) of each session")
+        raise FileNotFoundError(
+            f"{gt_dir / 'human.npz'}: missing; training needs the human motion (body rotations) of each session"
+        )
     h = s.gt("human")
     dog = None
     extras: dict[str, np.ndarray] = {}
     if source == "triangulated":
         path = s.root / "triangulated" / "dog.npz"
         if not path.exists():
-            raise FileNotFoundError(f"{path}: missing; run `ipet triangulate {s.root}` or use --source gt")
+            raise FileNotFoundError(
+                f"{path}: missing; run `ipet triangulate {s.root}` or use --source gt"
+            )
         with np.load(path) as z:
             dog = _interp_nan(z["points"], path)
         body_path = s.root / "triangulated" / "body.npz"
@@ -148,8 +179,16 @@ def load_windows(
     if not ids:
         raise ValueError(f"{Path(root) / 'dataset.toml'}: no sessions with split = {split!r}")
     if audio_features not in ("logmel", "precomputed"):
-        raise ValueError(f"audio_features = {audio_features!r}: use \"logmel\" or \"precomputed\"")
-    opts = {"window": int(window), "stride": int(stride), "source": source, "audio_features": audio_features, "feature_file": feature_file, "feature_rate": float(feature_rate), "window_rate": float(window_rate)}
+        raise ValueError(f'audio_features = {audio_features!r}: use "logmel" or "precomputed"')
+    opts = {
+        "window": int(window),
+        "stride": int(stride),
+        "source": source,
+        "audio_features": audio_features,
+        "feature_file": feature_file,
+        "feature_rate": float(feature_rate),
+        "window_rate": float(window_rate),
+    }
     if not cache_enabled():
         return _build_windows(ds, ids, **opts)
     args = {"version": CACHE_VERSION, "code": _code_hash(), "split": split, "sessions": ids, **opts}
@@ -160,11 +199,25 @@ def load_windows(
     t0 = time.time()
     w = _build_windows(ds, ids, **opts)
     where = f"cached in {path}" if _write_cache(path, key, w) else "not cached"
-    print(f"ipmg: built {len(w)} windows ({split}, {len(ids)} sessions) in {time.time() - t0:.1f} s, {where}", file=sys.stderr, flush=True)
+    print(
+        f"ipmg: built {len(w)} windows ({split}, {len(ids)} sessions) in {time.time() - t0:.1f} s, {where}",
+        file=sys.stderr,
+        flush=True,
+    )
     return w
 
 
-def _build_windows(ds: Dataset, ids: list[str], window: int, stride: int, source: str, audio_features: str, feature_file: str, feature_rate: float, window_rate: float) -> Windows:
+def _build_windows(
+    ds: Dataset,
+    ids: list[str],
+    window: int,
+    stride: int,
+    source: str,
+    audio_features: str,
+    feature_file: str,
+    feature_rate: float,
+    window_rate: float,
+) -> Windows:
     """:func:`load_windows` without the cache."""
     cols: dict[str, list[np.ndarray]] = {k: [] for k in ARRAY_KEYS}
     meta: list[dict] = []
@@ -172,22 +225,30 @@ def _build_windows(ds: Dataset, ids: list[str], window: int, stride: int, source
         s = ds.session(sid)
         m, extras = session_motion(s, source, with_audio=audio_features == "logmel")
         if m.dog is None:
-            raise ValueError(f"{s.root}: no dog motion (gt/dog.npz or triangulated/dog.npz); cannot train on it")
+            raise ValueError(
+                f"{s.root}: no dog motion (gt/dog.npz or triangulated/dog.npz); cannot train on it"
+            )
         beh = extras.get("behaviour")
         pre = None
         if audio_features == "precomputed":
             mp = s.root / feature_file
             if not mp.exists():
-                raise FileNotFoundError(f"{mp}: missing; write per-session audio features ((frames, D) at audio.feature_rate = {feature_rate} Hz, python-train/INTERFACES.md) or set audio.features = \"logmel\"")
+                raise FileNotFoundError(
+                    f'{mp}: missing; write per-session audio features ((frames, D) at audio.feature_rate = {feature_rate} Hz, python-train/INTERFACES.md) or set audio.features = "logmel"'
+                )
             pre = np.load(mp)
             if pre.ndim != 2 or not np.isfinite(pre).all():
-                raise ValueError(f"{mp}: shape {pre.shape}, expected finite (frames, D) features; recompute them")
+                raise ValueError(
+                    f"{mp}: shape {pre.shape}, expected finite (frames, D) features; recompute them"
+                )
             pre = pre.astype(np.float32)
         for st in window_starts(m.frames, window, stride):
             w = make_window(m, st, window)
             w["bones"] = extras["bones"]
             if pre is not None:
-                w["mel"] = precomputed_window(pre, feature_rate, st, window, window_rate if window_rate > 0 else feature_rate)
+                w["mel"] = precomputed_window(
+                    pre, feature_rate, st, window, window_rate if window_rate > 0 else feature_rate
+                )
             b = np.full(window, 255, np.uint8)
             if beh is not None:
                 seg = beh[st : st + window]
@@ -195,7 +256,16 @@ def _build_windows(ds: Dataset, ids: list[str], window: int, stride: int, source
             w["behaviour"] = b
             for k in ARRAY_KEYS:
                 cols[k].append(w[k])
-            meta.append({"session": sid, "dog": s.info["dog"], "human": s.info["human"], "category": s.info["category"], "start": int(st), "frames": int(w["mask"].sum())})
+            meta.append(
+                {
+                    "session": sid,
+                    "dog": s.info["dog"],
+                    "human": s.info["human"],
+                    "category": s.info["category"],
+                    "start": int(st),
+                    "frames": int(w["mask"].sum()),
+                }
+            )
     # through JSON, as the cache stores it: a cached and a fresh load give equal meta of equal types
     return Windows({k: np.stack(v) for k, v in cols.items()}, json.loads(json.dumps(meta)))
 
@@ -226,7 +296,7 @@ def _session_files(root: Path, sid: str, feature_file: str | None) -> list[list]
     """Size and mtime of every file of session ``sid`` that :func:`session_motion` may read,
     and of ``feature_file`` (precomputed audio features) unless None."""
     s = root / "sessions" / sid
-    rel = lambda p: p.relative_to(root).as_posix()  # noqa: E731
+    rel = lambda p: p.relative_to(root).as_posix()
     out = [_stat(s / "session.toml", rel(s / "session.toml"))]
     try:
         with open(s / "session.toml", "rb") as f:
@@ -246,11 +316,15 @@ def _cache_path(ds: Dataset, args: dict) -> tuple[Path, str]:
     """The cache file of one :func:`load_windows` call and its full key (JSON)."""
     files = [_stat(ds.root / "dataset.toml", "dataset.toml")]
     for sid in args["sessions"]:
-        files += _session_files(ds.root, sid, args["feature_file"] if args["audio_features"] == "precomputed" else None)
+        files += _session_files(
+            ds.root, sid, args["feature_file"] if args["audio_features"] == "precomputed" else None
+        )
     a = json.dumps(args, sort_keys=True)
     f = json.dumps(files)
     name = f"windows-{hashlib.sha256(a.encode()).hexdigest()[:16]}-{hashlib.sha256(f.encode()).hexdigest()[:16]}.npz"
-    return ds.root / CACHE_DIR / name, json.dumps({"args": json.loads(a), "files": files}, sort_keys=True)
+    return ds.root / CACHE_DIR / name, json.dumps(
+        {"args": json.loads(a), "files": files}, sort_keys=True
+    )
 
 
 def _read_cache(path: Path, key: str) -> Windows | None:
@@ -267,7 +341,11 @@ def _read_cache(path: Path, key: str) -> Windows | None:
         if not isinstance(meta, list) or any(v.shape[:1] != (len(meta),) for v in arrays.values()):
             raise ValueError(f"{len(meta)} meta records do not match the arrays' leading axis")
     except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as e:
-        warnings.warn(f"{path}: unreadable window cache ({type(e).__name__}: {e}); rebuilding it", RuntimeWarning, stacklevel=3)
+        warnings.warn(
+            f"{path}: unreadable window cache ({type(e).__name__}: {e}); rebuilding it",
+            RuntimeWarning,
+            stacklevel=3,
+        )
         return None
     return Windows(arrays, meta)
 
@@ -291,11 +369,15 @@ def _write_cache(path: Path, key: str, w: Windows) -> bool:
             if old.name != path.name:
                 old.unlink(missing_ok=True)
     except OSError as e:
-        warnings.warn(f"{path}: cannot write the window cache ({e}); continuing without it", RuntimeWarning, stacklevel=3)
+        warnings.warn(
+            f"{path}: cannot write the window cache ({e}); continuing without it",
+            RuntimeWarning,
+            stacklevel=3,
+        )
         with contextlib.suppress(OSError):
             tmp.unlink(missing_ok=True)
         return False
     return True
 
 
-__all__ = ["Windows", "load_windows", "session_motion", "cache_enabled", "CACHE_DIR", "FPS"]
+__all__ = ["CACHE_DIR", "FPS", "Windows", "cache_enabled", "load_windows", "session_motion"]

@@ -31,7 +31,19 @@ def ipet_bin() -> str:
 def dataset(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("synth") / "ds"
     subprocess.run(
-        [ipet_bin(), "-q", "synth", "--out", str(out), "--sessions", "3", "--seconds", "8", "--seed", "5"],
+        [
+            ipet_bin(),
+            "-q",
+            "synth",
+            "--out",
+            str(out),
+            "--sessions",
+            "3",
+            "--seconds",
+            "8",
+            "--seed",
+            "5",
+        ],
         check=True,
     )
     return out

@@ -68,7 +68,9 @@ def test_seq2seq_learns_the_condition_and_is_deterministic(data, tmp_path):
 
 def test_dit_learns_the_condition_and_samples_vary_with_the_seed(data, tmp_path):
     tr, va = data
-    b = DiTBaseline(dict(SMALL, layers=2, epochs=40, diffusion_steps=100, sample_steps=10, guidance=1.5)).fit(tr, seed=0)
+    b = DiTBaseline(
+        dict(SMALL, layers=2, epochs=40, diffusion_steps=100, sample_steps=10, guidance=1.5)
+    ).fit(tr, seed=0)
     assert b.history[-1] < 0.5 * b.history[0]
     y0, y1 = b.sample(va, seed=0), b.sample(va, seed=1)
     assert y0.shape == (32, T, 20, 3) and np.isfinite(y0).all()
@@ -86,7 +88,9 @@ def test_baseline_errors(data, tmp_path):
     with pytest.raises(BaselineError, match="not a multiple"):
         DiTBaseline(dict(SMALL, layers=1, epochs=1, chunk=5)).fit(tr)
     with pytest.raises(BaselineError, match="lack `dog`"):
-        Seq2SeqBaseline(dict(SMALL, enc_layers=1, dec_layers=1, epochs=1)).fit({k: v for k, v in tr.items() if k != "dog"})
+        Seq2SeqBaseline(dict(SMALL, enc_layers=1, dec_layers=1, epochs=1)).fit(
+            {k: v for k, v in tr.items() if k != "dog"}
+        )
     (tmp_path / "x.pt").write_bytes(b"junk")
     with pytest.raises(BaselineError, match="cannot read"):
         DiTBaseline.load(tmp_path / "x.pt")

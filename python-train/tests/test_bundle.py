@@ -41,7 +41,9 @@ def windows(dataset: Path):
 
 def test_trained_tokenizers_reconstruct_unseen_sessions(windows) -> None:
     man = read_manifest(BUNDLE)
-    assert man.get("metrics", {}).get("gpt_val"), "the committed bundle must be a trained run (ipmg export --run)"
+    assert man.get("metrics", {}).get("gpt_val"), (
+        "the committed bundle must be a trained run (ipmg export --run)"
+    )
     err = tokenizer_errors(load_system(BUNDLE), windows, "cpu")
     a = windows.arrays
     m = a["mask"] > 0
@@ -51,7 +53,9 @@ def test_trained_tokenizers_reconstruct_unseen_sessions(windows) -> None:
 
     # sessions of another seed than the training data; the codes must carry the motion:
     # clearly better than predicting the mean pose / mean offset of these very windows
-    assert err["pet_mpjpe_mm"] < 0.85 * mean_pose_mm(a["pet"][m]) and err["pet_mpjpe_mm"] < 100.0, err
+    assert err["pet_mpjpe_mm"] < 0.85 * mean_pose_mm(a["pet"][m]) and err["pet_mpjpe_mm"] < 100.0, (
+        err
+    )
     assert err["transl_mm"] < 0.5 * mean_pose_mm(a["transl"][m]), err
     assert err["bone_mm"] < 25.0, err
 
@@ -65,7 +69,9 @@ def test_greedy_generation_identical_in_onnxruntime_and_pytorch(windows) -> None
     assert float(np.abs(got["transl"] - ref["transl"][:, 0]).max()) < 1e-4
 
 
-def test_int8_export_quantizes_the_gpt_and_keeps_most_greedy_tokens(windows, tmp_path: Path) -> None:
+def test_int8_export_quantizes_the_gpt_and_keeps_most_greedy_tokens(
+    windows, tmp_path: Path
+) -> None:
     from ipmg.export import INT8_MODELS, export
 
     out = tmp_path / "int8"
@@ -74,7 +80,9 @@ def test_int8_export_quantizes_the_gpt_and_keeps_most_greedy_tokens(windows, tmp
     for name in INT8_MODELS:
         ops = {n.op_type for n in onnx.load(str(out / f"{name}.onnx")).graph.node}
         assert {"DynamicQuantizeLinear", "MatMulInteger"} <= ops, (name, ops)
-        assert (out / f"{name}.onnx").stat().st_size < 0.5 * (BUNDLE / f"{name}.onnx").stat().st_size
+        assert (out / f"{name}.onnx").stat().st_size < 0.5 * (
+            BUNDLE / f"{name}.onnx"
+        ).stat().st_size
     # the tokenizers stay float32 and bit-identical
     assert man["files"]["pet_decoder.onnx"] == read_manifest(BUNDLE)["files"]["pet_decoder.onnx"]
     ref = OnnxBundle(BUNDLE).generate(windows.arrays, top_k=1)

@@ -75,7 +75,9 @@ def test_keypoint_map_places_dog_keypoints_z_up_at_30fps() -> None:
     head = pos[::4, b.index("Head")]
     # y up -> z up: (x, y, z) -> (x, -z, y); the eye offset has length |(0.03, 0.08, 0.08)|
     head_z = np.stack([head[:, 0], -head[:, 2], head[:, 1]], -1)
-    np.testing.assert_allclose(np.linalg.norm(kp[:, 0] - head_z, axis=-1), np.linalg.norm([0.03, 0.08, 0.08]), atol=1e-6)
+    np.testing.assert_allclose(
+        np.linalg.norm(kp[:, 0] - head_z, axis=-1), np.linalg.norm([0.03, 0.08, 0.08]), atol=1e-6
+    )
     withers = pos[::4, b.index("Chest2")]
     np.testing.assert_allclose(kp[:, 7, 2], withers[:, 1], atol=1e-6)
     assert 0.9 < float(kp[:, 7, 2].mean()) < 1.6  # a standing human's chest height in metres
@@ -84,7 +86,9 @@ def test_keypoint_map_places_dog_keypoints_z_up_at_30fps() -> None:
 def test_bad_files_name_the_file(tmp_path: Path) -> None:
     p = tmp_path / "cut.bvh"
     p.write_text(TINY.replace("1 2 3 90 0 0 0 0 90\n", "1 2 3\n"))
-    with pytest.raises(BVHError, match=r"cut\.bvh: MOTION has 12 values, expected 2 frames x 9 channels"):
+    with pytest.raises(
+        BVHError, match=r"cut\.bvh: MOTION has 12 values, expected 2 frames x 9 channels"
+    ):
         load_bvh(p)
     q = tmp_path / "x.bvh"
     q.write_text("hello")

@@ -16,7 +16,9 @@ from tiny import tiny_config
 from ipmg.system import load_system
 from ipmg.train import STAGES, _write_toml
 
-RUN_FILES = {"config.toml", "run.json", "stats.json", "log.jsonl", "metrics.json", "model.pt"} | {f"checkpoints/{s}.pt" for s in STAGES}
+RUN_FILES = {"config.toml", "run.json", "stats.json", "log.jsonl", "metrics.json", "model.pt"} | {
+    f"checkpoints/{s}.pt" for s in STAGES
+}
 
 
 def test_torchrun_two_ranks_train_one_model(tmp_path: Path, dataset: Path) -> None:
@@ -28,10 +30,34 @@ def test_torchrun_two_ranks_train_one_model(tmp_path: Path, dataset: Path) -> No
     config = tmp_path / "tiny.toml"
     _write_toml(config, cfg)
     run, dump = tmp_path / "run", tmp_path / "dump"
-    env = {**os.environ, "IPMG_DUMP_PARAMS": str(dump), "OMP_NUM_THREADS": "1", "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", "-m", "ipmg.cli", "train", "--config", str(config), "--data", str(dataset), "--out", str(run), "--threads", "1", "--quiet"]
+    env = {
+        **os.environ,
+        "IPMG_DUMP_PARAMS": str(dump),
+        "OMP_NUM_THREADS": "1",
+        "PYTHONPATH": str(Path(__file__).resolve().parents[1]),
+    }
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node",
+        "2",
+        "-m",
+        "ipmg.cli",
+        "train",
+        "--config",
+        str(config),
+        "--data",
+        str(dataset),
+        "--out",
+        str(run),
+        "--threads",
+        "1",
+        "--quiet",
+    ]
     t0 = time.time()
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, check=False)
     seconds = time.time() - t0
     assert p.returncode == 0, p.stderr[-4000:]
     print(f"torchrun 2 ranks: {seconds:.1f} s", file=sys.stderr)
@@ -43,8 +69,10 @@ def test_torchrun_two_ranks_train_one_model(tmp_path: Path, dataset: Path) -> No
     assert r0["state"].keys() == r1["state"].keys() and len(r0["state"]) > 100
     differ = [k for k in r0["state"] if not torch.equal(r0["state"][k], r1["state"][k])]
     assert differ == [], f"{len(differ)} tensors differ between the ranks: {differ[:8]}"
-    timeless = lambda m: {k: v for k, v in m.items() if not k.endswith("seconds")}  # noqa: E731
-    assert timeless(r0["metrics"]) == timeless(r1["metrics"])  # validation errors, train losses averaged over ranks
+    timeless = lambda m: {k: v for k, v in m.items() if not k.endswith("seconds")}
+    assert timeless(r0["metrics"]) == timeless(
+        r1["metrics"]
+    )  # validation errors, train losses averaged over ranks
     # rank 0 saved exactly what it trained
     saved = load_system(run).state_dict()
     assert saved.keys() == r0["state"].keys()

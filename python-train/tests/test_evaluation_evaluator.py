@@ -25,7 +25,9 @@ def make_clips(n: int, seed: int) -> EvalClips:
     dog[..., 2] += 0.05 * np.sin(2 * np.pi * freq[:, None, None] * t[None, :, None])
     dog[..., 0] += speed[:, None, None] * t[None, :, None]
     dog += rng.normal(0, 0.002, dog.shape)
-    hand = np.sin(2 * np.pi * freq[:, None, None] * t[None, :, None]) * np.ones((1, 1, 6)) + rng.normal(0, 0.1, (n, T, 6))
+    hand = np.sin(2 * np.pi * freq[:, None, None] * t[None, :, None]) * np.ones(
+        (1, 1, 6)
+    ) + rng.normal(0, 0.1, (n, T, 6))
     body = speed[:, None, None] * np.ones((n, T, 5)) + rng.normal(0, 0.1, (n, T, 5))
     mask = np.ones((n, T), bool)
     mask[: n // 4, 48:] = False  # some padded clips
@@ -36,7 +38,18 @@ def make_clips(n: int, seed: int) -> EvalClips:
 @pytest.fixture(scope="module")
 def fitted():
     torch.set_num_threads(1)  # more threads only contend on a busy 2-core machine
-    cfg = EvalConfig(n_classes=4, channels=32, blocks=4, epochs=20, batch=16, lr=3e-3, emb_channels=32, emb_dim=32, emb_epochs=20, repeats=3)
+    cfg = EvalConfig(
+        n_classes=4,
+        channels=32,
+        blocks=4,
+        epochs=20,
+        batch=16,
+        lr=3e-3,
+        emb_channels=32,
+        emb_dim=32,
+        emb_epochs=20,
+        repeats=3,
+    )
     return Evaluator.fit(make_clips(160, 0), cfg), make_clips(96, 1)
 
 

@@ -7,7 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from ipmg.evaluation import diversity, frechet_distance, kinetic_features, mean_ci95, mpjpe, r_precision, velocity_error
+from ipmg.evaluation import (
+    diversity,
+    frechet_distance,
+    kinetic_features,
+    mean_ci95,
+    mpjpe,
+    r_precision,
+    velocity_error,
+)
 from ipmg.evaluation.metrics import t975
 
 
@@ -35,7 +43,9 @@ def test_fid_grows_with_a_known_shift():
 
 def test_fid_rejects_mismatched_features():
     with pytest.raises(ValueError, match="feature sizes differ"):
-        frechet_distance(np.zeros((4, 3)) + np.arange(3), np.random.default_rng(0).normal(size=(4, 5)))
+        frechet_distance(
+            np.zeros((4, 3)) + np.arange(3), np.random.default_rng(0).normal(size=(4, 5))
+        )
 
 
 def test_r_precision_of_identical_embeddings_is_one():
@@ -67,7 +77,9 @@ def test_diversity_of_gaussian_samples():
     rng = np.random.default_rng(6)
     f = rng.normal(size=(5000, 2))
     # |x - y| for x, y ~ N(0, I2) is Rayleigh with sigma sqrt(2): mean sqrt(pi)
-    assert diversity(f, np.random.default_rng(1), n_pairs=20000) == pytest.approx(math.sqrt(math.pi), rel=0.02)
+    assert diversity(f, np.random.default_rng(1), n_pairs=20000) == pytest.approx(
+        math.sqrt(math.pi), rel=0.02
+    )
 
 
 def test_mean_ci95_uses_student_t():

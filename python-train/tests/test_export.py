@@ -20,7 +20,11 @@ from ipmg.train import set_stats
 from ipmg.windows import load_windows
 
 
-@pytest.fixture(scope="module", params=[{}, {"no_audio": True}, {"pet_dog_frame": True}], ids=["audio", "no_audio", "pet_dog_frame_size_norm"])
+@pytest.fixture(
+    scope="module",
+    params=[{}, {"no_audio": True}, {"pet_dog_frame": True}],
+    ids=["audio", "no_audio", "pet_dog_frame_size_norm"],
+)
 def bundle(request, tmp_path_factory, dataset: Path) -> tuple[Path, System]:
     torch.manual_seed(0)
     ab = dict(request.param)
@@ -44,16 +48,22 @@ def test_every_model_matches_pytorch_at_several_shapes(bundle) -> None:
     ob = OnnxBundle(out)
     for name, sp in model_specs(s).items():
         ts = torch.jit.load(str(out / f"{name}.ts"))
-        for kw in (dict(batch=2), dict(batch=1, frames=60, past=0), dict(batch=3, past=9, seq=4)):
+        for kw in (
+            {"batch": 2},
+            {"batch": 1, "frames": 60, "past": 0},
+            {"batch": 3, "past": 9, "seq": 4},
+        ):
             if name == "gpt_prefix" and "seq" in kw:
-                kw = dict(batch=1, seq=7)
+                kw = {"batch": 1, "seq": 7}
             args = example_inputs(s, name, **kw)
             with torch.no_grad():
                 ref = sp["cls"](s).eval()(*args)
                 tso = ts(*args)
             ref = ref if isinstance(ref, tuple) else (ref,)
             tso = tso if isinstance(tso, tuple) else (tso,)
-            got = ob.sess[name].run(None, {i["name"]: a.numpy() for i, a in zip(sp["inputs"], args)})
+            got = ob.sess[name].run(
+                None, {i["name"]: a.numpy() for i, a in zip(sp["inputs"], args)}
+            )
             assert len(got) == len(ref) == len(sp["outputs"])
             for g, r, t, o in zip(got, ref, tso, sp["outputs"]):
                 assert g.shape == tuple(r.shape), (name, o["name"])
@@ -66,8 +76,15 @@ def test_every_model_matches_pytorch_at_several_shapes(bundle) -> None:
 def test_manifest_matches_the_onnx_signatures_and_hashes(bundle) -> None:
     out, s = bundle
     man = read_manifest(out)
-    assert man["tokens"]["seq_len"] == s.gpt.layout["seq_len"] and man["tokens"]["bos"] == s.gpt.layout["bos"]
-    assert man["audio"]["frames_per_window"] == 401 and man["audio"]["hop"] == 160 and man["audio"]["n_fft"] == 400
+    assert (
+        man["tokens"]["seq_len"] == s.gpt.layout["seq_len"]
+        and man["tokens"]["bos"] == s.gpt.layout["bos"]
+    )
+    assert (
+        man["audio"]["frames_per_window"] == 401
+        and man["audio"]["hop"] == 160
+        and man["audio"]["n_fft"] == 400
+    )
     assert man["audio"]["enabled"] == s.gpt.use_audio
     for name, m in man["models"].items():
         g = onnx.load(str(out / m["onnx"])).graph
@@ -92,7 +109,7 @@ def test_manifest_matches_the_onnx_signatures_and_hashes(bundle) -> None:
 
 
 def test_greedy_tokens_identical_through_onnxruntime(bundle, dataset: Path) -> None:
-    out, s = bundle
+    out, _s = bundle
     w = load_windows(dataset, None, 120, 60)
     ref = load_system(out).generate(w.arrays, samples=1, top_k=1)
     got = OnnxBundle(out).generate(w.arrays, top_k=1)

@@ -110,13 +110,20 @@ def test_canonical_window_is_invariant_to_world_rotation_and_translation() -> No
     np.testing.assert_allclose(w0["body_pos"][0, 0, :2], [0, 0], atol=1e-6)
     assert abs(float(w0["heading"])) < 1e-6
     ang, shift = 2.1, np.array([3.0, -1.0, 0.0])
-    m2 = Motion(m.body_rot, _turn(m.body_pos, ang, shift), m.hand_rot, _turn(m.hand_pos, ang, shift), _turn(m.dog, ang, shift), m.audio)
+    m2 = Motion(
+        m.body_rot,
+        _turn(m.body_pos, ang, shift),
+        m.hand_rot,
+        _turn(m.hand_pos, ang, shift),
+        _turn(m.dog, ang, shift),
+        m.audio,
+    )
     w1 = make_window(m2, 0, 48)
     assert abs(float(w1["heading"]) - ang) < 1e-6
     for k in ("body_pos", "hand_pos", "dog", "pet", "transl", "body_rot", "mel", "mask"):
         np.testing.assert_allclose(w1[k], w0[k], atol=2e-5, err_msg=k)
     assert w0["mask"].sum() == 40 and np.all(w0["body_pos"][40:] == 0)
-    assert w0["mel"].shape == (1 + int(round(48 / 30 * 16000)) // 160, 80)
+    assert w0["mel"].shape == (1 + round(48 / 30 * 16000) // 160, 80)
     # back to the world
     back = from_canonical(w1["dog"][:40], w1["origin"].astype(np.float64), float(w1["heading"]))
     np.testing.assert_allclose(back, m2.dog, atol=2e-5)
@@ -143,7 +150,11 @@ def test_load_windows_reads_the_split_and_pads(dataset: Path) -> None:
     assert w.arrays["mel"].shape == (3, 1001, 80)
     gt = ds.session("s0001").gt("dog")
     kp = gt["keypoints"][::2]
-    back = from_canonical(w.arrays["dog"][0, :240], w.arrays["origin"][0].astype(np.float64), float(w.arrays["heading"][0]))
+    back = from_canonical(
+        w.arrays["dog"][0, :240],
+        w.arrays["origin"][0].astype(np.float64),
+        float(w.arrays["heading"][0]),
+    )
     np.testing.assert_allclose(back, kp, atol=1e-4)
     np.testing.assert_allclose(w.arrays["bones"][0], gt["bone_lengths"], atol=1e-7)
     train_ids = set(ds.session_ids("train"))
@@ -152,7 +163,9 @@ def test_load_windows_reads_the_split_and_pads(dataset: Path) -> None:
     assert all(m["frames"] == 120 for m in tr.meta) and len(tr) == 3 * len(train_ids)
 
 
-def test_source_triangulated_reads_triangulated_dog_and_fills_gaps(dataset: Path, tmp_path: Path) -> None:
+def test_source_triangulated_reads_triangulated_dog_and_fills_gaps(
+    dataset: Path, tmp_path: Path
+) -> None:
     import shutil
 
     ds = tmp_path / "ds"

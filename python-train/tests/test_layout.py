@@ -3,10 +3,10 @@ and agree with an independent NumPy implementation of the camera model."""
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 from ipmg.camera import read_calibration
 from ipmg.data import load_dataset
@@ -92,5 +92,7 @@ def test_audio_and_commands(dataset: Path) -> None:
 
 
 def test_real_anipose_file_numeric_order() -> None:
-    cams = read_calibration(SHARED / "calib__mouse-outdoor__calibration_right_4_10_2026_adjusted.toml")
+    cams = read_calibration(
+        SHARED / "calib__mouse-outdoor__calibration_right_4_10_2026_adjusted.toml"
+    )
     assert [c.name for c in cams] == [str(n) for n in range(10, 22)]

@@ -12,7 +12,9 @@ from ipmg.system import System
 
 
 def test_rot6d_matches_rodrigues() -> None:
-    aa = torch.tensor([[0.0, 0.0, np.pi / 2], [0.3, -0.2, 0.9], [0.0, 0.0, 0.0]], dtype=torch.float64)
+    aa = torch.tensor(
+        [[0.0, 0.0, np.pi / 2], [0.3, -0.2, 0.9], [0.0, 0.0, 0.0]], dtype=torch.float64
+    )
     out = rot6d(aa)
     for a, o in zip(aa.numpy(), out.numpy()):
         th = np.linalg.norm(a)
@@ -28,7 +30,9 @@ def test_ema_quantizer_nearest_codes_and_dead_code_reset() -> None:
     centres = torch.randn(4, 4) * 3
     vq.train()
     for _ in range(30):
-        z = (centres[torch.randint(0, 4, (256,))] + 0.01 * torch.randn(256, 4)).t()[None]  # (1, 4, 256)
+        z = (centres[torch.randint(0, 4, (256,))] + 0.01 * torch.randn(256, 4)).t()[
+            None
+        ]  # (1, 4, 256)
         q, codes, losses = vq(z)
     # every used code sits on a cluster centre; the straight-through output equals the codebook entry
     used = codes.unique()
@@ -66,10 +70,14 @@ def test_dog_frame_round_trip_and_heading_invariance() -> None:
     local, heading = pet_to_dog_frame(pet)
     assert heading.shape == (2, 50, 2)
     assert torch.allclose(heading.norm(dim=-1), torch.ones(2, 50), atol=1e-5)
-    assert torch.allclose(pet_from_dog_frame(local, 3.0 * heading), pet, atol=1e-5)  # any heading length
+    assert torch.allclose(
+        pet_from_dog_frame(local, 3.0 * heading), pet, atol=1e-5
+    )  # any heading length
     # the local pose does not depend on which way the dog faces; TailBase lies on -x
     th = torch.tensor(1.1)
-    rot = torch.tensor([[torch.cos(th), -torch.sin(th), 0.0], [torch.sin(th), torch.cos(th), 0.0], [0.0, 0.0, 1.0]])
+    rot = torch.tensor(
+        [[torch.cos(th), -torch.sin(th), 0.0], [torch.sin(th), torch.cos(th), 0.0], [0.0, 0.0, 1.0]]
+    )
     local2, _ = pet_to_dog_frame(pet @ rot.T)
     assert torch.allclose(local, local2, atol=1e-5)
     assert float(local[..., 6, 1].abs().max()) < 1e-5 and float(local[..., 6, 0].max()) <= 0.0
@@ -95,13 +103,20 @@ def test_layout_numbers() -> None:
     cfg = tiny_config()
     lay = vocab_layout(cfg)
     assert lay["tokens_per_stream"] == 30 and lay["prefix_len"] == 90 and lay["seq_len"] == 151
-    assert lay["offsets"] == {"hand": 0, "body": 32, "transl": 64, "pet": 96} and lay["bos"] == 144 and lay["vocab"] == 145
+    assert (
+        lay["offsets"] == {"hand": 0, "body": 32, "transl": 64, "pet": 96}
+        and lay["bos"] == 144
+        and lay["vocab"] == 145
+    )
     assert vocab_layout(tiny_config(body_only=True))["prefix_len"] == 30
-    assert vocab_layout(tiny_config(hand_only=True))["prefix_streams"] == ["hand_left", "hand_right"]
+    assert vocab_layout(tiny_config(hand_only=True))["prefix_streams"] == [
+        "hand_left",
+        "hand_right",
+    ]
 
 
 def test_prefix_bidirectional_generated_causal_and_kv_cache_exact() -> None:
-    g, cfg = _gpt()
+    g, _cfg = _gpt()
     lay = g.layout
     b, p = 2, lay["prefix_len"]
     gen = torch.Generator().manual_seed(0)
@@ -114,9 +129,13 @@ def test_prefix_bidirectional_generated_causal_and_kv_cache_exact() -> None:
         lt2, _ = g(t2, mel)
         t3 = toks.clone()
         t3[:, p + 20] = (t3[:, p + 20] + 1) % 64  # a generated token
-        lt3, lp3 = g(t3, mel)
-    assert float((lt2[:, 0] - lt[:, 0]).abs().max()) > 1e-4  # the first prefix token sees the last one
-    assert float((lt3[:, : p + 20] - lt[:, : p + 20]).abs().max()) == 0.0  # nothing before it changes
+        lt3, _lp3 = g(t3, mel)
+    assert (
+        float((lt2[:, 0] - lt[:, 0]).abs().max()) > 1e-4
+    )  # the first prefix token sees the last one
+    assert (
+        float((lt3[:, : p + 20] - lt[:, : p + 20]).abs().max()) == 0.0
+    )  # nothing before it changes
     assert float((lt3[:, p + 20 :] - lt[:, p + 20 :]).abs().max()) > 1e-4
     # KV cache: prefix pass, then one token at a time, equals the full forward
     with torch.no_grad():
@@ -134,7 +153,7 @@ def test_prefix_bidirectional_generated_causal_and_kv_cache_exact() -> None:
 
 
 def test_no_audio_ablation_ignores_audio_and_greedy_sampling_is_argmax() -> None:
-    g, cfg = _gpt(no_audio=True)
+    g, _cfg = _gpt(no_audio=True)
     assert g.audio is None and all(blk.cross is None for blk in g.blocks)
     n = g.layout["tokens_per_stream"]
     codes = {k: torch.randint(0, 32, (2, n)) for k in ("hand_left", "hand_right", "body")}
@@ -164,4 +183,6 @@ def test_seeded_sampling_is_reproducible() -> None:
     b = s.generate(arr, samples=3, seed=5)
     c = s.generate(arr, samples=3, seed=6)
     assert a["pet_codes"].shape == (2, 3, 30) and a["dog"].shape == (2, 3, 120, 20, 3)
-    assert np.array_equal(a["pet_codes"], b["pet_codes"]) and not np.array_equal(a["pet_codes"], c["pet_codes"])
+    assert np.array_equal(a["pet_codes"], b["pet_codes"]) and not np.array_equal(
+        a["pet_codes"], c["pet_codes"]
+    )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -64,7 +65,7 @@ def test_stay_means_keeping_the_place():
 class _Oracle:
     """Stand-in classifier: labels a dog by its withers height (sit below 0.3 m)."""
 
-    info = {"val_accuracy": 1.0}
+    info: ClassVar[dict[str, float]] = {"val_accuracy": 1.0}
 
     def predict(self, dogs: np.ndarray, fps: float = FPS) -> np.ndarray:
         return np.where(dogs[..., R.WITHERS, 2] < 0.3, R.B["sit"], R.B["stand"]).astype(np.int64)
@@ -93,7 +94,9 @@ def test_fidelity_is_one_for_the_ground_truth_and_zero_for_a_dog_that_ignores_co
         assert rep["fidelity"] == pytest.approx(want, abs=1e-9)
     # half the samples react: fidelity 0.5; the dominant behaviour agrees where it reacts
     half = np.stack([gt, _dog()])
-    rep = R.score_tracks(_Oracle(), [R.Track("s", gt, half, PELVIS, np.ones(T, bool), list(events), list(controls))])
+    rep = R.score_tracks(
+        _Oracle(), [R.Track("s", gt, half, PELVIS, np.ones(T, bool), list(events), list(controls))]
+    )
     assert rep["fidelity"] == pytest.approx(0.5)
     assert "| sit | 2 |" in R.markdown(rep)
 
@@ -109,18 +112,40 @@ def test_features_do_not_depend_on_position_heading_or_size():
     moved[..., :2] += [3.0, -2.0]
     b = R.dog_frame_features(moved)
     assert np.abs(a[..., :60] - b[..., :60]).max() < 1e-4  # pose
-    assert np.abs(a[..., 60:] - b[..., 60:]).max() < 1e-3  # velocities in body lengths / s, yaw rate
+    assert (
+        np.abs(a[..., 60:] - b[..., 60:]).max() < 1e-3
+    )  # velocities in body lengths / s, yaw rate
 
 
 def test_classifier_labels_held_out_ground_truth(tmp_path):
     """Trained on one synthetic dataset's ground truth, the classifier labels another seed's
     dogs well above the majority class; gt scored against itself has fidelity 1."""
     from conftest import ipet_bin
+
     from ipmg.windows import load_windows
 
     data, other = tmp_path / "ds", tmp_path / "other"
     for out, n, seed in ((data, "26", "21"), (other, "4", "22")):
-        subprocess.run([ipet_bin(), "-q", "synth", "--out", str(out), "--sessions", n, "--seconds", "20", "--seed", seed, "--cameras", "2", "--fps", "30"], check=True)
+        subprocess.run(
+            [
+                ipet_bin(),
+                "-q",
+                "synth",
+                "--out",
+                str(out),
+                "--sessions",
+                n,
+                "--seconds",
+                "20",
+                "--seed",
+                seed,
+                "--cameras",
+                "2",
+                "--fps",
+                "30",
+            ],
+            check=True,
+        )
     tr = load_windows(data, None, 300, 50)
     va = load_windows(other, None, 300, 150)
     clf = R.fit_classifier(tr, va, R.ClassifierConfig(epochs=20))
@@ -147,16 +172,59 @@ def test_reaction_table_rows_and_ordering():
     from ipmg.tables import markdown, orderings, reaction_cells
 
     def rep(f: list[float]) -> dict:
-        return {"fidelity": float(np.mean(f)), "fidelity_ci95": 0.05, "fidelity_per_seed": f, "agreement": 0.5, "agreement_ci95": 0.1, "per_modality": {"voice": {"fidelity": 0.4}, "both": {"fidelity": 0.7}}}
+        return {
+            "fidelity": float(np.mean(f)),
+            "fidelity_ci95": 0.05,
+            "fidelity_per_seed": f,
+            "agreement": 0.5,
+            "agreement_ci95": 0.1,
+            "per_modality": {"voice": {"fidelity": 0.4}, "both": {"fidelity": 0.7}},
+        }
 
-    rows = {"ipmg": reaction_cells(rep([0.8, 0.9])), "ipmg_no_audio": reaction_cells(rep([0.2, 0.3])), "dit": reaction_cells(rep([0.85, 0.95]))}
-    assert rows["ipmg"]["fidelity_voice"]["mean"] == 0.4 and np.isnan(rows["ipmg"]["fidelity_gesture"]["mean"])
+    rows = {
+        "ipmg": reaction_cells(rep([0.8, 0.9])),
+        "ipmg_no_audio": reaction_cells(rep([0.2, 0.3])),
+        "dit": reaction_cells(rep([0.85, 0.95])),
+    }
+    assert rows["ipmg"]["fidelity_voice"]["mean"] == 0.4 and np.isnan(
+        rows["ipmg"]["fidelity_gesture"]["mean"]
+    )
     checks = {c["worse"]: c for c in orderings(rows, ["R"])}
     assert checks["ipmg_no_audio"]["holds"] and checks["ipmg_no_audio"]["significant"]
     assert not checks["dit"]["holds"]
-    base = {"data": "d", "dogs": 1, "train_windows": 1, "val_windows": 1, "window": 300, "config": "c", "seeds": 2, "rows": rows, "tables": {"R": ["dit", "ipmg", "ipmg_no_audio"]}, "checks": list(checks.values())}
-    md = markdown({**base, "reaction": {"events": 9, "control_moments": 40, "classifier": {"val_accuracy": 0.97, "val_majority_rate": 0.4}, "gt_per_word": {"sit": {"gt": 0.5, "gt_control": 0.0, "n": 4}}}})
-    assert "| IPMG (Ours) | 0.85 ± 0.05 | 0.40 ± 0.00 | nan ± 0.00 | 0.70 ± 0.00 | 0.50 ± 0.10 |" in md
+    base = {
+        "data": "d",
+        "dogs": 1,
+        "train_windows": 1,
+        "val_windows": 1,
+        "window": 300,
+        "config": "c",
+        "seeds": 2,
+        "rows": rows,
+        "tables": {"R": ["dit", "ipmg", "ipmg_no_audio"]},
+        "checks": list(checks.values()),
+    }
+    md = markdown(
+        {
+            **base,
+            "reaction": {
+                "events": 9,
+                "control_moments": 40,
+                "classifier": {"val_accuracy": 0.97, "val_majority_rate": 0.4},
+                "gt_per_word": {"sit": {"gt": 0.5, "gt_control": 0.0, "n": 4}},
+            },
+        }
+    )
+    assert (
+        "| IPMG (Ours) | 0.85 ± 0.05 | 0.40 ± 0.00 | nan ± 0.00 | 0.70 ± 0.00 | 0.50 ± 0.10 |" in md
+    )
     assert "ipmg (0.85) > dit (0.90) | **no**" in md
-    md = markdown({**base, "rows": {}, "checks": [], "reaction_note": "reaction table skipped: no scorable command events"})
+    md = markdown(
+        {
+            **base,
+            "rows": {},
+            "checks": [],
+            "reaction_note": "reaction table skipped: no scorable command events",
+        }
+    )
     assert "reaction table skipped: no scorable command events" in md

@@ -13,17 +13,25 @@ import torch
 from ipmg import smalify_ref
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-import convert_body_model  # noqa: E402
+import convert_body_model
 
 
 def _chain_model(path: Path) -> None:
     # A 4-joint chain with joint keypoints and one shape direction (uniform scale).
     jt = np.array([[0, 0, 0.5], [0.2, 0, 0.5], [0.4, 0, 0.5], [0.4, 0, 0.2]], float)
     js = (jt - jt[0])[:, :, None] * 0.1
-    np.savez(path, v_template=jt, f=np.zeros((1, 3), np.int32), weights=np.eye(4),
-             kintree_table=np.array([[-1, 0, 1, 2], [0, 1, 2, 3]], np.int32), shapedirs=js,
-             J_template=jt, J_shapedirs=js, kp_joint=np.arange(4, dtype=np.int32),
-             prior_sigma=np.array([-1, 0.5, 0.5, 0.5]))
+    np.savez(
+        path,
+        v_template=jt,
+        f=np.zeros((1, 3), np.int32),
+        weights=np.eye(4),
+        kintree_table=np.array([[-1, 0, 1, 2], [0, 1, 2, 3]], np.int32),
+        shapedirs=js,
+        J_template=jt,
+        J_shapedirs=js,
+        kp_joint=np.arange(4, dtype=np.int32),
+        prior_sigma=np.array([-1, 0.5, 0.5, 0.5]),
+    )
 
 
 def test_reference_fitter_recovers_a_posed_chain(tmp_path: Path) -> None:
@@ -52,9 +60,11 @@ def test_converter_reads_chumpy_and_scipy_pickles_without_them(tmp_path: Path) -
         def __init__(self, x: np.ndarray) -> None:
             self.x = x
 
-    class csc_matrix:  # noqa: N801
+    class csc_matrix:
         def __init__(self, dense: np.ndarray) -> None:
-            nz = [(r, c) for c in range(dense.shape[1]) for r in range(dense.shape[0]) if dense[r, c]]
+            nz = [
+                (r, c) for c in range(dense.shape[1]) for r in range(dense.shape[0]) if dense[r, c]
+            ]
             self.data = np.array([dense[r, c] for r, c in nz])
             self.indices = np.array([r for r, _ in nz])
             self.indptr = np.searchsorted([c for _, c in nz], np.arange(dense.shape[1] + 1))
@@ -72,9 +82,14 @@ def test_converter_reads_chumpy_and_scipy_pickles_without_them(tmp_path: Path) -
     v = np.random.default_rng(0).normal(size=(5, 3))
     reg = np.zeros((2, 5))
     reg[0, 1], reg[1, 3], reg[1, 4] = 1.0, 0.25, 0.75
-    d = {"v_template": Ch(v), "f": np.array([[0, 1, 2]]), "J_regressor": csc_matrix(reg),
-         "weights": np.tile([0.3, 0.7], (5, 1)), "kintree_table": np.array([[2**32 - 1, 0], [0, 1]]),
-         "shapedirs": Ch(np.ones((5, 3, 4)))}
+    d = {
+        "v_template": Ch(v),
+        "f": np.array([[0, 1, 2]]),
+        "J_regressor": csc_matrix(reg),
+        "weights": np.tile([0.3, 0.7], (5, 1)),
+        "kintree_table": np.array([[2**32 - 1, 0], [0, 1]]),
+        "shapedirs": Ch(np.ones((5, 3, 4))),
+    }
     src = tmp_path / "model.pkl"
     try:
         src.write_bytes(pickle.dumps(d, protocol=2))

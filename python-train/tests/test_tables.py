@@ -42,7 +42,19 @@ iters = 3
 [eval]
 val_stride = 20
 """
-SETS = [f"--set={k}" for k in ("data.window=60", "data.stride=20", "petvae.epochs=1", "body.epochs=1", "hand.epochs=1", "transl.epochs=1", "gpt.epochs=1", "petvae.codebook=64")]
+SETS = [
+    f"--set={k}"
+    for k in (
+        "data.window=60",
+        "data.stride=20",
+        "petvae.epochs=1",
+        "body.epochs=1",
+        "hand.epochs=1",
+        "transl.epochs=1",
+        "gpt.epochs=1",
+        "petvae.codebook=64",
+    )
+]
 
 
 @pytest.fixture(scope="module")
@@ -50,11 +62,44 @@ def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("tables")
     ds = root / "ds"
     # 5 sessions per dog so that the per-dog 80/20 split has validation sessions
-    subprocess.run([ipet_bin(), "-q", "synth", "--out", str(ds), "--sessions", "65", "--seconds", "4", "--cameras", "2", "--fps", "30", "--seed", "3"], check=True)
+    subprocess.run(
+        [
+            ipet_bin(),
+            "-q",
+            "synth",
+            "--out",
+            str(ds),
+            "--sessions",
+            "65",
+            "--seconds",
+            "4",
+            "--cameras",
+            "2",
+            "--fps",
+            "30",
+            "--seed",
+            "3",
+        ],
+        check=True,
+    )
     (root / "eval.toml").write_text(EVAL)
     (root / "base.toml").write_text(BASE)
     out = root / "run"
-    args = ["--data", str(ds), "--out", str(out), "--config", "small", "--eval-config", str(root / "eval.toml"), "--baseline-config", str(root / "base.toml"), "--threads", "1", *SETS]
+    args = [
+        "--data",
+        str(ds),
+        "--out",
+        str(out),
+        "--config",
+        "small",
+        "--eval-config",
+        str(root / "eval.toml"),
+        "--baseline-config",
+        str(root / "base.toml"),
+        "--threads",
+        "1",
+        *SETS,
+    ]
     assert cli_main(args) == 0
     return root, out, args
 
@@ -65,9 +110,23 @@ def test_tables_files_and_numbers(tiny):
     assert rep["seeds"] == 2 and rep["dogs"] == 13
     assert rep["val_windows"] == 13 * 4  # 120 frames, windows of 60 at stride 20
     rows = rep["rows"]
-    assert set(rows) == {"seq2seq", "dit", "ipmg_no_petvae", "ipmg", "ipmg_body_only", "ipmg_hand_only", "ipmg_no_audio", "petvae", "petvae_no_bone"}
+    assert set(rows) == {
+        "seq2seq",
+        "dit",
+        "ipmg_no_petvae",
+        "ipmg",
+        "ipmg_body_only",
+        "ipmg_hand_only",
+        "ipmg_no_audio",
+        "petvae",
+        "petvae_no_bone",
+    }
     for key, row in rows.items():
-        metrics = ("fid_s", "fid_k", "mpjpe_mm", "vel_mm") if key.startswith("petvae") else ("fid_k", "fid_s", "rprec_hand", "rprec_body", "div_k", "div_s")
+        metrics = (
+            ("fid_s", "fid_k", "mpjpe_mm", "vel_mm")
+            if key.startswith("petvae")
+            else ("fid_k", "fid_s", "rprec_hand", "rprec_body", "div_k", "div_s")
+        )
         for m in metrics:
             cell = row[m]
             assert len(cell["values"]) == 2 and np.isfinite(cell["values"]).all(), (key, m)

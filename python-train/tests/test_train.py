@@ -18,8 +18,14 @@ from ipmg.windows import load_windows
 
 def test_configs_load_and_reject_typos(tmp_path: Path) -> None:
     paper = load_config("paper")
-    assert paper["gpt"]["layers"] == 6 and paper["gpt"]["width"] == 512 and paper["gpt"]["ffn"] == 2048
-    assert paper["petvae"]["codebook"] == 1024 and paper["petvae"]["mults"] == [1, 2, 4, 4] and paper["petvae"]["base"] == 128
+    assert (
+        paper["gpt"]["layers"] == 6 and paper["gpt"]["width"] == 512 and paper["gpt"]["ffn"] == 2048
+    )
+    assert (
+        paper["petvae"]["codebook"] == 1024
+        and paper["petvae"]["mults"] == [1, 2, 4, 4]
+        and paper["petvae"]["base"] == 128
+    )
     assert load_config("small", ["ablation.no_audio=true"])["ablation"]["no_audio"] is True
     assert parse_override("gpt.layers=3") == {"gpt": {"layers": 3}}
     bad = tmp_path / "bad.toml"
@@ -44,7 +50,16 @@ def test_train_writes_a_run_folder_and_learns(tmp_path: Path, dataset: Path) -> 
     before = tokenizer_errors(untrained, w, "cpu")
     run = tmp_path / "run"
     m = train(cfg, dataset, run, quiet=True)
-    for f in ("config.toml", "run.json", "metrics.json", "log.jsonl", "model.pt", "stats.json", "checkpoints/petvae.pt", "checkpoints/gpt.pt"):
+    for f in (
+        "config.toml",
+        "run.json",
+        "metrics.json",
+        "log.jsonl",
+        "model.pt",
+        "stats.json",
+        "checkpoints/petvae.pt",
+        "checkpoints/gpt.pt",
+    ):
         assert (run / f).exists(), f
     assert json.loads((run / "metrics.json").read_text())["train_windows"] == m["train_windows"] > 0
     after = tokenizer_errors(load_system(run), w, "cpu")
@@ -55,16 +70,39 @@ def test_train_writes_a_run_folder_and_learns(tmp_path: Path, dataset: Path) -> 
     # same seed, same result
     a = train(cfg, dataset, tmp_path / "run2", quiet=True, stages=("transl",))
     b = train(cfg, dataset, tmp_path / "run3", quiet=True, stages=("transl",))
-    assert a["transl_train"]["loss"] == b["transl_train"]["loss"] and a["tokenizers_val"] == b["tokenizers_val"]
+    assert (
+        a["transl_train"]["loss"] == b["transl_train"]["loss"]
+        and a["tokenizers_val"] == b["tokenizers_val"]
+    )
     # the CLI exports the trained run
-    assert cli_main(["export", "--run", str(run), "--out", str(tmp_path / "bundle"), "--no-torchscript"]) == 0
+    assert (
+        cli_main(
+            ["export", "--run", str(run), "--out", str(tmp_path / "bundle"), "--no-torchscript"]
+        )
+        == 0
+    )
     assert (tmp_path / "bundle" / "manifest.json").exists()
     card = (tmp_path / "bundle" / "MODEL_CARD.md").read_text()
-    assert f"| PetVAE reconstruction MPJPE (mm) | {m['tokenizers_val']['pet_mpjpe_mm']:.1f} |" in card
+    assert (
+        f"| PetVAE reconstruction MPJPE (mm) | {m['tokenizers_val']['pet_mpjpe_mm']:.1f} |" in card
+    )
     png = (tmp_path / "bundle" / "training.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and png[12:16] == b"IHDR"
     assert int.from_bytes(png[16:20], "big") == 5 * 240 and int.from_bytes(png[20:24], "big") == 180
-    assert cli_main(["train", "--config", "small", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "x")]) == 2
+    assert (
+        cli_main(
+            [
+                "train",
+                "--config",
+                "small",
+                "--data",
+                str(tmp_path / "nope"),
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
+        == 2
+    )
 
 
 def test_one_cycle_schedule_survives_tiny_runs() -> None:

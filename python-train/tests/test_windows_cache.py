@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import ipmg.windows as windows
+from ipmg import windows
 from ipmg.windows import CACHE_DIR, Windows, load_windows
 
 
@@ -52,11 +52,17 @@ def entries(data: Path) -> list[Path]:
     return sorted((data / CACHE_DIR).glob("windows-*.npz"))
 
 
-def test_second_load_comes_from_the_cache(data: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture) -> None:
+def test_second_load_comes_from_the_cache(
+    data: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture
+) -> None:
     builds = Builds(monkeypatch)
     first = load_windows(data, "train", 120, 60)
     out, err = capfd.readouterr()
-    assert out == "" and len(err.splitlines()) == 1 and err.startswith(f"ipmg: built {len(first)} windows (train, ")
+    assert (
+        out == ""
+        and len(err.splitlines()) == 1
+        and err.startswith(f"ipmg: built {len(first)} windows (train, ")
+    )
     assert builds.n == 1 and len(entries(data)) == 1
     assert (data / CACHE_DIR / ".gitignore").read_text().splitlines()[-1] == "*"
     second = load_windows(data, "train", 120, 60)
@@ -81,7 +87,9 @@ def test_second_load_comes_from_the_cache(data: Path, monkeypatch: pytest.Monkey
 
 
 @pytest.mark.parametrize("rel", ["session.toml", "gt/dog.npz", "gt/human.npz", "audio.wav"])
-def test_touching_a_session_file_invalidates_the_cache(data: Path, monkeypatch: pytest.MonkeyPatch, rel: str) -> None:
+def test_touching_a_session_file_invalidates_the_cache(
+    data: Path, monkeypatch: pytest.MonkeyPatch, rel: str
+) -> None:
     builds = Builds(monkeypatch)
     first = load_windows(data, "train", 120, 60)
     (old,) = entries(data)
@@ -114,7 +122,9 @@ def test_changed_content_is_not_served_from_the_cache(data: Path) -> None:
 
 
 @pytest.mark.parametrize("damage", ["truncate", "flip", "garbage", "empty"])
-def test_a_damaged_cache_file_is_rebuilt(data: Path, monkeypatch: pytest.MonkeyPatch, damage: str) -> None:
+def test_a_damaged_cache_file_is_rebuilt(
+    data: Path, monkeypatch: pytest.MonkeyPatch, damage: str
+) -> None:
     builds = Builds(monkeypatch)
     first = load_windows(data, "train", 120, 60)
     (path,) = entries(data)
@@ -140,7 +150,9 @@ def test_a_damaged_cache_file_is_rebuilt(data: Path, monkeypatch: pytest.MonkeyP
     assert builds.n == 2
 
 
-def test_an_entry_with_another_key_is_not_trusted(data: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_an_entry_with_another_key_is_not_trusted(
+    data: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     builds = Builds(monkeypatch)
     first = load_windows(data, "train", 120, 60)
     (path,) = entries(data)

@@ -2,7 +2,18 @@
 
 from ipmg.config import from_dict
 
-_TOK = {"base": 8, "mults": [1, 2], "down": [2, 2], "res_blocks": 1, "code_dim": 8, "codebook": 32, "epochs": 2, "batch": 4, "lr": 3e-3, "beta_warmup_epochs": 1}
+_TOK = {
+    "base": 8,
+    "mults": [1, 2],
+    "down": [2, 2],
+    "res_blocks": 1,
+    "code_dim": 8,
+    "codebook": 32,
+    "epochs": 2,
+    "batch": 4,
+    "lr": 3e-3,
+    "beta_warmup_epochs": 1,
+}
 
 
 def tiny_config(**ablation) -> dict:
@@ -14,7 +25,15 @@ def tiny_config(**ablation) -> dict:
             "body": dict(_TOK),
             "hand": dict(_TOK),
             "transl": dict(_TOK),
-            "gpt": {"layers": 2, "heads": 2, "width": 32, "ffn": 64, "epochs": 2, "batch": 4, "dropout": 0.0},
+            "gpt": {
+                "layers": 2,
+                "heads": 2,
+                "width": 32,
+                "ffn": 64,
+                "epochs": 2,
+                "batch": 4,
+                "dropout": 0.0,
+            },
             "ablation": {k: bool(v) for k, v in ablation.items()},
             "train": {"log_every": 1000},
         }

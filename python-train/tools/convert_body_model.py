@@ -40,7 +40,8 @@ class _Stub:
         if isinstance(st, tuple) and len(st) == 2 and isinstance(st[1], dict):
             st = st[1]
         if not isinstance(st, dict):
-            raise ValueError(f"cannot read a pickled {type(self).__name__}: state {type(st)}")
+            # bad file content rather than a caller's wrong argument: ValueError, as below
+            raise ValueError(f"cannot read a pickled {type(self).__name__}: state {type(st)}")  # noqa: TRY004
         if self._kind == "sparse":
             shape = tuple(st.get("_shape", st.get("shape")))
             data, ind, ptr = (np.asarray(st[k]) for k in ("data", "indices", "indptr"))
@@ -59,8 +60,10 @@ class _Stub:
                 return v
             if isinstance(v, _Stub):
                 return v.array()
-        raise ValueError(f"cannot evaluate a derived chumpy object (keys {sorted(st)}); "
-                         "load it once with chumpy and save plain arrays")
+        raise ValueError(
+            f"cannot evaluate a derived chumpy object (keys {sorted(st)}); "
+            "load it once with chumpy and save plain arrays"
+        )
 
 
 class _Sparse(_Stub):
@@ -102,8 +105,10 @@ def convert(src: str, dst: str, betas: int | None = None) -> dict[str, np.ndarra
         out["posedirs"] = to_array(d["posedirs"]).astype(np.float64)
     v, j = out["v_template"].shape[0], out["kintree_table"].shape[1]
     if out["weights"].shape != (v, j) or out["J_regressor"].shape != (j, v):
-        raise SystemExit(f"{src}: inconsistent shapes: weights {out['weights'].shape}, "
-                         f"J_regressor {out['J_regressor'].shape}, V={v}, J={j}")
+        raise SystemExit(
+            f"{src}: inconsistent shapes: weights {out['weights'].shape}, "
+            f"J_regressor {out['J_regressor'].shape}, V={v}, J={j}"
+        )
     np.savez_compressed(dst, **out)
     return out
 
@@ -112,11 +117,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="official SMAL/SMPL .pkl -> ipet npz (no chumpy)")
     ap.add_argument("src")
     ap.add_argument("dst")
-    ap.add_argument("--betas", type=int, default=None, help="keep only the first N shape directions")
+    ap.add_argument(
+        "--betas", type=int, default=None, help="keep only the first N shape directions"
+    )
     a = ap.parse_args(argv)
     out = convert(a.src, a.dst, a.betas)
-    print(f"wrote {a.dst}: V={out['v_template'].shape[0]} J={out['kintree_table'].shape[1]} "
-          f"B={out['shapedirs'].shape[2] if 'shapedirs' in out else 0}")
+    print(
+        f"wrote {a.dst}: V={out['v_template'].shape[0]} J={out['kintree_table'].shape[1]} "
+        f"B={out['shapedirs'].shape[2] if 'shapedirs' in out else 0}"
+    )
     return 0
 
 

@@ -31,13 +31,21 @@ def human_streams(w: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """(N,T,Dh) hand, (N,T,Db) body, (N,T,80) audio-at-frame condition streams, float32."""
     for k in ("hand_rot", "hand_pos", "body_rot", "body_pos", "mel", "mask"):
         if k not in w:
-            raise BaselineError(f"window arrays lack `{k}`; build them with ipmg.features.make_window")
+            raise BaselineError(
+                f"window arrays lack `{k}`; build them with ipmg.features.make_window"
+            )
     n, t = w["mask"].shape
     hand = np.concatenate([w["hand_rot"].reshape(n, t, -1), w["hand_pos"].reshape(n, t, -1)], -1)
-    body = np.concatenate([w["body_rot"].reshape(n, t, -1)[:, :, 3:], w["body_pos"].reshape(n, t, -1)], -1)
+    body = np.concatenate(
+        [w["body_rot"].reshape(n, t, -1)[:, :, 3:], w["body_pos"].reshape(n, t, -1)], -1
+    )
     mel = torch.from_numpy(np.ascontiguousarray(w["mel"], np.float32)).transpose(1, 2)  # (N,80,M)
     audio = F.adaptive_avg_pool1d(mel, t).transpose(1, 2).numpy()
-    return {"hand": hand.astype(np.float32), "body": body.astype(np.float32), "audio": audio.astype(np.float32)}
+    return {
+        "hand": hand.astype(np.float32),
+        "body": body.astype(np.float32),
+        "audio": audio.astype(np.float32),
+    }
 
 
 @dataclass
@@ -48,7 +56,10 @@ class Standardiser:
     @staticmethod
     def fit(x: np.ndarray, mask: np.ndarray) -> Standardiser:
         v = x[mask > 0].astype(np.float64)
-        return Standardiser(torch.tensor(v.mean(0), dtype=torch.float32), torch.tensor(np.maximum(v.std(0), 1e-4), dtype=torch.float32))
+        return Standardiser(
+            torch.tensor(v.mean(0), dtype=torch.float32),
+            torch.tensor(np.maximum(v.std(0), 1e-4), dtype=torch.float32),
+        )
 
     def fwd(self, x: torch.Tensor) -> torch.Tensor:
         return (x - self.mean) / self.std
@@ -96,7 +107,9 @@ def sinusoid(n: int, dim: int) -> torch.Tensor:
 
 def check_window(t: int, c: int) -> None:
     if t % c:
-        raise BaselineError(f"window length {t} is not a multiple of the baseline chunk {c}; set `chunk` to a divisor")
+        raise BaselineError(
+            f"window length {t} is not a multiple of the baseline chunk {c}; set `chunk` to a divisor"
+        )
 
 
 @dataclass
@@ -113,7 +126,9 @@ class Prepared:
     pad: torch.Tensor
 
 
-def prepare_training(w: dict[str, np.ndarray], cfg: dict[str, Any]) -> tuple[Prepared, dict[str, Standardiser]]:
+def prepare_training(
+    w: dict[str, np.ndarray], cfg: dict[str, Any]
+) -> tuple[Prepared, dict[str, Standardiser]]:
     """Fit the standardisers on `w` and return the normalised, masked tensors: human streams,
     the dog (N, T, 60), the frame mask and the per-chunk padding mask."""
     if "dog" not in w:
@@ -135,15 +150,25 @@ def prepare_training(w: dict[str, np.ndarray], cfg: dict[str, Any]) -> tuple[Pre
 
 
 def train_loop(
-    model: nn.Module, n: int, cfg: dict[str, Any], seed: int, loss_fn: Any, log: Any = None, name: str = "baseline"
+    model: nn.Module,
+    n: int,
+    cfg: dict[str, Any],
+    seed: int,
+    loss_fn: Any,
+    log: Any = None,
+    name: str = "baseline",
 ) -> list[float]:
     """AdamW + cosine schedule over ``cfg['epochs']`` epochs of shuffled minibatches."""
     gen = torch.Generator().manual_seed(seed)
-    opt = torch.optim.AdamW(model.parameters(), lr=float(cfg["lr"]), weight_decay=float(cfg.get("weight_decay", 0.01)))
+    opt = torch.optim.AdamW(
+        model.parameters(), lr=float(cfg["lr"]), weight_decay=float(cfg.get("weight_decay", 0.01))
+    )
     bs = int(cfg["batch"])
     epochs = int(cfg["epochs"])
     total = max(1, epochs * math.ceil(n / bs))
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, total) / total)))
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: 0.5 * (1 + math.cos(math.pi * min(s, total) / total))
+    )
     model.train()
     hist = []
     for ep in range(epochs):

@@ -20,7 +20,19 @@ import numpy as np
 import torch
 from torch import nn
 
-from .common import BaselineError, Conditioner, Standardiser, check_window, chunk, human_streams, masked_mse, sinusoid, train_loop, unchunk, prepare_training
+from .common import (
+    BaselineError,
+    Conditioner,
+    Standardiser,
+    check_window,
+    chunk,
+    human_streams,
+    masked_mse,
+    prepare_training,
+    sinusoid,
+    train_loop,
+    unchunk,
+)
 from .seq2seq import _load, _save
 
 DEFAULTS: dict[str, Any] = {
@@ -56,7 +68,9 @@ class DiTBlock(nn.Module):
         self.n1 = nn.LayerNorm(w, elementwise_affine=False)
         self.attn = nn.MultiheadAttention(w, heads, dropout=dropout, batch_first=True)
         self.n2 = nn.LayerNorm(w, elementwise_affine=False)
-        self.mlp = nn.Sequential(nn.Linear(w, ffn), nn.GELU(), nn.Dropout(dropout), nn.Linear(ffn, w))
+        self.mlp = nn.Sequential(
+            nn.Linear(w, ffn), nn.GELU(), nn.Dropout(dropout), nn.Linear(ffn, w)
+        )
         self.ada = nn.Linear(w, 6 * w)
         nn.init.zeros_(self.ada.weight)
         nn.init.zeros_(self.ada.bias)
@@ -79,7 +93,10 @@ class DiTNet(nn.Module):
         self.null = nn.Parameter(torch.zeros(w))
         self.inp = nn.Linear(60 * c, w)
         self.temb = nn.Sequential(nn.Linear(w, w), nn.SiLU(), nn.Linear(w, w))
-        self.blocks = nn.ModuleList(DiTBlock(w, int(cfg["heads"]), int(cfg["ffn"]), float(cfg["dropout"])) for _ in range(int(cfg["layers"])))
+        self.blocks = nn.ModuleList(
+            DiTBlock(w, int(cfg["heads"]), int(cfg["ffn"]), float(cfg["dropout"]))
+            for _ in range(int(cfg["layers"]))
+        )
         self.nf = nn.LayerNorm(w, elementwise_affine=False)
         self.ada_f = nn.Linear(w, 2 * w)
         nn.init.zeros_(self.ada_f.weight)
@@ -93,7 +110,14 @@ class DiTNet(nn.Module):
         a = t.float()[:, None] * freqs[None]
         return self.temb(torch.cat([torch.sin(a), torch.cos(a)], -1))
 
-    def forward(self, xt: torch.Tensor, t: torch.Tensor, cond: torch.Tensor, drop: torch.Tensor, pad: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self,
+        xt: torch.Tensor,
+        t: torch.Tensor,
+        cond: torch.Tensor,
+        drop: torch.Tensor,
+        pad: torch.Tensor,
+    ) -> torch.Tensor:
         """xt (N,S,60c) noisy tokens, t (N,) steps, cond (N,S,w), drop (N,) bool -> x0 (N,S,60c)."""
         cond = torch.where(drop[:, None, None], self.null.expand_as(cond), cond)
         h = self.inp(xt) + cond + self.pos[: xt.shape[1]]
@@ -122,7 +146,9 @@ class DiTBaseline:
     def _tensors(self, w: dict[str, np.ndarray]) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         st = human_streams(w)
         mask = torch.from_numpy(np.asarray(w["mask"]) > 0)
-        return {k: self.norms[k].fwd(torch.from_numpy(v)) * mask[..., None] for k, v in st.items()}, mask
+        return {
+            k: self.norms[k].fwd(torch.from_numpy(v)) * mask[..., None] for k, v in st.items()
+        }, mask
 
     def fit(self, w: dict[str, np.ndarray], seed: int = 0, log: Any = None) -> DiTBaseline:
         torch.manual_seed(seed)

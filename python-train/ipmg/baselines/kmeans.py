@@ -34,12 +34,16 @@ class KMeansPetTokenizer(nn.Module):
     def _chunks(self, pet: torch.Tensor) -> torch.Tensor:
         b, t = pet.shape[:2]
         if t % self.down:
-            raise ValueError(f"window length {t} is not a multiple of the pet downsampling {self.down}")
+            raise ValueError(
+                f"window length {t} is not a multiple of the pet downsampling {self.down}"
+            )
         x = (pet.reshape(b, t, 60) - self.mean) / self.std
         return x.reshape(b, t // self.down, self.down * 60)
 
     @torch.no_grad()
-    def fit(self, pet: np.ndarray, mask: np.ndarray, iters: int = 25, seed: int = 0) -> dict[str, float]:
+    def fit(
+        self, pet: np.ndarray, mask: np.ndarray, iters: int = 25, seed: int = 0
+    ) -> dict[str, float]:
         """k-means on the valid chunks of training pet poses (N, T, 20, 3); returns stats."""
         p = torch.as_tensor(np.asarray(pet, np.float32))
         m = torch.as_tensor(np.asarray(mask) > 0)
@@ -49,7 +53,9 @@ class KMeansPetTokenizer(nn.Module):
         ok = m.reshape(m.shape[0], -1, self.down).all(-1)
         x = self._chunks(p)[ok]  # (M, down*60)
         if x.shape[0] < self.codebook:
-            raise ValueError(f"k-means pet tokenizer: {x.shape[0]} training chunks < codebook {self.codebook}; use more data or a smaller petvae.codebook")
+            raise ValueError(
+                f"k-means pet tokenizer: {x.shape[0]} training chunks < codebook {self.codebook}; use more data or a smaller petvae.codebook"
+            )
         g = torch.Generator().manual_seed(seed)
         # k-means++ seeding
         c = torch.empty(self.codebook, x.shape[1])
@@ -67,7 +73,11 @@ class KMeansPetTokenizer(nn.Module):
         self.centroids.copy_(c)
         assign = torch.cdist(x, c).argmin(1)
         inertia = float(((x - c[assign]) ** 2).sum(1).mean())
-        return {"chunks": int(x.shape[0]), "inertia": inertia, "codes_used": int(torch.unique(assign).numel())}
+        return {
+            "chunks": int(x.shape[0]),
+            "inertia": inertia,
+            "codes_used": int(torch.unique(assign).numel()),
+        }
 
     @torch.no_grad()
     def encode(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -81,7 +91,9 @@ class KMeansPetTokenizer(nn.Module):
         x = self.centroids[codes].reshape(b, n * self.down, 60) * self.std + self.mean
         pet = x.reshape(b, n * self.down, 20, 3)
         par = torch.tensor([q if q >= 0 else i for i, q in enumerate(DOG_PARENTS)])
-        bl = (pet - pet[:, :, par]).norm(dim=-1).median(dim=1).values * (torch.arange(20) != WITHERS)
+        bl = (pet - pet[:, :, par]).norm(dim=-1).median(dim=1).values * (
+            torch.arange(20) != WITHERS
+        )
         return pet, bl
 
     def rescale(self, pet: torch.Tensor, size: torch.Tensor | None) -> torch.Tensor:

@@ -18,7 +18,19 @@ import numpy as np
 import torch
 from torch import nn
 
-from .common import BaselineError, Conditioner, Standardiser, check_window, chunk, human_streams, masked_mse, sinusoid, train_loop, unchunk, prepare_training
+from .common import (
+    BaselineError,
+    Conditioner,
+    Standardiser,
+    check_window,
+    chunk,
+    human_streams,
+    masked_mse,
+    prepare_training,
+    sinusoid,
+    train_loop,
+    unchunk,
+)
 
 DEFAULTS: dict[str, Any] = {
     "width": 256,
@@ -73,7 +85,9 @@ class Seq2SeqNet(nn.Module):
         n, s, _ = prev.shape
         tgt = torch.cat([self.start.expand(n, 1, -1), self.inp(prev[:, 1:])], 1) + self.pos[:s]
         causal = nn.Transformer.generate_square_subsequent_mask(s, dtype=tgt.dtype)
-        h = self.tf.decoder(tgt, memory, tgt_mask=causal, tgt_is_causal=True, memory_key_padding_mask=pad)
+        h = self.tf.decoder(
+            tgt, memory, tgt_mask=causal, tgt_is_causal=True, memory_key_padding_mask=pad
+        )
         return self.out(h)
 
 
@@ -94,7 +108,9 @@ class Seq2SeqBaseline:
     def _tensors(self, w: dict[str, np.ndarray]) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         st = human_streams(w)
         mask = torch.from_numpy(np.asarray(w["mask"]) > 0)
-        return {k: self.norms[k].fwd(torch.from_numpy(v)) * mask[..., None] for k, v in st.items()}, mask
+        return {
+            k: self.norms[k].fwd(torch.from_numpy(v)) * mask[..., None] for k, v in st.items()
+        }, mask
 
     def fit(self, w: dict[str, np.ndarray], seed: int = 0, log: Any = None) -> Seq2SeqBaseline:
         torch.manual_seed(seed)
@@ -153,7 +169,14 @@ class Seq2SeqBaseline:
         return b
 
 
-def _save(path: str | Path, kind: str, cfg: dict, net: nn.Module, norms: dict[str, Standardiser], history: list[float]) -> None:
+def _save(
+    path: str | Path,
+    kind: str,
+    cfg: dict,
+    net: nn.Module,
+    norms: dict[str, Standardiser],
+    history: list[float],
+) -> None:
     dims = {k: int(v.mean.numel()) for k, v in norms.items() if k != "dog"}
     max_tokens = int(net.pos.shape[0]) - (1 if kind == "seq2seq" else 0)  # type: ignore[union-attr]
     state = {
@@ -176,5 +199,7 @@ def _load(path: str | Path, kind: str) -> dict:
     except (OSError, RuntimeError, EOFError, pickle.UnpicklingError) as e:
         raise BaselineError(f"{path}: cannot read the checkpoint ({e})") from e
     if not isinstance(st, dict) or st.get("kind") != kind:
-        raise BaselineError(f"{path}: not a {kind} baseline checkpoint; train one with `ipmg tables`")
+        raise BaselineError(
+            f"{path}: not a {kind} baseline checkpoint; train one with `ipmg tables`"
+        )
     return st

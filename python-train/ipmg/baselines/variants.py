@@ -56,7 +56,15 @@ TABLES: dict[str, list[str]] = {
     "5": ["petvae_no_bone", "petvae"],
     "8": ["ipmg_no_audio", "ipmg"],
     # command following (ipmg.evaluation.reaction): every generating row
-    "R": ["seq2seq", "dit", "ipmg_no_petvae", "ipmg", "ipmg_body_only", "ipmg_hand_only", "ipmg_no_audio"],
+    "R": [
+        "seq2seq",
+        "dit",
+        "ipmg_no_petvae",
+        "ipmg",
+        "ipmg_body_only",
+        "ipmg_hand_only",
+        "ipmg_no_audio",
+    ],
 }
 
 

@@ -59,12 +59,21 @@ def _print(summary: dict, file=sys.stdout) -> None:
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="ipmg eval", description="Motion evaluator: FID_k, FID_s, R-precision hand/body, Div_k, Div_s (paper §6.2, Appendix F).")
+    p = argparse.ArgumentParser(
+        prog="ipmg eval",
+        description="Motion evaluator: FID_k, FID_s, R-precision hand/body, Div_k, Div_s (paper §6.2, Appendix F).",
+    )
     sub = p.add_subparsers(dest="cmd", required=True)
-    f = sub.add_parser("fit", help="train the identity classifier and the contrastive embedders on the train split")
+    f = sub.add_parser(
+        "fit", help="train the identity classifier and the contrastive embedders on the train split"
+    )
     f.add_argument("--data", required=True)
     f.add_argument("--out", required=True, help="folder for evaluator.pt and evaluator.json")
-    f.add_argument("--config", default="small", help="small | paper | FILE: IPMG config (windows) and configs/eval_<config>.toml")
+    f.add_argument(
+        "--config",
+        default="small",
+        help="small | paper | FILE: IPMG config (windows) and configs/eval_<config>.toml",
+    )
     f.add_argument("--eval-config", default=None)
     f.add_argument("--threads", type=int, default=None)
     s = sub.add_parser("score", help="score an IPMG run or generated motion on the val windows")
@@ -78,16 +87,43 @@ def main(argv: list[str]) -> int:
     s.add_argument("--seeds", type=int, default=None, help="default: the evaluator's `repeats`")
     s.add_argument("--out", default=None, help="write the metrics JSON here")
     s.add_argument("--threads", type=int, default=None)
-    r = sub.add_parser("reaction", help="command following: does the generated dog carry out the commands? (fidelity, per word and modality)")
+    r = sub.add_parser(
+        "reaction",
+        help="command following: does the generated dog carry out the commands? (fidelity, per word and modality)",
+    )
     r.add_argument("--data", required=True, help="dataset whose --split sessions are scored")
-    r.add_argument("--out", default=None, help="folder for reaction.json, reaction.md (and behaviour.pt when trained here)")
-    r.add_argument("--classifier", default=None, help="behaviour.pt from an earlier run; default: train one on --train-data's train split")
-    r.add_argument("--train-data", default=None, help="dataset the behaviour classifier is trained on (default --data)")
+    r.add_argument(
+        "--out",
+        default=None,
+        help="folder for reaction.json, reaction.md (and behaviour.pt when trained here)",
+    )
+    r.add_argument(
+        "--classifier",
+        default=None,
+        help="behaviour.pt from an earlier run; default: train one on --train-data's train split",
+    )
+    r.add_argument(
+        "--train-data",
+        default=None,
+        help="dataset the behaviour classifier is trained on (default --data)",
+    )
     rg = r.add_mutually_exclusive_group(required=True)
-    rg.add_argument("--run", help="IPMG run folder or model.pt, sampled on the windows with --seeds seeds")
-    rg.add_argument("--generated", help="npz with `dog` (S, N, T, 20, 3): canonical dog motion for the windows")
-    rg.add_argument("--sessions", action="store_true", help="score generated/<--name>.npz of each session (from `ipet generate`)")
-    rg.add_argument("--gt-only", action="store_true", help="only the ground-truth rates (classifier check, base rates)")
+    rg.add_argument(
+        "--run", help="IPMG run folder or model.pt, sampled on the windows with --seeds seeds"
+    )
+    rg.add_argument(
+        "--generated", help="npz with `dog` (S, N, T, 20, 3): canonical dog motion for the windows"
+    )
+    rg.add_argument(
+        "--sessions",
+        action="store_true",
+        help="score generated/<--name>.npz of each session (from `ipet generate`)",
+    )
+    rg.add_argument(
+        "--gt-only",
+        action="store_true",
+        help="only the ground-truth rates (classifier check, base rates)",
+    )
     r.add_argument("--name", default="ipmg", help="with --sessions: generated/<name>.npz")
     r.add_argument("--split", default="val", choices=("val", "train", "all"))
     r.add_argument("--config", default="small", help="IPMG config giving the window length T")
@@ -129,7 +165,9 @@ def _fit(a: argparse.Namespace) -> int:
     tmp = out / ".evaluator.json.tmp"
     tmp.write_text(json.dumps(info, indent=2) + "\n")
     tmp.replace(out / "evaluator.json")
-    print(f"wrote {out / 'evaluator.pt'}; val identity accuracy {info.get('val_identity_accuracy', float('nan')):.3f}")
+    print(
+        f"wrote {out / 'evaluator.pt'}; val identity accuracy {info.get('val_identity_accuracy', float('nan')):.3f}"
+    )
     return 0
 
 
@@ -148,11 +186,15 @@ def _score(a: argparse.Namespace) -> int:
     else:
         with np.load(a.generated) as z:
             if "dog" not in z.files:
-                raise EvalError(f"{a.generated}: no array `dog`; expected (S, N, T, 20, 3) canonical dog motion")
+                raise EvalError(
+                    f"{a.generated}: no array `dog`; expected (S, N, T, 20, 3) canonical dog motion"
+                )
             d = z["dog"]
         d = d[None] if d.ndim == 4 else d
         if d.ndim != 5 or d.shape[1:] != ref.dog.shape:
-            raise EvalError(f"{a.generated}: `dog` has shape {d.shape}, expected (S, {', '.join(map(str, ref.dog.shape))}) for the val windows")
+            raise EvalError(
+                f"{a.generated}: `dog` has shape {d.shape}, expected (S, {', '.join(map(str, ref.dog.shape))}) for the val windows"
+            )
         gens = list(d)
         seeds = len(gens)
     summary = ev.score_runs(gens, ref, list(range(seeds)))
@@ -160,7 +202,10 @@ def _score(a: argparse.Namespace) -> int:
     if a.out:
         path = Path(a.out)
         tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(json.dumps({"seeds": seeds, "val_windows": len(va), "metrics": summary}, indent=2) + "\n")
+        tmp.write_text(
+            json.dumps({"seeds": seeds, "val_windows": len(va), "metrics": summary}, indent=2)
+            + "\n"
+        )
         tmp.replace(path)
     return 0
 
@@ -199,11 +244,15 @@ def _reaction(a: argparse.Namespace) -> int:
             from ..system import load_system
 
             sysm = load_system(a.run)
-            gen = np.stack([sysm.generate(w.arrays, samples=1, seed=s)["dog"][:, 0] for s in range(a.seeds)])
+            gen = np.stack(
+                [sysm.generate(w.arrays, samples=1, seed=s)["dog"][:, 0] for s in range(a.seeds)]
+            )
         elif a.generated:
             with np.load(a.generated) as z:
                 if "dog" not in z.files:
-                    raise EvalError(f"{a.generated}: no array `dog`; expected (S, N, T, 20, 3) canonical dog motion")
+                    raise EvalError(
+                        f"{a.generated}: no array `dog`; expected (S, N, T, 20, 3) canonical dog motion"
+                    )
                 gen = z["dog"]
             gen = gen[None] if gen.ndim == 4 else gen
         tracks = R.window_tracks(w, a.data, gen)

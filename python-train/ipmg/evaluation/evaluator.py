@@ -57,7 +57,9 @@ class EvalClips:
         self.body = np.asarray(self.body, np.float32)
         n, t = self.mask.shape if self.mask.ndim == 2 else (-1, -1)
         if self.dog.ndim != 4 or self.dog.shape[2:] != (20, 3) or self.dog.shape[:2] != (n, t):
-            raise EvalError(f"dog must be (N, T, 20, 3) matching mask {self.mask.shape}, got {self.dog.shape}")
+            raise EvalError(
+                f"dog must be (N, T, 20, 3) matching mask {self.mask.shape}, got {self.dog.shape}"
+            )
         for name in ("hand", "body"):
             a = getattr(self, name)
             if a.ndim != 3 or a.shape[:2] != (n, t):
@@ -69,10 +71,14 @@ class EvalClips:
         return int(self.mask.shape[0])
 
     def subset(self, idx: np.ndarray) -> EvalClips:
-        return EvalClips(self.dog[idx], self.mask[idx], self.dog_id[idx], self.hand[idx], self.body[idx])
+        return EvalClips(
+            self.dog[idx], self.mask[idx], self.dog_id[idx], self.hand[idx], self.body[idx]
+        )
 
     def save(self, path: str | Path) -> None:
-        np.savez_compressed(path, dog=self.dog, mask=self.mask, dog_id=self.dog_id, hand=self.hand, body=self.body)
+        np.savez_compressed(
+            path, dog=self.dog, mask=self.mask, dog_id=self.dog_id, hand=self.hand, body=self.body
+        )
 
     @staticmethod
     def load(path: str | Path) -> EvalClips:
@@ -128,7 +134,9 @@ class _Norm:
     def fit(x: np.ndarray, mask: np.ndarray | None = None) -> _Norm:
         flat = x.reshape(-1, x.shape[-1]) if mask is None else x[mask]
         flat = flat.reshape(-1, x.shape[-1]).astype(np.float64)
-        return _Norm(flat.mean(0).astype(np.float32), np.maximum(flat.std(0), 1e-6).astype(np.float32))
+        return _Norm(
+            flat.mean(0).astype(np.float32), np.maximum(flat.std(0), 1e-6).astype(np.float32)
+        )
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return ((x - self.mean) / self.std).astype(np.float32)
@@ -158,7 +166,9 @@ class Evaluator:
         """Train the identity classifier and the two contrastive pairs on real clips."""
         cfg = config
         if train.dog_id.min() < 0 or train.dog_id.max() >= cfg.n_classes:
-            raise EvalError(f"dog_id values must lie in 0..{cfg.n_classes - 1} (n_classes), got {train.dog_id.min()}..{train.dog_id.max()}")
+            raise EvalError(
+                f"dog_id values must lie in 0..{cfg.n_classes - 1} (n_classes), got {train.dog_id.min()}..{train.dog_id.max()}"
+            )
         n, t = train.mask.shape
         dog = train.dog.reshape(n, t, 60)
         norms = {
@@ -175,7 +185,14 @@ class Evaluator:
         m = torch.from_numpy(train.mask)
         y = torch.from_numpy(train.dog_id)
         hist["classifier_loss"] = _train(
-            clf, cfg.epochs, cfg, gen, n, lambda idx: torch.nn.functional.cross_entropy(clf(x[idx], m[idx]), y[idx]), log, "classifier"
+            clf,
+            cfg.epochs,
+            cfg,
+            gen,
+            n,
+            lambda idx: torch.nn.functional.cross_entropy(clf(x[idx], m[idx]), y[idx]),
+            log,
+            "classifier",
         )
         hand = torch.from_numpy(norms["hand"](train.hand) * train.mask[..., None])
         body = torch.from_numpy(norms["body"](train.body) * train.mask[..., None])
@@ -185,27 +202,50 @@ class Evaluator:
             de = Embedder(60, cfg.emb_channels, cfg.emb_blocks, cfg.emb_dim)
             pair = torch.nn.ModuleList([ce, de])
 
-            def loss(idx: torch.Tensor, ce: Embedder = ce, de: Embedder = de, cond: torch.Tensor = cond) -> torch.Tensor:
+            def loss(
+                idx: torch.Tensor, ce: Embedder = ce, de: Embedder = de, cond: torch.Tensor = cond
+            ) -> torch.Tensor:
                 return info_nce(de(x[idx], m[idx]), ce(cond[idx], m[idx]), cfg.temperature)
 
-            hist[f"contrastive_{name}_loss"] = _train(pair, cfg.emb_epochs, cfg, gen, n, loss, log, f"contrastive-{name}")
+            hist[f"contrastive_{name}_loss"] = _train(
+                pair, cfg.emb_epochs, cfg, gen, n, loss, log, f"contrastive-{name}"
+            )
             encs[name] = (ce, de)
-        ev = Evaluator(cfg, clf, encs["hand"][0], encs["hand"][1], encs["body"][0], encs["body"][1], norms, hist)
+        ev = Evaluator(
+            cfg,
+            clf,
+            encs["hand"][0],
+            encs["hand"][1],
+            encs["body"][0],
+            encs["body"][1],
+            norms,
+            hist,
+        )
         ev._eval_mode()
         return ev
 
     def _eval_mode(self) -> None:
-        for mod in (self.classifier, self.hand_enc, self.dog_enc_hand, self.body_enc, self.dog_enc_body):
+        for mod in (
+            self.classifier,
+            self.hand_enc,
+            self.dog_enc_hand,
+            self.body_enc,
+            self.dog_enc_body,
+        ):
             mod.eval()
             for p in mod.parameters():
                 p.requires_grad_(False)
 
     # ---------------------------------------------------------------- features
     @torch.no_grad()
-    def _run(self, net: torch.nn.Module, x: np.ndarray, mask: np.ndarray, batch: int = 64) -> np.ndarray:
+    def _run(
+        self, net: torch.nn.Module, x: np.ndarray, mask: np.ndarray, batch: int = 64
+    ) -> np.ndarray:
         out = []
         for s in range(0, x.shape[0], batch):
-            xb = torch.from_numpy(np.ascontiguousarray(x[s : s + batch] * mask[s : s + batch, :, None]))
+            xb = torch.from_numpy(
+                np.ascontiguousarray(x[s : s + batch] * mask[s : s + batch, :, None])
+            )
             out.append(net(xb, torch.from_numpy(np.ascontiguousarray(mask[s : s + batch]))).numpy())
         return np.concatenate(out).astype(np.float64)
 
@@ -213,9 +253,13 @@ class Evaluator:
         n, t = mask.shape
         d = np.asarray(dog, np.float32)
         if d.shape != (n, t, 20, 3):
-            raise EvalError(f"generated dog motion must be (N={n}, T={t}, 20, 3) like the reference, got {d.shape}")
+            raise EvalError(
+                f"generated dog motion must be (N={n}, T={t}, 20, 3) like the reference, got {d.shape}"
+            )
         if not np.isfinite(d[mask]).all():
-            raise EvalError("generated dog motion has NaN/inf in valid frames; check the generator's output")
+            raise EvalError(
+                "generated dog motion has NaN/inf in valid frames; check the generator's output"
+            )
         return self.norms["dog"](d.reshape(n, t, 60))
 
     def static_features(self, dog: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -231,13 +275,21 @@ class Evaluator:
         """Predicted identity class per clip (N,)."""
         return self._run(self.classifier, self._dog_in(dog, mask), mask).argmax(1)
 
-    def embeddings(self, dog: np.ndarray, clips: EvalClips) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    def embeddings(
+        self, dog: np.ndarray, clips: EvalClips
+    ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """{"hand"|"body": (dog embeddings, condition embeddings)} for R-precision."""
         x = self._dog_in(dog, clips.mask)
         m = clips.mask
         return {
-            "hand": (self._run(self.dog_enc_hand, x, m), self._run(self.hand_enc, self.norms["hand"](clips.hand), m)),
-            "body": (self._run(self.dog_enc_body, x, m), self._run(self.body_enc, self.norms["body"](clips.body), m)),
+            "hand": (
+                self._run(self.dog_enc_hand, x, m),
+                self._run(self.hand_enc, self.norms["hand"](clips.hand), m),
+            ),
+            "body": (
+                self._run(self.dog_enc_body, x, m),
+                self._run(self.body_enc, self.norms["body"](clips.body), m),
+            ),
         }
 
     # ---------------------------------------------------------------- scoring
@@ -263,7 +315,9 @@ class Evaluator:
             "div_s": diversity(gs, rng, c.div_pairs),
         }
 
-    def score_runs(self, generated: list[np.ndarray], reference: EvalClips, seeds: list[int] | None = None) -> dict[str, dict[str, Any]]:
+    def score_runs(
+        self, generated: list[np.ndarray], reference: EvalClips, seeds: list[int] | None = None
+    ) -> dict[str, dict[str, Any]]:
         """Score one generated set per seed; per metric {mean, ci95, values} over the runs."""
         seeds = seeds if seeds is not None else list(range(len(generated)))
         runs = [self.score(g, reference, s) for g, s in zip(generated, seeds, strict=True)]
@@ -273,9 +327,15 @@ class Evaluator:
     def save(self, path: str | Path) -> None:
         state = {
             "config": asdict(self.config),
-            "nets": {k: getattr(self, k).state_dict() for k in ("classifier", "hand_enc", "dog_enc_hand", "body_enc", "dog_enc_body")},
+            "nets": {
+                k: getattr(self, k).state_dict()
+                for k in ("classifier", "hand_enc", "dog_enc_hand", "body_enc", "dog_enc_body")
+            },
             "norms": {k: (v.mean, v.std) for k, v in self.norms.items()},
-            "dims": {"hand": int(self.hand_enc.encoder.stem.in_channels), "body": int(self.body_enc.encoder.stem.in_channels)},
+            "dims": {
+                "hand": int(self.hand_enc.encoder.stem.in_channels),
+                "body": int(self.body_enc.encoder.stem.in_channels),
+            },
             "history": self.history,
         }
         tmp = Path(str(path) + ".tmp")
@@ -288,13 +348,21 @@ class Evaluator:
             st = torch.load(path, map_location="cpu", weights_only=False)
             cfg = EvalConfig(**st["config"])
         except (OSError, KeyError, TypeError, RuntimeError, EOFError, pickle.UnpicklingError) as e:
-            raise EvalError(f"{path}: not an evaluator checkpoint ({e}); create it with `ipmg eval fit`") from e
+            raise EvalError(
+                f"{path}: not an evaluator checkpoint ({e}); create it with `ipmg eval fit`"
+            ) from e
         clf = DogIdentityClassifier(cfg.n_classes, 60, cfg.channels, cfg.blocks)
         he = Embedder(st["dims"]["hand"], cfg.emb_channels, cfg.emb_blocks, cfg.emb_dim)
         be = Embedder(st["dims"]["body"], cfg.emb_channels, cfg.emb_blocks, cfg.emb_dim)
         dh = Embedder(60, cfg.emb_channels, cfg.emb_blocks, cfg.emb_dim)
         db = Embedder(60, cfg.emb_channels, cfg.emb_blocks, cfg.emb_dim)
-        for name, net in (("classifier", clf), ("hand_enc", he), ("dog_enc_hand", dh), ("body_enc", be), ("dog_enc_body", db)):
+        for name, net in (
+            ("classifier", clf),
+            ("hand_enc", he),
+            ("dog_enc_hand", dh),
+            ("body_enc", be),
+            ("dog_enc_body", db),
+        ):
             net.load_state_dict(st["nets"][name])
         norms = {k: _Norm(np.asarray(a), np.asarray(b)) for k, (a, b) in st["norms"].items()}
         ev = Evaluator(cfg, clf, he, dh, be, db, norms, st.get("history", {}))
@@ -313,7 +381,14 @@ def summarise(runs: list[dict[str, float]]) -> dict[str, dict[str, Any]]:
 
 
 def _train(
-    net: torch.nn.Module, epochs: int, cfg: EvalConfig, gen: torch.Generator, n: int, loss_fn: Any, log: Any, name: str
+    net: torch.nn.Module,
+    epochs: int,
+    cfg: EvalConfig,
+    gen: torch.Generator,
+    n: int,
+    loss_fn: Any,
+    log: Any,
+    name: str,
 ) -> list[float]:
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps = max(1, epochs * math.ceil(n / cfg.batch))

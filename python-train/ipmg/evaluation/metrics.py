@@ -121,7 +121,9 @@ def r_precision(
 
 def mpjpe(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> float:
     """Mean per-joint position error of (N, T, J, 3) arrays in their unit; ``mask`` (N, T) bool."""
-    e = np.linalg.norm(np.asarray(pred, np.float64) - np.asarray(gt, np.float64), axis=-1)  # (N,T,J)
+    e = np.linalg.norm(
+        np.asarray(pred, np.float64) - np.asarray(gt, np.float64), axis=-1
+    )  # (N,T,J)
     if mask is None:
         return float(e.mean())
     m = np.asarray(mask, bool)

@@ -23,7 +23,9 @@ class ResBlock1d(nn.Module):
         self.norm1 = nn.GroupNorm(_groups(cout), cout)
         self.conv2 = nn.Conv1d(cout, cout, 3, 1, 1)
         self.norm2 = nn.GroupNorm(_groups(cout), cout)
-        self.skip = nn.Identity() if (cin == cout and stride == 1) else nn.Conv1d(cin, cout, 1, stride)
+        self.skip = (
+            nn.Identity() if (cin == cout and stride == 1) else nn.Conv1d(cin, cout, 1, stride)
+        )
         self.stride = stride
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -39,7 +41,13 @@ class ConvResNet1d(nn.Module):
     temporal downsampling of each residual block (default 1, 2, 2, 2: 8x).
     """
 
-    def __init__(self, in_dim: int, channels: int = 512, blocks: int = 4, strides: tuple[int, ...] | None = None) -> None:
+    def __init__(
+        self,
+        in_dim: int,
+        channels: int = 512,
+        blocks: int = 4,
+        strides: tuple[int, ...] | None = None,
+    ) -> None:
         super().__init__()
         strides = strides or tuple([1] + [2] * (blocks - 1))
         if len(strides) != blocks:
@@ -62,7 +70,9 @@ class ConvResNet1d(nn.Module):
 class DogIdentityClassifier(nn.Module):
     """Appendix F: (T, 60) normalised dog motion -> dog identity; penultimate features for FID_s."""
 
-    def __init__(self, n_classes: int, in_dim: int = 60, channels: int = 512, blocks: int = 4) -> None:
+    def __init__(
+        self, n_classes: int, in_dim: int = 60, channels: int = 512, blocks: int = 4
+    ) -> None:
         super().__init__()
         self.encoder = ConvResNet1d(in_dim, channels, blocks)
         self.head = nn.Linear(channels, n_classes)

@@ -44,9 +44,10 @@ from __future__ import annotations
 
 import math
 import pickle
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 import torch
@@ -116,7 +117,12 @@ def dog_frame_features(kp: np.ndarray, fps: float = FPS) -> np.ndarray:
     local = np.stack([c * x + s * y, -s * x + c * y, rel[..., 2]], -1) / L[..., None]  # (N,T,20,3)
     dw = np.diff(w, axis=1, prepend=w[:, :1]) * fps  # (N,T,3) m/s
     dwx, dwy = dw[..., 0], dw[..., 1]
-    vel = np.stack([c[..., 0] * dwx + s[..., 0] * dwy, -s[..., 0] * dwx + c[..., 0] * dwy, dw[..., 2]], -1) / L  # (N,T,3)
+    vel = (
+        np.stack(
+            [c[..., 0] * dwx + s[..., 0] * dwy, -s[..., 0] * dwx + c[..., 0] * dwy, dw[..., 2]], -1
+        )
+        / L
+    )  # (N,T,3)
     dyaw = np.diff(yaw, axis=1, prepend=yaw[:, :1])
     dyaw = (dyaw + np.pi) % (2 * np.pi) - np.pi
     out = np.concatenate([local.reshape(n, t, 60), vel, (dyaw * fps)[..., None]], -1)
@@ -126,7 +132,13 @@ def dog_frame_features(kp: np.ndarray, fps: float = FPS) -> np.ndarray:
 class BehaviourNet(nn.Module):
     """Per-frame behaviour logits: (B, T, 64) -> (B, T, classes); dilated residual convs."""
 
-    def __init__(self, cin: int = 64, ch: int = 64, classes: int = len(BEHAVIOURS), dilations: tuple[int, ...] = (1, 2, 4, 8)) -> None:
+    def __init__(
+        self,
+        cin: int = 64,
+        ch: int = 64,
+        classes: int = len(BEHAVIOURS),
+        dilations: tuple[int, ...] = (1, 2, 4, 8),
+    ) -> None:
         super().__init__()
         self.inp = nn.Conv1d(cin, ch, 3, padding=1)
         self.blocks = nn.ModuleList(nn.Conv1d(ch, ch, 3, padding=d, dilation=d) for d in dilations)
@@ -165,15 +177,27 @@ class BehaviourClassifier:
         return torch.from_numpy((dog_frame_features(dogs, fps) - self.mean) / self.std)
 
     @classmethod
-    def fit(cls, dogs: np.ndarray, labels: np.ndarray, cfg: ClassifierConfig | None = None, fps: float = FPS) -> "BehaviourClassifier":
+    def fit(
+        cls,
+        dogs: np.ndarray,
+        labels: np.ndarray,
+        cfg: ClassifierConfig | None = None,
+        fps: float = FPS,
+    ) -> BehaviourClassifier:
         """``dogs`` (N, T, 20, 3), ``labels`` (N, T) uint8 (255 = unknown / padding)."""
         self = cls(cfg)
         labels = np.asarray(labels)
         ok = labels != UNKNOWN
         if not ok.any():
-            raise ReactionError("no behaviour labels in the training windows (gt/dog.npz `behaviour`); the behaviour classifier needs ground truth")
+            raise ReactionError(
+                "no behaviour labels in the training windows (gt/dog.npz `behaviour`); the behaviour classifier needs ground truth"
+            )
         if len(dogs) > self.cfg.max_windows:
-            pick = np.sort(np.random.default_rng(self.cfg.seed).choice(len(dogs), self.cfg.max_windows, replace=False))
+            pick = np.sort(
+                np.random.default_rng(self.cfg.seed).choice(
+                    len(dogs), self.cfg.max_windows, replace=False
+                )
+            )
             dogs, labels, ok = dogs[pick], labels[pick], ok[pick]
         feats = dog_frame_features(dogs, fps)
         self.mean = feats[ok].mean(0)
@@ -181,7 +205,9 @@ class BehaviourClassifier:
         x = torch.from_numpy((feats - self.mean) / self.std)  # (N,T,64)
         y = torch.from_numpy(np.where(ok, labels, -100).astype(np.int64))  # (N,T)
         # class weights: sqrt of inverse frequency (rare commands like jump are a few frames)
-        counts = np.bincount(labels[ok].astype(np.int64), minlength=len(BEHAVIOURS)).astype(np.float64)
+        counts = np.bincount(labels[ok].astype(np.int64), minlength=len(BEHAVIOURS)).astype(
+            np.float64
+        )
         wts = np.where(counts > 0, 1.0 / np.sqrt(np.maximum(counts, 1.0)), 0.0)
         wts = wts / (wts[counts > 0].mean() if (counts > 0).any() else 1.0)
         weight = torch.tensor(wts, dtype=torch.float32)
@@ -196,7 +222,12 @@ class BehaviourClassifier:
             for i in range(0, len(x), self.cfg.batch):
                 idx = perm[i : i + self.cfg.batch]
                 logits = self.net(x[idx])  # (b,T,C)
-                loss = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), y[idx].reshape(-1), weight=weight, ignore_index=-100)
+                loss = F.cross_entropy(
+                    logits.reshape(-1, logits.shape[-1]),
+                    y[idx].reshape(-1),
+                    weight=weight,
+                    ignore_index=-100,
+                )
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -227,17 +258,36 @@ class BehaviourClassifier:
     def save(self, path: str | Path) -> None:
         path = Path(path)
         tmp = path.with_name(f".{path.name}.tmp")
-        torch.save({"config": asdict(self.cfg), "state": self.net.state_dict(), "mean": self.mean, "std": self.std, "info": self.info}, tmp)
+        torch.save(
+            {
+                "config": asdict(self.cfg),
+                "state": self.net.state_dict(),
+                "mean": self.mean,
+                "std": self.std,
+                "info": self.info,
+            },
+            tmp,
+        )
         tmp.replace(path)
 
     @classmethod
-    def load(cls, path: str | Path) -> "BehaviourClassifier":
+    def load(cls, path: str | Path) -> BehaviourClassifier:
         try:
             d = torch.load(path, map_location="cpu", weights_only=False)
             self = cls(ClassifierConfig(**d["config"]))
             self.net.load_state_dict(d["state"])
-        except (OSError, KeyError, RuntimeError, TypeError, EOFError, ValueError, pickle.UnpicklingError) as e:
-            raise ReactionError(f"{path}: not a behaviour classifier ({e}); train one with `ipmg eval reaction --data D --out DIR`") from e
+        except (
+            OSError,
+            KeyError,
+            RuntimeError,
+            TypeError,
+            EOFError,
+            ValueError,
+            pickle.UnpicklingError,
+        ) as e:
+            raise ReactionError(
+                f"{path}: not a behaviour classifier ({e}); train one with `ipmg eval reaction --data D --out DIR`"
+            ) from e
         self.mean, self.std, self.info = d["mean"], d["std"], d.get("info", {})
         self.net.eval()
         return self
@@ -270,7 +320,9 @@ class Track:
     controls: list[float] = field(default_factory=list)
 
 
-def control_moments(duration: float, valid_s: float, command_starts: Iterable[float], step: float = 1.0) -> list[float]:
+def control_moments(
+    duration: float, valid_s: float, command_starts: Iterable[float], step: float = 1.0
+) -> list[float]:
     """Whole seconds ``t`` in ``[LEAD_S, valid_s - RESPONSE_S]`` with no command start in
     ``[t - CONTROL_BEFORE_S, t + CONTROL_AFTER_S]`` (times relative to the clip; ``command_starts``
     in the same time, including commands outside the clip)."""
@@ -285,10 +337,12 @@ def control_moments(duration: float, valid_s: float, command_starts: Iterable[fl
 
 
 def _frames(a: float, b: float, n: int) -> slice:
-    return slice(max(0, int(round(a * FPS))), min(n, int(round(b * FPS))))
+    return slice(max(0, round(a * FPS)), min(n, round(b * FPS)))
 
 
-def carried_out(word: str, start: float, end: float, labels: np.ndarray, dog: np.ndarray, pelvis: np.ndarray) -> bool | None:
+def carried_out(
+    word: str, start: float, end: float, labels: np.ndarray, dog: np.ndarray, pelvis: np.ndarray
+) -> bool | None:
     """Whether ``word`` (command at [start, end] s) is carried out by a dog with per-frame
     ``labels`` (T,), keypoints ``dog`` (T, 20, 3) and the human ``pelvis`` (T, 3) at
     :data:`FPS` (module docstring); None when the word has no observable target."""
@@ -308,7 +362,7 @@ def carried_out(word: str, start: float, end: float, labels: np.ndarray, dog: np
     w = np.nan_to_num(dog[:, WITHERS])
     if kind in ("come", "fetch"):
         d = np.linalg.norm(w[:, :2] - pelvis[:, :2], axis=-1)
-        i0 = min(max(0, int(round(start * FPS))), n - 1)
+        i0 = min(max(0, round(start * FPS)), n - 1)
         change = d[i0] - d[resp].min() if kind == "come" else d[resp].max() - d[i0]
         return bool(change >= max(COME_MIN_M, COME_FRACTION * d[i0]))
     # stay: after the command's end, keep the place
@@ -359,29 +413,48 @@ def score_tracks(clf: BehaviourClassifier, tracks: list[Track]) -> dict[str, Any
                         if h is not None:
                             ctrl_gen[word][s].append(float(h))
     base_gt = {w: float(np.mean(v)) if v else 0.0 for w, v in ctrl_gt.items()}
-    base_gen = [{w: float(np.mean(v[s])) if v[s] else 0.0 for w, v in ctrl_gen.items()} for s in range(seeds)]
+    base_gen = [
+        {w: float(np.mean(v[s])) if v[s] else 0.0 for w, v in ctrl_gen.items()}
+        for s in range(seeds)
+    ]
     rows: list[dict[str, Any]] = []
     for ti, t in enumerate(tracks):
         for e in t.events:
             g = carried_out(e.word, e.start, e.end, gt_lab[ti], t.gt, t.pelvis)
             if g is None:
                 continue
-            row: dict[str, Any] = {"session": e.session, "track": t.name, "word": e.word, "modality": e.modality, "start": e.start, "complied": e.complied, "gt": float(g), "gt_dominant": BEHAVIOURS[dominant(gt_lab[ti], e.start, e.end)]}
+            row: dict[str, Any] = {
+                "session": e.session,
+                "track": t.name,
+                "word": e.word,
+                "modality": e.modality,
+                "start": e.start,
+                "complied": e.complied,
+                "gt": float(g),
+                "gt_dominant": BEHAVIOURS[dominant(gt_lab[ti], e.start, e.end)],
+            }
             if gen_lab[ti] is not None:
-                hits = [carried_out(e.word, e.start, e.end, gen_lab[ti][s], t.gen[s], t.pelvis) for s in range(seeds)]
+                hits = [
+                    carried_out(e.word, e.start, e.end, gen_lab[ti][s], t.gen[s], t.pelvis)
+                    for s in range(seeds)
+                ]
                 row["gen"] = [float(bool(h)) for h in hits]
                 dom = [dominant(gen_lab[ti][s], e.start, e.end) for s in range(seeds)]
                 row["gen_dominant"] = [BEHAVIOURS[d] for d in dom]
             rows.append(row)
     if not rows:
-        raise ReactionError("no scorable command events (sit, down, shake, turn around, jump, fetch, come, stay) with a full response window in these clips; use longer clips or sessions of the `commanding` / `calling` categories")
+        raise ReactionError(
+            "no scorable command events (sit, down, shake, turn around, jump, fetch, come, stay) with a full response window in these clips; use longer clips or sessions of the `commanding` / `calling` categories"
+        )
     report: dict[str, Any] = {
         "classifier": dict(clf.info),
         "events": len(rows),
         "control_moments": sum(len(t.controls) for t in tracks),
         "seeds": seeds,
         "base_rate_gt": base_gt,
-        "base_rate_gen": {w: float(np.mean([b[w] for b in base_gen])) for w in TARGETS} if seeds else {},
+        "base_rate_gen": {w: float(np.mean([b[w] for b in base_gen])) for w in TARGETS}
+        if seeds
+        else {},
         "per_word": {},
         "per_modality": {},
     }
@@ -391,7 +464,10 @@ def score_tracks(clf: BehaviourClassifier, tracks: list[Track]) -> dict[str, Any
         den = sum(r["gt"] - base_gt[r["word"]] for r in sel)
         return float(num / den) if den > 0 else float("nan")
 
-    for key, groups in (("per_word", sorted({r["word"] for r in rows})), ("per_modality", MODALITIES)):
+    for key, groups in (
+        ("per_word", sorted({r["word"] for r in rows})),
+        ("per_modality", MODALITIES),
+    ):
         for grp in groups:
             sel = [r for r in rows if (r["word"] if key == "per_word" else r["modality"]) == grp]
             if not sel:
@@ -411,7 +487,9 @@ def score_tracks(clf: BehaviourClassifier, tracks: list[Track]) -> dict[str, Any
         report["fidelity_per_seed"] = per_seed
         report["fidelity"] = float(np.mean(per_seed))
         report["fidelity_ci95"] = _ci95(per_seed)
-        agree = [np.mean([r["gen_dominant"][s] == r["gt_dominant"] for r in rows]) for s in range(seeds)]
+        agree = [
+            np.mean([r["gen_dominant"][s] == r["gt_dominant"] for r in rows]) for s in range(seeds)
+        ]
         report["agreement"] = float(np.mean(agree))
         report["agreement_ci95"] = _ci95([float(a) for a in agree])
     report["rows"] = rows
@@ -437,7 +515,14 @@ def _session_commands(session_root: Path) -> list[dict]:
 
 
 def _event(c: dict, offset: float, session: str) -> Event:
-    return Event(str(c["word"]), str(c.get("modality", "both")), float(c["start"]) - offset, float(c["end"]) - offset, bool(c.get("complied", False)), session)
+    return Event(
+        str(c["word"]),
+        str(c.get("modality", "both")),
+        float(c["start"]) - offset,
+        float(c["end"]) - offset,
+        bool(c.get("complied", False)),
+        session,
+    )
 
 
 def window_tracks(windows: Any, data: str | Path, gen: np.ndarray | None = None) -> list[Track]:
@@ -451,7 +536,9 @@ def window_tracks(windows: Any, data: str | Path, gen: np.ndarray | None = None)
     a = windows.arrays
     n, t = a["mask"].shape
     if gen is not None and (gen.ndim != 5 or gen.shape[1:] != (n, t, 20, 3)):
-        raise ReactionError(f"generated dog motion has shape {tuple(gen.shape)}, expected (seeds, {n}, {t}, 20, 3) for the windows")
+        raise ReactionError(
+            f"generated dog motion has shape {tuple(gen.shape)}, expected (seeds, {n}, {t}, 20, 3) for the windows"
+        )
     by_session: dict[str, list[int]] = {}
     for i, m in enumerate(windows.meta):
         by_session.setdefault(m["session"], []).append(i)
@@ -467,7 +554,9 @@ def window_tracks(windows: Any, data: str | Path, gen: np.ndarray | None = None)
                 gen=None if gen is None else gen[:, i],
                 pelvis=a["body_pos"][i, :, PELVIS],
                 valid=a["mask"][i] > 0,
-                controls=control_moments(t / FPS, m["frames"] / FPS, [float(c["start"]) - off for c in cmds]),
+                controls=control_moments(
+                    t / FPS, m["frames"] / FPS, [float(c["start"]) - off for c in cmds]
+                ),
             )
         for c in cmds:
             best, lead = None, -1.0
@@ -498,27 +587,47 @@ def session_tracks(data: str | Path, sessions: list[str], generated: str = "ipmg
             continue
         with np.load(path) as z:
             if "keypoints" not in z.files:
-                raise ReactionError(f"{path}: no array `keypoints`; expected (samples, frames, 20, 3) from `ipet generate`")
+                raise ReactionError(
+                    f"{path}: no array `keypoints`; expected (samples, frames, 20, 3) from `ipet generate`"
+                )
             g = z["keypoints"].astype(np.float32)
         g = g[None] if g.ndim == 3 else g
         d = s.gt("dog")["keypoints"]
         if g.ndim != 4 or g.shape[1:] != d.shape:
-            raise ReactionError(f"{path}: `keypoints` has shape {g.shape}, expected (samples, {', '.join(map(str, d.shape))}) like gt/dog.npz")
+            raise ReactionError(
+                f"{path}: `keypoints` has shape {g.shape}, expected (samples, {', '.join(map(str, d.shape))}) like gt/dog.npz"
+            )
         pel = s.gt("human")["joints"][:, PELVIS]
         gt = resample_motion(d, s.fps)
         gen = np.stack([resample_motion(x, s.fps) for x in g])
         pel = resample_motion(pel, s.fps)
         cmds = _session_commands(s.root)
         dur = gt.shape[0] / FPS
-        tr = Track(sid, gt, gen, pel, np.ones(gt.shape[0], bool), [], control_moments(dur, dur, [float(c["start"]) for c in cmds]))
-        tr.events = [_event(c, 0.0, sid) for c in cmds if float(c["start"]) >= LEAD_S and float(c["end"]) + RESPONSE_S <= dur]
+        tr = Track(
+            sid,
+            gt,
+            gen,
+            pel,
+            np.ones(gt.shape[0], bool),
+            [],
+            control_moments(dur, dur, [float(c["start"]) for c in cmds]),
+        )
+        tr.events = [
+            _event(c, 0.0, sid)
+            for c in cmds
+            if float(c["start"]) >= LEAD_S and float(c["end"]) + RESPONSE_S <= dur
+        ]
         out.append(tr)
     if not out:
-        raise ReactionError(f"{data}: no session has generated/{generated}.npz; run `ipet generate --human <session>` first")
+        raise ReactionError(
+            f"{data}: no session has generated/{generated}.npz; run `ipet generate --human <session>` first"
+        )
     return out
 
 
-def fit_classifier(train_windows: Any, val_windows: Any | None = None, cfg: ClassifierConfig | None = None) -> BehaviourClassifier:
+def fit_classifier(
+    train_windows: Any, val_windows: Any | None = None, cfg: ClassifierConfig | None = None
+) -> BehaviourClassifier:
     """Train on the windows' ground-truth dogs and ``behaviour`` labels; records train and
     (with ``val_windows``) val frame accuracy and the majority-class rate in ``info``."""
     a = train_windows.arrays
@@ -529,12 +638,18 @@ def fit_classifier(train_windows: Any, val_windows: Any | None = None, cfg: Clas
         vl = np.where(v["mask"] > 0, v["behaviour"], UNKNOWN).astype(np.uint8)
         clf.info["val_accuracy"] = clf.accuracy(v["dog"], vl)
         ok = vl != UNKNOWN
-        clf.info["val_majority_rate"] = float(np.bincount(vl[ok].astype(np.int64)).max() / max(1, ok.sum())) if ok.any() else float("nan")
+        clf.info["val_majority_rate"] = (
+            float(np.bincount(vl[ok].astype(np.int64)).max() / max(1, ok.sum()))
+            if ok.any()
+            else float("nan")
+        )
     return clf
 
 
 @torch.no_grad()
-def posture_survival(clf: BehaviourClassifier, petvae: Any, windows: Any, batch: int = 64) -> dict[str, float]:
+def posture_survival(
+    clf: BehaviourClassifier, petvae: Any, windows: Any, batch: int = 64
+) -> dict[str, float]:
     """Do postures survive the PetVAE? The classifier's frame accuracy on the windows' ground
     truth and on the same dogs passed through the PetVAE's codes (pose reconstructed, true
     translation added back, a ``size_norm`` pose scaled to the window's dog), and their ratio."""
@@ -547,7 +662,11 @@ def posture_survival(clf: BehaviourClassifier, petvae: Any, windows: Any, batch:
     dog_rec = np.concatenate(rec) + (a["dog"] - a["pet"])  # (N,T,20,3) true translation added back
     lab = np.where(a["mask"] > 0, a["behaviour"], UNKNOWN).astype(np.uint8)
     orig, recon = clf.accuracy(a["dog"], lab), clf.accuracy(dog_rec, lab)
-    return {"accuracy_gt": orig, "accuracy_petvae": recon, "ratio": recon / orig if orig > 0 else float("nan")}
+    return {
+        "accuracy_gt": orig,
+        "accuracy_petvae": recon,
+        "ratio": recon / orig if orig > 0 else float("nan"),
+    }
 
 
 def markdown(report: dict[str, Any], title: str = "Reaction to commands") -> str:
@@ -556,20 +675,39 @@ def markdown(report: dict[str, Any], title: str = "Reaction to commands") -> str
     lines = [
         f"## {title}",
         "",
-        f"{report['events']} command events, {report['control_moments']} control moments, {report['seeds']} samples each; "
-        f"behaviour classifier val frame accuracy {c.get('val_accuracy', float('nan')):.3f} (majority class {c.get('val_majority_rate', float('nan')):.3f}).",
+        (
+            f"{report['events']} command events, {report['control_moments']} control moments, {report['seeds']} samples each; "
+            f"behaviour classifier val frame accuracy {c.get('val_accuracy', float('nan')):.3f} (majority class {c.get('val_majority_rate', float('nan')):.3f})."
+        ),
         "",
     ]
     ps = report.get("posture_survival")
     if ps:
-        lines += [f"Postures through the PetVAE: classifier accuracy {ps['accuracy_gt']:.3f} on ground truth, {ps['accuracy_petvae']:.3f} on the same dogs through the PetVAE's codes (ratio {ps['ratio']:.2f}).", ""]
+        lines += [
+            f"Postures through the PetVAE: classifier accuracy {ps['accuracy_gt']:.3f} on ground truth, {ps['accuracy_petvae']:.3f} on the same dogs through the PetVAE's codes (ratio {ps['ratio']:.2f}).",
+            "",
+        ]
     if "fidelity" in report:
-        lines += [f"**Fidelity {report['fidelity']:.2f} ± {report['fidelity_ci95']:.2f}**, agreement of the dominant behaviour {report['agreement']:.2f} ± {report['agreement_ci95']:.2f}.", ""]
-    lines += ["| command | events | generated | generated at control | ground truth | ground truth at control | fidelity |", "|---|---|---|---|---|---|---|"]
+        lines += [
+            f"**Fidelity {report['fidelity']:.2f} ± {report['fidelity_ci95']:.2f}**, agreement of the dominant behaviour {report['agreement']:.2f} ± {report['agreement_ci95']:.2f}.",
+            "",
+        ]
+    lines += [
+        "| command | events | generated | generated at control | ground truth | ground truth at control | fidelity |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for w, cell in report["per_word"].items():
-        lines.append(f"| {w} | {cell['n']} | {cell.get('gen', float('nan')):.2f} | {cell.get('gen_control', float('nan')):.2f} | {cell['gt']:.2f} | {cell['gt_control']:.2f} | {cell.get('fidelity', float('nan')):.2f} |")
-    lines += ["", "| modality | events | generated | ground truth | fidelity |", "|---|---|---|---|---|"]
+        lines.append(
+            f"| {w} | {cell['n']} | {cell.get('gen', float('nan')):.2f} | {cell.get('gen_control', float('nan')):.2f} | {cell['gt']:.2f} | {cell['gt_control']:.2f} | {cell.get('fidelity', float('nan')):.2f} |"
+        )
+    lines += [
+        "",
+        "| modality | events | generated | ground truth | fidelity |",
+        "|---|---|---|---|---|",
+    ]
     for m, cell in report["per_modality"].items():
-        lines.append(f"| {m} | {cell['n']} | {cell.get('gen', float('nan')):.2f} | {cell['gt']:.2f} | {cell.get('fidelity', float('nan')):.2f} |")
+        lines.append(
+            f"| {m} | {cell['n']} | {cell.get('gen', float('nan')):.2f} | {cell['gt']:.2f} | {cell.get('fidelity', float('nan')):.2f} |"
+        )
     lines.append("")
     return "\n".join(lines)

@@ -127,7 +127,9 @@ class Block(nn.Module):
         self.cross = CrossAttention(width, heads, dropout) if cross else None
         self.ln2 = nn.LayerNorm(width) if cross else None
         self.ln3 = nn.LayerNorm(width)
-        self.mlp = nn.Sequential(nn.Linear(width, ffn), nn.GELU(), nn.Linear(ffn, width), nn.Dropout(dropout))
+        self.mlp = nn.Sequential(
+            nn.Linear(width, ffn), nn.GELU(), nn.Linear(ffn, width), nn.Dropout(dropout)
+        )
         self.drop = nn.Dropout(dropout)
 
     def forward(self, x, past_k, past_v, bias, ck, cv):
@@ -173,7 +175,12 @@ class IPMG(nn.Module):
         self.tok = nn.Embedding(self.layout["vocab"], self.width)
         self.pos = nn.Parameter(torch.zeros(self.layout["seq_len"], self.width))
         nn.init.normal_(self.pos, std=0.02)
-        self.blocks = nn.ModuleList([Block(self.width, self.heads, g["ffn"], g["dropout"], self.use_audio) for _ in range(self.nl)])
+        self.blocks = nn.ModuleList(
+            [
+                Block(self.width, self.heads, g["ffn"], g["dropout"], self.use_audio)
+                for _ in range(self.nl)
+            ]
+        )
         self.ln = nn.LayerNorm(self.width)
         self.head_transl = nn.Linear(self.width, self.layout["sizes"]["transl"])
         self.head_pet = nn.Linear(self.width, self.layout["sizes"]["pet"])
@@ -208,13 +215,17 @@ class IPMG(nn.Module):
         z = torch.zeros(self.nl, batch, self.heads, 0, self.dh, device=device)
         return z, z.clone()
 
-    def mask_bias(self, past_len: int | torch.Tensor, s: int | torch.Tensor, device) -> torch.Tensor:
+    def mask_bias(
+        self, past_len: int | torch.Tensor, s: int | torch.Tensor, device
+    ) -> torch.Tensor:
         """(S, past+S) additive mask for new positions past..past+S-1."""
         qp = torch.arange(s, device=device) + past_len
         kp = torch.arange(s + past_len, device=device)
         p = self.prefix_len
         ok = (kp[None, :] <= qp[:, None]) | ((qp[:, None] < p) & (kp[None, :] < p))
-        return torch.where(ok, torch.zeros((), device=device), torch.full((), float("-inf"), device=device))
+        return torch.where(
+            ok, torch.zeros((), device=device), torch.full((), float("-inf"), device=device)
+        )
 
     def step(self, tokens, past_k, past_v, cross_k=None, cross_v=None):
         """tokens (B, S) global ids; past (L, B, H, Tp, dh) -> logits_transl (B, S, Vt),
@@ -252,7 +263,9 @@ class IPMG(nn.Module):
             kind = "hand" if name.startswith("hand") else "body"
             parts.append(codes[name] + off[kind])
         b = parts[0].shape[0]
-        parts.append(torch.full((b, 1), self.layout["bos"], dtype=torch.long, device=parts[0].device))
+        parts.append(
+            torch.full((b, 1), self.layout["bos"], dtype=torch.long, device=parts[0].device)
+        )
         return torch.cat(parts, dim=1)
 
     def full_tokens(self, codes: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -276,18 +289,34 @@ class IPMG(nn.Module):
         ip = torch.as_tensor(pp, device=tokens.device) - 1
         w_p = token_mask.float()
         w_t = codes.get("token_mask_transl", token_mask).float()
-        ce_t = F.cross_entropy(lt[:, it].reshape(-1, lt.shape[-1]), codes["transl"].reshape(-1), reduction="none")
-        ce_p = F.cross_entropy(lp[:, ip].reshape(-1, lp.shape[-1]), codes["pet"].reshape(-1), reduction="none")
+        ce_t = F.cross_entropy(
+            lt[:, it].reshape(-1, lt.shape[-1]), codes["transl"].reshape(-1), reduction="none"
+        )
+        ce_p = F.cross_entropy(
+            lp[:, ip].reshape(-1, lp.shape[-1]), codes["pet"].reshape(-1), reduction="none"
+        )
         st, sp = w_t.sum().clamp_min(1.0), w_p.sum().clamp_min(1.0)
         l_t = (ce_t * w_t.reshape(-1)).sum() / st
         l_p = (ce_p * w_p.reshape(-1)).sum() / sp
         with torch.no_grad():
             acc_p = ((lp[:, ip].argmax(-1) == codes["pet"]).float() * w_p).sum() / sp
             acc_t = ((lt[:, it].argmax(-1) == codes["transl"]).float() * w_t).sum() / st
-        return l_t + l_p, {"ce_transl": l_t.detach(), "ce_pet": l_p.detach(), "acc_pet": acc_p, "acc_transl": acc_t}
+        return l_t + l_p, {
+            "ce_transl": l_t.detach(),
+            "ce_pet": l_p.detach(),
+            "acc_pet": acc_p,
+            "acc_transl": acc_t,
+        }
 
     @torch.no_grad()
-    def sample(self, codes: dict[str, torch.Tensor], audio_feats=None, top_k: int = 50, temperature: float = 1.0, generator: torch.Generator | None = None):
+    def sample(
+        self,
+        codes: dict[str, torch.Tensor],
+        audio_feats=None,
+        top_k: int = 50,
+        temperature: float = 1.0,
+        generator: torch.Generator | None = None,
+    ):
         """KV-cached sampling: returns ``transl`` (B, n_transl) and ``pet`` (B, n_pet) codes
         (local ids), in the layout's order (``generated``, repeated).
 
@@ -317,7 +346,9 @@ class IPMG(nn.Module):
         return torch.stack(out_t, 1), torch.stack(out_p, 1)
 
 
-def sample_logits(logits: torch.Tensor, top_k: int, temperature: float, generator=None) -> torch.Tensor:
+def sample_logits(
+    logits: torch.Tensor, top_k: int, temperature: float, generator=None
+) -> torch.Tensor:
     """Top-k / temperature sampling of (B, V) logits; top_k 1 = argmax."""
     if top_k == 1 or temperature <= 0:
         return logits.argmax(-1)

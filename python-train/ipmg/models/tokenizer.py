@@ -29,7 +29,11 @@ class RMSNorm(nn.Module):
         self.eps = eps
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x * torch.rsqrt(x.pow(2).mean(dim=1, keepdim=True) + self.eps) * self.weight[None, :, None]
+        return (
+            x
+            * torch.rsqrt(x.pow(2).mean(dim=1, keepdim=True) + self.eps)
+            * self.weight[None, :, None]
+        )
 
 
 class ResBlock(nn.Module):
@@ -48,7 +52,9 @@ class ResBlock(nn.Module):
 
 
 class Encoder(nn.Module):
-    def __init__(self, cin: int, base: int, mults: list[int], down: list[int], res_blocks: int, code_dim: int):
+    def __init__(
+        self, cin: int, base: int, mults: list[int], down: list[int], res_blocks: int, code_dim: int
+    ):
         super().__init__()
         chs = [base * m for m in mults]
         self.inp = nn.Conv1d(cin, chs[0], 3, padding=1)
@@ -79,7 +85,15 @@ class Upsample(nn.Module):
 
 
 class Decoder(nn.Module):
-    def __init__(self, heads: dict[str, int], base: int, mults: list[int], down: list[int], res_blocks: int, code_dim: int):
+    def __init__(
+        self,
+        heads: dict[str, int],
+        base: int,
+        mults: list[int],
+        down: list[int],
+        res_blocks: int,
+        code_dim: int,
+    ):
         super().__init__()
         chs = [base * m for m in mults]
         c = chs[-1]
@@ -92,7 +106,12 @@ class Decoder(nn.Module):
             if d > 1:
                 layers.append(Upsample(c, d))
         self.body = nn.Sequential(*layers)
-        self.heads = nn.ModuleDict({k: nn.Sequential(RMSNorm(c), nn.SiLU(), nn.Conv1d(c, dim, 3, padding=1)) for k, dim in heads.items()})
+        self.heads = nn.ModuleDict(
+            {
+                k: nn.Sequential(RMSNorm(c), nn.SiLU(), nn.Conv1d(c, dim, 3, padding=1))
+                for k, dim in heads.items()
+            }
+        )
 
     def forward(self, q: torch.Tensor) -> dict[str, torch.Tensor]:
         h = self.body(self.inp(q))
@@ -102,9 +121,22 @@ class Decoder(nn.Module):
 class EMAQuantizer(nn.Module):
     """Single-codebook vector quantizer with EMA updates and dead-code reset."""
 
-    def __init__(self, codebook: int, dim: int, decay: float = 0.99, dead_threshold: float = 1e-3, eps: float = 1e-5):
+    def __init__(
+        self,
+        codebook: int,
+        dim: int,
+        decay: float = 0.99,
+        dead_threshold: float = 1e-3,
+        eps: float = 1e-5,
+    ):
         super().__init__()
-        self.k, self.dim, self.decay, self.dead, self.eps = codebook, dim, decay, dead_threshold, eps
+        self.k, self.dim, self.decay, self.dead, self.eps = (
+            codebook,
+            dim,
+            decay,
+            dead_threshold,
+            eps,
+        )
         embed = torch.randn(codebook, dim) * 0.1
         self.register_buffer("embed", embed)
         self.register_buffer("ema_count", torch.ones(codebook))
@@ -114,7 +146,11 @@ class EMAQuantizer(nn.Module):
     def codes(self, z: torch.Tensor) -> torch.Tensor:
         """(B, D, N) -> (B, N) int64 nearest codes."""
         flat = z.permute(0, 2, 1)  # B N D
-        d = flat.pow(2).sum(-1, keepdim=True) - 2.0 * flat @ self.embed.t() + self.embed.pow(2).sum(-1)[None, None, :]
+        d = (
+            flat.pow(2).sum(-1, keepdim=True)
+            - 2.0 * flat @ self.embed.t()
+            + self.embed.pow(2).sum(-1)[None, None, :]
+        )
         return d.argmin(dim=-1)
 
     def lookup(self, codes: torch.Tensor) -> torch.Tensor:
@@ -151,14 +187,20 @@ class EMAQuantizer(nn.Module):
             self.ema_sum[dead] = new
             self.ema_count[dead] = 1.0
 
-    def forward(self, z: torch.Tensor, weight: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+    def forward(
+        self, z: torch.Tensor, weight: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
         """z (B, D, N) -> straight-through quantized (B, D, N), codes (B, N), losses.
 
         ``weight`` (B, N) marks valid tokens for the EMA statistics and the commitment loss."""
         codes = self.codes(z)
         q = self.lookup(codes)
         flat = z.permute(0, 2, 1).reshape(-1, self.dim)
-        w = torch.ones(flat.shape[0], device=z.device) if weight is None else weight.reshape(-1).to(z.dtype)
+        w = (
+            torch.ones(flat.shape[0], device=z.device)
+            if weight is None
+            else weight.reshape(-1).to(z.dtype)
+        )
         if self.training:
             keep = w > 0
             if bool(keep.any()):
@@ -205,9 +247,15 @@ class VQTokenizer(nn.Module):
         cin = sum(dims.values())
         self.register_buffer("mean", torch.zeros(cin))
         self.register_buffer("std", torch.ones(cin))
-        self.encoder = Encoder(cin, cfg["base"], cfg["mults"], cfg["down"], cfg["res_blocks"], cfg["code_dim"])
-        self.vq = EMAQuantizer(cfg["codebook"], cfg["code_dim"], cfg["ema_decay"], cfg["dead_threshold"])
-        self.decoder = Decoder(dims, cfg["base"], cfg["mults"], cfg["down"], cfg["res_blocks"], cfg["code_dim"])
+        self.encoder = Encoder(
+            cin, cfg["base"], cfg["mults"], cfg["down"], cfg["res_blocks"], cfg["code_dim"]
+        )
+        self.vq = EMAQuantizer(
+            cfg["codebook"], cfg["code_dim"], cfg["ema_decay"], cfg["dead_threshold"]
+        )
+        self.decoder = Decoder(
+            dims, cfg["base"], cfg["mults"], cfg["down"], cfg["res_blocks"], cfg["code_dim"]
+        )
         self.down = 1
         for d in cfg["down"]:
             self.down *= int(d)
@@ -287,7 +335,9 @@ def body_tokenizer(cfg: dict) -> VQTokenizer:
     """SMPL body (``ipmg.system.body_features``): local rotations of joints 1..23
     (axis-angle), joints 1..23 relative to the pelvis, and the pelvis trajectory channel
     ``root`` (step x, step y, height) — three decoder heads."""
-    return VQTokenizer({"rot": ("rot", (23, 3)), "pos": ("pos", (23, 3)), "root": ("pos", (3,))}, cfg["body"])
+    return VQTokenizer(
+        {"rot": ("rot", (23, 3)), "pos": ("pos", (23, 3)), "root": ("pos", (3,))}, cfg["body"]
+    )
 
 
 def hand_tokenizer(cfg: dict) -> VQTokenizer:
@@ -363,7 +413,9 @@ class PetVAE(VQTokenizer):
         return self.compose(self.split(self.decoder(q))), self.bones(q)
 
     @torch.no_grad()
-    def reconstruct(self, pet: torch.Tensor, size: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    def reconstruct(
+        self, pet: torch.Tensor, size: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Pet pose (B, T, 20, 3) through its codes -> the reconstructed pose and bone lengths
         (B, 20) of a dog of ``size`` (B,) m (sum of its bone lengths; see :meth:`rescale`)."""
         rec, bones = self.decode(self.encode({"pet": pet}))  # (B,T,20,3), (B,20)
