@@ -46,7 +46,7 @@ def main() -> None:
     cfg = load_config(args.config)
     s = System(cfg).eval()
     g = s.gpt
-    n = g.layout["tokens_per_stream"]
+    n = g.layout.tokens_per_stream
     rng = np.random.default_rng(0)
     codes = {
         k: torch.as_tensor(rng.integers(0, 128, (1, n)))
@@ -60,7 +60,7 @@ def main() -> None:
     @torch.no_grad()
     def torch_recompute():
         seq = g.prefix_tokens(codes)
-        off = g.layout["offsets"]
+        off = g.layout.offsets
         for i in range(2 * n):
             lt, lp = g(seq, mel)
             logits = lt[:, -1] if i % 2 == 0 else lp[:, -1]
@@ -95,7 +95,7 @@ def main() -> None:
     print(
         f"config {args.config}: GPT {g.nl} layers x {g.width} wide, {params / 1e6:.1f} M parameters, threads {args.threads}"
     )
-    print(f"window: prefix {g.layout['prefix_len'] + 1} tokens, {2 * n} sampled tokens")
+    print(f"window: prefix {g.layout.prefix_len + 1} tokens, {2 * n} sampled tokens")
     print(f"torch KV cache      {t_cached:8.3f} s/window")
     if t_full is not None:
         print(

@@ -15,12 +15,12 @@ import logging
 import shutil
 import tempfile
 import warnings
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
 from torch import nn
 
-from .config import downsampling
 from .features import (
     DOG_PARENTS,
     FEATURES_VERSION,
@@ -33,9 +33,7 @@ from .features import (
     RIGHT_SHOULDER,
     SAMPLE_RATE,
     WITHERS,
-    audio_frames,
     mel_frames,
-    window_rate,
 )
 from .system import SILENCE, System, body_features, hand_features, load_system, save_system
 
@@ -148,10 +146,10 @@ def _spec(name: str, dtype: str, shape: list) -> dict:
 
 def model_specs(s: System) -> dict[str, dict]:
     """Every exported model: wrapper class, inputs, outputs (names, dtypes, symbolic shapes)."""
-    g = s.gpt
-    lay = g.layout
-    kv = [g.nl, "batch", g.heads, "past", g.dh]
-    hands = [2] if s.cfg["hand"]["both"] else []  # the 525 layout encodes both hands at once
+    mc = s.config
+    g, lay = mc.gpt, mc.layout
+    kv = [g.layers, "batch", g.heads, "past", g.head_dim]
+    hands = [2] if lay.joint_hands else []  # the 525 layout encodes both hands at once
     specs: dict[str, dict] = {
         "body_encoder": {
             "cls": BodyEncoder,
@@ -194,23 +192,21 @@ def model_specs(s: System) -> dict[str, dict]:
         },
     }
     logits = [
-        _spec("logits_transl", "float32", ["batch", "seq", lay["sizes"]["transl"]]),
-        _spec("logits_pet", "float32", ["batch", "seq", lay["sizes"]["pet"]]),
+        _spec("logits_transl", "float32", ["batch", "seq", lay.sizes["transl"]]),
+        _spec("logits_pet", "float32", ["batch", "seq", lay.sizes["pet"]]),
     ]
     present = [
-        _spec("present_k", "float32", [g.nl, "batch", g.heads, "total", g.dh]),
-        _spec("present_v", "float32", [g.nl, "batch", g.heads, "total", g.dh]),
+        _spec("present_k", "float32", [g.layers, "batch", g.heads, "total", g.head_dim]),
+        _spec("present_v", "float32", [g.layers, "batch", g.heads, "total", g.head_dim]),
     ]
     cross = [
-        _spec("cross_k", "float32", [g.nl, "batch", g.heads, "audio", g.dh]),
-        _spec("cross_v", "float32", [g.nl, "batch", g.heads, "audio", g.dh]),
+        _spec("cross_k", "float32", [g.layers, "batch", g.heads, "audio", g.head_dim]),
+        _spec("cross_v", "float32", [g.layers, "batch", g.heads, "audio", g.head_dim]),
     ]
-    if g.use_audio:
+    if mc.use_audio:
         specs["audio_proj"] = {
             "cls": AudioProj,
-            "inputs": [
-                _spec("features", "float32", ["batch", "mel_frames", s.cfg["audio"]["feature_dim"]])
-            ],
+            "inputs": [_spec("features", "float32", ["batch", "mel_frames", mc.audio.feature_dim])],
             "outputs": [_spec("audio_memory", "float32", ["batch", "audio", g.width])],
         }
         specs["gpt_prefix"] = {
@@ -260,10 +256,11 @@ def example_inputs(
 ) -> tuple[torch.Tensor, ...]:
     """Deterministic example inputs for a model (also used by the parity tests)."""
     gen = torch.Generator().manual_seed(seed)
-    t = frames or s.cfg["data"]["window"]
-    n = t // downsampling(s.cfg, "petvae")
+    mc = s.config
+    t = frames or mc.window
+    n = t // mc.layout.pet_downsampling
     g = s.gpt
-    lay = g.layout
+    lay = mc.layout
 
     def rnd(*shape, scale=0.3):
         return torch.randn(*shape, generator=gen) * scale
@@ -271,11 +268,11 @@ def example_inputs(
     def codes(v):
         return torch.randint(0, v, (batch, n), generator=gen)
 
-    a = audio_frames(s.cfg) // s.cfg["audio"]["pool"]
+    a = mc.audio_frames // mc.audio.pool
     if name == "body_encoder":
         return (rnd(batch, t, 24, 3), rnd(batch, t, 24, 3) + torch.tensor([0.0, 0.0, 1.0]))
     if name == "hand_encoder":
-        hands = (2,) if s.cfg["hand"]["both"] else ()
+        hands = (2,) if lay.joint_hands else ()
         return (
             rnd(batch, t, *hands, 15, 3),
             rnd(batch, t, *hands, 21, 3) + torch.tensor([0.2, 0.0, 1.0]),
@@ -285,19 +282,19 @@ def example_inputs(
     if name == "pet_encoder":
         return (rnd(batch, t, 20, 3, scale=0.2),)
     if name == "transl_decoder":
-        return (codes(lay["sizes"]["transl"]),)
+        return (codes(lay.sizes["transl"]),)
     if name == "pet_decoder":
-        return (codes(lay["sizes"]["pet"]),)
+        return (codes(lay.sizes["pet"]),)
     if name == "audio_proj":
-        return (rnd(batch, audio_frames(s.cfg), s.cfg["audio"]["feature_dim"], scale=3.0) - 8.0,)
+        return (rnd(batch, mc.audio_frames, mc.audio.feature_dim, scale=3.0) - 8.0,)
     mem = rnd(batch, a, g.width, scale=1.0)
     if name == "gpt_prefix":
-        s_len = seq or lay["prefix_len"] + 1
-        toks = torch.randint(0, lay["vocab"], (batch, s_len), generator=gen)
+        s_len = seq or lay.prefix_len + 1
+        toks = torch.randint(0, lay.vocab, (batch, s_len), generator=gen)
         return (toks, mem) if g.use_audio else (toks,)
     if name == "gpt_step":
         s_len = seq or 1
-        toks = torch.randint(0, lay["vocab"], (batch, s_len), generator=gen)
+        toks = torch.randint(0, lay.vocab, (batch, s_len), generator=gen)
         pk = rnd(g.nl, batch, g.heads, past, g.dh)
         pv = rnd(g.nl, batch, g.heads, past, g.dh)
         if g.use_audio:
@@ -329,16 +326,12 @@ def _sha256(path: Path) -> str:
 
 
 def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
-    cfg = s.cfg
-    lay = s.gpt.layout
-    t = cfg["data"]["window"]
-
-    r = lay["pet_per_transl"]
-    gen_desc = (
-        "interleaved transl_t, pet_t for t in 0..N"
-        if r == 1
-        else f"transl_t then pet_{r}t..pet_{r}t+{r - 1} for t in 0..{lay['stream_tokens']['transl']}"
-    )
+    """The bundle's ``manifest.json`` (docs/FORMATS.md, "Model bundle"), written from the
+    system's typed config :attr:`System.config` (:class:`ipmg.config.ModelConfig`: its token
+    layout, GPT, audio and PetVAE sections) and its normalisation buffers."""
+    mc = s.config
+    lay, ac = mc.layout, mc.audio
+    t = mc.window
 
     def stats(tok, features: str) -> dict:
         return {
@@ -355,15 +348,15 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
         "hand": stats(
             s.hand,
             "6D rotations of 15 finger joints, then 20x3 keypoints 1..20 minus the wrist"
-            + (" (left hand, then right hand)" if cfg["hand"]["both"] else ""),
+            + (" (left hand, then right hand)" if lay.joint_hands else ""),
         ),
         "transl": stats(s.transl, "withers_xy - pelvis_xy"),
         "pet": stats(s.petvae, "20x3 dog pose relative to (withers_x, withers_y, 0)"),
         "applied": "inside the ONNX graphs (encoders normalise, decoders denormalise); listed for reference",
     }
     audio = {
-        "enabled": s.gpt.use_audio,
-        "features": cfg["audio"]["features"],
+        "enabled": mc.use_audio,
+        "features": ac.features,
         "sample_rate": SAMPLE_RATE,
         "n_fft": MEL["n_fft"],
         "hop": MEL["hop"],
@@ -379,24 +372,23 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
         "mel_norm": "slaney",
         "power": 2.0,
         "frames_per_window": mel_frames(t),
-        "pool": cfg["audio"]["pool"],
-        "memory_len": mel_frames(t) // cfg["audio"]["pool"],
-        "dropout": cfg["audio"]["dropout"],
+        "pool": ac.pool,
+        "memory_len": mel_frames(t) // ac.pool,
+        "dropout": ac.dropout,
         "silence_value": SILENCE,
-        "missing_audio": "silence" if cfg["audio"]["dropout"] > 0 else "error",
+        "missing_audio": "silence" if ac.dropout > 0 else "error",
     }
-    if cfg["audio"]["features"] == "precomputed":
-        ac = cfg["audio"]
-        n = audio_frames(cfg)
+    if ac.features == "precomputed":
+        n = mc.audio_frames
         audio.update(
             {
                 "features": "precomputed",
-                "feature_file": ac["feature_file"],
-                "feature_rate_hz": float(ac["feature_rate"]),
-                "window_rate_hz": window_rate(ac),
-                "feature_dim": ac["feature_dim"],
+                "feature_file": ac.feature_file,
+                "feature_rate_hz": float(ac.feature_rate),
+                "window_rate_hz": ac.window_rate_hz,
+                "feature_dim": ac.feature_dim,
                 "frames_per_window": n,
-                "memory_len": n // ac["pool"],
+                "memory_len": n // ac.pool,
                 "silence_value": 0.0,
             }
         )
@@ -420,7 +412,7 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
         ):
             audio.pop(k, None)
         audio["missing_audio"] = "error"
-    if s.gpt.use_audio:
+    if mc.use_audio:
         audio["normalisation"] = {
             "mean": [round(float(x), 7) for x in s.gpt.audio.mean],
             "std": [round(float(x), 7) for x in s.gpt.audio.std],
@@ -436,7 +428,7 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
     m = {
         "format": BUNDLE_FORMAT,
         "version": BUNDLE_VERSION,
-        "name": cfg["name"],
+        "name": mc.name,
         "opset": OPSET,
         "features_version": FEATURES_VERSION,
         "features": {
@@ -447,9 +439,9 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
         },
         "fps": FPS,
         "window": t,
-        "train_stride": cfg["data"]["stride"],
-        "downsampling": downsampling(cfg, "petvae"),
-        "tokens_per_stream": lay["tokens_per_stream"],
+        "train_stride": s.cfg["data"]["stride"],
+        "downsampling": lay.pet_downsampling,
+        "tokens_per_stream": lay.tokens_per_stream,
         "canonical_frame": {
             "origin": "human pelvis (SMPL joint 0) of the window's first frame, z set to 0",
             "facing": "left = (J[1]-J[2]) + (J[16]-J[17]) on the floor; forward = (left_y, -left_x); heading = atan2(forward)",
@@ -470,39 +462,23 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             "combine": "dog_canonical = pet + (pelvis_xy + transl, 0) per frame, pelvis = body positions[:, 0]",
             # pet_decoder output: with size_norm the pose of a dog whose bone lengths sum to
             # ref_size (m); scale it to the dog's own size (ipet generate: --dog / the session's dog)
-            "pet_frame": s.petvae.frame,
-            "size_norm": bool(s.petvae.size_norm),
+            "pet_frame": mc.petvae.frame,
+            "size_norm": bool(mc.petvae.size_norm),
             "ref_size": round(float(s.petvae.ref_size), 6),
         },
-        "tokens": {
-            "layout": [f"{s_}[0..{lay['stream_tokens'][s_]})" for s_ in lay["prefix_streams"]]
-            + ["bos", gen_desc],
-            "name": cfg["layout"],
-            "prefix_streams": lay["prefix_streams"],
-            "stream_tokens": lay["stream_tokens"],
-            "generated": lay["generated"],
-            "pet_per_transl": lay["pet_per_transl"],
-            "prefix_len": lay["prefix_len"],
-            "seq_len": lay["seq_len"],
-            "offsets": lay["offsets"],
-            "sizes": lay["sizes"],
-            "bos": lay["bos"],
-            "vocab": lay["vocab"],
-            "mask": "query i sees key j iff j <= i or (i < prefix_len and j < prefix_len)",
-            "heads": "the logits of a position predict the next token of `generated` (repeated): logits_transl where the next token is a translation token, logits_pet where it is a pet token",
-        },
+        "tokens": lay.manifest(),
         "gpt": {
-            "layers": s.gpt.nl,
-            "heads": s.gpt.heads,
-            "head_dim": s.gpt.dh,
-            "width": s.gpt.width,
-            "max_positions": lay["seq_len"],
+            "layers": mc.gpt.layers,
+            "heads": mc.gpt.heads,
+            "head_dim": mc.gpt.head_dim,
+            "width": mc.gpt.width,
+            "max_positions": lay.seq_len,
         },
         "audio": audio,
-        "sampling": {"top_k": cfg["gpt"]["top_k"], "temperature": cfg["gpt"]["temperature"]},
+        "sampling": {"top_k": mc.gpt.top_k, "temperature": mc.gpt.temperature},
         "normalisation": norm,
         "models": models,
-        "ablation": cfg["ablation"],
+        "ablation": asdict(mc.ablation),
     }
     if extra:
         m.update(extra)

@@ -98,12 +98,10 @@ class OnnxBundle:
         tr = self.run("transl_decoder", codes=tcodes)
         pose, bones = pet["pet"], pet["bone_lengths"]
         dog = man.get("dog", {})
-        if (
-            dog.get("size_norm") and "bones" in a
-        ):  # a ref_size dog -> the window's dog (System.generate does the same)
-            k = (np.asarray(a["bones"], np.float32).sum(-1) / np.float32(dog["ref_size"])).astype(
-                np.float32
-            )  # (B,)
+        if dog.get("size_norm") and "bones" in a:
+            # a ref_size dog -> the window's dog (System.generate does the same)
+            size = np.asarray(a["bones"], np.float32).sum(-1)  # (B,)
+            k = (size / np.float32(dog["ref_size"])).astype(np.float32)  # (B,)
             pose, bones = pose * k[:, None, None, None], bones * k[:, None]
         return {
             "transl_codes": tcodes,

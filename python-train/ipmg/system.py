@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .config import from_dict
+from .config import ModelConfig, from_dict
 from .features import HAND_WRIST, MEL, PELVIS
 from .models.gpt import IPMG
 from .models.tokenizer import PetVAE, body_tokenizer, hand_tokenizer, transl_tokenizer
@@ -62,14 +62,28 @@ def _t(a, device, dtype=torch.float32) -> torch.Tensor:
 
 
 class System(nn.Module):
+    """The four tokenizers and the GPT of a resolved config dict ``cfg``, built from its typed
+    view :attr:`config` (:class:`ipmg.config.ModelConfig`; re-derived when ``cfg`` is set)."""
+
     def __init__(self, cfg: dict):
         super().__init__()
         self.cfg = cfg
-        self.petvae = PetVAE(cfg)
-        self.body = body_tokenizer(cfg)
-        self.hand = hand_tokenizer(cfg)
-        self.transl = transl_tokenizer(cfg)
-        self.gpt = IPMG(cfg)
+        mc = self.config
+        self.petvae = PetVAE(mc.petvae)
+        self.body = body_tokenizer(mc.body)
+        self.hand = hand_tokenizer(mc.hand)
+        self.transl = transl_tokenizer(mc.transl)
+        self.gpt = IPMG(mc)
+
+    @property
+    def cfg(self) -> dict:
+        """The resolved config dict (saved in checkpoints)."""
+        return self._cfg
+
+    @cfg.setter
+    def cfg(self, cfg: dict) -> None:
+        self._cfg = cfg
+        self.config = ModelConfig.from_dict(cfg)
 
     # --- inputs of each tokenizer from window arrays (torch tensors) -------------------
     @staticmethod
@@ -88,7 +102,7 @@ class System(nn.Module):
         """Window arrays (torch) -> codes ``hand_left``, ``hand_right`` (or ``hands`` with
         ``hand.both``), ``body`` (B, N)."""
         body = self.body.encode(self.body_inputs(a))
-        if self.cfg["hand"]["both"]:
+        if self.config.layout.joint_hands:
             return {"hands": self.hand.encode(self.hand_inputs(a, None)), "body": body}
         return {
             "hand_left": self.hand.encode(self.hand_inputs(a, 0)),
@@ -143,9 +157,9 @@ class System(nn.Module):
         silence (the audio-dropout path)."""
         self.eval()
         dev = next(self.parameters()).device
-        g = self.cfg["gpt"]
-        top_k = g["top_k"] if top_k is None else top_k
-        temperature = g["temperature"] if temperature is None else temperature
+        g = self.config.gpt
+        top_k = g.top_k if top_k is None else top_k
+        temperature = g.temperature if temperature is None else temperature
         a = {k: _t(arrays[k], dev) for k in ("body_rot", "body_pos", "hand_rot", "hand_pos")}
         b = a["body_pos"].shape[0]
         codes = self.human_codes(a)
@@ -154,13 +168,12 @@ class System(nn.Module):
             if audio:
                 mel = _t(arrays["mel"], dev)
             else:
-                from .features import audio_frames
-
+                mc = self.config
                 mel = torch.full(
-                    (b, audio_frames(self.cfg), int(self.cfg["audio"]["feature_dim"])),
+                    (b, mc.audio_frames, int(mc.audio.feature_dim)),
                     silence_value(self.cfg),
                     device=dev,
-                )
+                )  # (B, M, F)
         rep = {k: v.repeat_interleave(samples, 0) for k, v in codes.items()}
         mel_r = None if mel is None else mel.repeat_interleave(samples, 0)
         gen = torch.Generator(device=dev)

@@ -23,23 +23,32 @@ Steps already done (their file exists) are reused with ``--resume``.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 import torch
 
 from .baselines import DiTBaseline, Seq2SeqBaseline
 from .baselines.kmeans import KMeansPetTokenizer
 from .baselines.variants import TABLES, VARIANTS, apply_overrides
-from .evaluation import EvalClips, EvalConfig, Evaluator, mpjpe, summarise, velocity_error
+from .config import load_config, load_section_config, model_config
+from .evaluation import EvalConfig, Evaluator, eval_clips, mpjpe, summarise, velocity_error
 from .evaluation.metrics import frechet_distance
+from .runutil import Dist, Logger, git_revision, write_json, write_text
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+__all__ = [
+    "Tables",
+    "TablesError",
+    "cli_main",
+    "eval_clips",
+    "load_section_config",
+    "markdown",
+    "orderings",
+    "reaction_cells",
+]
 
 #: column order and Markdown headers of the generation tables
 COLUMNS = [
@@ -77,56 +86,10 @@ def _log(msg: str) -> None:
     print(f"[ipmg tables {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
 
-def _write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=_jsonable) + "\n")
-    tmp.replace(path)
-
-
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-
-
-def _jsonable(o: Any) -> Any:
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))
-
-
 def _savez(path: Path, **arrays: np.ndarray) -> None:
     tmp = path.with_name(f".{path.stem}.tmp.npz")
     np.savez_compressed(tmp, **arrays)
     tmp.replace(path)
-
-
-def load_section_config(name: str, prefix: str) -> dict:
-    """``configs/<prefix>_<name>.toml`` (or a path) as a dict."""
-    p = Path(name)
-    if not p.exists():
-        p = CONFIG_DIR / f"{prefix}_{name}.toml"
-    if not p.exists():
-        raise TablesError(f"{p}: no such config; use `small`, `paper` or a TOML path")
-    with open(p, "rb") as f:
-        try:
-            return tomllib.load(f)
-        except tomllib.TOMLDecodeError as e:
-            raise TablesError(f"{p}: invalid TOML: {e}") from e
-
-
-def eval_clips(w: Any, dog_index: dict[str, int], dog: np.ndarray | None = None) -> EvalClips:
-    """Windows (:class:`ipmg.windows.Windows`) -> :class:`EvalClips`; ``dog`` replaces the motion."""
-    a = w.arrays
-    n, t = a["mask"].shape
-    hand = np.concatenate([a["hand_rot"].reshape(n, t, -1), a["hand_pos"].reshape(n, t, -1)], -1)
-    body = np.concatenate(
-        [a["body_rot"].reshape(n, t, -1)[:, :, 3:], a["body_pos"].reshape(n, t, -1)], -1
-    )
-    ids = np.array([dog_index[m["dog"]] for m in w.meta], np.int64)
-    return EvalClips(a["dog"] if dog is None else dog, a["mask"] > 0, ids, hand, body)
 
 
 class Tables:
@@ -145,8 +108,6 @@ class Tables:
         tables: list[str],
         overrides: list[str] | None = None,
     ) -> None:
-        from .config import load_config
-
         self.data, self.out, self.device, self.resume = Path(data), Path(out), device, resume
         self.tables = tables
         self.cfg = load_config(config, overrides)
@@ -226,7 +187,7 @@ class Tables:
             "val_gt_metrics": gt,
             "history_last": {k: v[-1] for k, v in ev.history.items()},
         }
-        _write_json(self.out / "evaluator.json", info)
+        write_json(self.out / "evaluator.json", info)
         _log(
             f"evaluator: val identity accuracy {acc:.3f}; GT R-precision hand {gt['rprec_hand']['mean']:.3f} body {gt['rprec_body']['mean']:.3f}"
         )
@@ -261,7 +222,7 @@ class Tables:
     def gpt_variant(self, key: str, full: Any, pet_tok: KMeansPetTokenizer | None = None) -> Any:
         """A System with the full run's tokenizers (or ``pet_tok``) and a GPT retrained under the variant's config."""
         from .system import System
-        from .train import Dist, Logger, encode_all, set_stats, train_gpt
+        from .train import encode_all, set_stats, train_gpt
 
         cfg = apply_overrides(self.cfg, VARIANTS[key].overrides)
         sysm = System(cfg).to(self.device)
@@ -300,9 +261,8 @@ class Tables:
         return sysm
 
     def kmeans_tokenizer(self) -> KMeansPetTokenizer:
-        from .config import downsampling
-
-        km = KMeansPetTokenizer(self.cfg["petvae"]["codebook"], downsampling(self.cfg, "petvae"))
+        pv = model_config(self.cfg).petvae
+        km = KMeansPetTokenizer(pv.codebook, pv.downsampling)
         path = self.out / "models" / "ipmg_no_petvae.pt"
         if self.resume and path.exists():
             km.load_state_dict(torch.load(path, map_location="cpu", weights_only=False)["kmeans"])
@@ -461,9 +421,9 @@ class Tables:
                 "gt_per_word": gt_rep["per_word"],
                 "gt_base_rate": gt_rep["base_rate_gt"],
             }
-            _write_json(self.out / "reaction.json", {"gt": gt_rep, **reactions})
-        _write_json(self.out / "tables.json", report)
-        _write_text(self.out / "tables.md", markdown(report))
+            write_json(self.out / "reaction.json", {"gt": gt_rep, **reactions})
+        write_json(self.out / "tables.json", report)
+        write_text(self.out / "tables.md", markdown(report))
         _log(f"wrote {self.out / 'tables.md'} and tables.json ({report['seconds']:.0f} s)")
         return report
 
@@ -483,9 +443,8 @@ class Tables:
         pet_rec = []
         for i in range(0, len(self.val_w), 64):
             pet = torch.as_tensor(a["pet"][i : i + 64], device=self.device)
-            size = torch.as_tensor(a["bones"][i : i + 64], device=self.device).sum(
-                -1
-            )  # (b,) the dog's own size
+            bones = torch.as_tensor(a["bones"][i : i + 64], device=self.device)  # (b, 20)
+            size = bones.sum(-1)  # (b,) the dog's own size
             pet_rec.append(petvae.reconstruct(pet, size)[0].cpu().numpy())
         rec = np.concatenate(pet_rec)
         dog_rec = rec + (a["dog"] - a["pet"])
@@ -730,9 +689,7 @@ def cli_main(argv: list[str]) -> int:
             tables,
             a.set,
         )
-        from .train import git_revision
-
-        _write_json(
+        write_json(
             tb.out / "run.json",
             {
                 "argv": ["ipmg", "tables", *argv],

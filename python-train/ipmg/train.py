@@ -11,11 +11,15 @@ run folder). Every rank builds the same initial model (same seed; the rank offse
 after that, for dropout), DDP averages the gradients, the EMA codebook statistics are
 all-reduced inside the quantizer and, since the codebook initialisation and dead-code resets draw
 encoder outputs of the rank's own batch, every tokenizer step ends by copying rank 0's buffers
-to all ranks (:meth:`Dist.sync_buffers`): the ranks hold bit-identical models after every step,
-so the GPT stage encodes its data with the same codebooks on every rank. The train losses in
-``metrics.json`` are means over the ranks. Debugging hook: ``IPMG_DUMP_PARAMS=folder`` makes
-every rank write its final state to ``folder/rank<R>.pt`` (:func:`dump_state`;
-``tests/test_distributed.py`` compares them).
+to all ranks (:meth:`ipmg.runutil.Dist.sync_buffers`): the ranks hold bit-identical models
+after every step, so the GPT stage encodes its data with the same codebooks on every rank. The
+train losses in ``metrics.json`` are means over the ranks. Debugging hook:
+``IPMG_DUMP_PARAMS=folder`` makes every rank write its final state to ``folder/rank<R>.pt``
+(:func:`dump_state`; ``tests/test_distributed.py`` compares them).
+
+Hyperparameters come from the typed view of the config (:func:`ipmg.config.model_config`); the
+schedule, :class:`~ipmg.runutil.Dist`, the logger and the atomic writes from
+:mod:`ipmg.runutil`.
 """
 
 from __future__ import annotations
@@ -23,8 +27,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import random
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -34,122 +36,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .config import downsampling
+from .config import TokenizerConfig, model_config
 from .features import BODY_WRISTS
 from .models.tokenizer import dog_bone_lengths
+from .runutil import Dist, Logger, git_revision, one_cycle, seed_everything, write_json, write_text
 from .system import SILENCE, System, body_world, save_system, silence_value
 from .windows import Windows, load_windows
 
-#: OneCycleLR needs pct_start * total_steps != 1 (it divides by the warm-up length minus one):
-#: tiny runs (a few windows, one epoch) get a schedule of at least this many steps, of which
-#: they use the first part.
-MIN_SCHEDULE_STEPS = 20
-
 STAGES = ("petvae", "body", "hand", "transl", "gpt")
-
-
-def seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
-
-
-def git_revision() -> str:
-    try:
-        root = Path(__file__).resolve().parents[2]
-        rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=False,
-        )
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "python-train"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=False,
-        )
-        if rev.returncode != 0:
-            return "unknown"
-        return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-class Dist:
-    """torchrun environment (WORLD_SIZE/RANK/LOCAL_RANK); a no-op for one process."""
-
-    def __init__(self, device: str):
-        self.world = int(os.environ.get("WORLD_SIZE", "1"))
-        self.rank = int(os.environ.get("RANK", "0"))
-        self.local = int(os.environ.get("LOCAL_RANK", "0"))
-        self.device = device
-        if self.world > 1:
-            backend = "nccl" if device.startswith("cuda") else "gloo"
-            torch.distributed.init_process_group(backend)
-            if device.startswith("cuda"):
-                torch.cuda.set_device(self.local)
-                self.device = f"cuda:{self.local}"
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-    def wrap(self, m: nn.Module) -> nn.Module:
-        if self.world > 1:
-            ids = [self.local] if self.device.startswith("cuda") else None
-            return nn.parallel.DistributedDataParallel(
-                m, device_ids=ids, find_unused_parameters=True
-            )
-        return m
-
-    def shard(self, idx: np.ndarray) -> np.ndarray:
-        """This rank's strided share; every rank gets the same count (collectives stay in step)."""
-        if self.world == 1:
-            return idx
-        n = len(idx) // self.world * self.world
-        return idx[:n][self.rank :: self.world]
-
-    def mean(self, x: float) -> float:
-        if self.world == 1:
-            return x
-        t = torch.tensor([x], device=self.device)
-        torch.distributed.all_reduce(t)
-        return float(t) / self.world
-
-    def mean_dict(self, d: dict[str, float]) -> dict[str, float]:
-        """Mean over the ranks of each value (every rank passes the same keys); one all-reduce."""
-        if self.world == 1 or not d:
-            return d
-        keys = sorted(d)
-        t = torch.tensor(
-            [float(d[k]) for k in keys], dtype=torch.float64, device=self.device
-        )  # (K,)
-        torch.distributed.all_reduce(t)
-        return {k: float(v) / self.world for k, v in zip(keys, t.tolist())}
-
-    @torch.no_grad()
-    def sync_buffers(self, m: nn.Module) -> None:
-        """Copy rank 0's buffers of ``m`` to every rank, one broadcast per dtype. The EMA
-        quantizer all-reduces its statistics, but its data-dependent initialisation and its
-        dead-code resets pick encoder outputs of this rank's batch with this rank's generator;
-        without this the codebooks of the ranks drift apart."""
-        if self.world == 1:
-            return
-        groups: dict[torch.dtype, list[torch.Tensor]] = {}
-        for b in m.buffers():
-            groups.setdefault(torch.uint8 if b.dtype == torch.bool else b.dtype, []).append(b)
-        for dtype, bufs in groups.items():
-            flat = torch.cat([b.reshape(-1).to(dtype) for b in bufs])  # (sum of numels,)
-            torch.distributed.broadcast(flat, 0)
-            off = 0
-            for b in bufs:
-                b.copy_(flat[off : off + b.numel()].view(b.shape).to(b.dtype))
-                off += b.numel()
 
 
 def _masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -162,9 +56,9 @@ class TokenizerLoss(nn.Module):
     """Reconstruction loss of one tokenizer: MSE per head on normalised features + beta
     commitment (+ for the PetVAE: bone loss on the decoded pose and the regressor)."""
 
-    def __init__(self, tok: nn.Module, name: str, cfg: dict):
+    def __init__(self, tok: nn.Module, name: str, config: TokenizerConfig):
         super().__init__()
-        self.tok, self.name, self.cfg = tok, name, cfg
+        self.tok, self.name, self.config = tok, name, config
 
     def forward(
         self, inputs: dict, mask: torch.Tensor, beta: float, bones: torch.Tensor | None = None
@@ -181,32 +75,28 @@ class TokenizerLoss(nn.Module):
         if self.name == "petvae" and getattr(self.tok, "frame", "canonical") == "dog":
             # the pose the way it is scored (canonical frame, heading composed back): a heading
             # error moves the tail and the hind paws by its angle times their distance
-            target = (
-                inputs["pet"] * self.tok.window_scale(inputs["pet"])[:, None, None, None]
-            )  # (B,T,20,3)
+            scale_w = self.tok.window_scale(inputs["pet"])  # (B,)
+            target = inputs["pet"] * scale_w[:, None, None, None]  # (B, T, 20, 3)
             scale = self.tok.std[:60].mean()  # mean per-coordinate spread of the local pose (m)
-            err = (self.tok.compose(out) - target).flatten(2) / scale  # (B,T,60)
+            err = (self.tok.compose(out) - target).flatten(2) / scale  # (B, T, 60)
             lc = _masked_mse(err, torch.zeros_like(err), mask)
             parts["rec_canonical"] = lc.detach()
             loss = loss + lc
         loss = loss + beta * vq["commit"]
         parts["commit"] = vq["commit"].detach()
         parts["perplexity"] = vq["perplexity"]
-        c = self.cfg[self.name]
-        if self.name == "petvae" and c["bone_loss"] and bones is not None:
-            pet = self.tok.denorm(
-                "pet", out["pet"]
-            )  # (B,T,20,3), bone lengths do not depend on the frame
-            bones = (
-                bones * self.tok.window_scale(inputs["pet"])[:, None]
-            )  # (B,20) at the encoder's size
+        c = self.config
+        if self.name == "petvae" and c.bone_loss and bones is not None:
+            # bone lengths do not depend on the frame
+            pet = self.tok.denorm("pet", out["pet"])  # (B, T, 20, 3)
+            bones = bones * self.tok.window_scale(inputs["pet"])[:, None]  # (B, 20) encoder's size
             bl = dog_bone_lengths(pet)
             lb = _masked_mse(bl, bones[:, None, :].expand_as(bl), mask)
             q = self.tok.vq.lookup(self.tok.vq.codes(_z.detach()))
             lr = F.mse_loss(self.tok.bones(q), bones)
             parts["bone"] = lb.detach()
             parts["bone_reg"] = lr.detach()
-            loss = loss + c["bone_weight"] * (lb + lr) * 100.0  # bone lengths in m; x100 ~ cm scale
+            loss = loss + c.bone_weight * (lb + lr) * 100.0  # bone lengths in m; x100 ~ cm scale
         return loss, parts
 
 
@@ -239,7 +129,7 @@ def set_stats(sysm: System, w: Windows) -> dict:
     for name in ("petvae", "body", "hand", "transl"):
         tok = getattr(sysm, name)
         feats = []
-        for inp, m in tokenizer_inputs(name, a, sysm.cfg["hand"]["both"]):
+        for inp, m in tokenizer_inputs(name, a, sysm.config.layout.joint_hands):
             tok.mean.zero_()
             tok.std.fill_(1.0)
             feats.append(tok.features(inp).permute(0, 2, 1)[m > 0])
@@ -273,57 +163,28 @@ def _autocast(device: str, amp: bool):
     return contextlib.nullcontext()
 
 
-class Logger:
-    def __init__(self, run: Path | None, quiet: bool = False):
-        self.run, self.quiet = run, quiet
-        self.t0 = time.time()
-
-    def __call__(self, rec: dict) -> None:
-        rec = {
-            "t": round(time.time() - self.t0, 2),
-            **{
-                k: (round(float(v), 6) if isinstance(v, (float, torch.Tensor, np.floating)) else v)
-                for k, v in rec.items()
-            },
-        }
-        if self.run is not None:
-            with open(self.run / "log.jsonl", "a") as f:
-                f.write(json.dumps(rec) + "\n")
-        if not self.quiet:
-            print(" ".join(f"{k}={v}" for k, v in rec.items()), file=sys.stderr, flush=True)
-
-
-def one_cycle(
-    opt: torch.optim.Optimizer, lr: float, steps: int
-) -> torch.optim.lr_scheduler.OneCycleLR:
-    """The one-cycle schedule of every stage (10 % warm-up), over at least
-    :data:`MIN_SCHEDULE_STEPS` steps."""
-    return torch.optim.lr_scheduler.OneCycleLR(
-        opt, max_lr=lr, total_steps=max(MIN_SCHEDULE_STEPS, steps), pct_start=0.1
-    )
-
-
 def train_tokenizer(
     sysm: System, name: str, train_w: Windows, cfg: dict, device: str, dist: Dist, log: Logger
 ) -> dict:
-    c = cfg[name]
+    mc = model_config(cfg)
+    c = mc.tokenizer(name)
     tok = getattr(sysm, name)
-    model = dist.wrap(TokenizerLoss(tok, name, cfg).to(device))
-    opt = torch.optim.AdamW(tok.parameters(), lr=c["lr"], weight_decay=0.0)
+    model = dist.wrap(TokenizerLoss(tok, name, c).to(device))
+    opt = torch.optim.AdamW(tok.parameters(), lr=c.lr, weight_decay=0.0)
     rng = np.random.default_rng(cfg["seed"] + STAGES.index(name))
-    epochs = int(c["epochs"])
-    steps_per_epoch = max(1, -(-len(train_w) // c["batch"]))
-    sched = one_cycle(opt, c["lr"], epochs * steps_per_epoch)
+    epochs = int(c.epochs)
+    steps_per_epoch = max(1, -(-len(train_w) // c.batch))
+    sched = one_cycle(opt, c.lr, epochs * steps_per_epoch)
     step = 0
     last: dict = {}
     tok.train()
     for ep in range(epochs):
-        beta = c["beta"] * min(1.0, (ep + 1) / max(1, c["beta_warmup_epochs"]))
-        for idx in _batches(len(train_w), c["batch"], rng, dist):
+        beta = c.beta * min(1.0, (ep + 1) / max(1, c.beta_warmup_epochs))
+        for idx in _batches(len(train_w), c.batch, rng, dist):
             a = _to(train_w.arrays, idx, device)
             loss = torch.zeros((), device=device)
             parts: dict = {}
-            for inp, m in tokenizer_inputs(name, a, cfg["hand"]["both"]):
+            for inp, m in tokenizer_inputs(name, a, mc.layout.joint_hands):
                 with _autocast(device, cfg["train"]["amp"]):
                     l, parts = model(inp, m, beta, a.get("bones"))
                 loss = loss + l
@@ -386,9 +247,8 @@ def tokenizer_errors(sysm: System, w: Windows, device: str, batch: int = 32) -> 
         bworld = body_world(blocal, broot)
         add("body_mpjpe_mm", (bworld - a["body_pos"]).norm(dim=-1).mean(-1) * 1000, m)
         add("body_root_mm", (bworld[:, :, 0] - a["body_pos"][:, :, 0]).norm(dim=-1) * 1000, m)
-        both = sysm.cfg["hand"].get("both", False)
         hands = []
-        if both:
+        if sysm.config.layout.joint_hands:
             hc = sysm.hand.encode(System.hand_inputs(a, None))
             hl = sysm.hand.denorm("pos", sysm.hand.decode_norm(hc)["pos"])
             hands = [(0, hl[:, :, :20]), (1, hl[:, :, 20:])]
@@ -450,8 +310,8 @@ def encode_all(sysm: System, w: Windows, device: str, batch: int = 64) -> dict[s
     525-token layout ``hands`` instead of the two hands and ``token_mask_transl`` (B, N / 2)."""
     sysm.eval()
     out: dict[str, list[np.ndarray]] = {}
-    down = downsampling(sysm.cfg, "petvae")
-    down_t = downsampling(sysm.cfg, "transl")
+    down = sysm.config.layout.pet_downsampling
+    down_t = sysm.config.layout.transl_downsampling
     for i in range(0, len(w), batch):
         a = _to(w.arrays, np.arange(i, min(i + batch, len(w))), device)
         codes = {**sysm.human_codes(a), **sysm.dog_codes(a)}
@@ -506,30 +366,30 @@ def _gpt_batch(
 def train_gpt(
     sysm: System, codes: dict, mel: np.ndarray, cfg: dict, device: str, dist: Dist, log: Logger
 ) -> dict:
-    g = cfg["gpt"]
+    g = model_config(cfg).gpt
     gpt = sysm.gpt
     model = dist.wrap(GPTLoss(gpt).to(device))
     decay = [p for n, p in gpt.named_parameters() if p.ndim >= 2 and "pos" not in n]
     no_decay = [p for n, p in gpt.named_parameters() if not (p.ndim >= 2 and "pos" not in n)]
     opt = torch.optim.AdamW(
         [
-            {"params": decay, "weight_decay": g["weight_decay"]},
+            {"params": decay, "weight_decay": g.weight_decay},
             {"params": no_decay, "weight_decay": 0.0},
         ],
-        lr=g["lr"],
+        lr=g.lr,
         betas=(0.9, 0.99),
     )
     n = len(codes["pet"])
     rng = np.random.default_rng(cfg["seed"] + 4)
-    epochs = int(g["epochs"])
-    spe = max(1, -(-n // g["batch"]))
-    sched = one_cycle(opt, g["lr"], epochs * spe)
+    epochs = int(g.epochs)
+    spe = max(1, -(-n // g.batch))
+    sched = one_cycle(opt, g.lr, epochs * spe)
     use_mel = mel if gpt.use_audio else None
     step = 0
     last: dict = {}
     gpt.train()
     for ep in range(epochs):
-        for idx in _batches(n, g["batch"], rng, dist):
+        for idx in _batches(n, g.batch, rng, dist):
             c, m, tm = _gpt_batch(
                 codes, use_mel, idx, device, cfg["audio"]["dropout"], rng, silence_value(cfg)
             )
@@ -566,12 +426,6 @@ def gpt_errors(sysm: System, codes: dict, mel: np.ndarray, device: str, batch: i
     return {f"val_{k}": v / max(1, n) for k, v in tot.items()}
 
 
-def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    tmp.replace(path)
-
-
 def _write_toml(path: Path, cfg: dict) -> None:
     def val(v):
         if isinstance(v, bool):
@@ -587,9 +441,7 @@ def _write_toml(path: Path, cfg: dict) -> None:
         if isinstance(v, dict):
             lines.append(f"\n[{k}]")
             lines += [f"{kk} = {val(vv)}" for kk, vv in v.items()]
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(path)
+    write_text(path, "\n".join(lines) + "\n")
 
 
 def train(
@@ -611,7 +463,7 @@ def train(
     if dist.main:
         (run / "checkpoints").mkdir(parents=True, exist_ok=True)
         _write_toml(run / "config.toml", cfg)
-        _write_json(
+        write_json(
             run / "run.json",
             {
                 "git": git_revision(),
@@ -643,7 +495,7 @@ def train(
         sysm = System(cfg).to(device)
         stats = set_stats(sysm, tr)
         if dist.main:
-            _write_json(run / "stats.json", stats)
+            write_json(run / "stats.json", stats)
     if dist.rank:
         seed_everything(
             cfg["seed"] + dist.rank
@@ -683,7 +535,7 @@ def train(
     metrics["seconds"] = round(time.time() - t0, 1)
     if dist.main:
         save_system(sysm, run / "model.pt", {"metrics": metrics})
-        _write_json(run / "metrics.json", metrics)
+        write_json(run / "metrics.json", metrics)
         log(
             {
                 "stage": "done",
@@ -735,10 +587,8 @@ def reaction_metrics(
     except (R.ReactionError, ValueError) as e:
         return {"skipped": str(e)}
     clf.save(run / "behaviour.pt")
-    _write_json(run / "reaction.json", rep)
-    tmp = run / ".reaction.md.tmp"
-    tmp.write_text(R.markdown(rep))
-    tmp.replace(run / "reaction.md")
+    write_json(run / "reaction.json", rep)
+    write_text(run / "reaction.md", R.markdown(rep))
     return {
         k: rep[k]
         for k in (

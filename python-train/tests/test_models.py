@@ -6,6 +6,7 @@ import numpy as np
 import torch
 from tiny import tiny_config
 
+from ipmg.config import model_config
 from ipmg.models.gpt import IPMG, vocab_layout
 from ipmg.models.tokenizer import EMAQuantizer, PetVAE, pet_from_dog_frame, pet_to_dog_frame, rot6d
 from ipmg.system import System
@@ -53,7 +54,7 @@ def test_ema_quantizer_nearest_codes_and_dead_code_reset() -> None:
 
 def test_tokenizer_shapes_and_bone_regressor() -> None:
     cfg = tiny_config()
-    pv = PetVAE(cfg)
+    pv = PetVAE(model_config(cfg).petvae)
     x = torch.randn(3, 120, 20, 3) * 0.2
     codes = pv.encode({"pet": x})
     assert codes.shape == (3, 30) and codes.dtype == torch.int64
@@ -85,7 +86,7 @@ def test_dog_frame_round_trip_and_heading_invariance() -> None:
     assert float(zero_local.abs().max()) == 0.0 and float(zero_heading.abs().max()) == 0.0
     cfg = tiny_config()
     cfg["petvae"]["frame"] = "dog"
-    pv = PetVAE(cfg)
+    pv = PetVAE(model_config(cfg).petvae)
     assert pv.dims == {"pet": 60, "heading": 2}
     with torch.no_grad():
         out, _ = pv.decode(pv.encode({"pet": pet[:, :48]}))
@@ -95,7 +96,7 @@ def test_dog_frame_round_trip_and_heading_invariance() -> None:
 def _gpt(**ab) -> tuple[IPMG, dict]:
     torch.manual_seed(1)
     cfg = tiny_config(**ab)
-    g = IPMG(cfg).eval()
+    g = IPMG(model_config(cfg)).eval()
     return g, cfg
 
 

@@ -106,7 +106,7 @@ def test_train_writes_a_run_folder_and_learns(tmp_path: Path, dataset: Path) -> 
 
 
 def test_one_cycle_schedule_survives_tiny_runs() -> None:
-    from ipmg.train import MIN_SCHEDULE_STEPS, one_cycle
+    from ipmg.runutil import MIN_SCHEDULE_STEPS, one_cycle
 
     # torch's OneCycleLR alone divides by zero at exactly 10 steps (pct_start 0.1)
     for steps in (1, 3, 10, 11, 500):

@@ -9,6 +9,9 @@ trajectory together): there is no PetVAE and no translation tokenizer in them.
 Human condition per frame: hand rotations + positions (216), body rotations without the root
 row + positions (69 + 72), and the log-mel averaged onto the motion frames (80). Frames are
 grouped into ``chunk`` consecutive frames per transformer token (4 = the tokenizers' 4x).
+
+Shape comments (here and in the baselines): N windows, T frames, S = T / c tokens of c =
+``chunk`` frames, D per-frame features, W model width, M log-mel frames.
 """
 
 from __future__ import annotations
@@ -36,11 +39,12 @@ def human_streams(w: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
             )
     n, t = w["mask"].shape
     hand = np.concatenate([w["hand_rot"].reshape(n, t, -1), w["hand_pos"].reshape(n, t, -1)], -1)
+    # (N, T, Db): body rotations without the root row, then positions
     body = np.concatenate(
         [w["body_rot"].reshape(n, t, -1)[:, :, 3:], w["body_pos"].reshape(n, t, -1)], -1
     )
-    mel = torch.from_numpy(np.ascontiguousarray(w["mel"], np.float32)).transpose(1, 2)  # (N,80,M)
-    audio = F.adaptive_avg_pool1d(mel, t).transpose(1, 2).numpy()
+    mel = torch.from_numpy(np.ascontiguousarray(w["mel"], np.float32)).transpose(1, 2)  # (N, 80, M)
+    audio = F.adaptive_avg_pool1d(mel, t).transpose(1, 2).numpy()  # (N, T, 80)
     return {
         "hand": hand.astype(np.float32),
         "body": body.astype(np.float32),
@@ -79,9 +83,9 @@ class Conditioner(nn.Module):
         self.proj = nn.Sequential(nn.Linear(d * chunk, width), nn.SiLU(), nn.Linear(width, width))
 
     def forward(self, streams: dict[str, torch.Tensor]) -> torch.Tensor:
-        x = torch.cat([streams[k] for k in self.use], -1)  # (N,T,D)
+        x = torch.cat([streams[k] for k in self.use], -1)  # (N, T, D)
         n, t, d = x.shape
-        return self.proj(x.reshape(n, t // self.chunk, self.chunk * d))
+        return self.proj(x.reshape(n, t // self.chunk, self.chunk * d))  # (N, S, W)
 
 
 def chunk(x: torch.Tensor, c: int) -> torch.Tensor:
@@ -91,14 +95,16 @@ def chunk(x: torch.Tensor, c: int) -> torch.Tensor:
 
 
 def unchunk(x: torch.Tensor, c: int) -> torch.Tensor:
+    """(N, T/c, c*D) -> (N, T, D)."""
     n, s, cd = x.shape
     return x.reshape(n, s * c, cd // c)
 
 
 def sinusoid(n: int, dim: int) -> torch.Tensor:
-    pos = torch.arange(n, dtype=torch.float32)[:, None]
-    i = torch.arange(0, dim, 2, dtype=torch.float32)
-    ang = pos / (10000 ** (i / dim))
+    """Sinusoidal position table (n, dim)."""
+    pos = torch.arange(n, dtype=torch.float32)[:, None]  # (n, 1)
+    i = torch.arange(0, dim, 2, dtype=torch.float32)  # (dim / 2,)
+    ang = pos / (10000 ** (i / dim))  # (n, dim / 2)
     out = torch.zeros(n, dim)
     out[:, 0::2] = torch.sin(ang)
     out[:, 1::2] = torch.cos(ang[:, : dim // 2])
@@ -139,12 +145,12 @@ def prepare_training(
     st = human_streams(w)
     m = np.asarray(w["mask"]) > 0
     norms = {k: Standardiser.fit(v, m) for k, v in st.items()}
-    dog = np.asarray(w["dog"], np.float32).reshape(n, t, 60)
+    dog = np.asarray(w["dog"], np.float32).reshape(n, t, 60)  # (N, T, 60)
     norms["dog"] = Standardiser.fit(dog, m)
     mask = torch.from_numpy(m)
     streams = {k: norms[k].fwd(torch.from_numpy(v)) * mask[..., None] for k, v in st.items()}
-    y = norms["dog"].fwd(torch.from_numpy(dog)) * mask[..., None]
-    pad = ~chunk(mask[..., None].float(), c).any(-1)
+    y = norms["dog"].fwd(torch.from_numpy(dog)) * mask[..., None]  # (N, T, 60)
+    pad = ~chunk(mask[..., None].float(), c).any(-1)  # (N, S) True = all-padding token
     dims = {k: v.shape[-1] for k, v in st.items()}
     return Prepared(n, t, c, dims, streams, mask, y, pad), norms
 
@@ -193,5 +199,5 @@ def train_loop(
 
 def masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean squared error over valid frames; pred/target (N,T,D), mask (N,T)."""
-    m = mask[..., None].to(pred.dtype)
+    m = mask[..., None].to(pred.dtype)  # (N, T, 1)
     return ((pred - target) ** 2 * m).sum() / (m.sum() * pred.shape[-1]).clamp_min(1.0)

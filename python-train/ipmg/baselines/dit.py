@@ -76,11 +76,12 @@ class DiTBlock(nn.Module):
         nn.init.zeros_(self.ada.bias)
 
     def forward(self, x: torch.Tensor, c: torch.Tensor, pad: torch.Tensor) -> torch.Tensor:
-        s1, b1, g1, s2, b2, g2 = self.ada(c)[:, None].chunk(6, -1)
-        h = self.n1(x) * (1 + s1) + b1
-        x = x + g1 * self.attn(h, h, h, key_padding_mask=pad, need_weights=False)[0]
-        h = self.n2(x) * (1 + s2) + b2
-        return x + g2 * self.mlp(h)
+        """x (N, S, W) tokens, c (N, W) time embedding, pad (N, S) -> (N, S, W)."""
+        s1, b1, g1, s2, b2, g2 = self.ada(c)[:, None].chunk(6, -1)  # (N, 1, W) each
+        h = self.n1(x) * (1 + s1) + b1  # (N, S, W)
+        x = x + g1 * self.attn(h, h, h, key_padding_mask=pad, need_weights=False)[0]  # (N, S, W)
+        h = self.n2(x) * (1 + s2) + b2  # (N, S, W)
+        return x + g2 * self.mlp(h)  # (N, S, W)
 
 
 class DiTNet(nn.Module):
@@ -105,10 +106,11 @@ class DiTNet(nn.Module):
         self.register_buffer("pos", sinusoid(max_tokens, w), persistent=False)
 
     def time_embedding(self, t: torch.Tensor) -> torch.Tensor:
+        """Diffusion steps (N,) -> (N, W)."""
         half = self.width // 2
         freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32) / half)
-        a = t.float()[:, None] * freqs[None]
-        return self.temb(torch.cat([torch.sin(a), torch.cos(a)], -1))
+        a = t.float()[:, None] * freqs[None]  # (N, W / 2)
+        return self.temb(torch.cat([torch.sin(a), torch.cos(a)], -1))  # (N, W)
 
     def forward(
         self,
@@ -119,13 +121,13 @@ class DiTNet(nn.Module):
         pad: torch.Tensor,
     ) -> torch.Tensor:
         """xt (N,S,60c) noisy tokens, t (N,) steps, cond (N,S,w), drop (N,) bool -> x0 (N,S,60c)."""
-        cond = torch.where(drop[:, None, None], self.null.expand_as(cond), cond)
-        h = self.inp(xt) + cond + self.pos[: xt.shape[1]]
-        c = self.time_embedding(t)
+        cond = torch.where(drop[:, None, None], self.null.expand_as(cond), cond)  # (N, S, W)
+        h = self.inp(xt) + cond + self.pos[: xt.shape[1]]  # (N, S, W)
+        c = self.time_embedding(t)  # (N, W)
         for b in self.blocks:
-            h = b(h, c, pad)
-        sh, sc = self.ada_f(c)[:, None].chunk(2, -1)
-        return self.out(self.nf(h) * (1 + sc) + sh)
+            h = b(h, c, pad)  # (N, S, W)
+        sh, sc = self.ada_f(c)[:, None].chunk(2, -1)  # (N, 1, W) each
+        return self.out(self.nf(h) * (1 + sc) + sh)  # (N, S, 60c)
 
 
 class DiTBaseline:
@@ -163,13 +165,13 @@ class DiTBaseline:
 
         def loss(idx: torch.Tensor, g: torch.Generator) -> torch.Tensor:
             b = idx.numel()
-            tt = torch.randint(1, steps + 1, (b,), generator=g)
-            noise = torch.randn(x0[idx].shape, generator=g)
-            a = ab[tt][:, None, None]
-            xt = a.sqrt() * x0[idx] + (1 - a).sqrt() * noise
-            drop = torch.rand(b, generator=g) < p_drop
-            cond = net.cond({k: v[idx] for k, v in streams.items()})
-            pred = unchunk(net(xt, tt, cond, drop, pad[idx]), c)
+            tt = torch.randint(1, steps + 1, (b,), generator=g)  # (b,)
+            noise = torch.randn(x0[idx].shape, generator=g)  # (b, S, 60c)
+            a = ab[tt][:, None, None]  # (b, 1, 1)
+            xt = a.sqrt() * x0[idx] + (1 - a).sqrt() * noise  # (b, S, 60c)
+            drop = torch.rand(b, generator=g) < p_drop  # (b,)
+            cond = net.cond({k: v[idx] for k, v in streams.items()})  # (b, S, W)
+            pred = unchunk(net(xt, tt, cond, drop, pad[idx]), c)  # (b, T, 60)
             return masked_mse(pred, y[idx], mask[idx])
 
         self.history = train_loop(net, n, self.cfg, seed, loss, log, "dit")
@@ -193,21 +195,21 @@ class DiTBaseline:
         out = []
         for s0 in range(0, n, batch):
             sl = slice(s0, s0 + batch)
-            pad = ~chunk(mask[sl, :, None].float(), c).any(-1)
-            cond = net.cond({kk: v[sl] for kk, v in streams.items()})
+            pad = ~chunk(mask[sl, :, None].float(), c).any(-1)  # (b, S)
+            cond = net.cond({kk: v[sl] for kk, v in streams.items()})  # (b, S, W)
             b, s = cond.shape[:2]
-            x = torch.randn(b, s, 60 * c, generator=g)
+            x = torch.randn(b, s, 60 * c, generator=g)  # (b, S, 60c)
             on = torch.zeros(b, dtype=torch.bool)
             for i in range(k):
                 t_now, t_next = int(sched[i]), int(sched[i + 1])
                 tt = torch.full((b,), t_now, dtype=torch.long)
-                x0c = net(x, tt, cond, on, pad)
-                x0u = net(x, tt, cond, ~on, pad)
+                x0c = net(x, tt, cond, on, pad)  # (b, S, 60c) conditional
+                x0u = net(x, tt, cond, ~on, pad)  # (b, S, 60c) unconditional
                 x0 = x0u + gsc * (x0c - x0u)
                 a_now, a_next = ab[t_now], ab[t_next]
-                eps = (x - a_now.sqrt() * x0) / (1 - a_now).sqrt().clamp_min(1e-6)
-                x = a_next.sqrt() * x0 + (1 - a_next).sqrt() * eps
-            y = unchunk(x, c)
+                eps = (x - a_now.sqrt() * x0) / (1 - a_now).sqrt().clamp_min(1e-6)  # (b, S, 60c)
+                x = a_next.sqrt() * x0 + (1 - a_next).sqrt() * eps  # (b, S, 60c)
+            y = unchunk(x, c)  # (b, T, 60)
             out.append(self.norms["dog"].inv(y).reshape(b, t, 20, 3).numpy())
         return np.concatenate(out).astype(np.float32)
 

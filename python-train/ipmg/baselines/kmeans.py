@@ -37,8 +37,8 @@ class KMeansPetTokenizer(nn.Module):
             raise ValueError(
                 f"window length {t} is not a multiple of the pet downsampling {self.down}"
             )
-        x = (pet.reshape(b, t, 60) - self.mean) / self.std
-        return x.reshape(b, t // self.down, self.down * 60)
+        x = (pet.reshape(b, t, 60) - self.mean) / self.std  # (B, T, 60)
+        return x.reshape(b, t // self.down, self.down * 60)  # (B, N, down*60)
 
     @torch.no_grad()
     def fit(
@@ -81,19 +81,18 @@ class KMeansPetTokenizer(nn.Module):
 
     @torch.no_grad()
     def encode(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
-        x = self._chunks(inputs["pet"].to(self.centroids.dtype))
+        x = self._chunks(inputs["pet"].to(self.centroids.dtype))  # (B, N, down*60)
         b, n, d = x.shape
-        return torch.cdist(x.reshape(b * n, d), self.centroids).argmin(1).reshape(b, n)
+        return torch.cdist(x.reshape(b * n, d), self.centroids).argmin(1).reshape(b, n)  # (B, N)
 
     @torch.no_grad()
     def decode(self, codes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         b, n = codes.shape
-        x = self.centroids[codes].reshape(b, n * self.down, 60) * self.std + self.mean
-        pet = x.reshape(b, n * self.down, 20, 3)
+        x = self.centroids[codes].reshape(b, n * self.down, 60) * self.std + self.mean  # (B, T, 60)
+        pet = x.reshape(b, n * self.down, 20, 3)  # (B, T, 20, 3)
         par = torch.tensor([q if q >= 0 else i for i, q in enumerate(DOG_PARENTS)])
-        bl = (pet - pet[:, :, par]).norm(dim=-1).median(dim=1).values * (
-            torch.arange(20) != WITHERS
-        )
+        bones = (pet - pet[:, :, par]).norm(dim=-1)  # (B, T, 20)
+        bl = bones.median(dim=1).values * (torch.arange(20) != WITHERS)  # (B, 20)
         return pet, bl
 
     def rescale(self, pet: torch.Tensor, size: torch.Tensor | None) -> torch.Tensor:

@@ -76,19 +76,21 @@ class Seq2SeqNet(nn.Module):
         )
 
     def encode(self, streams: dict[str, torch.Tensor], pad: torch.Tensor) -> torch.Tensor:
-        src = self.cond(streams)
-        src = src + self.pos[: src.shape[1]]
-        return self.tf.encoder(src, src_key_padding_mask=pad)
+        """Human streams (N, T, D_k), pad (N, S) -> memory (N, S, W)."""
+        src = self.cond(streams)  # (N, S, W)
+        src = src + self.pos[: src.shape[1]]  # (N, S, W)
+        return self.tf.encoder(src, src_key_padding_mask=pad)  # (N, S, W)
 
     def decode(self, memory: torch.Tensor, prev: torch.Tensor, pad: torch.Tensor) -> torch.Tensor:
         """prev (N, S, 60c): the tokens before each position (prev[:, 0] is ignored: start)."""
         n, s, _ = prev.shape
         tgt = torch.cat([self.start.expand(n, 1, -1), self.inp(prev[:, 1:])], 1) + self.pos[:s]
+        # tgt (N, S, W); causal (S, S) additive mask
         causal = nn.Transformer.generate_square_subsequent_mask(s, dtype=tgt.dtype)
         h = self.tf.decoder(
             tgt, memory, tgt_mask=causal, tgt_is_causal=True, memory_key_padding_mask=pad
-        )
-        return self.out(h)
+        )  # (N, S, W)
+        return self.out(h)  # (N, S, 60c)
 
 
 class Seq2SeqBaseline:
@@ -121,9 +123,9 @@ class Seq2SeqBaseline:
         net = self.net
 
         def loss(idx: torch.Tensor, _g: torch.Generator) -> torch.Tensor:
-            mem = net.encode({k: v[idx] for k, v in streams.items()}, pad[idx])
-            prev = torch.cat([torch.zeros_like(yc[idx, :1]), yc[idx, :-1]], 1)
-            pred = unchunk(net.decode(mem, prev, pad[idx]), c)
+            mem = net.encode({k: v[idx] for k, v in streams.items()}, pad[idx])  # (n, S, W)
+            prev = torch.cat([torch.zeros_like(yc[idx, :1]), yc[idx, :-1]], 1)  # (n, S, 60c)
+            pred = unchunk(net.decode(mem, prev, pad[idx]), c)  # (n, T, 60)
             return masked_mse(pred, y[idx], mask[idx])
 
         self.history = train_loop(net, n, self.cfg, seed, loss, log, "seq2seq")
@@ -141,14 +143,14 @@ class Seq2SeqBaseline:
         out = []
         for s0 in range(0, n, batch):
             sl = slice(s0, s0 + batch)
-            pad = ~chunk(mask[sl, :, None].float(), c).any(-1)
-            mem = net.encode({k: v[sl] for k, v in streams.items()}, pad)
+            pad = ~chunk(mask[sl, :, None].float(), c).any(-1)  # (b, S)
+            mem = net.encode({k: v[sl] for k, v in streams.items()}, pad)  # (b, S, W)
             b, steps = mem.shape[0], t // c
-            prev = torch.zeros(b, 1, 60 * c)
-            for s in range(steps):
-                nxt = net.decode(mem, prev, pad)[:, -1:]
-                prev = torch.cat([prev, nxt], 1)
-            y = unchunk(prev[:, 1:], c)
+            prev = torch.zeros(b, 1, 60 * c)  # (b, 1, 60c): the start slot
+            for _ in range(steps):
+                nxt = net.decode(mem, prev, pad)[:, -1:]  # (b, 1, 60c)
+                prev = torch.cat([prev, nxt], 1)  # (b, s + 1, 60c)
+            y = unchunk(prev[:, 1:], c)  # (b, T, 60)
             out.append(self.norms["dog"].inv(y).reshape(b, t, 20, 3).numpy())
         return np.concatenate(out).astype(np.float32)
 

@@ -4,13 +4,14 @@
 - :mod:`.features` — kinetic features (FID_k / Div_k);
 - :mod:`.nets` — the dog identity classifier (FID_s / Div_s) and the contrastive embedders
   (R-precision hand / body);
-- :mod:`.evaluator` — trains those networks on real clips and scores generated sets;
+- :mod:`.evaluator` — trains those networks on real clips and scores generated sets
+  (:func:`eval_clips`: windows -> clips);
 - :func:`cli_main` — ``ipmg eval``.
 """
 
 from __future__ import annotations
 
-from .evaluator import METRICS, EvalClips, EvalConfig, EvalError, Evaluator, summarise
+from .evaluator import METRICS, EvalClips, EvalConfig, EvalError, Evaluator, eval_clips, summarise
 from .features import kinetic_features
 from .metrics import diversity, frechet_distance, mean_ci95, mpjpe, r_precision, velocity_error
 
@@ -22,6 +23,7 @@ __all__ = [
     "Evaluator",
     "cli_main",
     "diversity",
+    "eval_clips",
     "frechet_distance",
     "kinetic_features",
     "mean_ci95",

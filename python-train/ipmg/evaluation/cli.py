@@ -15,7 +15,6 @@ IPMG config, val stride ``--val-stride``). ``--generated`` is an npz with ``dog`
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import fields
 from pathlib import Path
@@ -23,11 +22,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .evaluator import METRICS, EvalConfig, EvalError, Evaluator
+from ..config import load_config, load_section_config
+from ..runutil import write_json, write_text
+from .evaluator import METRICS, EvalConfig, EvalError, Evaluator, eval_clips
 
 
 def _windows(data: str, split: str, config: str, val_stride: int | None):
-    from ..config import load_config
     from ..data import load_dataset
     from ..windows import load_windows
 
@@ -40,8 +40,6 @@ def _windows(data: str, split: str, config: str, val_stride: int | None):
 
 
 def _eval_config(name: str, n_dogs: int) -> EvalConfig:
-    from ..tables import load_section_config
-
     raw = load_section_config(name, "eval")
     raw = dict(raw.get("eval", raw))
     known = {f.name for f in fields(EvalConfig)}
@@ -145,8 +143,6 @@ def main(argv: list[str]) -> int:
 
 
 def _fit(a: argparse.Namespace) -> int:
-    from ..tables import eval_clips
-
     tr, idx = _windows(a.data, "train", a.config, None)
     cfg = _eval_config(a.eval_config or a.config, len(idx))
     ev = Evaluator.fit(eval_clips(tr, idx), cfg, log=lambda m: print(m, file=sys.stderr))
@@ -162,9 +158,7 @@ def _fit(a: argparse.Namespace) -> int:
         _print(info["val_gt_metrics"])
     except ValueError as e:
         info["val"] = f"no validation windows: {e}"
-    tmp = out / ".evaluator.json.tmp"
-    tmp.write_text(json.dumps(info, indent=2) + "\n")
-    tmp.replace(out / "evaluator.json")
+    write_json(out / "evaluator.json", info)
     print(
         f"wrote {out / 'evaluator.pt'}; val identity accuracy {info.get('val_identity_accuracy', float('nan')):.3f}"
     )
@@ -172,8 +166,6 @@ def _fit(a: argparse.Namespace) -> int:
 
 
 def _score(a: argparse.Namespace) -> int:
-    from ..tables import eval_clips
-
     ev = Evaluator.load(a.evaluator)
     va, idx = _windows(a.data, "val", a.config, a.val_stride)
     ref = eval_clips(va, idx)
@@ -200,18 +192,11 @@ def _score(a: argparse.Namespace) -> int:
     summary = ev.score_runs(gens, ref, list(range(seeds)))
     _print(summary)
     if a.out:
-        path = Path(a.out)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(
-            json.dumps({"seeds": seeds, "val_windows": len(va), "metrics": summary}, indent=2)
-            + "\n"
-        )
-        tmp.replace(path)
+        write_json(Path(a.out), {"seeds": seeds, "val_windows": len(va), "metrics": summary})
     return 0
 
 
 def _reaction(a: argparse.Namespace) -> int:
-    from ..config import load_config
     from ..data import load_dataset
     from ..windows import load_windows
     from . import reaction as R
@@ -262,10 +247,8 @@ def _reaction(a: argparse.Namespace) -> int:
     md = R.markdown(rep)
     print(md)
     if out:
-        from ..tables import _write_json, _write_text
-
-        _write_json(out / "reaction.json", rep)
-        _write_text(out / "reaction.md", md)
+        write_json(out / "reaction.json", rep)
+        write_text(out / "reaction.md", md)
     return 0
 
 

@@ -22,7 +22,7 @@ import numpy as np
 import tomllib
 import torch
 
-from ..train import one_cycle
+from ..runutil import one_cycle
 from .features import kinetic_features
 from .metrics import diversity, frechet_distance, mean_ci95, r_precision
 from .nets import DogIdentityClassifier, Embedder, info_nce
@@ -87,6 +87,20 @@ class EvalClips:
             if missing:
                 raise EvalError(f"{path}: missing arrays {missing}; write it with EvalClips.save")
             return EvalClips(z["dog"], z["mask"], z["dog_id"], z["hand"], z["body"])
+
+
+def eval_clips(w: Any, dog_index: dict[str, int], dog: np.ndarray | None = None) -> EvalClips:
+    """Windows (:class:`ipmg.windows.Windows`) -> :class:`EvalClips`; ``dog`` replaces the motion."""
+    a = w.arrays
+    n, t = a["mask"].shape
+    hand = np.concatenate(
+        [a["hand_rot"].reshape(n, t, -1), a["hand_pos"].reshape(n, t, -1)], -1
+    )  # (N, T, Dh)
+    body = np.concatenate(
+        [a["body_rot"].reshape(n, t, -1)[:, :, 3:], a["body_pos"].reshape(n, t, -1)], -1
+    )  # (N, T, Db)
+    ids = np.array([dog_index[m["dog"]] for m in w.meta], np.int64)  # (N,)
+    return EvalClips(a["dog"] if dog is None else dog, a["mask"] > 0, ids, hand, body)
 
 
 @dataclass

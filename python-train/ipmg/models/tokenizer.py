@@ -9,6 +9,9 @@ one output head per stream. The PetVAE adds the Bone Length Regressor.
 Inputs and outputs are in the model's *raw* units (canonical metres, axis-angle); the
 per-feature normalisation statistics are buffers of the model, so exported graphs take raw
 features and return raw motion.
+
+Shape comments: B batch, T frames, C channels, D code size, N tokens (T / downsampling),
+J joints / keypoints.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..config import HandConfig, PetVAEConfig, TokenizerConfig
 from ..features import DOG_PARENTS, WITHERS
 
 
@@ -33,7 +37,7 @@ class RMSNorm(nn.Module):
             x
             * torch.rsqrt(x.pow(2).mean(dim=1, keepdim=True) + self.eps)
             * self.weight[None, :, None]
-        )
+        )  # (B, C, T)
 
 
 class ResBlock(nn.Module):
@@ -46,9 +50,9 @@ class ResBlock(nn.Module):
         self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.c1(F.silu(self.n1(x)))
-        h = self.c2(F.silu(self.n2(h)))
-        return self.skip(x) + h
+        h = self.c1(F.silu(self.n1(x)))  # (B, Cout, T)
+        h = self.c2(F.silu(self.n2(h)))  # (B, Cout, T)
+        return self.skip(x) + h  # (B, Cout, T)
 
 
 class Encoder(nn.Module):
@@ -71,7 +75,8 @@ class Encoder(nn.Module):
         self.out = nn.Conv1d(c, code_dim, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.out(F.silu(self.norm(self.body(self.inp(x)))))
+        h = self.body(self.inp(x))  # (B, C, N)
+        return self.out(F.silu(self.norm(h)))  # (B, D, N)
 
 
 class Upsample(nn.Module):
@@ -81,7 +86,7 @@ class Upsample(nn.Module):
         self.conv = nn.Conv1d(ch, ch, 3, padding=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.conv(torch.repeat_interleave(x, self.factor, dim=2))
+        return self.conv(torch.repeat_interleave(x, self.factor, dim=2))  # (B, C, T * factor)
 
 
 class Decoder(nn.Module):
@@ -114,8 +119,8 @@ class Decoder(nn.Module):
         )
 
     def forward(self, q: torch.Tensor) -> dict[str, torch.Tensor]:
-        h = self.body(self.inp(q))
-        return {k: head(h) for k, head in self.heads.items()}
+        h = self.body(self.inp(q))  # (B, C, T)
+        return {k: head(h) for k, head in self.heads.items()}  # (B, C_k, T) per head
 
 
 class EMAQuantizer(nn.Module):
@@ -145,23 +150,23 @@ class EMAQuantizer(nn.Module):
 
     def codes(self, z: torch.Tensor) -> torch.Tensor:
         """(B, D, N) -> (B, N) int64 nearest codes."""
-        flat = z.permute(0, 2, 1)  # B N D
+        flat = z.permute(0, 2, 1)  # (B, N, D)
         d = (
             flat.pow(2).sum(-1, keepdim=True)
             - 2.0 * flat @ self.embed.t()
             + self.embed.pow(2).sum(-1)[None, None, :]
-        )
-        return d.argmin(dim=-1)
+        )  # (B, N, K)
+        return d.argmin(dim=-1)  # (B, N)
 
     def lookup(self, codes: torch.Tensor) -> torch.Tensor:
         """(B, N) -> (B, D, N)."""
-        return F.embedding(codes, self.embed).permute(0, 2, 1)
+        return F.embedding(codes, self.embed).permute(0, 2, 1)  # (B, D, N)
 
     @torch.no_grad()
     def _update(self, flat: torch.Tensor, codes: torch.Tensor) -> None:
-        onehot = F.one_hot(codes, self.k).to(flat.dtype)
-        count = onehot.sum(0)
-        total = onehot.t() @ flat
+        onehot = F.one_hot(codes, self.k).to(flat.dtype)  # (M, K) for M valid vectors
+        count = onehot.sum(0)  # (K,)
+        total = onehot.t() @ flat  # (K, D)
         if torch.distributed.is_available() and torch.distributed.is_initialized():
             torch.distributed.all_reduce(count)
             torch.distributed.all_reduce(total)
@@ -176,13 +181,13 @@ class EMAQuantizer(nn.Module):
         self.ema_count.mul_(self.decay).add_(count, alpha=1 - self.decay)
         self.ema_sum.mul_(self.decay).add_(total, alpha=1 - self.decay)
         n = self.ema_count.sum()
-        smoothed = (self.ema_count + self.eps) / (n + self.k * self.eps) * n
-        self.embed.copy_(self.ema_sum / smoothed[:, None])
-        dead = self.ema_count < self.dead
+        smoothed = (self.ema_count + self.eps) / (n + self.k * self.eps) * n  # (K,)
+        self.embed.copy_(self.ema_sum / smoothed[:, None])  # (K, D)
+        dead = self.ema_count < self.dead  # (K,)
         nd = int(dead.sum())
         if nd:
             idx = torch.randint(0, flat.shape[0], (nd,), device=flat.device)
-            new = flat[idx]
+            new = flat[idx]  # (nd, D)
             self.embed[dead] = new
             self.ema_sum[dead] = new
             self.ema_count[dead] = 1.0
@@ -193,31 +198,31 @@ class EMAQuantizer(nn.Module):
         """z (B, D, N) -> straight-through quantized (B, D, N), codes (B, N), losses.
 
         ``weight`` (B, N) marks valid tokens for the EMA statistics and the commitment loss."""
-        codes = self.codes(z)
-        q = self.lookup(codes)
-        flat = z.permute(0, 2, 1).reshape(-1, self.dim)
+        codes = self.codes(z)  # (B, N)
+        q = self.lookup(codes)  # (B, D, N)
+        flat = z.permute(0, 2, 1).reshape(-1, self.dim)  # (B * N, D)
         w = (
             torch.ones(flat.shape[0], device=z.device)
             if weight is None
             else weight.reshape(-1).to(z.dtype)
-        )
+        )  # (B * N,)
         if self.training:
             keep = w > 0
             if bool(keep.any()):
                 self._update(flat[keep].detach().float(), codes.reshape(-1)[keep])
             q = self.lookup(codes)
-        err = (z - q.detach()).pow(2).mean(1).reshape(-1)
+        err = (z - q.detach()).pow(2).mean(1).reshape(-1)  # (B * N,)
         commit = (err * w).sum() / w.sum().clamp_min(1.0)
-        used = torch.bincount(codes.reshape(-1), minlength=self.k).float()
-        p = used / used.sum().clamp_min(1.0)
+        used = torch.bincount(codes.reshape(-1), minlength=self.k).float()  # (K,)
+        p = used / used.sum().clamp_min(1.0)  # (K,)
         perplexity = torch.exp(-(p * torch.log(p + 1e-10)).sum())
         return z + (q - z).detach(), codes, {"commit": commit, "perplexity": perplexity.detach()}
 
 
 def rot6d(aa: torch.Tensor) -> torch.Tensor:
     """Axis-angle (..., 3) -> first two columns of the rotation matrix (..., 6) (Rodrigues)."""
-    theta = torch.sqrt((aa * aa).sum(-1, keepdim=True) + 1e-12)
-    k = aa / theta
+    theta = torch.sqrt((aa * aa).sum(-1, keepdim=True) + 1e-12)  # (..., 1)
+    k = aa / theta  # (..., 3) unit axis
     kx, ky, kz = k[..., 0], k[..., 1], k[..., 2]
     c = torch.cos(theta[..., 0])
     s = torch.sin(theta[..., 0])
@@ -228,7 +233,7 @@ def rot6d(aa: torch.Tensor) -> torch.Tensor:
     r01 = kx * ky * v - kz * s
     r11 = c + ky * ky * v
     r21 = kx * s + ky * kz * v
-    return torch.stack([r00, r10, r20, r01, r11, r21], dim=-1)
+    return torch.stack([r00, r10, r20, r01, r11, r21], dim=-1)  # (..., 6)
 
 
 class VQTokenizer(nn.Module):
@@ -239,7 +244,7 @@ class VQTokenizer(nn.Module):
     Each stream is one decoder head. Normalisation: ``(x - mean) / std`` per feature.
     """
 
-    def __init__(self, streams: dict[str, tuple[str, tuple[int, ...]]], cfg: dict):
+    def __init__(self, streams: dict[str, tuple[str, tuple[int, ...]]], cfg: TokenizerConfig):
         super().__init__()
         self.streams = streams
         dims = {k: _feat_dim(kind, shape) for k, (kind, shape) in streams.items()}
@@ -248,17 +253,13 @@ class VQTokenizer(nn.Module):
         self.register_buffer("mean", torch.zeros(cin))
         self.register_buffer("std", torch.ones(cin))
         self.encoder = Encoder(
-            cin, cfg["base"], cfg["mults"], cfg["down"], cfg["res_blocks"], cfg["code_dim"]
+            cin, cfg.base, list(cfg.mults), list(cfg.down), cfg.res_blocks, cfg.code_dim
         )
-        self.vq = EMAQuantizer(
-            cfg["codebook"], cfg["code_dim"], cfg["ema_decay"], cfg["dead_threshold"]
-        )
+        self.vq = EMAQuantizer(cfg.codebook, cfg.code_dim, cfg.ema_decay, cfg.dead_threshold)
         self.decoder = Decoder(
-            dims, cfg["base"], cfg["mults"], cfg["down"], cfg["res_blocks"], cfg["code_dim"]
+            dims, cfg.base, list(cfg.mults), list(cfg.down), cfg.res_blocks, cfg.code_dim
         )
-        self.down = 1
-        for d in cfg["down"]:
-            self.down *= int(d)
+        self.down = cfg.downsampling
 
     def features(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Raw streams (B, T, ...) -> normalised features (B, C, T)."""
@@ -266,11 +267,11 @@ class VQTokenizer(nn.Module):
         for k, (kind, _shape) in self.streams.items():
             x = inputs[k]
             if kind == "rot":
-                x = rot6d(x)
-            parts.append(x.reshape(x.shape[0], x.shape[1], -1))
-        f = torch.cat(parts, dim=-1)
+                x = rot6d(x)  # (B, T, J, 6)
+            parts.append(x.reshape(x.shape[0], x.shape[1], -1))  # (B, T, C_k)
+        f = torch.cat(parts, dim=-1)  # (B, T, C)
         f = (f - self.mean) / self.std
-        return f.permute(0, 2, 1)
+        return f.permute(0, 2, 1)  # (B, C, T)
 
     def split(self, out: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Decoder heads (B, C_k, T) normalised -> per stream (B, T, C_k) normalised."""
@@ -284,7 +285,7 @@ class VQTokenizer(nn.Module):
                 break
             off += self.dims[k]
         d = self.dims[name]
-        y = x * self.std[off : off + d] + self.mean[off : off + d]
+        y = x * self.std[off : off + d] + self.mean[off : off + d]  # (B, T, C_k)
         kind, shape = self.streams[name]
         if kind == "rot":
             return y.reshape(y.shape[0], y.shape[1], shape[0], 6)
@@ -295,16 +296,18 @@ class VQTokenizer(nn.Module):
         return self.vq.codes(self.encoder(self.features(inputs)))
 
     def decode_norm(self, codes: torch.Tensor) -> dict[str, torch.Tensor]:
-        return self.split(self.decoder(self.vq.lookup(codes)))
+        return self.split(self.decoder(self.vq.lookup(codes)))  # (B, T, C_k) per stream
 
     def forward(self, inputs: dict[str, torch.Tensor], mask: torch.Tensor | None = None):
-        f = self.features(inputs)
-        z = self.encoder(f)
+        """Raw streams, frame mask (B, T) -> features (B, T, C), decoded streams (B, T, C_k)
+        normalised, codes (B, N), VQ losses, encoder output (B, D, N)."""
+        f = self.features(inputs)  # (B, C, T)
+        z = self.encoder(f)  # (B, D, N)
         tok_w = None
         if mask is not None:
-            tok_w = mask.reshape(mask.shape[0], -1, self.down).amax(-1)
-        q, codes, vq = self.vq(z, tok_w)
-        out = self.split(self.decoder(q))
+            tok_w = mask.reshape(mask.shape[0], -1, self.down).amax(-1)  # (B, N) valid tokens
+        q, codes, vq = self.vq(z, tok_w)  # (B, D, N), (B, N)
+        out = self.split(self.decoder(q))  # (B, T, C_k) per stream
         return f.permute(0, 2, 1), out, codes, vq, z
 
 
@@ -324,33 +327,33 @@ class BoneRegressor(nn.Module):
         self.register_buffer("scale", torch.ones(20))
 
     def forward(self, q: torch.Tensor) -> torch.Tensor:
-        h = q.mean(dim=2)
-        out = F.softplus(self.mlp(h)) * self.scale
-        root = torch.ones(20, device=q.device)
+        h = q.mean(dim=2)  # (B, D)
+        out = F.softplus(self.mlp(h)) * self.scale  # (B, 20)
+        root = torch.ones(20, device=q.device)  # (20,)
         root[WITHERS] = 0.0
         return out * root
 
 
-def body_tokenizer(cfg: dict) -> VQTokenizer:
+def body_tokenizer(cfg: TokenizerConfig) -> VQTokenizer:
     """SMPL body (``ipmg.system.body_features``): local rotations of joints 1..23
     (axis-angle), joints 1..23 relative to the pelvis, and the pelvis trajectory channel
     ``root`` (step x, step y, height) — three decoder heads."""
     return VQTokenizer(
-        {"rot": ("rot", (23, 3)), "pos": ("pos", (23, 3)), "root": ("pos", (3,))}, cfg["body"]
+        {"rot": ("rot", (23, 3)), "pos": ("pos", (23, 3)), "root": ("pos", (3,))}, cfg
     )
 
 
-def hand_tokenizer(cfg: dict) -> VQTokenizer:
+def hand_tokenizer(cfg: HandConfig) -> VQTokenizer:
     """MANO hand (``ipmg.system.hand_features``): 15 finger rotations and keypoints 1..20
     relative to the wrist; one hand at a time (shared by left and right), or both hands in
     one stream when ``hand.both`` (the 525-token layout)."""
-    k = 2 if cfg["hand"].get("both", False) else 1
-    return VQTokenizer({"rot": ("rot", (15 * k, 3)), "pos": ("pos", (20 * k, 3))}, cfg["hand"])
+    k = 2 if cfg.both else 1
+    return VQTokenizer({"rot": ("rot", (15 * k, 3)), "pos": ("pos", (20 * k, 3))}, cfg)
 
 
-def transl_tokenizer(cfg: dict) -> VQTokenizer:
+def transl_tokenizer(cfg: TokenizerConfig) -> VQTokenizer:
     """Pet-human relative translation (T, 2)."""
-    return VQTokenizer({"transl": ("pos", (2,))}, cfg["transl"])
+    return VQTokenizer({"transl": ("pos", (2,))}, cfg)
 
 
 class PetVAE(VQTokenizer):
@@ -362,15 +365,14 @@ class PetVAE(VQTokenizer):
     the decoder predicts both and composes them back (:func:`pet_from_dog_frame`), so a code
     means a posture whatever way the dog faces, and the exported graphs keep their interface."""
 
-    def __init__(self, cfg: dict):
-        frame = cfg["petvae"].get("frame", "canonical")
+    def __init__(self, cfg: PetVAEConfig):
         streams: dict[str, tuple[str, tuple[int, ...]]] = {"pet": ("pos", (20, 3))}
-        if frame == "dog":
+        if cfg.frame == "dog":
             streams["heading"] = ("pos", (2,))
-        super().__init__(streams, cfg["petvae"])
-        self.frame = frame
-        self.size_norm = bool(cfg["petvae"].get("size_norm", False))
-        self.bones = BoneRegressor(cfg["petvae"]["code_dim"])
+        super().__init__(streams, cfg)
+        self.frame = cfg.frame
+        self.size_norm = bool(cfg.size_norm)
+        self.bones = BoneRegressor(cfg.code_dim)
         #: size_norm: the mean dog size of the training windows (sum of 19 bone lengths, m)
         self.register_buffer("ref_size", torch.ones(()))
 
@@ -385,31 +387,31 @@ class PetVAE(VQTokenizer):
         that are not padding of the sum of the keypoint-to-parent distances."""
         if not self.size_norm:
             return torch.ones(pet.shape[0], device=pet.device, dtype=pet.dtype)
-        per_frame = dog_bone_lengths(pet).sum(-1)  # (B,T)
-        valid = (per_frame > 1e-4).to(pet.dtype)  # padding frames are all-zero poses
+        per_frame = dog_bone_lengths(pet).sum(-1)  # (B, T)
+        valid = (per_frame > 1e-4).to(pet.dtype)  # (B, T); padding frames are all-zero poses
         size = (per_frame * valid).sum(-1) / valid.sum(-1).clamp_min(1.0)  # (B,)
         return self.ref_size / size.clamp_min(1e-3)
 
     def features(self, inputs: dict[str, torch.Tensor]) -> torch.Tensor:
         pet = inputs["pet"]
         if self.size_norm:
-            pet = pet * self.window_scale(pet)[:, None, None, None]  # (B,T,20,3) at ref_size
+            pet = pet * self.window_scale(pet)[:, None, None, None]  # (B, T, 20, 3) at ref_size
         if self.frame == "dog":
-            local, heading = pet_to_dog_frame(pet)
+            local, heading = pet_to_dog_frame(pet)  # (B, T, 20, 3), (B, T, 2)
             return super().features({"pet": local, "heading": heading})
         return super().features({"pet": pet})
 
     def compose(self, out: dict[str, torch.Tensor]) -> torch.Tensor:
         """Normalised decoder heads -> canonical pet pose (B, T, 20, 3) m."""
-        pet = self.denorm("pet", out["pet"])  # (B,T,20,3)
+        pet = self.denorm("pet", out["pet"])  # (B, T, 20, 3)
         if self.frame == "dog":
-            pet = pet_from_dog_frame(pet, self.denorm("heading", out["heading"]))  # (B,T,20,3)
+            pet = pet_from_dog_frame(pet, self.denorm("heading", out["heading"]))  # (B, T, 20, 3)
         return pet
 
     def decode(self, codes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """codes (B, N) -> pet pose (B, T, 20, 3) m and bone lengths (B, 20) m (with
         ``size_norm``: of a dog of the reference size ``ref_size``; see :meth:`rescale`)."""
-        q = self.vq.lookup(codes)  # (B,D,N)
+        q = self.vq.lookup(codes)  # (B, D, N)
         return self.compose(self.split(self.decoder(q))), self.bones(q)
 
     @torch.no_grad()
@@ -418,7 +420,7 @@ class PetVAE(VQTokenizer):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Pet pose (B, T, 20, 3) through its codes -> the reconstructed pose and bone lengths
         (B, 20) of a dog of ``size`` (B,) m (sum of its bone lengths; see :meth:`rescale`)."""
-        rec, bones = self.decode(self.encode({"pet": pet}))  # (B,T,20,3), (B,20)
+        rec, bones = self.decode(self.encode({"pet": pet}))  # (B, T, 20, 3), (B, 20)
         return self.rescale(rec, size), self.rescale(bones[:, None, :, None], size)[:, 0, :, 0]
 
     def rescale(self, pet: torch.Tensor, size: torch.Tensor | None) -> torch.Tensor:
@@ -426,7 +428,7 @@ class PetVAE(VQTokenizer):
         bone lengths); unchanged without ``size_norm`` or without a size."""
         if not self.size_norm or size is None:
             return pet
-        return pet * (size / self.ref_size)[:, None, None, None]
+        return pet * (size / self.ref_size)[:, None, None, None]  # (B, T, 20, 3)
 
 
 #: AnimalPose index of the tail base (the heading is TailBase -> Withers on the floor)
@@ -437,23 +439,24 @@ def pet_to_dog_frame(pet: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Canonical pet pose (..., 20, 3) -> the pose rotated about z into the dog's heading
     (..., 20, 3) and the heading (cos, sin) (..., 2). No trigonometry (exports to any opset);
     an all-zero (padding) frame gives zeros."""
-    v = pet[..., WITHERS, :2] - pet[..., TAIL, :2]  # (...,2)
-    h = v * torch.rsqrt((v * v).sum(-1, keepdim=True) + 1e-8)  # (...,2) unit heading
-    c, s = h[..., 0:1], h[..., 1:2]  # (...,1) broadcast over the 20 keypoints
-    x, y, z = pet[..., 0], pet[..., 1], pet[..., 2]  # (...,20)
-    return torch.stack([c * x + s * y, -s * x + c * y, z], -1), h
+    v = pet[..., WITHERS, :2] - pet[..., TAIL, :2]  # (..., 2)
+    h = v * torch.rsqrt((v * v).sum(-1, keepdim=True) + 1e-8)  # (..., 2) unit heading
+    c, s = h[..., 0:1], h[..., 1:2]  # (..., 1) broadcast over the 20 keypoints
+    x, y, z = pet[..., 0], pet[..., 1], pet[..., 2]  # (..., 20)
+    return torch.stack([c * x + s * y, -s * x + c * y, z], -1), h  # (..., 20, 3), (..., 2)
 
 
 def pet_from_dog_frame(local: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
     """Inverse of :func:`pet_to_dog_frame`: (..., 20, 3), (..., 2) (any length) -> (..., 20, 3)."""
-    h = heading * torch.rsqrt((heading * heading).sum(-1, keepdim=True) + 1e-8)  # (...,2)
-    c, s = h[..., 0:1], h[..., 1:2]
-    x, y, z = local[..., 0], local[..., 1], local[..., 2]  # (...,20)
-    return torch.stack([c * x - s * y, s * x + c * y, z], -1)
+    h = heading * torch.rsqrt((heading * heading).sum(-1, keepdim=True) + 1e-8)  # (..., 2)
+    c, s = h[..., 0:1], h[..., 1:2]  # (..., 1)
+    x, y, z = local[..., 0], local[..., 1], local[..., 2]  # (..., 20)
+    return torch.stack([c * x - s * y, s * x + c * y, z], -1)  # (..., 20, 3)
 
 
 def dog_bone_lengths(kp: torch.Tensor) -> torch.Tensor:
     """(..., 20, 3) -> (..., 20) keypoint-to-parent distances (0 for the withers)."""
     par = [p if p >= 0 else i for i, p in enumerate(DOG_PARENTS)]
-    d = kp - kp[..., par, :]
-    return torch.sqrt((d * d).sum(-1) + 1e-12) * (torch.arange(20, device=kp.device) != WITHERS)
+    d = kp - kp[..., par, :]  # (..., 20, 3)
+    dist = torch.sqrt((d * d).sum(-1) + 1e-12)  # (..., 20)
+    return dist * (torch.arange(20, device=kp.device) != WITHERS)  # (..., 20), 0 at the withers
