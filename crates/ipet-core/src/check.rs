@@ -148,10 +148,7 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
     let audio_seconds = match &info.audio {
         Some(audio) if dir.join(&audio.file).exists() => {
             let ap = dir.join(&audio.file);
-            let r = hound::WavReader::open(&ap).map_err(|e| {
-                CoreError::Invalid(format!("{}: not a readable WAV file ({e})", ap.display()))
-            })?;
-            let spec = r.spec();
+            let spec = crate::audio::wav_info(&ap)?;
             if spec.sample_rate != audio.sample_rate {
                 return Err(CoreError::field(
                     &st,
@@ -164,7 +161,7 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
                     ),
                 ));
             }
-            Some(r.duration() as f64 / spec.sample_rate as f64)
+            Some(spec.seconds())
         }
         Some(audio) => {
             return Err(CoreError::field(

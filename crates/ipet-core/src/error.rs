@@ -32,6 +32,10 @@ pub enum CoreError {
         key: String,
         message: String,
     },
+    /// An input file is wrong in a way the other variants do not name (the message says what
+    /// to do).
+    #[error("{path}: {message}")]
+    Input { path: PathBuf, message: String },
     /// The operation is not supported for this input.
     #[error("{path}: {message}")]
     Unsupported { path: PathBuf, message: String },

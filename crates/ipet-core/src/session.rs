@@ -5,11 +5,18 @@
 //! <dataset>/sessions/<id>/session.toml
 //! <dataset>/sessions/<id>/calibration.toml
 //! <dataset>/sessions/<id>/keypoints2d/<camera>.npz
-//! <dataset>/sessions/<id>/masks/<camera>.npz
+//! <dataset>/sessions/<id>/masks/<camera>.npz        (or masks/<camera>/<frame>.png)
 //! <dataset>/sessions/<id>/audio.wav
 //! <dataset>/sessions/<id>/videos/<camera>.mp4        (optional)
-//! <dataset>/sessions/<id>/gt/{dog,human,observations}.npz, gt/sync.toml
+//! <dataset>/sessions/<id>/sync.toml                  (ipet sync)
+//! <dataset>/sessions/<id>/triangulated/<skeleton>.npz (ipet triangulate)
+//! <dataset>/sessions/<id>/fit/<skeleton>.npz         (ipet fit)
+//! <dataset>/sessions/<id>/generated/<method>.npz     (ipet generate)
+//! <dataset>/sessions/<id>/gt/{dog,human,observations}.npz, gt/sync.toml (synthetic only)
 //! ```
+//!
+//! [`SessionPaths`] is the one owner of these names; [`gt_source`] says which ground-truth
+//! file and array belong to which skeleton.
 
 use crate::error::{CoreError, Result};
 use crate::fsutil;
@@ -245,7 +252,8 @@ impl DatasetInfo {
     }
 }
 
-/// Paths inside one session folder.
+/// Paths inside one session folder: the one place that knows the layout of
+/// `docs/FORMATS.md` (every stage reads and writes through it).
 #[derive(Debug, Clone)]
 pub struct SessionPaths {
     pub root: PathBuf,
@@ -255,27 +263,92 @@ impl SessionPaths {
     pub fn new(root: impl Into<PathBuf>) -> Self {
         Self { root: root.into() }
     }
+    /// `session.toml`.
     pub fn session_toml(&self) -> PathBuf {
         self.root.join("session.toml")
     }
+    /// `calibration.toml` (anipose format).
     pub fn calibration(&self) -> PathBuf {
         self.root.join("calibration.toml")
     }
+    /// `sync.toml`, written by `ipet sync`.
+    pub fn sync_toml(&self) -> PathBuf {
+        self.root.join("sync.toml")
+    }
+    /// `keypoints2d/<camera>.npz`.
     pub fn keypoints2d(&self, camera: &str) -> PathBuf {
         self.root.join("keypoints2d").join(format!("{camera}.npz"))
     }
+    /// `masks/<camera>.npz` (all frames in one array).
     pub fn mask(&self, camera: &str) -> PathBuf {
         self.root.join("masks").join(format!("{camera}.npz"))
     }
+    /// `masks/<camera>/`: one binary PNG per frame (real recordings; see [`crate::mask_png`]).
+    pub fn mask_png_dir(&self, camera: &str) -> PathBuf {
+        self.root.join("masks").join(camera)
+    }
+    /// `audio.wav`, the glasses microphone.
     pub fn audio(&self) -> PathBuf {
         self.root.join("audio.wav")
     }
+    /// `videos/<camera>.mp4`.
     pub fn video(&self, camera: &str) -> PathBuf {
         self.root.join("videos").join(format!("{camera}.mp4"))
     }
+    /// `gt/<name>` (synthetic sessions only).
     pub fn gt(&self, name: &str) -> PathBuf {
         self.root.join("gt").join(name)
     }
+    /// The ground-truth file and array of a skeleton (see [`gt_source`]), when the skeleton
+    /// has one.
+    pub fn gt_of(&self, skeleton: &str) -> Option<(PathBuf, &'static str)> {
+        gt_source(skeleton).map(|g| (self.gt(g.file), g.key))
+    }
+    /// `triangulated/`.
+    pub fn triangulated_dir(&self) -> PathBuf {
+        self.root.join("triangulated")
+    }
+    /// `triangulated/<skeleton>.npz`, written by `ipet triangulate`.
+    pub fn triangulated(&self, skeleton: &str) -> PathBuf {
+        self.triangulated_dir().join(format!("{skeleton}.npz"))
+    }
+    /// `fit/`.
+    pub fn fit_dir(&self) -> PathBuf {
+        self.root.join("fit")
+    }
+    /// `fit/<skeleton>.npz`, written by `ipet fit`.
+    pub fn fit(&self, skeleton: &str) -> PathBuf {
+        self.fit_dir().join(format!("{skeleton}.npz"))
+    }
+    /// `generated/`.
+    pub fn generated_dir(&self) -> PathBuf {
+        self.root.join("generated")
+    }
+    /// `generated/<method>.npz`, written by `ipet generate` (`ipmg`) or other methods.
+    pub fn generated(&self, method: &str) -> PathBuf {
+        self.generated_dir().join(format!("{method}.npz"))
+    }
+}
+
+/// Where the ground truth of a built-in skeleton lives in a synthetic session's `gt/`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GtSource {
+    /// File name inside `gt/`.
+    pub file: &'static str,
+    /// Array key in that file, shape `(frames, joints, 3)` (m, world).
+    pub key: &'static str,
+}
+
+/// The ground-truth file and key of a skeleton: `dog` → `dog.npz` `keypoints`, `body` →
+/// `human.npz` `joints`, `hands` → `human.npz` `hands`; `None` for other skeletons.
+pub fn gt_source(skeleton: &str) -> Option<GtSource> {
+    let (file, key) = match skeleton {
+        "dog" => ("dog.npz", "keypoints"),
+        "body" => ("human.npz", "joints"),
+        "hands" => ("human.npz", "hands"),
+        _ => return None,
+    };
+    Some(GtSource { file, key })
 }
 
 /// Keys and trailing shapes of a `keypoints2d/<camera>.npz` file.
@@ -284,6 +357,32 @@ pub const KEYPOINTS2D_KEYS: [(&str, usize); 3] = [("dog", 20), ("body", 24), ("h
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn session_paths_follow_the_layout() {
+        let p = SessionPaths::new("/d/s1");
+        assert_eq!(
+            p.triangulated("dog"),
+            Path::new("/d/s1/triangulated/dog.npz")
+        );
+        assert_eq!(p.fit("body"), Path::new("/d/s1/fit/body.npz"));
+        assert_eq!(p.generated("ipmg"), Path::new("/d/s1/generated/ipmg.npz"));
+        assert_eq!(p.mask_png_dir("cam01"), Path::new("/d/s1/masks/cam01"));
+        assert_eq!(p.sync_toml(), Path::new("/d/s1/sync.toml"));
+        assert_eq!(
+            p.gt_of("body"),
+            Some((PathBuf::from("/d/s1/gt/human.npz"), "joints"))
+        );
+        assert_eq!(
+            p.gt_of("hands"),
+            Some((PathBuf::from("/d/s1/gt/human.npz"), "hands"))
+        );
+        assert_eq!(
+            p.gt_of("dog"),
+            Some((PathBuf::from("/d/s1/gt/dog.npz"), "keypoints"))
+        );
+        assert_eq!(p.gt_of("horse"), None);
+    }
 
     #[test]
     fn session_toml_errors_have_line_numbers() {

@@ -62,8 +62,109 @@ pub const DOG_TABLE7_PARENTS: [Option<usize>; 20] = [
     Some(15),
 ];
 
+/// Index constants of the dog keypoints, next to their names in [`DOG_JOINTS`] (Table 7,
+/// AnimalPose order).
+pub mod dog {
+    /// Number of dog keypoints.
+    pub const COUNT: usize = 20;
+    /// `L_Eye`.
+    pub const L_EYE: usize = 0;
+    /// `R_Eye`.
+    pub const R_EYE: usize = 1;
+    /// `L_EarBase`.
+    pub const L_EAR_BASE: usize = 2;
+    /// `R_EarBase`.
+    pub const R_EAR_BASE: usize = 3;
+    /// `Nose`.
+    pub const NOSE: usize = 4;
+    /// `Throat`.
+    pub const THROAT: usize = 5;
+    /// `TailBase`.
+    pub const TAIL_BASE: usize = 6;
+    /// `Withers`.
+    pub const WITHERS: usize = 7;
+    /// `L_F_Knee`.
+    pub const L_F_KNEE: usize = 8;
+    /// `R_F_Knee`.
+    pub const R_F_KNEE: usize = 9;
+    /// `L_B_Knee`.
+    pub const L_B_KNEE: usize = 10;
+    /// `R_B_Knee`.
+    pub const R_B_KNEE: usize = 11;
+    /// `L_F_Elbow`.
+    pub const L_F_ELBOW: usize = 12;
+    /// `R_F_Elbow`.
+    pub const R_F_ELBOW: usize = 13;
+    /// `L_B_Elbow`.
+    pub const L_B_ELBOW: usize = 14;
+    /// `R_B_Elbow`.
+    pub const R_B_ELBOW: usize = 15;
+    /// `L_F_Paw`.
+    pub const L_F_PAW: usize = 16;
+    /// `R_F_Paw`.
+    pub const R_F_PAW: usize = 17;
+    /// `L_B_Paw`.
+    pub const L_B_PAW: usize = 18;
+    /// `R_B_Paw`.
+    pub const R_B_PAW: usize = 19;
+}
+
 /// Index of the dog's root keypoint, Withers.
-pub const DOG_WITHERS: usize = 7;
+pub const DOG_WITHERS: usize = dog::WITHERS;
+
+/// Index constants of the SMPL body joints, next to their names in [`SMPL_JOINTS`].
+pub mod smpl {
+    /// Number of SMPL body joints.
+    pub const COUNT: usize = 24;
+    /// `pelvis`.
+    pub const PELVIS: usize = 0;
+    /// `left_hip`.
+    pub const L_HIP: usize = 1;
+    /// `right_hip`.
+    pub const R_HIP: usize = 2;
+    /// `spine1`.
+    pub const SPINE1: usize = 3;
+    /// `left_knee`.
+    pub const L_KNEE: usize = 4;
+    /// `right_knee`.
+    pub const R_KNEE: usize = 5;
+    /// `spine2`.
+    pub const SPINE2: usize = 6;
+    /// `left_ankle`.
+    pub const L_ANKLE: usize = 7;
+    /// `right_ankle`.
+    pub const R_ANKLE: usize = 8;
+    /// `spine3`.
+    pub const SPINE3: usize = 9;
+    /// `left_foot`.
+    pub const L_FOOT: usize = 10;
+    /// `right_foot`.
+    pub const R_FOOT: usize = 11;
+    /// `neck`.
+    pub const NECK: usize = 12;
+    /// `left_collar`.
+    pub const L_COLLAR: usize = 13;
+    /// `right_collar`.
+    pub const R_COLLAR: usize = 14;
+    /// `head`.
+    pub const HEAD: usize = 15;
+    /// `left_shoulder`.
+    pub const L_SHOULDER: usize = 16;
+    /// `right_shoulder`.
+    pub const R_SHOULDER: usize = 17;
+    /// `left_elbow`.
+    pub const L_ELBOW: usize = 18;
+    /// `right_elbow`.
+    pub const R_ELBOW: usize = 19;
+    /// `left_wrist`.
+    pub const L_WRIST: usize = 20;
+    /// `right_wrist`.
+    pub const R_WRIST: usize = 21;
+    /// `left_hand`.
+    pub const L_HAND: usize = 22;
+    /// `right_hand`.
+    pub const R_HAND: usize = 23;
+}
 
 /// SMPL's 24 body joint names in SMPL order.
 pub const SMPL_JOINTS: [&str; 24] = [
@@ -123,6 +224,14 @@ pub const MANO_JOINTS: [&str; 21] = [
     "ring_tip",
     "pinky_tip",
 ];
+
+/// Index constants of the MANO hand keypoints, next to their names in [`MANO_JOINTS`].
+pub mod mano {
+    /// Keypoints per hand (16 joints + 5 tips).
+    pub const COUNT: usize = 21;
+    /// `wrist`, the root.
+    pub const WRIST: usize = 0;
+}
 
 /// Parents of [`MANO_JOINTS`], -1 for the wrist.
 pub const MANO_PARENTS: [i32; 21] = [
@@ -489,6 +598,26 @@ pub(crate) fn one_line(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn index_constants_name_the_joints() {
+        assert_eq!(DOG_JOINTS.len(), dog::COUNT);
+        assert_eq!(DOG_JOINTS[dog::WITHERS], "Withers");
+        assert_eq!(DOG_JOINTS[dog::TAIL_BASE], "TailBase");
+        assert_eq!(DOG_JOINTS[dog::NOSE], "Nose");
+        assert_eq!(DOG_JOINTS[dog::THROAT], "Throat");
+        assert_eq!(DOG_JOINTS[dog::R_B_PAW], "R_B_Paw");
+        assert_eq!(DOG_JOINTS[dog::L_EAR_BASE], "L_EarBase");
+        assert_eq!(SMPL_JOINTS.len(), smpl::COUNT);
+        assert_eq!(SMPL_JOINTS[smpl::PELVIS], "pelvis");
+        assert_eq!(SMPL_JOINTS[smpl::NECK], "neck");
+        assert_eq!(SMPL_JOINTS[smpl::HEAD], "head");
+        assert_eq!(SMPL_JOINTS[smpl::L_WRIST], "left_wrist");
+        assert_eq!(SMPL_JOINTS[smpl::R_HAND], "right_hand");
+        assert_eq!(MANO_JOINTS.len(), mano::COUNT);
+        assert_eq!(MANO_JOINTS[mano::WRIST], "wrist");
+        assert_eq!(Skeleton::dog().roots(), vec![dog::WITHERS]);
+    }
 
     #[test]
     fn dog_matches_table7() {

@@ -59,18 +59,16 @@ pub mod behaviour {
 /// contact moves more than 2 cm in one frame.
 pub const FOOT_SLIDE_BOUND: (f64, f64) = (0.02, 0.02);
 
-/// Keypoint indices (AnimalPose order).
+/// Keypoint indices (AnimalPose order): the names of `ipet_core::skeleton::dog`, plus the legs.
 mod kp {
-    pub const L_EYE: usize = 0;
-    pub const R_EYE: usize = 1;
-    pub const L_EAR: usize = 2;
-    pub const R_EAR: usize = 3;
-    pub const NOSE: usize = 4;
-    pub const THROAT: usize = 5;
-    pub const TAIL: usize = 6;
-    pub const WITHERS: usize = 7;
+    pub use ipet_core::skeleton::dog::*;
     /// Per leg (LF, RF, LB, RB): upper joint, middle joint, paw.
-    pub const LEGS: [[usize; 3]; 4] = [[8, 12, 16], [9, 13, 17], [10, 14, 18], [11, 15, 19]];
+    pub const LEGS: [[usize; 3]; 4] = [
+        [L_F_KNEE, L_F_ELBOW, L_F_PAW],
+        [R_F_KNEE, R_F_ELBOW, R_F_PAW],
+        [L_B_KNEE, L_B_ELBOW, L_B_PAW],
+        [R_B_KNEE, R_B_ELBOW, R_B_PAW],
+    ];
 }
 
 /// The dog's fixed dimensions, derived from its [`DogBody`].
@@ -726,17 +724,27 @@ pub fn rest_pose(shape: &DogShape) -> [Vector3<f64>; 20] {
     let h = shape.h;
     let mut p = [Vector3::zeros(); 20];
     p[kp::WITHERS] = Vector3::new(0.0, 0.0, h);
-    p[kp::TAIL] = p[kp::WITHERS] + Vector3::new(-shape.back, 0.0, -0.07 * h);
+    p[kp::TAIL_BASE] = p[kp::WITHERS] + Vector3::new(-shape.back, 0.0, -0.07 * h);
     p[kp::THROAT] = p[kp::WITHERS] + shape.neck;
-    for (k, idx) in [kp::L_EYE, kp::R_EYE, kp::L_EAR, kp::R_EAR, kp::NOSE]
-        .iter()
-        .enumerate()
+    for (k, idx) in [
+        kp::L_EYE,
+        kp::R_EYE,
+        kp::L_EAR_BASE,
+        kp::R_EAR_BASE,
+        kp::NOSE,
+    ]
+    .iter()
+    .enumerate()
     {
         p[*idx] = p[kp::THROAT] + shape.head[k];
     }
     for (leg, k) in kp::LEGS.iter().enumerate() {
         let side = if leg % 2 == 0 { 1.0 } else { -1.0 };
-        let a = if leg < 2 { p[kp::THROAT] } else { p[kp::TAIL] };
+        let a = if leg < 2 {
+            p[kp::THROAT]
+        } else {
+            p[kp::TAIL_BASE]
+        };
         let l = shape.leg(leg);
         let fx = if leg < 2 { -0.03 * h } else { 0.06 * h };
         let paw = Vector3::new(a.x + fx, side * shape.half_width, shape.paw_r);
@@ -833,7 +841,11 @@ pub fn simulate_dog(
             sim.legs[leg] = LegState::Stance {
                 at: Vector2::new(p[k[2]].x, p[k[2]].y),
             };
-            sim.prev_attach[leg] = if leg < 2 { p[kp::THROAT] } else { p[kp::TAIL] };
+            sim.prev_attach[leg] = if leg < 2 {
+                p[kp::THROAT]
+            } else {
+                p[kp::TAIL_BASE]
+            };
         }
     }
 
@@ -857,19 +869,30 @@ pub fn simulate_dog(
         let neck_rot = rot * Rotation3::from_euler_angles(0.0, -sim.neck_pitch, 0.0);
         let mut p = [Vector3::zeros(); 20];
         p[kp::WITHERS] = w;
-        p[kp::TAIL] = w + rot * rest[kp::TAIL];
+        p[kp::TAIL_BASE] = w + rot * rest[kp::TAIL_BASE];
         p[kp::THROAT] = w + neck_rot * rest[kp::THROAT];
         let head_rot = Rotation3::from_euler_angles(0.0, 0.0, sim.yaw + sim.head_yaw)
             * Rotation3::from_euler_angles(0.0, -sim.head_pitch, 0.0);
-        for (k, idx) in [kp::L_EYE, kp::R_EYE, kp::L_EAR, kp::R_EAR, kp::NOSE]
-            .iter()
-            .enumerate()
+        for (k, idx) in [
+            kp::L_EYE,
+            kp::R_EYE,
+            kp::L_EAR_BASE,
+            kp::R_EAR_BASE,
+            kp::NOSE,
+        ]
+        .iter()
+        .enumerate()
         {
             p[*idx] = p[kp::THROAT] + head_rot * shape.head[k];
         }
 
         // Gait phase from the distance the attach points travel.
-        let attach = [p[kp::THROAT], p[kp::THROAT], p[kp::TAIL], p[kp::TAIL]];
+        let attach = [
+            p[kp::THROAT],
+            p[kp::THROAT],
+            p[kp::TAIL_BASE],
+            p[kp::TAIL_BASE],
+        ];
         let mut travel: f64 = 0.0;
         for (a, prev) in attach.iter().zip(&sim.prev_attach) {
             let d = a - prev;

@@ -42,9 +42,9 @@ use rayon::prelude::*;
 pub const MASK_SCALE: u32 = 8;
 
 /// Number of dog keypoints (paper Table 7).
-pub const DOG_KEYPOINTS: usize = 20;
+pub const DOG_KEYPOINTS: usize = ipet_core::skeleton::dog::COUNT;
 /// Number of SMPL body joints.
-pub const BODY_JOINTS: usize = 24;
+pub const BODY_JOINTS: usize = ipet_core::skeleton::smpl::COUNT;
 /// Number of hand keypoints (two MANO hands, left 0..21 then right 21..42).
 pub const HAND_KEYPOINTS: usize = 42;
 

@@ -7,7 +7,6 @@
 //! - [`refine`]: sparse Levenberg-Marquardt over robust reprojection + temporal smoothness +
 //!   bone-length constancy + left/right symmetry.
 //! - [`bundle`]: bundle adjustment of a calibration from multi-view correspondences.
-//! - [`mask_png`]: human masks as one binary PNG per frame (real recordings).
 //!
 //! The readers of other tools' files (DeepLabCut, MMPose, OpenPose, Pose2Sim, EasyMocap) are the
 //! `ipet-import` crate.
@@ -15,7 +14,6 @@
 mod banded;
 pub mod bundle;
 pub mod dlt;
-pub mod mask_png;
 pub mod pipeline;
 pub mod refine;
 pub mod robust;

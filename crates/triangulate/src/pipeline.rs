@@ -106,16 +106,6 @@ pub struct SessionResult {
     pub bone_lengths: Vec<f32>,
 }
 
-/// Key in `keypoints2d/*.npz` and ground truth file/key for a skeleton.
-fn keys_for(skeleton: &Skeleton) -> (&str, Option<(&'static str, &'static str)>) {
-    match skeleton.name.as_str() {
-        "dog" => ("dog", Some(("dog.npz", "keypoints"))),
-        "body" => ("body", Some(("human.npz", "joints"))),
-        "hands" => ("hands", Some(("human.npz", "hands"))),
-        other => (other, None),
-    }
-}
-
 /// Compare with ground truth: per (frame, joint) Euclidean error over entries where both exist.
 pub fn error_stats(est: &Array3<f32>, gt: &Array3<f32>) -> ErrorStats {
     let mut e = Vec::new();
@@ -240,11 +230,12 @@ pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<I
     }
     let info = SessionInfo::read(&st)?;
     let calib = Calibration::read(&paths.calibration())?;
-    let (key, _) = keys_for(skeleton);
+    // The skeleton's array in `keypoints2d/<camera>.npz` has the skeleton's name.
+    let key = skeleton.name.as_str();
     let mut dets = Vec::with_capacity(info.cameras.len());
     let mut masked = 0usize;
     let mut cams = Vec::with_capacity(info.cameras.len());
-    let sync_path = dir.join("sync.toml");
+    let sync_path = paths.sync_toml();
     let sync = if sync_path.exists() {
         Some(SyncManifest::read(&sync_path)?)
     } else {
@@ -284,10 +275,10 @@ pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<I
             .to_owned();
         if use_masks && skeleton.name == "dog" {
             let mp = paths.mask(name);
-            let png_dir = mp.with_extension("");
+            let png_dir = paths.mask_png_dir(name);
             if !mp.exists() && png_dir.is_dir() {
                 let width = calib.cameras[ci].size[0];
-                masked += crate::mask_png::drop_masked_png(&mut a, &png_dir, width, trim)?;
+                masked += ipet_core::mask_png::drop_masked_png(&mut a, &png_dir, width, trim)?;
             } else if mp.exists() {
                 let mut z = NpzIn::open(&mp)?;
                 let m = z.read::<u8>("mask", &[None, None, None])?;
@@ -325,10 +316,8 @@ pub fn run_session(
 ) -> Result<SessionResult, TriError> {
     let (info, calib, dets, masked) = load_inputs(dir, skeleton, params.use_masks)?;
     let views: Vec<_> = dets.iter().map(|d| d.view()).collect();
-    let (_, gt_key) = keys_for(skeleton);
-    let gt = match gt_key {
-        Some((file, key)) => {
-            let p = SessionPaths::new(dir).gt(file);
+    let gt = match SessionPaths::new(dir).gt_of(&skeleton.name) {
+        Some((p, key)) => {
             if p.exists() {
                 let a = NpzIn::open(&p)?
                     .f32(key, &[Some(info.frames), Some(skeleton.len()), Some(3)])?;
@@ -398,10 +387,9 @@ pub fn run_session(
     let track =
         track.ok_or_else(|| TriError::Invalid("no stage to run (--stages is empty)".into()))?;
     let bone_lengths = estimate_bone_lengths(&track, skeleton);
-    let out = out.map(Path::to_path_buf).unwrap_or_else(|| {
-        dir.join("triangulated")
-            .join(format!("{}.npz", skeleton.name))
-    });
+    let out = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| SessionPaths::new(dir).triangulated(&skeleton.name));
     write_outputs(&out, &track, &bone_lengths, skeleton, &calib)?;
     let res = SessionResult {
         session: dir.to_path_buf(),

@@ -247,12 +247,25 @@ impl SessionContext {
         self.detections.get(camera).and_then(|d| d.as_ref())
     }
 
-    /// Human masks of `camera` (loaded once).
+    /// Human masks of `camera` (loaded once): `masks/<camera>.npz`, else the per-frame PNGs of
+    /// `masks/<camera>/` (numbered in the untrimmed recording when `sync.toml` trims it).
     pub fn masks(&mut self, camera: &str) -> Option<&MaskSeq> {
         if !self.masks.contains_key(camera) {
-            let p = SessionPaths::new(&self.root).mask(camera);
+            let sp = SessionPaths::new(&self.root);
+            let p = sp.mask(camera);
+            let dir = sp.mask_png_dir(camera);
             let m = if p.exists() {
                 load_masks(&p).ok()
+            } else if dir.is_dir() {
+                let width = self
+                    .calibration
+                    .as_ref()
+                    .and_then(|c| c.index_of(camera).map(|i| c.cameras[i].size[0]));
+                let trim = ipet_core::sync::SyncManifest::read(&sp.sync_toml())
+                    .ok()
+                    .and_then(|m| m.camera(camera).map(|c| c.trim_in as usize))
+                    .unwrap_or(0);
+                width.and_then(|w| load_mask_pngs(&dir, w, trim, self.info.frames).ok())
             } else {
                 None
             };
@@ -518,23 +531,23 @@ fn load_session(root: &Path, notes: &mut Vec<String>) -> Result<(SessionContext,
     let mut layers = Vec::new();
     // Ground truth.
     let mut gt_parts = Vec::new();
-    let dog = sp.gt("dog.npz");
-    if dog.exists() {
-        let a = NpzIn::open(&dog)?.f32("keypoints", &[None, Some(20), Some(3)])?;
+    if let Some((dog, key)) = sp.gt_of("dog").filter(|(p, _)| p.exists()) {
+        let a = NpzIn::open(&dog)?.f32(key, &[None, Some(20), Some(3)])?;
         gt_parts.push(PointSeq::from_array(SkelKind::Dog, &a));
     }
-    let human = sp.gt("human.npz");
-    if human.exists() {
+    if let Some((human, body_key)) = sp.gt_of("body").filter(|(p, _)| p.exists()) {
         let mut z = NpzIn::open(&human)?;
-        let key = if z.has("joints") {
-            "joints"
+        // Older synthetic sessions called the body joints `keypoints`.
+        let key = if z.has(body_key) {
+            body_key
         } else {
             "keypoints"
         };
         let a = z.f32(key, &[None, Some(24), Some(3)])?;
         gt_parts.push(PointSeq::from_array(SkelKind::Body, &a));
-        if z.has("hands") {
-            let h = z.f32("hands", &[None, Some(42), Some(3)])?;
+        let hands_key = ipet_core::session::gt_source("hands").map_or("hands", |g| g.key);
+        if z.has(hands_key) {
+            let h = z.f32(hands_key, &[None, Some(42), Some(3)])?;
             gt_parts.push(PointSeq::from_array(SkelKind::Hands, &h));
         }
     }
@@ -550,7 +563,7 @@ fn load_session(root: &Path, notes: &mut Vec<String>) -> Result<(SessionContext,
         });
     }
     // Triangulations: one layer with every skeleton found.
-    let tri_dir = root.join("triangulated");
+    let tri_dir = sp.triangulated_dir();
     let mut tri_parts = Vec::new();
     for f in sorted_files(&tri_dir, "npz") {
         tri_parts.push(load_triangulated(&f, notes)?);
@@ -567,14 +580,14 @@ fn load_session(root: &Path, notes: &mut Vec<String>) -> Result<(SessionContext,
         });
     }
     // Fit.
-    let fit = root.join("fit").join("dog.npz");
+    let fit = sp.fit("dog");
     if fit.exists() {
         let mut l = load_fit(&fit, fps)?;
         l.name = "fit".into();
         layers.push(l);
     }
     // Generated samples.
-    for f in sorted_files(&root.join("generated"), "npz") {
+    for f in sorted_files(&sp.generated_dir(), "npz") {
         layers.extend(load_generated(&f, Some(fps))?);
     }
     for l in &layers {
@@ -911,24 +924,74 @@ pub fn load_masks(p: &Path) -> Result<MaskSeq> {
     })
 }
 
+/// Longest side (px) a PNG mask is kept at in memory; larger masks are reduced by a whole
+/// factor (a reduced pixel is human when any of its source pixels is).
+const MASK_MAX_WIDTH: u32 = 480;
+
+/// Reads the per-frame PNG masks of `dir` (`ipet_core::mask_png`) into a sequence of `frames`
+/// session frames: PNG frame `first + f` is session frame `f` (`first` = the camera's
+/// `trim_in`), frames without a PNG are empty. `image_width` is the camera's width (px); all
+/// masks must have one size.
+pub fn load_mask_pngs(
+    dir: &Path,
+    image_width: u32,
+    first: usize,
+    frames: usize,
+) -> Result<MaskSeq> {
+    use rayon::prelude::*;
+    let files: Vec<(usize, PathBuf)> = ipet_core::mask_png::list_masks(dir)?
+        .into_iter()
+        .filter(|(f, _)| *f >= first && *f - first < frames)
+        .map(|(f, p)| (f - first, p))
+        .collect();
+    let images = files
+        .par_iter()
+        .map(|(f, p)| ipet_core::mask_png::read_mask_png(p).map(|m| (*f, p, m)))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let Some((_, _, m0)) = images.first() else {
+        return Err(ViewerError::input(
+            dir,
+            "no PNG mask for the session's frames",
+        ));
+    };
+    let (w0, h0) = (m0.width, m0.height);
+    let k = w0.div_ceil(MASK_MAX_WIDTH).max(1);
+    let (width, height) = (w0.div_ceil(k) as usize, h0.div_ceil(k) as usize);
+    let mut data = vec![0u8; frames * height * width];
+    for (f, p, m) in &images {
+        if (m.width, m.height) != (w0, h0) {
+            return Err(ViewerError::input(
+                p,
+                format!(
+                    "mask is {} x {} px but the camera's other masks are {w0} x {h0}; write every mask of a camera at one size",
+                    m.width, m.height
+                ),
+            ));
+        }
+        let frame = &mut data[f * height * width..(f + 1) * height * width];
+        for r in 0..h0 {
+            for c in 0..w0 {
+                if m.is_on(c, r) {
+                    frame[(r / k) as usize * width + (c / k) as usize] = 1;
+                }
+            }
+        }
+    }
+    let scale = (image_width as f64 / width as f64).round().max(1.0) as u32;
+    Ok(MaskSeq {
+        frames,
+        height,
+        width,
+        scale,
+        data,
+    })
+}
+
 /// Min/max envelope of a WAV file in `bins` bins.
 pub fn load_waveform(p: &Path, bins: usize) -> Result<Waveform> {
-    let mut r = hound::WavReader::open(p)
-        .map_err(|e| ViewerError::input(p, format!("not a readable WAV file ({e})")))?;
-    let spec = r.spec();
-    let ch = spec.channels.max(1) as usize;
-    let samples: Vec<f32> = match spec.sample_format {
-        hound::SampleFormat::Int => {
-            let scale = 1.0 / (1u64 << (spec.bits_per_sample.clamp(1, 32) - 1)) as f32;
-            r.samples::<i32>()
-                .map(|s| s.map(|x| x as f32 * scale))
-                .collect::<std::result::Result<_, _>>()
-        }
-        hound::SampleFormat::Float => r.samples::<f32>().collect(),
-    }
-    .map_err(|e| ViewerError::input(p, format!("WAV data unreadable ({e})")))?;
-    let n = samples.len() / ch;
-    let seconds = n as f64 / spec.sample_rate.max(1) as f64;
+    let (samples, sample_rate) = ipet_core::audio::read_wav_mono(p)?;
+    let n = samples.len();
+    let seconds = n as f64 / f64::from(sample_rate.max(1));
     let bins = bins.max(1);
     let mut out = vec![(0.0f32, 0.0f32); bins];
     for (b, o) in out.iter_mut().enumerate() {
@@ -936,8 +999,7 @@ pub fn load_waveform(p: &Path, bins: usize) -> Result<Waveform> {
         let e = ((b + 1) * n / bins).max(a + 1).min(n);
         let mut lo = 0.0f32;
         let mut hi = 0.0f32;
-        for i in a..e {
-            let s = samples[i * ch];
+        for &s in &samples[a..e] {
             lo = lo.min(s);
             hi = hi.max(s);
         }

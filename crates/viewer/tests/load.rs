@@ -266,3 +266,36 @@ fn bad_inputs_give_one_line_errors_naming_the_file() {
         .iter()
         .any(|n| n.contains("7 joints match no built-in skeleton")));
 }
+
+/// Real recordings bring masks as one PNG per frame (`masks/<camera>/<frame>.png`); the viewer
+/// reads them through ipet-core, offset by the camera's `trim_in`, reduced to at most 480 px.
+#[test]
+fn png_mask_folders_load_with_trim_and_reduction() {
+    let dir = tempfile::tempdir().unwrap();
+    // 1920-wide camera, masks at camera resolution: human in columns 400..800 of frames 5, 7.
+    for f in [5usize, 7, 30] {
+        let mut img = image::GrayImage::new(1920, 1080);
+        for y in 100..200 {
+            for x in 400..800 {
+                img.put_pixel(x, y, image::Luma([255]));
+            }
+        }
+        img.save(dir.path().join(format!("{f:06}.png"))).unwrap();
+    }
+    // trim_in 5: PNG frame 5 is session frame 0; frame 30 is past the 10 session frames.
+    let m = data::load_mask_pngs(dir.path(), 1920, 5, 10).unwrap();
+    assert_eq!((m.frames, m.width, m.height, m.scale), (10, 480, 270, 4));
+    let on = |f: usize, c: usize, r: usize| m.frame(f).unwrap()[r * m.width + c];
+    assert_eq!(on(0, 150, 40), 1); // 600 px, 160 px in the camera
+    assert_eq!(on(0, 50, 40), 0);
+    assert_eq!(on(2, 150, 40), 1);
+    assert_eq!(on(1, 150, 40), 0, "frame 6 has no PNG: empty");
+    // Masks of two sizes in one camera are an error naming the file.
+    image::GrayImage::new(960, 540)
+        .save(dir.path().join("000008.png"))
+        .unwrap();
+    let e = data::load_mask_pngs(dir.path(), 1920, 5, 10)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("000008.png") && e.contains("one size"), "{e}");
+}

@@ -6,7 +6,7 @@
 //! fraction of it (e.g. 480 x 270 for 1920 x 1080): the scale is taken per image from its
 //! width against `image_width`.
 
-use crate::TriError;
+use crate::error::CoreError;
 use ndarray::Array3;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -24,14 +24,14 @@ pub fn frame_of(path: &Path) -> Option<usize> {
 }
 
 /// The PNG files of a per-frame mask folder with their frame indices, sorted by frame.
-pub fn list_masks(dir: &Path) -> Result<Vec<(usize, PathBuf)>, TriError> {
-    let rd = std::fs::read_dir(dir).map_err(|e| TriError::Input {
+pub fn list_masks(dir: &Path) -> Result<Vec<(usize, PathBuf)>, CoreError> {
+    let rd = std::fs::read_dir(dir).map_err(|e| CoreError::Input {
         path: dir.to_path_buf(),
         message: format!("cannot list the mask folder ({e})"),
     })?;
     let mut out = Vec::new();
     for entry in rd {
-        let entry = entry.map_err(|e| TriError::Input {
+        let entry = entry.map_err(|e| CoreError::Input {
             path: dir.to_path_buf(),
             message: format!("cannot list the mask folder ({e})"),
         })?;
@@ -44,7 +44,7 @@ pub fn list_masks(dir: &Path) -> Result<Vec<(usize, PathBuf)>, TriError> {
             continue;
         }
         let Some(f) = frame_of(&p) else {
-            return Err(TriError::Input {
+            return Err(CoreError::Input {
                 path: p,
                 message:
                     "mask file name has no frame number; name masks <frame>.png (e.g. 000123.png)"
@@ -56,7 +56,7 @@ pub fn list_masks(dir: &Path) -> Result<Vec<(usize, PathBuf)>, TriError> {
     out.sort();
     for w in out.windows(2) {
         if w[0].0 == w[1].0 {
-            return Err(TriError::Input {
+            return Err(CoreError::Input {
                 path: w[1].1.clone(),
                 message: format!(
                     "frame {} has two mask files (also {}); keep one",
@@ -69,6 +69,49 @@ pub fn list_masks(dir: &Path) -> Result<Vec<(usize, PathBuf)>, TriError> {
     Ok(out)
 }
 
+/// One decoded mask image: `true` where the pixel is human.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MaskImage {
+    /// Width (px of the mask image, not necessarily of the camera).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// Row-major, `height * width` values.
+    pub on: Vec<bool>,
+}
+
+impl MaskImage {
+    /// Whether pixel (column `c`, row `r`) is human; `false` outside the image.
+    pub fn is_on(&self, c: u32, r: u32) -> bool {
+        c < self.width && r < self.height && self.on[(r * self.width + c) as usize]
+    }
+}
+
+/// Reads one PNG mask: any non-zero luma is human, or for images with alpha any pixel with
+/// non-zero alpha and a non-black colour.
+pub fn read_mask_png(p: &Path) -> Result<MaskImage, CoreError> {
+    let img = image::open(p).map_err(|e| CoreError::Input {
+        path: p.to_path_buf(),
+        message: format!("not a readable PNG mask ({e})"),
+    })?;
+    let (width, height) = (img.width(), img.height());
+    if width == 0 || height == 0 {
+        return Err(CoreError::Input {
+            path: p.to_path_buf(),
+            message: "empty mask image".into(),
+        });
+    }
+    let on = if img.color().has_alpha() {
+        img.to_rgba8()
+            .pixels()
+            .map(|px| px.0[3] != 0 && (px.0[0] != 0 || px.0[1] != 0 || px.0[2] != 0))
+            .collect()
+    } else {
+        img.to_luma8().pixels().map(|px| px.0[0] != 0).collect()
+    };
+    Ok(MaskImage { width, height, on })
+}
+
 /// Drop (NaN, score 0) the detections of `det` (F, J, 3) that fall on a non-zero pixel of their
 /// frame's PNG mask in `dir`. `image_width` is the camera's image width (px) so masks at a
 /// lower resolution scale correctly. Mask frame `first + f` belongs to row `f` of `det` (`first`
@@ -79,7 +122,7 @@ pub fn drop_masked_png(
     dir: &Path,
     image_width: u32,
     first: usize,
-) -> Result<usize, TriError> {
+) -> Result<usize, CoreError> {
     let files = list_masks(dir)?;
     let frames = det.shape()[0];
     let joints = det.shape()[1];
@@ -89,31 +132,11 @@ pub fn drop_masked_png(
         .map(|(f, p)| (f - first, p))
         .collect();
     // Decode in parallel, test the frame's points, and report which to drop.
-    let drops: Vec<Result<Vec<(usize, usize)>, TriError>> = files
+    let drops: Vec<Result<Vec<(usize, usize)>, CoreError>> = files
         .par_iter()
         .map(|(f, p)| {
-            let img = image::open(p).map_err(|e| TriError::Input {
-                path: p.clone(),
-                message: format!("not a readable PNG mask ({e})"),
-            })?;
-            let has_alpha = img.color().has_alpha();
-            let (w, h) = (img.width(), img.height());
-            if w == 0 || h == 0 {
-                return Err(TriError::Input {
-                    path: p.clone(),
-                    message: "empty mask image".into(),
-                });
-            }
-            let luma = if has_alpha {
-                None
-            } else {
-                Some(img.to_luma8())
-            };
-            let rgba = if has_alpha {
-                Some(img.to_rgba8())
-            } else {
-                None
-            };
+            let mask = read_mask_png(p)?;
+            let (w, h) = (mask.width, mask.height);
             let s = image_width.max(1) as f32 / w as f32;
             let mut out = Vec::new();
             for j in 0..joints {
@@ -126,15 +149,7 @@ pub fn drop_masked_png(
                 if c < 0.0 || r < 0.0 || c >= w as f32 || r >= h as f32 {
                     continue;
                 }
-                let (c, r) = (c as u32, r as u32);
-                let on = match (&luma, &rgba) {
-                    (Some(l), _) => l.get_pixel(c, r).0[0] != 0,
-                    (None, Some(a)) => {
-                        let px = a.get_pixel(c, r).0;
-                        px[3] != 0 && (px[0] != 0 || px[1] != 0 || px[2] != 0)
-                    }
-                    (None, None) => false,
-                };
+                let on = mask.is_on(c as u32, r as u32);
                 if on {
                     out.push((*f, j));
                 }
