@@ -11,9 +11,12 @@
 //! across each joint.
 //!
 //! The shape space is a PCA (10 components, β in units of one standard deviation) of the
-//! rest poses of 130 synthetic dogs (`synth::population::dogs` for seeds 0..10: the 11 breeds
-//! from Pomeranian to Bernese Mountain Dog with their size jitter, and the puppies), so every
-//! synthetic dog is represented to a few millimetres.
+//! rest poses of 130 dogs stored as data in `builtin_dog_data.rs` ([`DOG_REST_VERSION`]; the
+//! 11 breeds of the synthetic population from Pomeranian to Bernese Mountain Dog with their
+//! size jitter, and the puppies), so every synthetic dog is represented to a few millimetres.
+//! The data is generated, not computed at run time: a change to the synthetic generator does
+//! not change `ipet fit`'s model until someone regenerates the file on purpose with
+//! `cargo run -p smal-fit --example gen_builtin_dog -- crates/smal-fit/src/builtin_dog_data.rs`.
 //!
 //! ## Human ([`human`])
 //! The 24 SMPL joints with SMPL's tree, a T-pose facing +x (z up, left = +y) with the
@@ -21,11 +24,13 @@
 //! (height, leg length, arm length, width; linearised at the mean).
 
 use crate::model::{KeypointSource, LbsModel};
-use ipet_core::skeleton::{Skeleton, SMPL_JOINTS, SMPL_PARENTS};
+use ipet_core::skeleton::{SMPL_JOINTS, SMPL_PARENTS};
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use std::f64::consts::PI;
-use synth::dog::{rest_pose, DogShape};
-use synth::population::DogBody;
+
+#[path = "builtin_dog_data.rs"]
+mod data;
+pub use data::DOG_REST_VERSION;
 
 /// Joint names of the built-in dog.
 pub const DOG_JOINT_NAMES: [&str; 27] = [
@@ -168,23 +173,36 @@ fn bone_weights(pa: Option<usize>, a: usize, b: Option<usize>, u: f64) -> Vec<(u
     w
 }
 
-/// Rest keypoints (Table 7 order, body frame, withers at height h) of one dog body.
-pub fn dog_rest_keypoints(b: &DogBody) -> [Vector3<f64>; 20] {
-    let shape = DogShape::new(b);
-    let off = rest_pose(&shape);
-    let sk = Skeleton::dog();
-    let mut p = [Vector3::zeros(); 20];
-    for j in sk.topological_order() {
-        p[j] = match sk.parents[j] {
-            None => Vector3::new(0.0, 0.0, shape.h),
-            Some(par) => p[par] + off[j],
-        };
-    }
-    p
+/// One dog of the shape-space sample: size and rest keypoints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DogRest {
+    /// Standing withers height (m).
+    pub h: f64,
+    /// Chest width relative to `h`.
+    pub width: f64,
+    /// Head size relative to `h`.
+    pub head: f64,
+    /// Rest keypoints (Table 7 order, body frame: x forward, z up, withers at (0, 0, h); m).
+    pub keypoints: [Vector3<f64>; 20],
 }
 
-fn dog_body(b: &DogBody) -> Body {
-    let kp = dog_rest_keypoints(b);
+/// The rest shapes the built-in dog's shape space is built from (the committed data).
+pub fn dog_rest_shapes() -> Vec<DogRest> {
+    data::DOG_REST_SHAPES
+        .iter()
+        .map(|r| DogRest {
+            h: r[0],
+            width: r[1],
+            head: r[2],
+            keypoints: std::array::from_fn(|k| {
+                Vector3::new(r[3 + 3 * k], r[4 + 3 * k], r[5 + 3 * k])
+            }),
+        })
+        .collect()
+}
+
+fn dog_body(b: &DogRest) -> Body {
+    let kp = b.keypoints;
     let h = b.h;
     let width = b.width * h;
     let tail_dir = Vector3::new(-0.8, 0.0, 0.6).normalize();
@@ -324,13 +342,6 @@ fn dog_body(b: &DogBody) -> Body {
     body
 }
 
-/// Deterministic sample of synthetic dog bodies the shape space is built from.
-pub fn dog_population_sample() -> Vec<DogBody> {
-    (0..10u64)
-        .flat_map(|seed| synth::population::dogs(seed).into_iter().map(|d| d.body))
-        .collect()
-}
-
 fn build_shape_space(bodies: &[Body], nb: usize) -> (Vec<f64>, DMatrix<f64>) {
     let n = bodies.len();
     let d = 3 * (bodies[0].verts.len() + bodies[0].joints.len());
@@ -420,7 +431,7 @@ fn assemble(
 
 /// The built-in procedural dog (see the module documentation).
 pub fn dog() -> LbsModel {
-    let bodies: Vec<Body> = dog_population_sample().iter().map(dog_body).collect();
+    let bodies: Vec<Body> = dog_rest_shapes().iter().map(dog_body).collect();
     let (mean, dirs) = build_shape_space(&bodies, DOG_BETAS);
     let free = (-PI, PI);
     let limits: Vec<[(f64, f64); 3]> = (0..27)
@@ -617,6 +628,42 @@ mod tests {
         (a * beta - y).amax()
     }
 
+    /// Rest keypoints of a synthetic dog body (the generator of `builtin_dog_data.rs`).
+    fn synth_rest_keypoints(b: &synth::population::DogBody) -> [Vector3<f64>; 20] {
+        let shape = synth::dog::DogShape::new(b);
+        let off = synth::dog::rest_pose(&shape);
+        let sk = ipet_core::Skeleton::dog();
+        let mut p = [Vector3::zeros(); 20];
+        for j in sk.topological_order() {
+            p[j] = match sk.parents[j] {
+                None => Vector3::new(0.0, 0.0, shape.h),
+                Some(par) => p[par] + off[j],
+            };
+        }
+        p
+    }
+
+    #[test]
+    fn committed_rest_shapes_load() {
+        let shapes = dog_rest_shapes();
+        assert_eq!((shapes.len(), DOG_REST_VERSION), (130, 1));
+        let (lo, hi) = shapes.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), d| {
+            (lo.min(d.h), hi.max(d.h))
+        });
+        // Pomeranian puppies to Bernese Mountain Dogs.
+        assert!(
+            lo > 0.1 && lo < 0.3 && hi > 0.55 && hi < 0.8,
+            "withers {lo}..{hi} m"
+        );
+        for d in &shapes {
+            assert_eq!(
+                d.keypoints[ipet_core::skeleton::DOG_WITHERS],
+                Vector3::new(0.0, 0.0, d.h)
+            );
+            assert!(d.keypoints.iter().all(|p| p.iter().all(|v| v.is_finite())));
+        }
+    }
+
     #[test]
     fn dog_model_is_valid_and_spans_the_synthetic_breeds() {
         let dog = dog();
@@ -629,7 +676,7 @@ mod tests {
         // Dogs of a population seed that was not in the PCA sample: within 3 mm.
         let mut worst: f64 = 0.0;
         for d in synth::population::dogs(77) {
-            worst = worst.max(fit_rest(&dog, &dog_rest_keypoints(&d.body)));
+            worst = worst.max(fit_rest(&dog, &synth_rest_keypoints(&d.body)));
         }
         assert!(worst < 0.003, "worst rest keypoint residual {worst} m");
     }

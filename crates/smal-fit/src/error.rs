@@ -15,6 +15,10 @@ pub enum FitError {
     /// The keypoints to fit are unusable.
     #[error("{origin}: {message}")]
     Input { origin: String, message: String },
+    /// A request that cannot be carried out, with what to do (the message names the file or
+    /// flag).
+    #[error("{0}")]
+    Invalid(String),
     /// A glTF file could not be read or is not a usable skin.
     #[error("{path}: {message}")]
     Gltf { path: PathBuf, message: String },

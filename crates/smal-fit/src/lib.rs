@@ -10,6 +10,8 @@
 //!   reprojection term; chunks of frames in parallel (rayon).
 //! - Export: [`gltf::write_glb`] (skinned mesh + animation), [`bvh::write_bvh`], and the
 //!   parameter npz written by `ipet fit`.
+//! - [`pipeline`]: the session driver behind `ipet fit` (inputs from the session layout,
+//!   outputs and the report against ground truth).
 
 // Index loops over joints/vertices/axes read clearer than iterator chains in this numeric code.
 #![allow(clippy::needless_range_loop)]
@@ -23,6 +25,7 @@ pub mod keymap;
 pub mod model;
 pub mod npzmodel;
 pub mod output;
+pub mod pipeline;
 pub mod rot;
 
 pub use error::{FitError, Result};

@@ -8,8 +8,9 @@ use ndarray_npy::NpzWriter;
 use rayon::prelude::*;
 use std::path::Path;
 
-/// Posed vertices of every frame (F, V, 3), float32, computed in parallel.
-pub fn posed_vertices(model: &LbsModel, res: &FitResult) -> Array3<f32> {
+/// Posed vertices of every frame (F, V, 3), float32 (m, world), computed in parallel. An error
+/// when the model's skinning returns another vertex count than the model declares.
+pub fn posed_vertices(model: &LbsModel, res: &FitResult) -> Result<Array3<f32>> {
     let s = model.shaped(&res.betas);
     let sv = model.shaped_vertices(&s.betas);
     let v = model.num_vertices();
@@ -28,7 +29,15 @@ pub fn posed_vertices(model: &LbsModel, res: &FitResult) -> Array3<f32> {
         .collect();
     let f = frames.len();
     let flat: Vec<f32> = frames.into_iter().flatten().collect();
-    Array3::from_shape_vec((f, v, 3), flat).unwrap_or_else(|_| Array3::zeros((f, v, 3)))
+    let n = flat.len();
+    Array3::from_shape_vec((f, v, 3), flat).map_err(|_| {
+        FitError::model(
+            &model.name,
+            format!(
+                "posing gave {n} vertex coordinates for {f} frames, expected {f} x {v} x 3; the model's template and skinning weights disagree (check the model file)"
+            ),
+        )
+    })
 }
 
 /// Write the fit archive atomically. `vertices`: include posed vertices and faces.
@@ -55,7 +64,7 @@ pub fn write_fit_npz(
     );
     let fpsa = Array1::from_elem(1, fps);
     let verts = if vertices {
-        Some(posed_vertices(model, res))
+        Some(posed_vertices(model, res)?)
     } else {
         None
     };
