@@ -2,7 +2,6 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
 use ipet_core::npz::NpzIn;
 use ipet_core::Calibration;
 use std::path::PathBuf;
@@ -75,19 +74,10 @@ fn refine(a: RefineArgs, quiet: bool) -> Result<()> {
         thresholds_px: thresholds,
         ..BundleParams::default()
     };
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::new_spinner();
-        b.set_style(
-            ProgressStyle::with_template(
-                "{spinner} bundle adjustment: iteration {pos}, robust rms {msg} px ({elapsed})",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
-        );
-        b.enable_steady_tick(std::time::Duration::from_millis(200));
-        b
-    };
+    let bar = crate::progress::spinner(
+        quiet,
+        "{spinner} bundle adjustment: iteration {pos}, robust rms {msg} px ({elapsed})",
+    );
     let (refined, rep) = bundle_adjust(&calib, p2d.view(), &params, &|it, rms| {
         bar.set_position(it as u64);
         bar.set_message(format!("{rms:.2}"));

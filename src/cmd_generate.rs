@@ -4,7 +4,8 @@
 
 use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
+use ipet_core::session::SessionPaths;
 use ipmg_infer::backend::Backend;
 use ipmg_infer::human::HumanMotion;
 use ipmg_infer::output::PostInfo;
@@ -110,9 +111,9 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
         (None, None) => None,
     };
     let gt_dog = match &input.session {
-        Some(s) if s.join("gt/dog.npz").is_file() => {
-            Some(dog_size::read_keypoints(&s.join("gt/dog.npz"))?)
-        }
+        Some(s) if SessionPaths::new(s).gt("dog.npz").is_file() => Some(dog_size::read_keypoints(
+            &SessionPaths::new(s).gt("dog.npz"),
+        )?),
         _ => None,
     };
     let audio_path = a.audio.clone().or(input.session_audio.clone());
@@ -129,16 +130,7 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
             kv_cache: !a.no_kv_cache,
         },
     };
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::new(0);
-        b.set_style(
-            ProgressStyle::with_template("generate {bar:30} window {pos}/{len} {elapsed}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        b
-    };
+    let bar = crate::progress::bar(quiet, 0, "generate {bar:30} window {pos}/{len} {elapsed}");
     let t0 = std::time::Instant::now();
     let threads = threads.unwrap_or(0);
     let mut g = match a.backend {
@@ -211,7 +203,7 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
     );
     let out = match (&a.out, &input.session) {
         (Some(o), _) => o.clone(),
-        (None, Some(s)) => s.join("generated").join("ipmg.npz"),
+        (None, Some(s)) => SessionPaths::new(s).generated("ipmg"),
         (None, None) => a.human.with_extension("dog.npz"),
     };
     let post = PostInfo {

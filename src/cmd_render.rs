@@ -2,7 +2,6 @@
 
 use anyhow::Result;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use viewer::camera::CameraSpec;
 use viewer::data::LoadOptions;
@@ -103,19 +102,11 @@ pub fn run(a: RenderArgs, quiet: bool) -> Result<()> {
         labels: !a.no_labels,
         bench_frames: a.bench,
     };
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::new(0);
-        b.set_style(
-            ProgressStyle::with_template(
-                "{spinner} render [{bar:30}] {pos}/{len} frames ({elapsed}, eta {eta})",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        b
-    };
+    let bar = crate::progress::bar(
+        quiet,
+        0,
+        "{spinner} render [{bar:30}] {pos}/{len} frames ({elapsed}, eta {eta})",
+    );
     let s = figure::render(&opts, &|done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);

@@ -4,7 +4,7 @@
 use anyhow::{bail, Result};
 use capture_sync::resample::resample_file;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
+use ipet_core::session::SessionPaths;
 use ipet_core::sync::SyncManifest;
 use rayon::prelude::*;
 use std::path::PathBuf;
@@ -34,7 +34,7 @@ pub fn run(a: ResampleArgs, quiet: bool) -> Result<()> {
     let mpath = a
         .manifest
         .clone()
-        .unwrap_or_else(|| a.session.join("sync.toml"));
+        .unwrap_or_else(|| SessionPaths::new(&a.session).sync_toml());
     if !mpath.is_file() {
         bail!(
             "{}: no sync manifest; run `ipet sync {}` first",
@@ -79,17 +79,11 @@ pub fn run(a: ResampleArgs, quiet: bool) -> Result<()> {
                 .join(", ")
         );
     }
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::new(jobs.len() as u64);
-        b.set_style(
-            ProgressStyle::with_template("{spinner} resample [{bar:30}] {pos}/{len} ({elapsed})")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
-        b
-    };
+    let bar = crate::progress::bar(
+        quiet,
+        jobs.len() as u64,
+        "{spinner} resample [{bar:30}] {pos}/{len} ({elapsed})",
+    );
     let reports: Vec<_> = jobs
         .par_iter()
         .map(|(c, f)| {

@@ -6,7 +6,7 @@ use anyhow::{bail, Result};
 use capture_sync::plan::{audio_align_files, find_recordings};
 use capture_sync::{apply, sync_recordings, EgoMethod, SyncOptions};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
+use ipet_core::session::SessionPaths;
 use std::path::PathBuf;
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, ValueEnum)]
@@ -97,28 +97,25 @@ pub fn run(a: SyncArgs, quiet: bool) -> Result<()> {
         output_fps: a.fps,
         root: path.clone(),
     };
-    let spinner = if quiet {
-        ProgressBar::hidden()
-    } else {
-        let s = ProgressBar::new_spinner();
-        s.set_message(format!(
-            "probing {} recordings{}",
-            cams.len(),
-            if ego.is_some() {
-                ", aligning the glasses audio"
-            } else {
-                ""
-            }
-        ));
-        s.enable_steady_tick(std::time::Duration::from_millis(150));
-        s
-    };
+    let spinner = crate::progress::spinner(quiet, "{spinner} {msg}");
+    spinner.set_message(format!(
+        "probing {} recordings{}",
+        cams.len(),
+        if ego.is_some() {
+            ", aligning the glasses audio"
+        } else {
+            ""
+        }
+    ));
     let t0 = std::time::Instant::now();
     let report = sync_recordings(&cams, &opts);
     spinner.finish_and_clear();
     let report = report?;
     let m = &report.manifest;
-    let out = a.out.clone().unwrap_or_else(|| path.join("sync.toml"));
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| SessionPaths::new(&path).sync_toml());
     m.write(&out)?;
     for w in &report.warnings {
         eprintln!("warning: {w}");
@@ -174,20 +171,11 @@ pub fn run(a: SyncArgs, quiet: bool) -> Result<()> {
     if a.apply {
         let dir = path.join("synced");
         let n = m.cameras.len() + usize::from(m.ego.is_some());
-        let bar = if quiet {
-            ProgressBar::hidden()
-        } else {
-            let b = ProgressBar::new(n as u64);
-            b.set_style(
-                ProgressStyle::with_template(
-                    "{spinner} trimming [{bar:30}] {pos}/{len} {msg} ({elapsed})",
-                )
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-            );
-            b.enable_steady_tick(std::time::Duration::from_millis(200));
-            b
-        };
+        let bar = crate::progress::ticking_bar(
+            quiet,
+            n as u64,
+            "{spinner} trimming [{bar:30}] {pos}/{len} {msg} ({elapsed})",
+        );
         let has_audio = |name: &str| {
             m.cameras
                 .iter()

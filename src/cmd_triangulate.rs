@@ -1,15 +1,57 @@
 //! `ipet triangulate`.
 
 use anyhow::{bail, Context, Result};
-use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
+use clap::{Args, ValueEnum};
 use ipet_core::session::DatasetInfo;
 use ipet_core::Skeleton;
 use rayon::prelude::*;
 use std::path::PathBuf;
-use triangulate::pipeline::{
-    parse_model, parse_shard, run_session, PipelineParams, SessionResult, Stage,
-};
+use triangulate::pipeline::{parse_shard, run_session, PipelineParams, SessionResult, Stage};
+use triangulate::rts::MotionModel;
+
+/// A stage of `--stages`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum StageArg {
+    /// Confidence-weighted DLT over every view.
+    Dlt,
+    /// Outlier-view rejection and inlier refit.
+    Robust,
+    /// Rauch-Tung-Striebel smoothing.
+    Rts,
+    /// Skeletal refinement (bone length, symmetry, smoothness).
+    Refine,
+}
+
+impl From<StageArg> for Stage {
+    fn from(s: StageArg) -> Self {
+        match s {
+            StageArg::Dlt => Stage::Dlt,
+            StageArg::Robust => Stage::Robust,
+            StageArg::Rts => Stage::Rts,
+            StageArg::Refine => Stage::Refine,
+        }
+    }
+}
+
+/// The smoother's motion model (`--motion`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MotionArg {
+    /// Constant velocity (white acceleration).
+    #[value(alias = "velocity", alias = "constant-velocity")]
+    Cv,
+    /// Constant acceleration (white jerk).
+    #[value(alias = "acceleration", alias = "constant-acceleration")]
+    Ca,
+}
+
+impl From<MotionArg> for MotionModel {
+    fn from(m: MotionArg) -> Self {
+        match m {
+            MotionArg::Cv => MotionModel::ConstantVelocity,
+            MotionArg::Ca => MotionModel::ConstantAcceleration,
+        }
+    }
+}
 
 #[derive(Args, Debug)]
 pub struct TriangulateArgs {
@@ -18,9 +60,14 @@ pub struct TriangulateArgs {
     /// Skeleton: dog, body, hands, or a skeleton TOML file.
     #[arg(long, default_value = "dog")]
     pub skeleton: String,
-    /// Stages in order, comma separated: dlt, robust, rts, refine.
-    #[arg(long, default_value = "robust,rts,refine")]
-    pub stages: String,
+    /// Stages in order, comma separated.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "robust,rts,refine"
+    )]
+    pub stages: Vec<StageArg>,
     /// Output npz (default <session>/triangulated/<skeleton>.npz; CSV and report beside it).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -33,9 +80,9 @@ pub struct TriangulateArgs {
     /// Robust inlier threshold in pixels.
     #[arg(long, default_value_t = 12.0)]
     pub threshold: f64,
-    /// RTS motion model: cv (constant velocity) or ca (constant acceleration).
-    #[arg(long, default_value = "cv")]
-    pub motion: String,
+    /// RTS motion model.
+    #[arg(long, value_enum, default_value = "cv")]
+    pub motion: MotionArg,
     /// Longest gap (frames) the smoother predicts through; longer gaps are NaN.
     #[arg(long, default_value_t = 15)]
     pub max_gap: usize,
@@ -61,16 +108,7 @@ pub struct TriangulateArgs {
 
 pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
     let skeleton = Skeleton::builtin_or_file(&a.skeleton)?;
-    let stages: Vec<Stage> = a
-        .stages
-        .split(',')
-        .filter(|s| !s.trim().is_empty())
-        .map(|s| {
-            Stage::parse(s).with_context(|| {
-                format!("--stages: unknown stage `{s}` (use dlt, robust, rts, refine)")
-            })
-        })
-        .collect::<Result<_>>()?;
+    let stages: Vec<Stage> = a.stages.iter().map(|&s| s.into()).collect();
     let mut params = PipelineParams {
         stages,
         ..PipelineParams::default()
@@ -79,8 +117,7 @@ pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
         bail!("--stages is empty; use e.g. --stages robust,rts,refine");
     }
     params.robust.threshold_px = a.threshold;
-    params.rts.model =
-        parse_model(&a.motion).with_context(|| format!("--motion `{}`: use cv or ca", a.motion))?;
+    params.rts.model = a.motion.into();
     params.rts.max_gap = a.max_gap;
     params.use_masks = !a.no_masks;
     if let Some(w) = a.w_smooth {
@@ -125,19 +162,11 @@ pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
         }
         vec![a.path.clone()]
     };
-    let bar = if quiet || sessions.len() < 2 {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::new(sessions.len() as u64);
-        b.set_style(
-            ProgressStyle::with_template(
-                "{spinner} triangulate [{bar:30}] {pos}/{len} sessions ({elapsed}, eta {eta})",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        b
-    };
+    let bar = crate::progress::bar(
+        quiet || sessions.len() < 2,
+        sessions.len() as u64,
+        "{spinner} triangulate [{bar:30}] {pos}/{len} sessions ({elapsed}, eta {eta})",
+    );
     let results: Vec<Result<SessionResult>> = sessions
         .par_iter()
         .map(|s| {

@@ -3,21 +3,21 @@
 //! Every subcommand listed by `ipet --help` works; stages still being built are not listed.
 
 use anyhow::{Context, Result};
-use clap::{Args, Parser, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
-use std::path::PathBuf;
+use clap::{Parser, Subcommand};
 use std::process::ExitCode;
-use synth::generate::{generate_dataset, DatasetSummary, SynthConfig};
 
 mod cmd_calibrate;
+mod cmd_check;
 mod cmd_fit;
 mod cmd_generate;
 mod cmd_import;
 mod cmd_render;
 mod cmd_resample;
 mod cmd_sync;
+mod cmd_synth;
 mod cmd_triangulate;
 mod cmd_view;
+mod progress;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -47,12 +47,12 @@ enum Cmd {
     #[command(
         after_help = "Examples:\n  ipet synth --out data/synth                      # 2 sessions x 10 s (seconds)\n  ipet synth --out data/synth --sessions 4 --seconds 20 --videos\n  ipet synth --out data/paper --sessions 161 --seconds 60   # the paper's scale"
     )]
-    Synth(SynthArgs),
+    Synth(cmd_synth::SynthArgs),
     /// Validate session folders (or a whole dataset) against the layout in docs/FORMATS.md.
     #[command(
         after_help = "Examples:\n  ipet check data/sessions/s0001\n  ipet check data            # every session listed in data/dataset.toml"
     )]
-    Check(CheckArgs),
+    Check(cmd_check::CheckArgs),
     /// Align camera recordings by their embedded timecode (trim to the common overlap) and
     /// the glasses recording by the clap in its audio (GCC-PHAT); writes sync.toml.
     #[command(
@@ -109,41 +109,6 @@ enum Cmd {
     Render(cmd_render::RenderArgs),
 }
 
-#[derive(Args, Debug)]
-struct CheckArgs {
-    /// Session folders, or dataset folders containing dataset.toml.
-    #[arg(required = true)]
-    paths: Vec<PathBuf>,
-}
-
-#[derive(Args, Debug)]
-struct SynthArgs {
-    /// Dataset folder to write (created; existing sessions with the same ids are replaced).
-    #[arg(long, short, default_value = "ipet-data")]
-    out: PathBuf,
-    /// Number of sessions (the paper: 161).
-    #[arg(long, default_value_t = 2)]
-    sessions: usize,
-    /// Seconds per session (the paper: ~60).
-    #[arg(long, default_value_t = 10.0)]
-    seconds: f64,
-    /// Frames per second.
-    #[arg(long, default_value_t = 60.0)]
-    fps: f64,
-    /// Master seed; the same seed gives identical files.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Also write small MP4s per camera and the glasses with timecodes and audio (ffmpeg).
-    #[arg(long)]
-    videos: bool,
-    /// Audio signal-to-noise ratio in dB.
-    #[arg(long, default_value_t = 20.0)]
-    snr_db: f64,
-    /// Number of capture cameras around the area (the paper: 12).
-    #[arg(long, default_value_t = 12)]
-    cameras: usize,
-}
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
@@ -164,8 +129,8 @@ fn run(cli: Cli) -> Result<()> {
             .context("cannot configure the thread pool")?;
     }
     match cli.command {
-        Cmd::Synth(a) => synth_cmd(a, cli.quiet, cli.verbose),
-        Cmd::Check(a) => check_cmd(a, cli.quiet),
+        Cmd::Synth(a) => cmd_synth::run(a, cli.quiet, cli.verbose),
+        Cmd::Check(a) => cmd_check::run(a, cli.quiet),
         Cmd::Sync(a) => cmd_sync::run(a, cli.quiet),
         Cmd::Resample(a) => cmd_resample::run(a, cli.quiet),
         Cmd::Triangulate(a) => cmd_triangulate::run(a, cli.quiet),
@@ -175,140 +140,5 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Generate(a) => cmd_generate::run(a, cli.quiet, cli.threads),
         Cmd::View(a) => cmd_view::run(a, cli.quiet),
         Cmd::Render(a) => cmd_render::run(a, cli.quiet),
-    }
-}
-
-fn synth_cmd(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
-    if !(a.fps > 0.0 && a.fps.is_finite()) {
-        anyhow::bail!("--fps {} must be a positive number", a.fps);
-    }
-    let cfg = SynthConfig {
-        out: a.out.clone(),
-        sessions: a.sessions,
-        seconds: a.seconds,
-        fps: a.fps,
-        seed: a.seed,
-        videos: a.videos,
-        snr_db: a.snr_db,
-        cameras: a.cameras,
-        ..SynthConfig::default()
-    };
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::new(a.sessions as u64);
-        b.set_style(
-            ProgressStyle::with_template(
-                "{spinner} synth [{bar:30}] {pos}/{len} sessions {msg} ({elapsed}, eta {eta})",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        b.enable_steady_tick(std::time::Duration::from_millis(200));
-        b
-    };
-    let summary = generate_dataset(&cfg, &|s| {
-        bar.set_message(s.id.clone());
-        bar.inc(1);
-    })?;
-    bar.finish_and_clear();
-    if !quiet {
-        print_summary(&summary, verbose > 0);
-    }
-    Ok(())
-}
-
-fn check_cmd(a: CheckArgs, quiet: bool) -> Result<()> {
-    let mut sessions = Vec::new();
-    for p in &a.paths {
-        let ds = p.join("dataset.toml");
-        if ds.exists() {
-            let info = ipet_core::session::DatasetInfo::read(&ds)?;
-            for s in info.sessions {
-                sessions.push(p.join("sessions").join(s.id));
-            }
-        } else {
-            sessions.push(p.clone());
-        }
-    }
-    for s in &sessions {
-        let c = ipet_core::check::check_session(s)?;
-        if !quiet {
-            let n = c.cameras.len() as f64;
-            let mean = |g: usize| {
-                100.0 * c.cameras.iter().map(|x| x.detected[g]).sum::<f64>() / n.max(1.0)
-            };
-            println!(
-                "ok {}: {} frames at {} fps, {} cameras (detected dog {:.1}%, body {:.1}%, hands {:.1}%), {} commands, audio {}",
-                s.display(),
-                c.info.frames,
-                c.info.fps,
-                c.cameras.len(),
-                mean(0),
-                mean(1),
-                mean(2),
-                c.info.commands.len(),
-                c.audio_seconds.map(|x| format!("{x:.2} s")).unwrap_or_else(|| "none".into())
-            );
-        }
-    }
-    Ok(())
-}
-
-fn print_summary(s: &DatasetSummary, per_session: bool) {
-    let frames = s.frames();
-    println!(
-        "wrote {} sessions, {} frames to {} in {:.2} s ({:.0} frames/s)",
-        s.sessions.len(),
-        frames,
-        s.out.display(),
-        s.seconds,
-        frames as f64 / s.seconds.max(1e-9)
-    );
-    println!();
-    println!(
-        "{:<8} {:<8} {:<28} {:<11} {:>6} {:>5}  foot slide",
-        "session", "dog", "breed", "category", "frames", "cmds"
-    );
-    let mut rows: Vec<_> = s.sessions.iter().collect();
-    rows.sort_by(|a, b| a.id.cmp(&b.id));
-    for r in &rows {
-        println!(
-            "{:<8} {:<8} {:<28} {:<11} {:>6} {:>5}  {:.1} mm/s",
-            r.id,
-            r.dog,
-            r.breed,
-            r.category,
-            r.frames,
-            r.commands,
-            r.foot_slide.0 * 1000.0
-        );
-    }
-    println!();
-    println!("visibility per camera (mean over sessions): detected fraction of keypoint-frames");
-    println!(
-        "{:<8} {:>8} {:>13} {:>8} {:>8}",
-        "camera", "dog", "dog occluded", "body", "hands"
-    );
-    if let Some(first) = rows.first() {
-        for (ci, (name, _)) in first.cameras.iter().enumerate() {
-            let n = rows.len() as f64;
-            let mean = |f: &dyn Fn(&synth::observe::CameraStats) -> f64| {
-                rows.iter().map(|r| f(&r.cameras[ci].1)).sum::<f64>() / n
-            };
-            println!(
-                "{:<8} {:>7.1}% {:>12.1}% {:>7.1}% {:>7.1}%",
-                name,
-                100.0 * mean(&|c| c.dog_visible),
-                100.0 * mean(&|c| c.dog_occluded),
-                100.0 * mean(&|c| c.body_visible),
-                100.0 * mean(&|c| c.hands_visible)
-            );
-        }
-    }
-    if per_session {
-        for r in &rows {
-            println!("{}: {:?}", r.id, r.cameras);
-        }
     }
 }

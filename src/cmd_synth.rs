@@ -1,0 +1,123 @@
+//! `ipet synth`: a synthetic capture dataset with ground truth for every stage.
+
+use anyhow::Result;
+use clap::Args;
+use std::path::PathBuf;
+use synth::generate::{generate_dataset, DatasetSummary, SynthConfig};
+
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    /// Dataset folder to write (created; existing sessions with the same ids are replaced).
+    #[arg(long, short, default_value = "ipet-data")]
+    pub out: PathBuf,
+    /// Number of sessions (the paper: 161).
+    #[arg(long, default_value_t = 2)]
+    pub sessions: usize,
+    /// Seconds per session (the paper: ~60).
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Frames per second.
+    #[arg(long, default_value_t = 60.0)]
+    pub fps: f64,
+    /// Master seed; the same seed gives identical files.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Also write small MP4s per camera and the glasses with timecodes and audio (ffmpeg).
+    #[arg(long)]
+    pub videos: bool,
+    /// Audio signal-to-noise ratio in dB.
+    #[arg(long, default_value_t = 20.0)]
+    pub snr_db: f64,
+    /// Number of capture cameras around the area (the paper: 12).
+    #[arg(long, default_value_t = 12)]
+    pub cameras: usize,
+}
+
+pub fn run(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
+    if !(a.fps > 0.0 && a.fps.is_finite()) {
+        anyhow::bail!("--fps {} must be a positive number", a.fps);
+    }
+    let cfg = SynthConfig {
+        out: a.out.clone(),
+        sessions: a.sessions,
+        seconds: a.seconds,
+        fps: a.fps,
+        seed: a.seed,
+        videos: a.videos,
+        snr_db: a.snr_db,
+        cameras: a.cameras,
+        ..SynthConfig::default()
+    };
+    let bar = crate::progress::ticking_bar(
+        quiet,
+        a.sessions as u64,
+        "{spinner} synth [{bar:30}] {pos}/{len} sessions {msg} ({elapsed}, eta {eta})",
+    );
+    let summary = generate_dataset(&cfg, &|s| {
+        bar.set_message(s.id.clone());
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    if !quiet {
+        print_summary(&summary, verbose > 0);
+    }
+    Ok(())
+}
+
+fn print_summary(s: &DatasetSummary, per_session: bool) {
+    let frames = s.frames();
+    println!(
+        "wrote {} sessions, {} frames to {} in {:.2} s ({:.0} frames/s)",
+        s.sessions.len(),
+        frames,
+        s.out.display(),
+        s.seconds,
+        frames as f64 / s.seconds.max(1e-9)
+    );
+    println!();
+    println!(
+        "{:<8} {:<8} {:<28} {:<11} {:>6} {:>5}  foot slide",
+        "session", "dog", "breed", "category", "frames", "cmds"
+    );
+    let mut rows: Vec<_> = s.sessions.iter().collect();
+    rows.sort_by(|a, b| a.id.cmp(&b.id));
+    for r in &rows {
+        println!(
+            "{:<8} {:<8} {:<28} {:<11} {:>6} {:>5}  {:.1} mm/s",
+            r.id,
+            r.dog,
+            r.breed,
+            r.category,
+            r.frames,
+            r.commands,
+            r.foot_slide.0 * 1000.0
+        );
+    }
+    println!();
+    println!("visibility per camera (mean over sessions): detected fraction of keypoint-frames");
+    println!(
+        "{:<8} {:>8} {:>13} {:>8} {:>8}",
+        "camera", "dog", "dog occluded", "body", "hands"
+    );
+    if let Some(first) = rows.first() {
+        for (ci, (name, _)) in first.cameras.iter().enumerate() {
+            let n = rows.len() as f64;
+            let mean = |f: &dyn Fn(&synth::observe::CameraStats) -> f64| {
+                rows.iter().map(|r| f(&r.cameras[ci].1)).sum::<f64>() / n
+            };
+            println!(
+                "{:<8} {:>7.1}% {:>12.1}% {:>7.1}% {:>7.1}%",
+                name,
+                100.0 * mean(&|c| c.dog_visible),
+                100.0 * mean(&|c| c.dog_occluded),
+                100.0 * mean(&|c| c.body_visible),
+                100.0 * mean(&|c| c.hands_visible)
+            );
+        }
+    }
+    if per_session {
+        for r in &rows {
+            println!("{}: {:?}", r.id, r.cameras);
+        }
+    }
+}
