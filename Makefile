@@ -75,6 +75,7 @@ test: setup lint test-rust test-rust-tch test-python
 	@echo "all tests passed"
 
 lint: setup-python
+	$(PYTHON) scripts/check_layering.py
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
 	$(VENV)/bin/ruff check python-train

@@ -4,7 +4,7 @@ time from the run's ``metrics.json``, and scales it to the config's epochs and t
 of ``--target-windows`` training windows (default: the paper-scale synthetic set, 161 x 60 s
 sessions at stride 50 with the per-dog 80/20 split, see ``scripts/gpu_train_throughput.sh``).
 
-  python bench/train_throughput.py --data DATA --config paper --device cuda --epochs 2 --out OUT
+  python scripts/gpu_train_throughput.py --data DATA --config paper --device cuda --epochs 2 --out OUT
 
 The first epoch carries the warm-up (CUDA context, autotuning, allocator), so the estimate is
 conservative; run with more epochs for a tighter number. Prints a table and writes

@@ -21,7 +21,7 @@ case "${1:-}" in
     out=${2:?usage: $0 run OUT}
     export PYTHONPATH=$PWD/python-train${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
     nvidia-smi --query-gpu=name,memory.total --format=csv,noheader || true
-    python3 python-train/bench/train_throughput.py --data .devdata --config paper --device cuda \
+    python3 scripts/gpu_train_throughput.py --data .devdata --config paper --device cuda \
       --epochs 2 --target-windows 3999 --out "$out" ;;
   *) echo "usage: $0 prepare | run OUT" >&2; exit 2 ;;
 esac
