@@ -235,21 +235,146 @@ pub struct ModelSpec {
     pub outputs: Vec<IoSpec>,
 }
 
-/// The inputs and outputs the generation loop binds, per model.
-pub fn interface(
-    name: &str,
-    audio: bool,
-) -> Option<(&'static [&'static str], &'static [&'static str])> {
-    Some(match (name, audio) {
-        ("body_encoder", _) | ("hand_encoder", _) => (&["rotations", "positions"], &["codes"]),
-        ("transl_encoder", _) => (&["transl"], &["codes"]),
-        ("pet_encoder", _) => (&["pet"], &["codes"]),
-        ("transl_decoder", _) => (&["codes"], &["transl"]),
-        ("pet_decoder", _) => (&["codes"], &["pet"]),
-        ("audio_proj", _) => (&["features"], &["audio_memory"]),
-        ("gpt_prefix", true) => (
-            &["tokens", "audio_memory"],
-            &[
+/// A model of the bundle: the typed contract between the manifest (`models.<name>`), the
+/// files (`<name>.onnx`, `<name>.ts`) and the backends. Every name in a manifest must be one of
+/// these ([`Manifest::read`] refuses others).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Model {
+    /// Body tokenizer: canonical body rotations + positions -> codes.
+    BodyEncoder,
+    /// Hand tokenizer (one hand, or both in the 525 layout) -> codes.
+    HandEncoder,
+    /// Pet-human translation tokenizer (context re-encoding) -> codes.
+    TranslEncoder,
+    /// PetVAE encoder (context re-encoding) -> codes.
+    PetEncoder,
+    /// Translation codes -> pet-human translation (B, T, 2).
+    TranslDecoder,
+    /// Pet codes -> dog keypoints (B, T, 20, 3).
+    PetDecoder,
+    /// Log-mel -> audio memory (only in bundles with audio).
+    AudioProj,
+    /// GPT on the prefix + BOS: logits, KV cache (and the audio cross keys/values).
+    GptPrefix,
+    /// GPT on one token with the KV cache.
+    GptStep,
+}
+
+/// What a model does in the generation loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// Motion -> `codes`.
+    Encoder,
+    /// `codes` -> motion.
+    Decoder,
+    /// Log-mel -> audio memory.
+    Audio,
+    /// The autoregressive GPT.
+    Gpt,
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Role::Encoder => "an encoder",
+            Role::Decoder => "a decoder",
+            Role::Audio => "the audio projection",
+            Role::Gpt => "the GPT",
+        })
+    }
+}
+
+/// A model name this ipet does not know (see [`Model::parse`] for the bundle error).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown model `{0}` (this ipet knows {known})", known = Model::known())]
+pub struct UnknownModel(pub String);
+
+impl Model {
+    /// Every model.
+    pub const ALL: [Model; 9] = [
+        Model::BodyEncoder,
+        Model::HandEncoder,
+        Model::TranslEncoder,
+        Model::PetEncoder,
+        Model::TranslDecoder,
+        Model::PetDecoder,
+        Model::AudioProj,
+        Model::GptPrefix,
+        Model::GptStep,
+    ];
+
+    /// The name in the manifest (`models.<name>`) and of the files `ipmg export` writes.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Model::BodyEncoder => "body_encoder",
+            Model::HandEncoder => "hand_encoder",
+            Model::TranslEncoder => "transl_encoder",
+            Model::PetEncoder => "pet_encoder",
+            Model::TranslDecoder => "transl_decoder",
+            Model::PetDecoder => "pet_decoder",
+            Model::AudioProj => "audio_proj",
+            Model::GptPrefix => "gpt_prefix",
+            Model::GptStep => "gpt_step",
+        }
+    }
+
+    /// A manifest's model name; an unknown one is an error naming it and the manifest.
+    pub fn parse(name: &str, manifest: &Path) -> Result<Model> {
+        name.parse().map_err(|e: UnknownModel| {
+            GenError::bundle(
+                manifest,
+                format!("models.{name}: {e}; the bundle was written by another `ipmg export`, re-export it with this one or update ipet"),
+            )
+        })
+    }
+
+    fn known() -> String {
+        Model::ALL
+            .iter()
+            .map(|m| m.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    /// What the model does.
+    pub const fn role(self) -> Role {
+        match self {
+            Model::BodyEncoder | Model::HandEncoder | Model::TranslEncoder | Model::PetEncoder => {
+                Role::Encoder
+            }
+            Model::TranslDecoder | Model::PetDecoder => Role::Decoder,
+            Model::AudioProj => Role::Audio,
+            Model::GptPrefix | Model::GptStep => Role::Gpt,
+        }
+    }
+
+    /// The inputs the loop binds, in call order (`audio`: the bundle has audio).
+    pub const fn inputs(self, audio: bool) -> &'static [&'static str] {
+        match (self, audio) {
+            (Model::BodyEncoder | Model::HandEncoder, _) => &["rotations", "positions"],
+            (Model::TranslEncoder, _) => &["transl"],
+            (Model::PetEncoder, _) => &["pet"],
+            (Model::TranslDecoder | Model::PetDecoder, _) => &["codes"],
+            (Model::AudioProj, _) => &["features"],
+            (Model::GptPrefix, true) => &["tokens", "audio_memory"],
+            (Model::GptPrefix, false) => &["tokens"],
+            (Model::GptStep, true) => &["tokens", "past_k", "past_v", "cross_k", "cross_v"],
+            (Model::GptStep, false) => &["tokens", "past_k", "past_v"],
+        }
+    }
+
+    /// The outputs the loop reads (the model may have more), the first one being what an
+    /// encoder, decoder or `audio_proj` returns.
+    pub const fn outputs(self, audio: bool) -> &'static [&'static str] {
+        match (self, audio) {
+            (
+                Model::BodyEncoder | Model::HandEncoder | Model::TranslEncoder | Model::PetEncoder,
+                _,
+            ) => &["codes"],
+            (Model::TranslDecoder, _) => &["transl"],
+            (Model::PetDecoder, _) => &["pet"],
+            (Model::AudioProj, _) => &["audio_memory"],
+            (Model::GptPrefix, true) => &[
                 "logits_transl",
                 "logits_pet",
                 "present_k",
@@ -257,21 +382,47 @@ pub fn interface(
                 "cross_k",
                 "cross_v",
             ],
-        ),
-        ("gpt_prefix", false) => (
-            &["tokens"],
-            &["logits_transl", "logits_pet", "present_k", "present_v"],
-        ),
-        ("gpt_step", true) => (
-            &["tokens", "past_k", "past_v", "cross_k", "cross_v"],
-            &["logits_transl", "logits_pet", "present_k", "present_v"],
-        ),
-        ("gpt_step", false) => (
-            &["tokens", "past_k", "past_v"],
-            &["logits_transl", "logits_pet", "present_k", "present_v"],
-        ),
-        _ => return None,
-    })
+            (Model::GptPrefix, false) | (Model::GptStep, _) => {
+                &["logits_transl", "logits_pet", "present_k", "present_v"]
+            }
+        }
+    }
+
+    /// True when every bundle like `man` must have the model (the context encoders are
+    /// optional: without both, context is carried over as the previous codes).
+    pub fn required(self, man: &Manifest) -> bool {
+        match self {
+            Model::BodyEncoder
+            | Model::TranslDecoder
+            | Model::PetDecoder
+            | Model::GptPrefix
+            | Model::GptStep => true,
+            Model::HandEncoder => man
+                .tokens
+                .prefix_streams
+                .iter()
+                .any(|s| s.starts_with("hand")),
+            Model::AudioProj => man.audio.enabled,
+            Model::TranslEncoder | Model::PetEncoder => false,
+        }
+    }
+}
+
+impl std::str::FromStr for Model {
+    type Err = UnknownModel;
+
+    fn from_str(s: &str) -> std::result::Result<Model, UnknownModel> {
+        Model::ALL
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| UnknownModel(s.to_string()))
+    }
+}
+
+impl std::fmt::Display for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 impl Manifest {
@@ -307,26 +458,26 @@ impl Manifest {
     }
 
     /// Models the loop needs.
-    pub fn required_models(&self) -> Vec<&'static str> {
-        let mut v = vec![
-            "body_encoder",
-            "transl_decoder",
-            "pet_decoder",
-            "gpt_prefix",
-            "gpt_step",
-        ];
-        if self
-            .tokens
-            .prefix_streams
-            .iter()
-            .any(|s| s.starts_with("hand"))
-        {
-            v.push("hand_encoder");
-        }
-        if self.audio.enabled {
-            v.push("audio_proj");
+    pub fn required_models(&self) -> Vec<Model> {
+        Model::ALL
+            .into_iter()
+            .filter(|m| m.required(self))
+            .collect()
+    }
+
+    /// Models a backend opens: the required ones and the context encoders when both are
+    /// present.
+    pub fn models_to_open(&self) -> Vec<Model> {
+        let mut v = self.required_models();
+        if self.has_context_encoders() {
+            v.extend([Model::PetEncoder, Model::TranslEncoder]);
         }
         v
+    }
+
+    /// A model's manifest entry.
+    pub fn model(&self, m: Model) -> Option<&ModelSpec> {
+        self.models.get(m.as_str())
     }
 
     /// Tokens per window of a stream (`hand_left`, `hands`, `body`, `transl`, `pet`, ...).
@@ -366,7 +517,7 @@ impl Manifest {
 
     /// True when the bundle has the encoders needed to re-encode context across windows.
     pub fn has_context_encoders(&self) -> bool {
-        self.models.contains_key("pet_encoder") && self.models.contains_key("transl_encoder")
+        self.model(Model::PetEncoder).is_some() && self.model(Model::TranslEncoder).is_some()
     }
 
     fn validate(&self, path: &Path) -> Result<()> {
@@ -462,45 +613,42 @@ impl Manifest {
                 a.missing_audio
             ));
         }
-        for name in self.required_models() {
-            let Some(m) = self.models.get(name) else {
-                return bad(format!(
-                    "models.{name} is missing; re-export the bundle with `ipmg export`"
-                ));
-            };
-            self.check_interface(path, name, m)?;
+        let mut present = Vec::new();
+        for (name, spec) in &self.models {
+            present.push((Model::parse(name, path)?, spec));
         }
-        for name in ["pet_encoder", "transl_encoder"] {
-            if let Some(m) = self.models.get(name) {
-                self.check_interface(path, name, m)?;
+        for m in self.required_models() {
+            if self.model(m).is_none() {
+                return bad(format!(
+                    "models.{m} is missing; re-export the bundle with `ipmg export`"
+                ));
             }
+        }
+        for (m, spec) in present {
+            self.check_interface(path, m, spec)?;
         }
         Ok(())
     }
 
-    fn check_interface(&self, path: &Path, name: &str, m: &ModelSpec) -> Result<()> {
-        let Some((ins, outs)) = interface(name, self.audio.enabled) else {
-            return Ok(());
-        };
-        let got_in: Vec<&str> = m.inputs.iter().map(|i| i.name.as_str()).collect();
-        let got_out: Vec<&str> = m.outputs.iter().map(|i| i.name.as_str()).collect();
+    fn check_interface(&self, path: &Path, m: Model, spec: &ModelSpec) -> Result<()> {
+        let (ins, outs) = (m.inputs(self.audio.enabled), m.outputs(self.audio.enabled));
+        let got_in: Vec<&str> = spec.inputs.iter().map(|i| i.name.as_str()).collect();
+        let got_out: Vec<&str> = spec.outputs.iter().map(|i| i.name.as_str()).collect();
         let outs_ok = outs.iter().all(|o| got_out.contains(o));
         if got_in != ins || !outs_ok {
             return Err(GenError::bundle(
                 path,
-                format!("models.{name}: inputs {got_in:?} outputs {got_out:?}; this ipet needs {ins:?} -> {outs:?}"),
+                format!("models.{m}: inputs {got_in:?} outputs {got_out:?}; this ipet needs {ins:?} -> {outs:?}"),
             ));
         }
         Ok(())
     }
 
     /// Path of a model's ONNX file.
-    pub fn onnx_path(&self, bundle: &Path, name: &str) -> PathBuf {
+    pub fn onnx_path(&self, bundle: &Path, m: Model) -> PathBuf {
         bundle.join(
-            self.models
-                .get(name)
-                .map(|m| m.onnx.as_str())
-                .unwrap_or(name),
+            self.model(m)
+                .map_or_else(|| format!("{m}.onnx"), |s| s.onnx.clone()),
         )
     }
 }
@@ -509,6 +657,76 @@ impl Manifest {
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
+
+    fn small_manifest() -> serde_json::Value {
+        let bundle = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/ipmg-small");
+        let text = std::fs::read_to_string(bundle.join("manifest.json")).unwrap();
+        serde_json::from_str(&text).unwrap()
+    }
+
+    #[test]
+    fn every_model_round_trips_through_its_name() {
+        let mut names = std::collections::BTreeSet::new();
+        for m in Model::ALL {
+            assert_eq!(m.as_str().parse::<Model>(), Ok(m));
+            assert_eq!(Model::parse(m.as_str(), Path::new("m.json")).unwrap(), m);
+            assert_eq!(m.to_string(), m.as_str());
+            assert!(names.insert(m.as_str()), "{m} twice");
+            assert!(!m.inputs(true).is_empty() && !m.outputs(false).is_empty());
+        }
+        let e = "pet".parse::<Model>().unwrap_err().to_string();
+        assert!(
+            e.starts_with("unknown model `pet` (this ipet knows body_encoder, "),
+            "{e}"
+        );
+        // the exported bundle has exactly these models, each with the interface of its Model
+        let m: Manifest = serde_json::from_value(small_manifest()).unwrap();
+        let got: Vec<Model> = m
+            .models
+            .keys()
+            .map(|k| Model::parse(k, Path::new("m.json")).unwrap())
+            .collect();
+        assert_eq!(got.len(), Model::ALL.len());
+        assert_eq!(m.required_models().len(), 7);
+        assert_eq!(m.models_to_open().len(), 9);
+        for x in Model::ALL {
+            m.check_interface(Path::new("m.json"), x, m.model(x).unwrap())
+                .unwrap();
+        }
+    }
+
+    #[test]
+    fn an_unknown_model_in_the_manifest_is_an_error() {
+        let mut m = small_manifest();
+        let d = tempfile::tempdir().unwrap();
+        let pet = m["models"]["pet_encoder"].clone();
+        m["models"]["dog_encoder"] = pet;
+        std::fs::write(
+            d.path().join("manifest.json"),
+            serde_json::to_string(&m).unwrap(),
+        )
+        .unwrap();
+        let e = Manifest::read(d.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("manifest.json: models.dog_encoder: unknown model `dog_encoder`")
+                && e.contains("gpt_step")
+                && !e.contains('\n'),
+            "{e}"
+        );
+        // the same bundle without it reads, and a required model missing is named
+        m["models"].as_object_mut().unwrap().remove("dog_encoder");
+        m["models"].as_object_mut().unwrap().remove("gpt_step");
+        std::fs::write(
+            d.path().join("manifest.json"),
+            serde_json::to_string(&m).unwrap(),
+        )
+        .unwrap();
+        let e = Manifest::read(d.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("manifest.json: models.gpt_step is missing"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn the_recorded_reaction_fidelity_is_reported() {

@@ -2,9 +2,9 @@
 //! [`crate::runtime`]). The KV cache and the audio cross keys/values stay ONNX Runtime values
 //! between steps (no copies back to the host).
 
-use crate::backend::{ArrF, ArrI, Backend, Logits};
+use crate::backend::{check_role, single_output, ArrF, ArrI, Backend, Logits};
 use crate::error::{GenError, Result};
-use crate::manifest::{Manifest, ModelSpec};
+use crate::manifest::{Manifest, Model, ModelSpec, Role};
 use ort::session::{Session, SessionInputValue};
 use ort::value::{DynValue, Tensor, TensorElementType};
 use std::borrow::Cow;
@@ -23,13 +23,17 @@ pub struct OrtOptions {
 
 /// The bundle's ONNX sessions.
 pub struct OrtBackend {
-    sessions: BTreeMap<String, Session>,
+    sessions: BTreeMap<Model, Session>,
+    audio: bool,
 }
 
 impl std::fmt::Debug for OrtBackend {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("OrtBackend")
-            .field("models", &self.sessions.keys().collect::<Vec<_>>())
+            .field(
+                "models",
+                &self.sessions.keys().map(|m| m.as_str()).collect::<Vec<_>>(),
+            )
             .finish()
     }
 }
@@ -52,7 +56,7 @@ fn elem(dtype: &str) -> Option<TensorElementType> {
 
 /// Checks the ONNX signature against the manifest entry: names, element types, ranks and
 /// every fixed size the manifest states.
-fn check_signature(path: &Path, name: &str, s: &Session, spec: &ModelSpec) -> Result<()> {
+fn check_signature(path: &Path, name: Model, s: &Session, spec: &ModelSpec) -> Result<()> {
     let sides = [
         ("input", s.inputs(), &spec.inputs),
         ("output", s.outputs(), &spec.outputs),
@@ -99,14 +103,10 @@ impl OrtBackend {
     /// their signatures against the manifest.
     pub fn open(bundle: &Path, man: &Manifest, opts: OrtOptions) -> Result<OrtBackend> {
         let env = crate::runtime::environment()?;
-        let mut names: Vec<&str> = man.required_models();
-        if man.has_context_encoders() {
-            names.extend(["pet_encoder", "transl_encoder"]);
-        }
         let mut sessions = BTreeMap::new();
-        for name in names {
+        for name in man.models_to_open() {
             let path = man.onnx_path(bundle, name);
-            let spec = man.models.get(name).ok_or_else(|| {
+            let spec = man.model(name).ok_or_else(|| {
                 GenError::bundle(
                     bundle.join("manifest.json"),
                     format!("models.{name} is missing"),
@@ -144,24 +144,36 @@ impl OrtBackend {
                 GenError::bundle(&path, format!("not a loadable ONNX model ({e}); the file is corrupt, re-export the bundle"))
             })?;
             check_signature(&path, name, &s, spec)?;
-            sessions.insert(name.to_string(), s);
+            sessions.insert(name, s);
         }
-        Ok(OrtBackend { sessions })
+        Ok(OrtBackend {
+            sessions,
+            audio: man.audio.enabled,
+        })
     }
 
+    /// Runs `m` on `inputs`, bound in order to the input names `m` has in a bundle with
+    /// (`audio` true) or without audio.
     fn run(
         &mut self,
-        name: &str,
-        inputs: Vec<(&str, SessionInputValue<'_>)>,
+        m: Model,
+        audio: bool,
+        inputs: Vec<SessionInputValue<'_>>,
     ) -> Result<BTreeMap<String, DynValue>> {
+        let name = m.as_str();
+        let keys = m.inputs(audio);
+        if keys.len() != inputs.len() {
+            return Err(GenError::infer(
+                name,
+                format!("{} inputs given, {} needed", inputs.len(), keys.len()),
+            ));
+        }
         let s = self
             .sessions
-            .get_mut(name)
+            .get_mut(&m)
             .ok_or_else(|| GenError::infer(name, "model not in the bundle"))?;
-        let inputs: Vec<(Cow<'_, str>, SessionInputValue<'_>)> = inputs
-            .into_iter()
-            .map(|(k, v)| (Cow::Owned(k.to_string()), v))
-            .collect();
+        let inputs: Vec<(Cow<'_, str>, SessionInputValue<'_>)> =
+            keys.iter().map(|k| Cow::Borrowed(*k)).zip(inputs).collect();
         let out = s.run(inputs).map_err(|e| GenError::infer(name, e))?;
         Ok(out.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
     }
@@ -229,51 +241,38 @@ impl Backend for OrtBackend {
     type Cache = OrtCache;
     type Memory = DynValue;
 
-    fn encode(&mut self, name: &str, inputs: &[&ArrF]) -> Result<ArrI> {
-        let keys: &[&str] = match name {
-            "body_encoder" | "hand_encoder" => &["rotations", "positions"],
-            "transl_encoder" => &["transl"],
-            _ => &["pet"],
-        };
-        if keys.len() != inputs.len() {
-            return Err(GenError::infer(
-                name,
-                format!("{} inputs given, {} needed", inputs.len(), keys.len()),
-            ));
-        }
-        let mut v = Vec::new();
-        for (k, a) in keys.iter().zip(inputs) {
-            v.push((*k, SessionInputValue::from(tf(a, name)?)));
-        }
-        let mut out = self.run(name, v)?;
-        to_i(&take(&mut out, name, "codes")?, name)
+    fn encode(&mut self, m: Model, inputs: &[&ArrF]) -> Result<ArrI> {
+        check_role(m, Role::Encoder)?;
+        let name = m.as_str();
+        let v = inputs
+            .iter()
+            .map(|a| Ok(SessionInputValue::from(tf(a, name)?)))
+            .collect::<Result<Vec<_>>>()?;
+        let mut out = self.run(m, self.audio, v)?;
+        to_i(&take(&mut out, name, single_output(m, self.audio)?)?, name)
     }
 
-    fn decode(&mut self, name: &str, codes: &ArrI) -> Result<ArrF> {
-        let key = if name == "transl_decoder" {
-            "transl"
-        } else {
-            "pet"
-        };
-        let mut out = self.run(name, vec![("codes", ti(codes, name)?.into())])?;
-        to_f(&take(&mut out, name, key)?, name)
+    fn decode(&mut self, m: Model, codes: &ArrI) -> Result<ArrF> {
+        check_role(m, Role::Decoder)?;
+        let name = m.as_str();
+        let mut out = self.run(m, self.audio, vec![ti(codes, name)?.into()])?;
+        to_f(&take(&mut out, name, single_output(m, self.audio)?)?, name)
     }
 
     fn audio(&mut self, mel: &ArrF) -> Result<DynValue> {
-        let mut out = self.run(
-            "audio_proj",
-            vec![("features", tf(mel, "audio_proj")?.into())],
-        )?;
-        take(&mut out, "audio_proj", "audio_memory")
+        let m = Model::AudioProj;
+        let name = m.as_str();
+        let mut out = self.run(m, self.audio, vec![tf(mel, name)?.into()])?;
+        take(&mut out, name, single_output(m, self.audio)?)
     }
 
     fn prefix(&mut self, tokens: &ArrI, memory: Option<&DynValue>) -> Result<(Logits, OrtCache)> {
-        let n = "gpt_prefix";
-        let mut inputs = vec![("tokens", SessionInputValue::from(ti(tokens, n)?))];
+        let n = Model::GptPrefix.as_str();
+        let mut inputs = vec![SessionInputValue::from(ti(tokens, n)?)];
         if let Some(m) = memory {
-            inputs.push(("audio_memory", SessionInputValue::from(m.view())));
+            inputs.push(SessionInputValue::from(m.view()));
         }
-        let mut out = self.run(n, inputs)?;
+        let mut out = self.run(Model::GptPrefix, memory.is_some(), inputs)?;
         let logits = Logits {
             transl: last(&take(&mut out, n, "logits_transl")?, n)?,
             pet: last(&take(&mut out, n, "logits_pet")?, n)?,
@@ -297,17 +296,17 @@ impl Backend for OrtBackend {
     }
 
     fn step(&mut self, tokens: &ArrI, cache: &OrtCache) -> Result<(Logits, OrtCache)> {
-        let n = "gpt_step";
+        let n = Model::GptStep.as_str();
         let mut inputs = vec![
-            ("tokens", SessionInputValue::from(ti(tokens, n)?)),
-            ("past_k", SessionInputValue::from(cache.k.view())),
-            ("past_v", SessionInputValue::from(cache.v.view())),
+            SessionInputValue::from(ti(tokens, n)?),
+            SessionInputValue::from(cache.k.view()),
+            SessionInputValue::from(cache.v.view()),
         ];
         if let Some(c) = &cache.cross {
-            inputs.push(("cross_k", SessionInputValue::from(c.0.view())));
-            inputs.push(("cross_v", SessionInputValue::from(c.1.view())));
+            inputs.push(SessionInputValue::from(c.0.view()));
+            inputs.push(SessionInputValue::from(c.1.view()));
         }
-        let mut out = self.run(n, inputs)?;
+        let mut out = self.run(Model::GptStep, cache.cross.is_some(), inputs)?;
         let logits = Logits {
             transl: last(&take(&mut out, n, "logits_transl")?, n)?,
             pet: last(&take(&mut out, n, "logits_pet")?, n)?,

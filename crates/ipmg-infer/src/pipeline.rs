@@ -6,7 +6,7 @@ use crate::backend::{ArrF, ArrI, Backend};
 use crate::error::{GenError, Result};
 use crate::features::{combine, split, window_inputs, WindowInputs, WITHERS};
 use crate::human::{resample, HumanMotion};
-use crate::manifest::Manifest;
+use crate::manifest::{Manifest, Model};
 use crate::sample::{generate_window, sample_rngs, HumanTokens, SampleOptions};
 
 /// Dog keypoints.
@@ -91,12 +91,12 @@ pub fn human_codes<B: Backend>(
     w: &WindowInputs,
 ) -> Result<HumanTokens> {
     let mut h = HumanTokens::default();
-    let enc = |b: &mut B, name: &str, stream: &str, r: &ArrF, p: &ArrF| -> Result<Vec<i64>> {
-        let c = b.encode(name, &[r, p])?;
+    let enc = |b: &mut B, m: Model, stream: &str, r: &ArrF, p: &ArrF| -> Result<Vec<i64>> {
+        let c = b.encode(m, &[r, p])?;
         let n = man.stream_len(stream);
         if c.shape != [1, n] {
             return Err(GenError::infer(
-                name,
+                m.as_str(),
                 format!("codes of shape {:?}, expected [1, {n}]", c.shape),
             ));
         }
@@ -105,16 +105,28 @@ pub fn human_codes<B: Backend>(
     for s in &man.tokens.prefix_streams {
         match s.as_str() {
             "hand_left" => {
-                h.hand_left = enc(backend, "hand_encoder", s, &w.hand_rot[0], &w.hand_pos[0])?
+                h.hand_left = enc(
+                    backend,
+                    Model::HandEncoder,
+                    s,
+                    &w.hand_rot[0],
+                    &w.hand_pos[0],
+                )?
             }
             "hand_right" => {
-                h.hand_right = enc(backend, "hand_encoder", s, &w.hand_rot[1], &w.hand_pos[1])?
+                h.hand_right = enc(
+                    backend,
+                    Model::HandEncoder,
+                    s,
+                    &w.hand_rot[1],
+                    &w.hand_pos[1],
+                )?
             }
             "hands" => {
                 let (r, p) = (both_hands(&w.hand_rot), both_hands(&w.hand_pos));
-                h.hands = enc(backend, "hand_encoder", s, &r, &p)?
+                h.hands = enc(backend, Model::HandEncoder, s, &r, &p)?
             }
-            _ => h.body = enc(backend, "body_encoder", s, &w.body_rot, &w.body_pos)?,
+            _ => h.body = enc(backend, Model::BodyEncoder, s, &w.body_rot, &w.body_pos)?,
         }
     }
     Ok(h)
@@ -214,14 +226,14 @@ pub fn generate<B: Backend>(
                 }
             }
             let pc = backend.encode(
-                "pet_encoder",
+                Model::PetEncoder,
                 &[&ArrF {
                     shape: vec![n, w, 20, 3],
                     data: pet,
                 }],
             )?;
             let tc = backend.encode(
-                "transl_encoder",
+                Model::TranslEncoder,
                 &[&ArrF {
                     shape: vec![n, w, 2],
                     data: tr,
@@ -279,14 +291,14 @@ pub fn generate<B: Backend>(
             ttokens[i].extend(g.translation[i][skip_t..].iter().map(|t| *t as i32));
         }
         let tr = backend.decode(
-            "transl_decoder",
+            Model::TranslDecoder,
             &ArrI {
                 shape: vec![n, n_t],
                 data: g.translation.concat(),
             },
         )?;
         let pet = backend.decode(
-            "pet_decoder",
+            Model::PetDecoder,
             &ArrI {
                 shape: vec![n, n_p],
                 data: g.pet.concat(),

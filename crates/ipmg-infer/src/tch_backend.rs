@@ -7,9 +7,9 @@
 //! against the manifest: input names in order and the number of outputs. Output dtypes and
 //! ranks are checked at every call.
 
-use crate::backend::{ArrF, ArrI, Backend, Logits};
+use crate::backend::{check_role, single_output, ArrF, ArrI, Backend, Logits};
 use crate::error::{GenError, Result};
-use crate::manifest::{Manifest, ModelSpec};
+use crate::manifest::{Manifest, Model, ModelSpec, Role};
 use std::collections::BTreeMap;
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -34,14 +34,18 @@ struct Module {
 
 /// The bundle's TorchScript modules.
 pub struct TchBackend {
-    modules: BTreeMap<String, Module>,
+    modules: BTreeMap<Model, Module>,
     device: Device,
+    audio: bool,
 }
 
 impl std::fmt::Debug for TchBackend {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("TchBackend")
-            .field("models", &self.modules.keys().collect::<Vec<_>>())
+            .field(
+                "models",
+                &self.modules.keys().map(|m| m.as_str()).collect::<Vec<_>>(),
+            )
             .field("device", &self.device)
             .finish()
     }
@@ -153,7 +157,7 @@ pub fn ts_signature(bytes: &[u8]) -> std::result::Result<TsSignature, String> {
     Ok(TsSignature { inputs, outputs })
 }
 
-fn check_signature(path: &Path, name: &str, sig: &TsSignature, spec: &ModelSpec) -> Result<()> {
+fn check_signature(path: &Path, name: Model, sig: &TsSignature, spec: &ModelSpec) -> Result<()> {
     let want: Vec<&str> = spec.inputs.iter().map(|i| i.name.as_str()).collect();
     if sig.inputs != want {
         return Err(GenError::bundle(
@@ -195,13 +199,9 @@ impl TchBackend {
         if opts.threads > 0 {
             tch::set_num_threads(i32::try_from(opts.threads).unwrap_or(i32::MAX));
         }
-        let mut names: Vec<&str> = man.required_models();
-        if man.has_context_encoders() {
-            names.extend(["pet_encoder", "transl_encoder"]);
-        }
         let mut modules = BTreeMap::new();
-        for name in names {
-            let spec = man.models.get(name).ok_or_else(|| {
+        for name in man.models_to_open() {
+            let spec = man.model(name).ok_or_else(|| {
                 GenError::bundle(
                     bundle.join("manifest.json"),
                     format!("models.{name} is missing"),
@@ -239,7 +239,7 @@ impl TchBackend {
                 })?;
             module.set_eval();
             modules.insert(
-                name.to_string(),
+                name,
                 Module {
                     path,
                     module,
@@ -247,7 +247,11 @@ impl TchBackend {
                 },
             );
         }
-        Ok(TchBackend { modules, device })
+        Ok(TchBackend {
+            modules,
+            device,
+            audio: man.audio.enabled,
+        })
     }
 
     /// The device the modules run on.
@@ -255,11 +259,12 @@ impl TchBackend {
         self.device
     }
 
-    /// Runs `name` on `inputs`; returns its outputs by the manifest's output names.
-    fn run(&self, name: &str, inputs: Vec<Tensor>) -> Result<BTreeMap<String, Tensor>> {
+    /// Runs `model` on `inputs`; returns its outputs by the manifest's output names.
+    fn run(&self, model: Model, inputs: Vec<Tensor>) -> Result<BTreeMap<String, Tensor>> {
+        let name = model.as_str();
         let m = self
             .modules
-            .get(name)
+            .get(&model)
             .ok_or_else(|| GenError::infer(name, "model not in the bundle"))?;
         let _guard = tch::no_grad_guard();
         let args: Vec<IValue> = inputs.into_iter().map(IValue::Tensor).collect();
@@ -394,11 +399,10 @@ impl Backend for TchBackend {
     type Cache = TchCache;
     type Memory = Tensor;
 
-    fn encode(&mut self, name: &str, inputs: &[&ArrF]) -> Result<ArrI> {
-        let need = match name {
-            "body_encoder" | "hand_encoder" => 2,
-            _ => 1,
-        };
+    fn encode(&mut self, m: Model, inputs: &[&ArrF]) -> Result<ArrI> {
+        check_role(m, Role::Encoder)?;
+        let name = m.as_str();
+        let need = m.inputs(self.audio).len();
         if need != inputs.len() {
             return Err(GenError::infer(
                 name,
@@ -409,35 +413,33 @@ impl Backend for TchBackend {
             .iter()
             .map(|a| self.tensor_f(a, name))
             .collect::<Result<Vec<_>>>()?;
-        let mut out = self.run(name, ts)?;
-        to_i(&take(&mut out, name, "codes")?, name)
+        let mut out = self.run(m, ts)?;
+        to_i(&take(&mut out, name, single_output(m, self.audio)?)?, name)
     }
 
-    fn decode(&mut self, name: &str, codes: &ArrI) -> Result<ArrF> {
-        let key = if name == "transl_decoder" {
-            "transl"
-        } else {
-            "pet"
-        };
+    fn decode(&mut self, m: Model, codes: &ArrI) -> Result<ArrF> {
+        check_role(m, Role::Decoder)?;
+        let name = m.as_str();
         let c = self.tensor_i(codes, name)?;
-        let mut out = self.run(name, vec![c])?;
-        to_f(&take(&mut out, name, key)?, name)
+        let mut out = self.run(m, vec![c])?;
+        to_f(&take(&mut out, name, single_output(m, self.audio)?)?, name)
     }
 
     fn audio(&mut self, mel: &ArrF) -> Result<Tensor> {
-        let n = "audio_proj";
+        let m = Model::AudioProj;
+        let n = m.as_str();
         let f = self.tensor_f(mel, n)?;
-        let mut out = self.run(n, vec![f])?;
-        take(&mut out, n, "audio_memory")
+        let mut out = self.run(m, vec![f])?;
+        take(&mut out, n, single_output(m, self.audio)?)
     }
 
     fn prefix(&mut self, tokens: &ArrI, memory: Option<&Tensor>) -> Result<(Logits, TchCache)> {
-        let n = "gpt_prefix";
+        let n = Model::GptPrefix.as_str();
         let mut inputs = vec![self.tensor_i(tokens, n)?];
         if let Some(m) = memory {
             inputs.push(m.shallow_clone());
         }
-        let mut out = self.run(n, inputs)?;
+        let mut out = self.run(Model::GptPrefix, inputs)?;
         let lg = logits(&mut out, n)?;
         let cross = if memory.is_some() {
             Some(Rc::new((
@@ -458,7 +460,7 @@ impl Backend for TchBackend {
     }
 
     fn step(&mut self, tokens: &ArrI, cache: &TchCache) -> Result<(Logits, TchCache)> {
-        let n = "gpt_step";
+        let n = Model::GptStep.as_str();
         let mut inputs = vec![
             self.tensor_i(tokens, n)?,
             cache.k.shallow_clone(),
@@ -468,7 +470,7 @@ impl Backend for TchBackend {
             inputs.push(c.0.shallow_clone());
             inputs.push(c.1.shallow_clone());
         }
-        let mut out = self.run(n, inputs)?;
+        let mut out = self.run(Model::GptStep, inputs)?;
         let lg = logits(&mut out, n)?;
         Ok((
             lg,
