@@ -1,17 +1,18 @@
 //! Audio front end: WAV reading, resampling to the manifest rate and per-window log-mel
-//! features (the librosa-compatible Slaney log-mel of `synth::audio::log_mel`, reused).
+//! features (the librosa-compatible Slaney log-mel of `ipet_core::audio::log_mel`, shared with
+//! the synthetic generator and re-implemented by python-train).
 
 use crate::backend::ArrF;
 use crate::error::{GenError, Result};
 use crate::manifest::AudioSpec;
+use ipet_core::audio::{log_mel, MelParams};
 use std::f64::consts::PI;
 use std::path::Path;
-use synth::audio::{log_mel, MelParams};
 
 /// Reads a WAV as mono f32 and resamples it to `rate`.
 pub fn read_audio(path: &Path, rate: u32) -> Result<Vec<f32>> {
     let (x, sr) =
-        synth::audio::read_wav_mono(path).map_err(|e| GenError::input(path, e.to_string()))?;
+        ipet_core::audio::read_wav_mono(path).map_err(|e| GenError::input(path, e.to_string()))?;
     if x.is_empty() {
         return Err(GenError::input(
             path,

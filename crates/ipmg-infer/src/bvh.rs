@@ -8,7 +8,8 @@
 //! neutral (zero) finger pose.
 
 use crate::error::{GenError, Result};
-use crate::human::{to_aa, HumanMotion, BODY_JOINTS, HAND_KEYPOINTS, HAND_ROTATIONS};
+use crate::human::{to_aa, HumanMotion, HAND_KEYPOINTS, HAND_ROTATIONS};
+use ipet_core::skeleton::smpl;
 use ipet_core::skeleton::Skeleton;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use std::path::Path;
@@ -23,7 +24,7 @@ struct Joint {
 
 /// Aliases per SMPL joint, lower case, first match wins (Mixamo names are resolved first when
 /// the file has `LeftArm`, where `LeftShoulder` is the clavicle).
-fn aliases(mixamo: bool) -> [&'static [&'static str]; BODY_JOINTS] {
+fn aliases(mixamo: bool) -> [&'static [&'static str]; smpl::COUNT] {
     let (lc, rc, ls, rs): (&[&str], &[&str], &[&str], &[&str]) = if mixamo {
         (
             &["leftshoulder"],
@@ -194,7 +195,7 @@ pub fn read_bvh(path: &Path) -> Result<HumanMotion> {
     // name mapping
     let names: Vec<String> = joints.iter().map(|j| norm_name(&j.name)).collect();
     let mixamo = names.iter().any(|n| n == "leftarm");
-    let mut map = [usize::MAX; BODY_JOINTS];
+    let mut map = [usize::MAX; smpl::COUNT];
     for (s, al) in aliases(mixamo).iter().enumerate() {
         if let Some(j) = al.iter().find_map(|a| names.iter().position(|n| n == a)) {
             map[s] = j;
@@ -274,8 +275,8 @@ pub fn read_bvh(path: &Path) -> Result<HumanMotion> {
             [v.x, v.y, v.z]
         };
         let rz = |i: usize| c * grot[i] * c.transpose();
-        let jp: [[f64; 3]; BODY_JOINTS] = std::array::from_fn(|s| pz(map[s]));
-        let lr: [[f64; 3]; BODY_JOINTS] = std::array::from_fn(|s| {
+        let jp: [[f64; 3]; smpl::COUNT] = std::array::from_fn(|s| pz(map[s]));
+        let lr: [[f64; 3]; smpl::COUNT] = std::array::from_fn(|s| {
             let g = rz(map[s]);
             match parents[s] {
                 Some(p) => to_aa(&(rz(map[p]).transpose() * g)),

@@ -20,8 +20,9 @@
 
 use crate::error::{GenError, Result};
 use crate::hand_ik::{self, Side};
-use crate::human::{read_floats, rows, HumanMotion, BODY_JOINTS, HAND_KEYPOINTS, HAND_ROTATIONS};
+use crate::human::{read_floats, rows, HumanMotion, HAND_KEYPOINTS, HAND_ROTATIONS};
 use ipet_core::npz::NpzIn;
+use ipet_core::skeleton::smpl;
 use ipet_core::skeleton::{MANO_JOINTS, SMPL_PARENTS};
 use std::path::{Path, PathBuf};
 
@@ -104,10 +105,11 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// an error naming the command that writes it.
 pub fn read_capture(session: &Path, fps: f64) -> Result<(HumanMotion, CaptureInfo)> {
     let s = session.display();
-    let fit = session.join("fit").join("body.npz");
-    let tri_hands = session.join("triangulated").join("hands.npz");
+    let paths = ipet_core::session::SessionPaths::new(session);
+    let fit = paths.fit("body");
+    let tri_hands = paths.triangulated("hands");
     if !fit.is_file() {
-        let msg = if session.join("triangulated").join("body.npz").is_file() {
+        let msg = if paths.triangulated("body").is_file() {
             format!("not found (and no gt/human.npz); run `ipet fit {s} --skeleton body` to fit the body to triangulated/body.npz, then generate again")
         } else {
             format!("not found, nor triangulated/body.npz or gt/human.npz; for a capture run `ipet triangulate {s} --skeleton body`, `ipet triangulate {s} --skeleton hands` and `ipet fit {s} --skeleton body`, or give --human a human npz or BVH file")
@@ -131,17 +133,17 @@ pub fn read_capture(session: &Path, fps: f64) -> Result<(HumanMotion, CaptureInf
     let mut z = NpzIn::open(&fit)?;
     let (shape, poses) = read_floats(&mut z, "poses", &[None, None, Some(3)])?;
     let (f, j) = (shape[0], shape[1]);
-    if j != BODY_JOINTS {
+    if j != smpl::COUNT {
         return Err(GenError::input(
             &fit,
-            format!("`poses` has {j} joints, not SMPL's {BODY_JOINTS}; fit the body with `ipet fit {s} --skeleton body` (built-in human or an SMPL model)"),
+            format!("`poses` has {j} joints, not SMPL's {}; fit the body with `ipet fit {s} --skeleton body` (built-in human or an SMPL model)", smpl::COUNT),
         ));
     }
     if z.has("parents") {
-        let parents: Vec<i64> = match z.read::<i32>("parents", &[Some(BODY_JOINTS)]) {
+        let parents: Vec<i64> = match z.read::<i32>("parents", &[Some(smpl::COUNT)]) {
             Ok(a) => a.iter().map(|&p| i64::from(p)).collect(),
             Err(_) => z
-                .read::<i64>("parents", &[Some(BODY_JOINTS)])?
+                .read::<i64>("parents", &[Some(smpl::COUNT)])?
                 .iter()
                 .copied()
                 .collect(),
@@ -154,17 +156,17 @@ pub fn read_capture(session: &Path, fps: f64) -> Result<(HumanMotion, CaptureInf
             ));
         }
     }
-    let (_, kp) = read_floats(&mut z, "keypoints", &[Some(f), Some(BODY_JOINTS), Some(3)])?;
-    let mut joints = rows::<BODY_JOINTS>(&kp);
-    let mut local_rotations = rows::<BODY_JOINTS>(&poses);
+    let (_, kp) = read_floats(&mut z, "keypoints", &[Some(f), Some(smpl::COUNT), Some(3)])?;
+    let mut joints = rows::<{ smpl::COUNT }>(&kp);
+    let mut local_rotations = rows::<{ smpl::COUNT }>(&poses);
     let mut without_input = 0;
     if z.has("error") {
         let (_, err) = read_floats(&mut z, "error", &[Some(f)])?;
         for (i, e) in err.iter().enumerate() {
             if e.is_nan() {
                 without_input += 1;
-                joints[i] = [[f64::NAN; 3]; BODY_JOINTS];
-                local_rotations[i] = [[f64::NAN; 3]; BODY_JOINTS];
+                joints[i] = [[f64::NAN; 3]; smpl::COUNT];
+                local_rotations[i] = [[f64::NAN; 3]; smpl::COUNT];
             }
         }
     }
@@ -264,14 +266,14 @@ mod tests {
     /// A fake captured session with float64 archives: `fit/body.npz` (one frame without input)
     /// and `triangulated/hands.npz` made by the hand FK, with NaN gaps.
     fn fake_session(dir: &Path, f: usize) -> Vec<[[[f64; 3]; JOINTS]; 2]> {
-        let mut kp = ndarray::Array3::<f64>::zeros((f, BODY_JOINTS, 3));
-        let mut poses = ndarray::Array3::<f64>::zeros((f, BODY_JOINTS, 3));
+        let mut kp = ndarray::Array3::<f64>::zeros((f, smpl::COUNT, 3));
+        let mut poses = ndarray::Array3::<f64>::zeros((f, smpl::COUNT, 3));
         let mut err = ndarray::Array1::<f64>::from_elem(f, 0.01);
         err[5] = f64::NAN;
         let mut pts = ndarray::Array3::<f64>::zeros((f, 2 * HAND_KEYPOINTS, 3));
         let mut truth = Vec::new();
         for t in 0..f {
-            for j in 0..BODY_JOINTS {
+            for j in 0..smpl::COUNT {
                 kp[[t, j, 0]] = 0.01 * t as f64 + 0.05 * j as f64;
                 kp[[t, j, 2]] = 1.0;
                 poses[[t, j, 1]] = 0.001 * (t * j) as f64;

@@ -21,9 +21,8 @@
 //! shortest way, so no keypoint ends within a radius of the body.
 
 use crate::dog_size::DogFrame;
-use crate::features::WITHERS;
-use crate::human::BODY_JOINTS;
-use crate::pipeline::{Generation, DOG_JOINTS};
+use crate::pipeline::Generation;
+use ipet_core::skeleton::{dog, smpl};
 
 /// Capsule radius of the torso (pelvis–spine–neck), m. Like the other radii, a typical adult
 /// segment radius (half the body's depth / limb's thickness), not fitted to the subject.
@@ -84,7 +83,7 @@ pub const CAPSULES: [Capsule; 13] = [
 ];
 
 /// One frame of SMPL-24 joints, world m.
-pub type HumanFrame = [[f64; 3]; BODY_JOINTS];
+pub type HumanFrame = [[f64; 3]; smpl::COUNT];
 
 fn finite(p: &[f64; 3]) -> bool {
     p.iter().all(|v| v.is_finite())
@@ -148,7 +147,7 @@ pub fn penetration_rate(dogs: &[DogFrame], humans: &[HumanFrame]) -> f64 {
 
 /// Unit horizontal direction from the pelvis to the (shifted) withers; +x when they coincide.
 fn away(dog: &DogFrame, human: &HumanFrame, d: [f64; 2]) -> [f64; 2] {
-    let w = dog[WITHERS];
+    let w = dog[dog::WITHERS];
     let p = human[0];
     let v = [w[0] + d[0] - p[0], w[1] + d[1] - p[1]];
     let l = v[0].hypot(v[1]);
@@ -407,7 +406,7 @@ impl PenetrationReport {
 fn sample_frames(g: &Generation, i: usize) -> Vec<DogFrame> {
     (0..g.frames)
         .map(|t| {
-            let o = (i * g.frames + t) * DOG_JOINTS * 3;
+            let o = (i * g.frames + t) * dog::COUNT * 3;
             std::array::from_fn(|j| {
                 let q = o + j * 3;
                 [g.keypoints[q], g.keypoints[q + 1], g.keypoints[q + 2]]
@@ -447,8 +446,8 @@ pub fn resolve(
         let off = push_out(&dogs, humans, g.fps);
         for (t, d) in off.iter().enumerate() {
             rep.max_shift = rep.max_shift.max(d[0].hypot(d[1]));
-            let o = (i * g.frames + t) * DOG_JOINTS * 3;
-            for j in 0..DOG_JOINTS {
+            let o = (i * g.frames + t) * dog::COUNT * 3;
+            for j in 0..dog::COUNT {
                 g.keypoints[o + j * 3] += d[0];
                 g.keypoints[o + j * 3 + 1] += d[1];
             }
@@ -474,7 +473,7 @@ mod tests {
 
     /// A standing human at (x, y), facing +x: pelvis 0.95 m, head 1.6 m.
     fn human(x: f64, y: f64) -> HumanFrame {
-        let mut h = [[x, y, 0.0]; BODY_JOINTS];
+        let mut h = [[x, y, 0.0]; smpl::COUNT];
         let set = |h: &mut HumanFrame, j: usize, p: [f64; 3]| h[j] = [x + p[0], y + p[1], p[2]];
         set(&mut h, 0, [0.0, 0.0, 0.95]);
         set(&mut h, 1, [0.0, 0.09, 0.88]);
@@ -503,7 +502,7 @@ mod tests {
             let along = -0.35 + 0.7 * (j as f64) / 19.0;
             let side = if j % 2 == 0 { 0.07 } else { -0.07 };
             let z = 0.05 + 0.3 * ((j * 7) % 20) as f64 / 19.0;
-            if j == WITHERS {
+            if j == dog::WITHERS {
                 [x, y, 0.3]
             } else {
                 [x + along, y + side, z]
@@ -515,7 +514,7 @@ mod tests {
     fn capsule_membership_by_distance_to_the_bone() {
         let h = human(0.0, 0.0);
         // 0.10 m in front of the spine (torso radius 0.12): inside; 0.13 m: outside
-        let mut d = [[5.0, 5.0, 0.3]; DOG_JOINTS];
+        let mut d = [[5.0, 5.0, 0.3]; dog::COUNT];
         d[3] = [0.10, 0.0, 1.1];
         assert!(penetrates(&d, &h));
         d[3] = [0.13, 0.0, 1.1];
@@ -594,7 +593,7 @@ mod tests {
             assert!(j < 0.05, "jump {j} m at frame {t}");
         }
         for (a, b) in out.iter().zip(&dogs) {
-            for j in 0..DOG_JOINTS {
+            for j in 0..dog::COUNT {
                 assert_eq!(a[j][2], b[j][2]);
             }
         }
@@ -612,7 +611,7 @@ mod tests {
             keypoints: (0..f)
                 .flat_map(|_| inside.iter().flatten().copied())
                 .collect(),
-            translation: (0..f).flat_map(|_| inside[WITHERS]).collect(),
+            translation: (0..f).flat_map(|_| inside[dog::WITHERS]).collect(),
             tokens: vec![vec![]],
             translation_tokens: vec![vec![]],
             first_window_human: Default::default(),
@@ -633,7 +632,7 @@ mod tests {
         );
         // translation follows the withers
         for t in 0..f {
-            let o = (t * DOG_JOINTS + WITHERS) * 3;
+            let o = (t * dog::COUNT + dog::WITHERS) * 3;
             assert_eq!(g.translation[t * 3], g.keypoints[o]);
             assert_eq!(g.translation[t * 3 + 1], g.keypoints[o + 1]);
         }

@@ -15,15 +15,15 @@
 //! the frames where both ends are finite.
 
 use crate::error::{GenError, Result};
-use crate::features::WITHERS;
-use crate::pipeline::{Generation, DOG_JOINTS};
+use crate::pipeline::Generation;
 use ipet_core::error::CoreError;
 use ipet_core::npz::{Dim, NpzIn};
+use ipet_core::skeleton::dog;
 use std::path::{Path, PathBuf};
 
 /// Parent of each dog keypoint in the Table 7 tree re-rooted at Withers (7), as
 /// `ipet_core::skeleton::Skeleton::dog`; `None` for the withers.
-pub const DOG_PARENTS: [Option<usize>; DOG_JOINTS] = [
+pub const DOG_PARENTS: [Option<usize>; dog::COUNT] = [
     Some(5),
     Some(0),
     Some(0),
@@ -47,17 +47,17 @@ pub const DOG_PARENTS: [Option<usize>; DOG_JOINTS] = [
 ];
 
 /// One frame of dog keypoints, world m.
-pub type DogFrame = [[f64; 3]; DOG_JOINTS];
+pub type DogFrame = [[f64; 3]; dog::COUNT];
 
 /// Keypoints in an order where every parent comes before its children (withers first).
-fn tree_order() -> [usize; DOG_JOINTS] {
-    let mut order = [WITHERS; DOG_JOINTS];
-    let mut done = [false; DOG_JOINTS];
-    done[WITHERS] = true;
+fn tree_order() -> [usize; dog::COUNT] {
+    let mut order = [dog::WITHERS; dog::COUNT];
+    let mut done = [false; dog::COUNT];
+    done[dog::WITHERS] = true;
     let mut n = 1;
-    while n < DOG_JOINTS {
+    while n < dog::COUNT {
         let before = n;
-        for j in 0..DOG_JOINTS {
+        for j in 0..dog::COUNT {
             if let Some(p) = DOG_PARENTS[j] {
                 if !done[j] && done[p] {
                     done[j] = true;
@@ -83,7 +83,7 @@ fn norm(a: &[f64; 3]) -> f64 {
 
 /// Length of the bone from each keypoint to its parent (m; 0 for the withers, NaN when an
 /// end is not finite).
-pub fn bone_lengths(frame: &DogFrame) -> [f64; DOG_JOINTS] {
+pub fn bone_lengths(frame: &DogFrame) -> [f64; dog::COUNT] {
     std::array::from_fn(|j| match DOG_PARENTS[j] {
         Some(p) => norm(&sub(&frame[j], &frame[p])),
         None => 0.0,
@@ -91,7 +91,7 @@ pub fn bone_lengths(frame: &DogFrame) -> [f64; DOG_JOINTS] {
 }
 
 /// Dog size: the sum of the 19 bone lengths (m).
-pub fn size(lengths: &[f64; DOG_JOINTS]) -> f64 {
+pub fn size(lengths: &[f64; dog::COUNT]) -> f64 {
     lengths.iter().sum()
 }
 
@@ -100,12 +100,12 @@ pub fn size(lengths: &[f64; DOG_JOINTS]) -> f64 {
 /// (scaled, hence unchanged) direction and the target's length. A zero-length generated bone
 /// has no direction and stays zero length. Pure; `target` holds one length per keypoint
 /// (to its parent; the withers entry is ignored).
-pub fn rescale_frame(frame: &DogFrame, target: &[f64; DOG_JOINTS]) -> DogFrame {
+pub fn rescale_frame(frame: &DogFrame, target: &[f64; dog::COUNT]) -> DogFrame {
     let gen = size(&bone_lengths(frame));
     let mut want = *target;
-    want[WITHERS] = 0.0;
+    want[dog::WITHERS] = 0.0;
     let s = if gen > 1e-12 { size(&want) / gen } else { 1.0 };
-    let w = frame[WITHERS];
+    let w = frame[dog::WITHERS];
     let ground = [w[0], w[1], 0.0];
     let scaled: DogFrame =
         std::array::from_fn(|j| std::array::from_fn(|k| ground[k] + s * (frame[j][k] - ground[k])));
@@ -124,7 +124,7 @@ pub fn rescale_frame(frame: &DogFrame, target: &[f64; DOG_JOINTS]) -> DogFrame {
 #[derive(Debug, Clone, PartialEq)]
 pub struct TargetDog {
     /// Bone length from each keypoint to its parent (m; 0 for the withers).
-    pub lengths: [f64; DOG_JOINTS],
+    pub lengths: [f64; dog::COUNT],
     /// Median withers height over the file's frames (m), when it holds keypoints.
     pub withers_height: Option<f64>,
     /// The file read.
@@ -136,10 +136,14 @@ pub struct TargetDog {
 /// The session's own dog, in the order `gt/dog.npz`, `triangulated/dog.npz`, `fit/dog.npz`;
 /// `None` when the session has none of them.
 pub fn session_target(session: &Path) -> Option<PathBuf> {
-    ["gt", "triangulated", "fit"]
-        .iter()
-        .map(|d| session.join(d).join("dog.npz"))
-        .find(|p| p.is_file())
+    let paths = ipet_core::session::SessionPaths::new(session);
+    [
+        paths.gt("dog.npz"),
+        paths.triangulated("dog"),
+        paths.fit("dog"),
+    ]
+    .into_iter()
+    .find(|p| p.is_file())
 }
 
 const HINT: &str = "--dog takes a dog npz with `bone_lengths` (20,) (gt/dog.npz) or dog keypoints `points` / `keypoints` (F, 20, 3) (triangulated/dog.npz, fit/dog.npz)";
@@ -181,16 +185,16 @@ fn median(v: &mut [f64]) -> Option<f64> {
 }
 
 fn frames_of(data: &[f64]) -> Vec<DogFrame> {
-    data.chunks_exact(DOG_JOINTS * 3)
+    data.chunks_exact(dog::COUNT * 3)
         .map(|c| std::array::from_fn(|j| [c[j * 3], c[j * 3 + 1], c[j * 3 + 2]]))
         .collect()
 }
 
 /// Median bone lengths (over frames where both ends are finite) and median withers height.
-fn keypoint_lengths(path: &Path, key: &str, frames: &[DogFrame]) -> Result<[f64; DOG_JOINTS]> {
+fn keypoint_lengths(path: &Path, key: &str, frames: &[DogFrame]) -> Result<[f64; dog::COUNT]> {
     let names = ipet_core::skeleton::DOG_JOINTS;
-    let mut out = [0.0; DOG_JOINTS];
-    for j in 0..DOG_JOINTS {
+    let mut out = [0.0; dog::COUNT];
+    for j in 0..dog::COUNT {
         let Some(p) = DOG_PARENTS[j] else { continue };
         let mut v: Vec<f64> = frames
             .iter()
@@ -216,7 +220,7 @@ fn keypoint_lengths(path: &Path, key: &str, frames: &[DogFrame]) -> Result<[f64;
 fn withers_height(frames: &[DogFrame]) -> Option<f64> {
     let mut z: Vec<f64> = frames
         .iter()
-        .map(|f| f[WITHERS][2])
+        .map(|f| f[dog::WITHERS][2])
         .filter(|v| v.is_finite())
         .collect();
     median(&mut z)
@@ -232,7 +236,7 @@ pub fn read_target(path: &Path) -> Result<TargetDog> {
     let kp_key = ["points", "keypoints"].into_iter().find(|k| has(k));
     let frames = match kp_key {
         Some(k) => {
-            let (_, d) = read_floats(&mut z, k, &[None, Some(DOG_JOINTS), Some(3)])?;
+            let (_, d) = read_floats(&mut z, k, &[None, Some(dog::COUNT), Some(3)])?;
             Some((k, frames_of(&d)))
         }
         None => None,
@@ -242,9 +246,9 @@ pub fn read_target(path: &Path) -> Result<TargetDog> {
     let (lengths, key) = match (&frames, has("bone_lengths")) {
         (Some(("points", f)), _) => (lengths_from_frames("points", f)?, "points"),
         (_, true) => {
-            let (_, d) = read_floats(&mut z, "bone_lengths", &[Some(DOG_JOINTS)])?;
-            let mut l = [0.0; DOG_JOINTS];
-            for j in 0..DOG_JOINTS {
+            let (_, d) = read_floats(&mut z, "bone_lengths", &[Some(dog::COUNT)])?;
+            let mut l = [0.0; dog::COUNT];
+            for j in 0..dog::COUNT {
                 if DOG_PARENTS[j].is_none() {
                     continue;
                 }
@@ -284,7 +288,7 @@ pub fn read_target(path: &Path) -> Result<TargetDog> {
 /// Dog keypoints `keypoints` (F, 20, 3) of `path` (e.g. `gt/dog.npz`), world m.
 pub fn read_keypoints(path: &Path) -> Result<Vec<DogFrame>> {
     let mut z = NpzIn::open(path)?;
-    let (_, d) = read_floats(&mut z, "keypoints", &[None, Some(DOG_JOINTS), Some(3)])?;
+    let (_, d) = read_floats(&mut z, "keypoints", &[None, Some(dog::COUNT), Some(3)])?;
     Ok(frames_of(&d))
 }
 
@@ -306,16 +310,16 @@ pub struct SizeReport {
 }
 
 fn frame_at(kp: &[f64], i: usize) -> DogFrame {
-    frames_of(&kp[i * DOG_JOINTS * 3..(i + 1) * DOG_JOINTS * 3])[0]
+    frames_of(&kp[i * dog::COUNT * 3..(i + 1) * dog::COUNT * 3])[0]
 }
 
 /// Mean absolute bone-length error of `frames` against `target` (m; the 19 bones).
-pub fn bone_error(frames: &[DogFrame], target: &[f64; DOG_JOINTS]) -> f64 {
+pub fn bone_error(frames: &[DogFrame], target: &[f64; dog::COUNT]) -> f64 {
     let mut sum = 0.0;
     let mut n = 0usize;
     for f in frames {
         let l = bone_lengths(f);
-        for j in 0..DOG_JOINTS {
+        for j in 0..dog::COUNT {
             if DOG_PARENTS[j].is_some() && l[j].is_finite() {
                 sum += (l[j] - target[j]).abs();
                 n += 1;
@@ -327,22 +331,22 @@ pub fn bone_error(frames: &[DogFrame], target: &[f64; DOG_JOINTS]) -> f64 {
 
 /// Rescales every frame of every sample of `g` to `target` ([`rescale_frame`]) and updates
 /// the withers trajectory (`translation`).
-pub fn rescale_generation(g: &mut Generation, target: &[f64; DOG_JOINTS]) -> SizeReport {
+pub fn rescale_generation(g: &mut Generation, target: &[f64; dog::COUNT]) -> SizeReport {
     let n = g.samples * g.frames;
     let before: Vec<DogFrame> = (0..n).map(|i| frame_at(&g.keypoints, i)).collect();
     let mut sizes: Vec<f64> = before.iter().map(|f| size(&bone_lengths(f))).collect();
-    let mut wb: Vec<f64> = before.iter().map(|f| f[WITHERS][2]).collect();
+    let mut wb: Vec<f64> = before.iter().map(|f| f[dog::WITHERS][2]).collect();
     let after: Vec<DogFrame> = before.iter().map(|f| rescale_frame(f, target)).collect();
-    let mut wa: Vec<f64> = after.iter().map(|f| f[WITHERS][2]).collect();
+    let mut wa: Vec<f64> = after.iter().map(|f| f[dog::WITHERS][2]).collect();
     for (i, f) in after.iter().enumerate() {
-        let o = i * DOG_JOINTS * 3;
+        let o = i * dog::COUNT * 3;
         for (j, p) in f.iter().enumerate() {
             g.keypoints[o + j * 3..o + j * 3 + 3].copy_from_slice(p);
         }
-        g.translation[i * 3..i * 3 + 3].copy_from_slice(&f[WITHERS]);
+        g.translation[i * 3..i * 3 + 3].copy_from_slice(&f[dog::WITHERS]);
     }
     let mut t = *target;
-    t[WITHERS] = 0.0;
+    t[dog::WITHERS] = 0.0;
     SizeReport {
         target_size: size(&t),
         generated_size: median(&mut sizes).unwrap_or(f64::NAN),
@@ -398,7 +402,7 @@ mod tests {
         let sk = ipet_core::skeleton::Skeleton::dog();
         assert_eq!(sk.parents, DOG_PARENTS.to_vec());
         let o = tree_order();
-        let mut seen = [false; DOG_JOINTS];
+        let mut seen = [false; dog::COUNT];
         for j in o {
             if let Some(p) = DOG_PARENTS[j] {
                 assert!(seen[p], "{j} before its parent {p}");
@@ -419,7 +423,7 @@ mod tests {
         }
         let out = rescale_frame(&big, &target);
         let l = bone_lengths(&out);
-        for j in 0..DOG_JOINTS {
+        for j in 0..dog::COUNT {
             if let Some(p) = DOG_PARENTS[j] {
                 assert!(
                     (l[j] - target[j]).abs() < 1e-6,
@@ -435,11 +439,14 @@ mod tests {
         }
         // scaled about the withers ground point: x, y of the withers kept, height scaled
         let s = size(&target) / size(&bone_lengths(&big));
-        assert!((out[WITHERS][0] - 1.0).abs() < 1e-12 && (out[WITHERS][1] - 2.0).abs() < 1e-12);
-        assert!((out[WITHERS][2] - s * big[WITHERS][2]).abs() < 1e-12);
+        assert!(
+            (out[dog::WITHERS][0] - 1.0).abs() < 1e-12
+                && (out[dog::WITHERS][1] - 2.0).abs() < 1e-12
+        );
+        assert!((out[dog::WITHERS][2] - s * big[dog::WITHERS][2]).abs() < 1e-12);
         // 1.5x dog to the 1x dog's (uniform) lengths: the whole 1x dog back
         let back = rescale_frame(&big, &bone_lengths(&small));
-        for j in 0..DOG_JOINTS {
+        for j in 0..dog::COUNT {
             for k in 0..3 {
                 assert!((back[j][k] - small[j][k]).abs() < 1e-9);
             }
@@ -450,7 +457,7 @@ mod tests {
     fn a_dog_of_the_right_size_is_unchanged() {
         let d = dog(1.0);
         let out = rescale_frame(&d, &bone_lengths(&d));
-        for j in 0..DOG_JOINTS {
+        for j in 0..dog::COUNT {
             for k in 0..3 {
                 assert!((out[j][k] - d[j][k]).abs() < 1e-9, "{j} {k}");
             }
@@ -463,9 +470,9 @@ mod tests {
         let d = dog(0.8);
         let want = bone_lengths(&d);
         let f = 12;
-        let mut kp = Array3::<f32>::zeros((f, DOG_JOINTS, 3));
+        let mut kp = Array3::<f32>::zeros((f, dog::COUNT, 3));
         for t in 0..f {
-            for j in 0..DOG_JOINTS {
+            for j in 0..dog::COUNT {
                 for k in 0..3 {
                     kp[[t, j, k]] = d[j][k] as f32;
                 }

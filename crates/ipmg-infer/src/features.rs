@@ -15,15 +15,13 @@
 //! of the older layout.
 
 use crate::backend::ArrF;
-use crate::human::{HumanMotion, BODY_JOINTS, HAND_KEYPOINTS, HAND_ROTATIONS};
+use crate::human::{HumanMotion, HAND_KEYPOINTS, HAND_ROTATIONS};
+use ipet_core::skeleton::{dog, smpl};
 
-const PELVIS: usize = 0;
 const L_HIP: usize = 1;
 const R_HIP: usize = 2;
 const L_SHOULDER: usize = 16;
 const R_SHOULDER: usize = 17;
-/// Dog root keypoint (Withers).
-pub const WITHERS: usize = 7;
 
 /// A canonical frame: `x_c = Rz(-heading) (x_w - origin)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,7 +45,7 @@ impl Canonical {
             0.0
         };
         Canonical {
-            origin: [j[PELVIS][0], j[PELVIS][1], 0.0],
+            origin: [j[smpl::PELVIS][0], j[smpl::PELVIS][1], 0.0],
             heading,
         }
     }
@@ -103,7 +101,7 @@ pub fn window_inputs(m: &HumanMotion, start: usize, t: usize) -> WindowInputs {
     let mut hp = [Vec::with_capacity(t * 63), Vec::with_capacity(t * 63)];
     for i in 0..valid {
         let f = start + i;
-        for j in 0..BODY_JOINTS {
+        for j in 0..smpl::COUNT {
             push3(&mut br, &m.local_rotations[f][j]);
             push3(&mut bp, &c.point(&m.joints[f][j]));
         }
@@ -132,8 +130,8 @@ pub fn window_inputs(m: &HumanMotion, start: usize, t: usize) -> WindowInputs {
     let [hr0, hr1] = hr;
     let [hp0, hp1] = hp;
     WindowInputs {
-        body_rot: a(br, BODY_JOINTS),
-        body_pos: a(bp, BODY_JOINTS),
+        body_rot: a(br, smpl::COUNT),
+        body_pos: a(bp, smpl::COUNT),
         hand_rot: [a(hr0, HAND_ROTATIONS), a(hr1, HAND_ROTATIONS)],
         hand_pos: [a(hp0, HAND_KEYPOINTS), a(hp1, HAND_KEYPOINTS)],
         valid,
@@ -155,7 +153,7 @@ pub fn combine(pet: &[f32], transl: &[f32], pelvis: &[f64; 3]) -> [[f64; 3]; 20]
 /// Inverse of [`combine`] for one frame of canonical dog keypoints: pet pose relative to
 /// `(withers_x, withers_y, 0)` and translation `withers_xy - pelvis_xy`.
 pub fn split(dog: &[[f64; 3]; 20], pelvis: &[f64; 3]) -> ([f32; 60], [f32; 2]) {
-    let w = dog[WITHERS];
+    let w = dog[dog::WITHERS];
     let mut pet = [0.0f32; 60];
     for j in 0..20 {
         pet[j * 3] = (dog[j][0] - w[0]) as f32;
@@ -174,7 +172,7 @@ mod tests {
     #[test]
     fn canonical_frame_faces_plus_x_and_round_trips() {
         // left hip/shoulder at smaller x: left = -x, so the human faces +y; heading = 90 deg
-        let mut j = [[0.0; 3]; BODY_JOINTS];
+        let mut j = [[0.0; 3]; smpl::COUNT];
         j[0] = [2.0, 1.0, 0.9];
         j[L_HIP] = [1.9, 1.0, 0.9];
         j[R_HIP] = [2.1, 1.0, 0.9];
@@ -183,7 +181,7 @@ mod tests {
         let m = HumanMotion {
             fps: 30.0,
             joints: vec![j],
-            local_rotations: vec![[[0.0; 3]; BODY_JOINTS]],
+            local_rotations: vec![[[0.0; 3]; smpl::COUNT]],
             hands: vec![[[0.0; 3]; 2 * HAND_KEYPOINTS]],
             hand_pose: vec![[[0.0; 3]; 2 * HAND_ROTATIONS]],
             source: PathBuf::new(),

@@ -4,12 +4,11 @@
 
 use crate::error::{GenError, Result};
 use ipet_core::npz::{Dim, NpzIn};
+use ipet_core::skeleton::smpl;
 use ipet_core::skeleton::Skeleton;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
 
-/// SMPL body joints.
-pub const BODY_JOINTS: usize = 24;
 /// MANO keypoints per hand.
 pub const HAND_KEYPOINTS: usize = 21;
 /// MANO finger joints with a rotation per hand.
@@ -21,9 +20,9 @@ pub struct HumanMotion {
     /// Frames per second.
     pub fps: f64,
     /// SMPL joint positions, world m, z up: `[frame][joint]`.
-    pub joints: Vec<[[f64; 3]; BODY_JOINTS]>,
+    pub joints: Vec<[[f64; 3]; smpl::COUNT]>,
     /// Axis-angle of each joint relative to its SMPL parent (row 0: global root orientation).
-    pub local_rotations: Vec<[[f64; 3]; BODY_JOINTS]>,
+    pub local_rotations: Vec<[[f64; 3]; smpl::COUNT]>,
     /// MANO keypoints, left hand 0-20 then right 21-41, world m.
     pub hands: Vec<[[f64; 3]; 2 * HAND_KEYPOINTS]>,
     /// Axis-angle of the 15 MANO finger joints, left then right.
@@ -101,12 +100,12 @@ pub fn read_npz(path: &Path, fps: Option<f64>) -> Result<HumanMotion> {
     } else {
         "keypoints"
     };
-    let (shape, joints) = read_floats(&mut z, key, &[None, Some(BODY_JOINTS), Some(3)])?;
+    let (shape, joints) = read_floats(&mut z, key, &[None, Some(smpl::COUNT), Some(3)])?;
     let f = shape[0];
     let (_, rot) = read_floats(
         &mut z,
         "local_rotations",
-        &[Some(f), Some(BODY_JOINTS), Some(3)],
+        &[Some(f), Some(smpl::COUNT), Some(3)],
     )?;
     let (_, hands) = read_floats(
         &mut z,
@@ -151,9 +150,9 @@ pub fn read_npz(path: &Path, fps: Option<f64>) -> Result<HumanMotion> {
 /// human `.npz`, or a `.bvh`.
 pub fn read_input(path: &Path, fps: Option<f64>) -> Result<HumanInput> {
     if path.is_dir() {
-        let toml = path.join("session.toml");
-        let info = ipet_core::session::SessionInfo::read(&toml)?;
-        let npz = path.join("gt").join("human.npz");
+        let paths = ipet_core::session::SessionPaths::new(path);
+        let info = ipet_core::session::SessionInfo::read(&paths.session_toml())?;
+        let npz = paths.gt("human.npz");
         let (motion, origin) = if npz.is_file() {
             let m = read_npz(&npz, Some(fps.unwrap_or(info.fps)))?;
             (m, HumanSource::GroundTruth(npz))
@@ -258,7 +257,7 @@ pub fn validate(m: &mut HumanMotion, min_seconds: f64) -> Result<usize> {
         let (ra, rb) = (m.local_rotations[a], m.local_rotations[b]);
         let (ha, hb) = (m.hands[a], m.hands[b]);
         let (pa, pb) = (m.hand_pose[a], m.hand_pose[b]);
-        for j in 0..BODY_JOINTS {
+        for j in 0..smpl::COUNT {
             m.joints[i][j] = lerp(&ja[j], &jb[j]);
             m.local_rotations[i][j] = slerp_aa(&ra[j], &rb[j], t);
         }
@@ -352,10 +351,10 @@ mod tests {
         HumanMotion {
             fps,
             joints: (0..f)
-                .map(|i| [[i as f64 * 0.1, 0.0, 1.0]; BODY_JOINTS])
+                .map(|i| [[i as f64 * 0.1, 0.0, 1.0]; smpl::COUNT])
                 .collect(),
             local_rotations: (0..f)
-                .map(|i| [[0.0, 0.0, i as f64 * 0.01]; BODY_JOINTS])
+                .map(|i| [[0.0, 0.0, i as f64 * 0.01]; smpl::COUNT])
                 .collect(),
             hands: vec![[[0.0; 3]; 2 * HAND_KEYPOINTS]; f],
             hand_pose: vec![[[0.0; 3]; 2 * HAND_ROTATIONS]; f],
@@ -367,7 +366,7 @@ mod tests {
     fn float64_and_float32_human_archives_read_alike() {
         let d = tempfile::tempdir().unwrap();
         let f = 8;
-        let joints = ndarray::Array3::<f64>::from_shape_fn((f, BODY_JOINTS, 3), |(t, j, k)| {
+        let joints = ndarray::Array3::<f64>::from_shape_fn((f, smpl::COUNT, 3), |(t, j, k)| {
             0.1 * t as f64 + 0.01 * j as f64 + k as f64
         });
         let write = |name: &str, wide: bool| {

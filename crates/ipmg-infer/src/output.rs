@@ -6,8 +6,9 @@
 use crate::contact::PenetrationReport;
 use crate::dog_size::TargetDog;
 use crate::error::{GenError, Result};
-use crate::pipeline::{Generation, DOG_JOINTS};
+use crate::pipeline::Generation;
 use ipet_core::npz::NpzOut;
+use ipet_core::skeleton::dog;
 use ndarray::{Array1, Array2, Array3, Array4};
 use std::path::Path;
 
@@ -36,7 +37,7 @@ pub fn write_npz(path: &Path, g: &Generation) -> Result<()> {
 /// `penetration_rate_before` (N,) float64, `push_out` (N,) uint8 and, with a ground truth,
 /// `penetration_rate_gt` (1,) float64 with penetration.
 pub fn write_npz_with(path: &Path, g: &Generation, post: &PostInfo) -> Result<()> {
-    let kp = Array4::from_shape_vec((g.samples, g.frames, DOG_JOINTS, 3), g.keypoints.clone())
+    let kp = Array4::from_shape_vec((g.samples, g.frames, dog::COUNT, 3), g.keypoints.clone())
         .map_err(|e| GenError::Invalid(format!("keypoints array: {e}")))?;
     let tr = Array3::from_shape_vec((g.samples, g.frames, 3), g.translation.clone())
         .map_err(|e| GenError::Invalid(format!("translation array: {e}")))?;

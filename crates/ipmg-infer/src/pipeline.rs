@@ -4,13 +4,11 @@
 use crate::audio::window_mel;
 use crate::backend::{ArrF, ArrI, Backend};
 use crate::error::{GenError, Result};
-use crate::features::{combine, split, window_inputs, WindowInputs, WITHERS};
+use crate::features::{combine, split, window_inputs, WindowInputs};
 use crate::human::{resample, HumanMotion};
 use crate::manifest::{Manifest, Model};
 use crate::sample::{generate_window, sample_rngs, HumanTokens, SampleOptions};
-
-/// Dog keypoints.
-pub const DOG_JOINTS: usize = 20;
+use ipet_core::skeleton::dog;
 
 /// Options of one generation run.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -177,7 +175,7 @@ pub fn generate<B: Backend>(
     let gen_len = n_t + n_p;
     let ov_frames = plan.overlap_frames;
     let mut rngs = sample_rngs(opts.sample.seed, n);
-    let mut acc = vec![0.0f64; n * f30 * DOG_JOINTS * 3];
+    let mut acc = vec![0.0f64; n * f30 * dog::COUNT * 3];
     let mut wsum = vec![0.0f64; f30];
     let mut prev_codes: Option<SampleCodes> = None;
     let mut tokens = vec![Vec::new(); n];
@@ -335,7 +333,7 @@ pub fn generate<B: Backend>(
                     &tr.data[(i * w + f) * 2..(i * w + f + 1) * 2],
                     &pel,
                 );
-                let o = (i * f30 + gf) * DOG_JOINTS * 3;
+                let o = (i * f30 + gf) * dog::COUNT * 3;
                 for (j, q) in kp.iter().enumerate() {
                     let wq = c.world(q);
                     for k in 0..3 {
@@ -349,15 +347,15 @@ pub fn generate<B: Backend>(
     }
     for i in 0..n {
         for (gf, ws) in wsum.iter().enumerate() {
-            let o = (i * f30 + gf) * DOG_JOINTS * 3;
-            for v in &mut acc[o..o + DOG_JOINTS * 3] {
+            let o = (i * f30 + gf) * dog::COUNT * 3;
+            for v in &mut acc[o..o + dog::COUNT * 3] {
                 *v /= ws.max(1e-12);
             }
         }
     }
     // back to the input frame rate (linear in time)
     let fo = human.joints.len();
-    let mut kp = vec![0.0f64; n * fo * DOG_JOINTS * 3];
+    let mut kp = vec![0.0f64; n * fo * dog::COUNT * 3];
     let mut root = vec![0.0f64; n * fo * 3];
     for i in 0..n {
         for fi in 0..fo {
@@ -370,7 +368,7 @@ pub fn generate<B: Backend>(
                 kp[oo + k] = acc[oa + k] + t * (acc[ob + k] - acc[oa + k]);
             }
             for k in 0..3 {
-                root[(i * fo + fi) * 3 + k] = kp[oo + WITHERS * 3 + k];
+                root[(i * fo + fi) * 3 + k] = kp[oo + dog::WITHERS * 3 + k];
             }
         }
     }

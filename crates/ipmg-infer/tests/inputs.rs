@@ -5,8 +5,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use ipet_core::npz::NpzOut;
+use ipet_core::skeleton::dog;
 use ipmg_infer::human::{read_input, read_npz, validate, HumanMotion};
-use ipmg_infer::pipeline::{generate, GenerateOptions, DOG_JOINTS};
+use ipmg_infer::pipeline::{generate, GenerateOptions};
 use ipmg_infer::sample::SampleOptions;
 use ipmg_infer::{Manifest, OrtBackend, OrtOptions};
 use ndarray::{Array1, Array3, Array4};
@@ -68,8 +69,8 @@ fn max_jump(kp: &[f64], n: usize, f: usize) -> f64 {
     let mut m = 0.0f64;
     for i in 0..n {
         for t in 1..f {
-            let a = ((i * f + t - 1) * DOG_JOINTS + 7) * 3;
-            let b = ((i * f + t) * DOG_JOINTS + 7) * 3;
+            let a = ((i * f + t - 1) * dog::COUNT + 7) * 3;
+            let b = ((i * f + t) * dog::COUNT + 7) * 3;
             let d = (0..3)
                 .map(|k| (kp[a + k] - kp[b + k]).powi(2))
                 .sum::<f64>()
@@ -109,7 +110,7 @@ fn seeded_batched_sampling_is_reproducible() {
     let hum = &inp.motion.joints;
     for i in 0..3 {
         for t in (0..600).step_by(30) {
-            let w = ((i * 600 + t) * DOG_JOINTS + 7) * 3;
+            let w = ((i * 600 + t) * dog::COUNT + 7) * 3;
             let d = ((a.keypoints[w] - hum[t][0][0]).powi(2)
                 + (a.keypoints[w + 1] - hum[t][0][1]).powi(2))
             .sqrt();
@@ -211,11 +212,12 @@ fn bad_inputs_give_one_line_errors() {
 fn audio_at_another_rate_is_resampled_and_missing_audio_follows_the_bundle() {
     let (man, mut be) = open();
     let inp = read_input(session(), None).unwrap();
-    let (x, sr) = synth::audio::read_wav_mono(inp.session_audio.as_ref().unwrap()).unwrap();
+    let (x, sr) = ipet_core::audio::read_wav_mono(inp.session_audio.as_ref().unwrap()).unwrap();
     assert_eq!(sr, 16000);
     let d = tempfile::tempdir().unwrap();
     let w44 = d.path().join("a44.wav");
-    synth::audio::write_wav(&w44, &ipmg_infer::audio::resample(&x, 16000, 44100), 44100).unwrap();
+    ipet_core::audio::write_wav(&w44, &ipmg_infer::audio::resample(&x, 16000, 44100), 44100)
+        .unwrap();
     let back = ipmg_infer::audio::read_audio(&w44, 16000).unwrap();
     assert!((back.len() as i64 - x.len() as i64).abs() <= 1);
     let err = back
@@ -344,11 +346,11 @@ fn bvh_motion_capture_is_read_as_smpl() {
 }
 
 /// Per-bone median over the frames of sample `i` (m).
-fn median_bones(kp: &[f64], i: usize, f: usize) -> [f64; DOG_JOINTS] {
+fn median_bones(kp: &[f64], i: usize, f: usize) -> [f64; dog::COUNT] {
     use ipmg_infer::dog_size::{bone_lengths, DogFrame};
-    let mut per: Vec<[f64; DOG_JOINTS]> = (0..f)
+    let mut per: Vec<[f64; dog::COUNT]> = (0..f)
         .map(|t| {
-            let o = (i * f + t) * DOG_JOINTS * 3;
+            let o = (i * f + t) * dog::COUNT * 3;
             let fr: DogFrame =
                 std::array::from_fn(|j| [kp[o + j * 3], kp[o + j * 3 + 1], kp[o + j * 3 + 2]]);
             bone_lengths(&fr)
@@ -393,7 +395,7 @@ fn generated_dog_takes_the_session_dogs_size_and_stays_out_of_the_human() {
     assert!(r.bone_error_after < 1e-6, "{}", r.bone_error_after);
     for i in 0..2 {
         let med = median_bones(&g.keypoints, i, g.frames);
-        for j in 0..DOG_JOINTS {
+        for j in 0..dog::COUNT {
             let want = f64::from(gt_bones[j]);
             assert!(
                 (med[j] - want).abs() < 1e-3,
@@ -404,7 +406,7 @@ fn generated_dog_takes_the_session_dogs_size_and_stays_out_of_the_human() {
     }
     // the withers trajectory follows the rescaled keypoints
     for t in (0..g.frames).step_by(50) {
-        let o = (t * DOG_JOINTS + 7) * 3;
+        let o = (t * dog::COUNT + 7) * 3;
         assert_eq!(&g.translation[t * 3..t * 3 + 3], &g.keypoints[o..o + 3]);
     }
     let gt_dog = dog_size::read_keypoints(&gt_path).unwrap();
