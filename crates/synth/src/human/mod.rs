@@ -97,56 +97,10 @@ type V3 = Vector3<f64>;
 /// A rotation.
 type Q = UnitQuaternion<f64>;
 
-/// SMPL joint indices (see [`ipet_core::skeleton::SMPL_JOINTS`]).
+/// SMPL joint indices: `ipet_core::skeleton::smpl`, next to the names in
+/// [`ipet_core::skeleton::SMPL_JOINTS`].
 pub mod joint {
-    /// Pelvis (the root).
-    pub const PELVIS: usize = 0;
-    /// Left hip.
-    pub const L_HIP: usize = 1;
-    /// Right hip.
-    pub const R_HIP: usize = 2;
-    /// Lower spine.
-    pub const SPINE1: usize = 3;
-    /// Left knee.
-    pub const L_KNEE: usize = 4;
-    /// Right knee.
-    pub const R_KNEE: usize = 5;
-    /// Middle spine.
-    pub const SPINE2: usize = 6;
-    /// Left ankle.
-    pub const L_ANKLE: usize = 7;
-    /// Right ankle.
-    pub const R_ANKLE: usize = 8;
-    /// Upper spine (chest).
-    pub const SPINE3: usize = 9;
-    /// Left foot (toe) joint.
-    pub const L_FOOT: usize = 10;
-    /// Right foot (toe) joint.
-    pub const R_FOOT: usize = 11;
-    /// Neck.
-    pub const NECK: usize = 12;
-    /// Left collar.
-    pub const L_COLLAR: usize = 13;
-    /// Right collar.
-    pub const R_COLLAR: usize = 14;
-    /// Head.
-    pub const HEAD: usize = 15;
-    /// Left shoulder.
-    pub const L_SHOULDER: usize = 16;
-    /// Right shoulder.
-    pub const R_SHOULDER: usize = 17;
-    /// Left elbow.
-    pub const L_ELBOW: usize = 18;
-    /// Right elbow.
-    pub const R_ELBOW: usize = 19;
-    /// Left wrist.
-    pub const L_WRIST: usize = 20;
-    /// Right wrist.
-    pub const R_WRIST: usize = 21;
-    /// Left hand (at the middle-finger knuckle).
-    pub const L_HAND: usize = 22;
-    /// Right hand (at the middle-finger knuckle).
-    pub const R_HAND: usize = 23;
+    pub use ipet_core::skeleton::smpl::*;
 }
 use joint::*;
 
