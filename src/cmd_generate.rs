@@ -110,10 +110,12 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
             .transpose()?,
         (None, None) => None,
     };
-    let gt_dog = match &input.session {
-        Some(s) if SessionPaths::new(s).gt("dog.npz").is_file() => Some(dog_size::read_keypoints(
-            &SessionPaths::new(s).gt("dog.npz"),
-        )?),
+    let gt_dog = match input
+        .session
+        .as_ref()
+        .map(|s| SessionPaths::new(s).gt("dog.npz"))
+    {
+        Some(p) if p.is_file() => Some(dog_size::read_keypoints(&p)?),
         _ => None,
     };
     let audio_path = a.audio.clone().or(input.session_audio.clone());

@@ -69,6 +69,20 @@ pub fn list_masks(dir: &Path) -> Result<Vec<(usize, PathBuf)>, CoreError> {
     Ok(out)
 }
 
+/// The masks of `dir` for `frames` rows starting at recording frame `first` (the camera's
+/// `trim_in`), as (row, file) pairs sorted by row: mask frame `first + f` is row `f`.
+pub fn masks_in_window(
+    dir: &Path,
+    first: usize,
+    frames: usize,
+) -> Result<Vec<(usize, PathBuf)>, CoreError> {
+    Ok(list_masks(dir)?
+        .into_iter()
+        .filter(|(f, _)| *f >= first && *f - first < frames)
+        .map(|(f, p)| (f - first, p))
+        .collect())
+}
+
 /// One decoded mask image: `true` where the pixel is human.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct MaskImage {
@@ -123,14 +137,8 @@ pub fn drop_masked_png(
     image_width: u32,
     first: usize,
 ) -> Result<usize, CoreError> {
-    let files = list_masks(dir)?;
-    let frames = det.shape()[0];
     let joints = det.shape()[1];
-    let files: Vec<_> = files
-        .into_iter()
-        .filter(|(f, _)| *f >= first && *f - first < frames)
-        .map(|(f, p)| (f - first, p))
-        .collect();
+    let files = masks_in_window(dir, first, det.shape()[0])?;
     // Decode in parallel, test the frame's points, and report which to drop.
     let drops: Vec<Result<Vec<(usize, usize)>, CoreError>> = files
         .par_iter()

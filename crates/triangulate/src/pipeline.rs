@@ -3,7 +3,7 @@
 
 use crate::refine::{estimate_bone_lengths, refine, RefineInput, RefineParams};
 use crate::robust::{drop_masked, triangulate_clip, RobustParams};
-use crate::rts::{rts_smooth, MotionModel, RtsParams};
+use crate::rts::{rts_smooth, RtsParams};
 use crate::track::Track3d;
 use crate::TriError;
 use ipet_core::npz::{NpzIn, NpzOut};
@@ -28,16 +28,6 @@ pub enum Stage {
 }
 
 impl Stage {
-    /// Parse `dlt`, `robust`, `rts`, `refine`.
-    pub fn parse(s: &str) -> Option<Self> {
-        match s.trim() {
-            "dlt" => Some(Stage::Dlt),
-            "robust" => Some(Stage::Robust),
-            "rts" => Some(Stage::Rts),
-            "refine" => Some(Stage::Refine),
-            _ => None,
-        }
-    }
     /// Name.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -501,13 +491,4 @@ pub fn parse_shard(s: &str) -> Option<(usize, usize)> {
     let (a, b) = s.split_once('/')?;
     let (i, n) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
     (n > 0 && i < n).then_some((i, n))
-}
-
-/// Default motion model by name.
-pub fn parse_model(s: &str) -> Option<MotionModel> {
-    match s {
-        "cv" | "velocity" | "constant-velocity" => Some(MotionModel::ConstantVelocity),
-        "ca" | "acceleration" | "constant-acceleration" => Some(MotionModel::ConstantAcceleration),
-        _ => None,
-    }
 }

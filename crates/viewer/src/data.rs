@@ -545,7 +545,7 @@ fn load_session(root: &Path, notes: &mut Vec<String>) -> Result<(SessionContext,
         };
         let a = z.f32(key, &[None, Some(24), Some(3)])?;
         gt_parts.push(PointSeq::from_array(SkelKind::Body, &a));
-        let hands_key = ipet_core::session::gt_source("hands").map_or("hands", |g| g.key);
+        let hands_key = sp.gt_of("hands").map_or("hands", |(_, key)| key);
         if z.has(hands_key) {
             let h = z.f32(hands_key, &[None, Some(42), Some(3)])?;
             gt_parts.push(PointSeq::from_array(SkelKind::Hands, &h));
@@ -939,11 +939,7 @@ pub fn load_mask_pngs(
     frames: usize,
 ) -> Result<MaskSeq> {
     use rayon::prelude::*;
-    let files: Vec<(usize, PathBuf)> = ipet_core::mask_png::list_masks(dir)?
-        .into_iter()
-        .filter(|(f, _)| *f >= first && *f - first < frames)
-        .map(|(f, p)| (f - first, p))
-        .collect();
+    let files = ipet_core::mask_png::masks_in_window(dir, first, frames)?;
     let images = files
         .par_iter()
         .map(|(f, p)| ipet_core::mask_png::read_mask_png(p).map(|m| (*f, p, m)))
