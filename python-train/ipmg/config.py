@@ -156,6 +156,21 @@ class GPTConfig:
     weight_decay: float = 0.01
     top_k: int = 50
     temperature: float = 1.0
+    # "absolute": a learned embedding per sequence position (bundles before 2026-12-17);
+    # "time": every token carries the time of its frames (a sinusoid of the frame time plus a
+    # learned stream embedding) and attention is biased by time distance (ALiBi-style slopes per
+    # head, one head unbiased), also towards the audio: a generated token at time t finds the
+    # human tokens and the audio at t without having to learn the alignment from data.
+    positions: str = "absolute"
+    # token embeddings from the tokenizers' codebook vectors (a learned projection per stream
+    # plus a per-code residual) and output heads tied to them: codes of similar poses start
+    # with similar embeddings and logits, and copying a token is one attention hop away
+    code_embeddings: bool = False
+    # T2M-GPT's corruption of the teacher-forced inputs: in training, each window replaces a
+    # fraction tau ~ U(0, corrupt) of its generated input tokens (translation and pet) with
+    # random codes; the targets stay. The model cannot lean on its own past alone (at sampling
+    # time that past is its own, imperfect), so it learns to read the human and the audio.
+    corrupt: float = 0.0
 
     @property
     def head_dim(self) -> int:
@@ -281,6 +296,33 @@ class TokenLayout:
         pt = [p + 1 + t * (1 + r) for t in range(self.n_transl)]
         pp = [pt[j // r] + 1 + j % r for j in range(self.n_transl * r)]
         return pt, pp
+
+    def position_times(self, window: int) -> tuple[list[float], list[int]]:
+        """Per sequence position: the centre time of its frames (in frames of the window) and
+        its stream index (``prefix_streams`` in order, then BOS, ``transl``, ``pet``). A stream of
+        n tokens over the window's T frames puts token k at (k + 0.5) T / n; BOS sits at 0."""
+
+        def centre(k: int, n: int) -> float:
+            return (k + 0.5) * window / n
+
+        times: list[float] = []
+        streams: list[int] = []
+        for si, name in enumerate(self.prefix_streams):
+            n = self.stream_tokens[name]
+            times += [centre(k, n) for k in range(n)]
+            streams += [si] * n
+        ns = len(self.prefix_streams)
+        times.append(0.0)
+        streams.append(ns)
+        n_t, n_p, r = self.n_transl, self.stream_tokens["pet"], self.pet_per_transl
+        for t in range(n_t):
+            times.append(centre(t, n_t))
+            streams.append(ns + 1)
+            for j in range(t * r, t * r + r):
+                times.append(centre(j, n_p))
+                streams.append(ns + 2)
+        assert len(times) == self.seq_len
+        return times, streams
 
     def __getitem__(self, key: str) -> Any:
         if key not in _LAYOUT_KEYS:
@@ -583,6 +625,12 @@ def validate(cfg: dict) -> None:
         raise ConfigError(f'`layout` must be "375" or "525", got {cfg["layout"]!r}')
     if cfg["gpt"]["width"] % cfg["gpt"]["heads"]:
         raise ConfigError("`gpt.width` must be divisible by `gpt.heads`")
+    if not 0.0 <= float(cfg["gpt"]["corrupt"]) < 1.0:
+        raise ConfigError(f"`gpt.corrupt` must be in [0, 1), got {cfg['gpt']['corrupt']!r}")
+    if cfg["gpt"]["positions"] not in ("absolute", "time"):
+        raise ConfigError(
+            f'`gpt.positions` must be "absolute" or "time", got {cfg["gpt"]["positions"]!r}'
+        )
     a = cfg["audio"]
     if a["features"] not in ("logmel", "precomputed"):
         raise ConfigError(

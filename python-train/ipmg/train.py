@@ -38,6 +38,7 @@ from torch import nn
 
 from .config import TokenizerConfig, model_config
 from .features import BODY_WRISTS
+from .models.gpt import KINDS
 from .models.tokenizer import dog_bone_lengths
 from .runutil import Dist, Logger, git_revision, one_cycle, seed_everything, write_json, write_text
 from .system import SILENCE, System, body_world, save_system, silence_value
@@ -368,6 +369,10 @@ def train_gpt(
 ) -> dict:
     g = model_config(cfg).gpt
     gpt = sysm.gpt
+    if gpt.code_embeddings:
+        gpt.set_code_vectors(
+            {k: getattr(sysm, "petvae" if k == "pet" else k).vq.embed for k in KINDS}
+        )
     model = dist.wrap(GPTLoss(gpt).to(device))
     decay = [p for n, p in gpt.named_parameters() if p.ndim >= 2 and "pos" not in n]
     no_decay = [p for n, p in gpt.named_parameters() if not (p.ndim >= 2 and "pos" not in n)]
@@ -490,7 +495,17 @@ def train(
         from .system import load_system
 
         sysm = load_system(init, device)
+        old_gpt = sysm.gpt
+        same_gpt = sysm.cfg["gpt"] == cfg["gpt"] and sysm.cfg["ablation"] == cfg["ablation"]
         sysm.cfg = cfg
+        if "gpt" in stages and not same_gpt:
+            # another GPT (sizes, positions): a fresh one on the init's tokenizers and audio stats
+            from .models.gpt import IPMG
+
+            sysm.gpt = IPMG(sysm.config).to(device)
+            if old_gpt.audio is not None and sysm.gpt.audio is not None:
+                sysm.gpt.audio.mean.copy_(old_gpt.audio.mean)
+                sysm.gpt.audio.std.copy_(old_gpt.audio.std)
     else:
         sysm = System(cfg).to(device)
         stats = set_stats(sysm, tr)

@@ -14,6 +14,7 @@ import torch
 from tiny import tiny_config
 
 from ipmg.export import example_inputs, export_bundle, model_specs, read_manifest
+from ipmg.models.gpt import KINDS
 from ipmg.onnx_sample import OnnxBundle
 from ipmg.system import System, load_system
 from ipmg.train import set_stats
@@ -22,8 +23,8 @@ from ipmg.windows import load_windows
 
 @pytest.fixture(
     scope="module",
-    params=[{}, {"no_audio": True}, {"pet_dog_frame": True}],
-    ids=["audio", "no_audio", "pet_dog_frame_size_norm"],
+    params=[{}, {"no_audio": True}, {"pet_dog_frame": True, "time_gpt": True}],
+    ids=["audio", "no_audio", "pet_dog_frame_size_norm_time_gpt"],
 )
 def bundle(request, tmp_path_factory, dataset: Path) -> tuple[Path, System]:
     torch.manual_seed(0)
@@ -34,6 +35,10 @@ def bundle(request, tmp_path_factory, dataset: Path) -> tuple[Path, System]:
         cfg["petvae"]["frame"], cfg["petvae"]["size_norm"] = "dog", True
     s = System(cfg).eval()
     set_stats(s, load_windows(dataset, None, 120, 60))
+    if s.gpt.code_embeddings:
+        s.gpt.set_code_vectors(
+            {k: getattr(s, "petvae" if k == "pet" else k).vq.embed for k in KINDS}
+        )
     out = tmp_path_factory.mktemp("bundle") / "b"
     export_bundle(s, out)
     return out, s

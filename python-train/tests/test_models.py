@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from tiny import tiny_config
 
@@ -93,9 +94,9 @@ def test_dog_frame_round_trip_and_heading_invariance() -> None:
     assert out.shape == (2, 48, 20, 3)
 
 
-def _gpt(**ab) -> tuple[IPMG, dict]:
+def _gpt(time_gpt: bool = False, **ab) -> tuple[IPMG, dict]:
     torch.manual_seed(1)
-    cfg = tiny_config(**ab)
+    cfg = tiny_config(time_gpt=time_gpt, **ab)
     g = IPMG(model_config(cfg)).eval()
     return g, cfg
 
@@ -116,8 +117,9 @@ def test_layout_numbers() -> None:
     ]
 
 
-def test_prefix_bidirectional_generated_causal_and_kv_cache_exact() -> None:
-    g, _cfg = _gpt()
+@pytest.mark.parametrize("time_gpt", [False, True], ids=["absolute", "time"])
+def test_prefix_bidirectional_generated_causal_and_kv_cache_exact(time_gpt: bool) -> None:
+    g, _cfg = _gpt(time_gpt=time_gpt)
     lay = g.layout
     b, p = 2, lay["prefix_len"]
     gen = torch.Generator().manual_seed(0)
@@ -187,3 +189,58 @@ def test_seeded_sampling_is_reproducible() -> None:
     assert np.array_equal(a["pet_codes"], b["pet_codes"]) and not np.array_equal(
         a["pet_codes"], c["pet_codes"]
     )
+
+
+def test_time_positions_put_each_token_at_its_frames_and_bias_by_time_distance() -> None:
+    g, cfg = _gpt(time_gpt=True)
+    lay = g.layout
+    times, streams = lay.position_times(cfg["data"]["window"])
+    p, n, down = lay["prefix_len"], lay["tokens_per_stream"], lay.pet_downsampling
+    # prefix streams hand_left, hand_right, body: token k of each covers frames [4k, 4k + 4)
+    assert times[0] == times[n] == times[2 * n] == 0.5 * down and times[n - 1] == (n - 0.5) * down
+    assert streams[:p] == [0] * n + [1] * n + [2] * n and streams[p] == 3  # BOS
+    pt, pp = lay.generated_positions()
+    assert [times[i] for i in pt] == [times[i] for i in pp] == times[2 * n : 3 * n]
+    assert {streams[i] for i in pt} == {4} and {streams[i] for i in pp} == {5}
+    # self-attention bias: 0 for the same time, -slope * frames apart, the last head unbiased
+    b_self, b_audio = g.time_bias(0, lay["seq_len"], audio_len=g.config.audio_frames // 4)
+    slopes = (g.slopes * 30).tolist()
+    assert slopes[0] == pytest.approx(4.0) and slopes[-1] == 0.0 and slopes == sorted(slopes)[::-1]
+    q, k = pp[10], 2 * n + 4  # pet_10 and body_4: 6 tokens = 24 frames = 0.8 s apart
+    assert float(b_self[0, q, k]) == pytest.approx(-4.0 * 0.8, rel=1e-5)
+    assert float(b_self[0, q, 2 * n + 10]) == 0.0 and float(b_self[-1, q, k]) == 0.0
+    # audio memory frame a covers window / A frames: the nearest one to pet_10 is unbiased-ish
+    a_len = b_audio.shape[-1]
+    centre = (torch.arange(a_len) + 0.5) * cfg["data"]["window"] / a_len
+    nearest = int((centre - times[q]).abs().argmin())
+    assert int(b_audio[0, q].argmax()) == nearest
+
+
+def test_code_embeddings_follow_the_codebook_and_corruption_spares_prefix_and_targets() -> None:
+    g, _cfg = _gpt(time_gpt=True)
+    lay = g.layout
+    books = {
+        k: torch.randn(lay.sizes[k], d)
+        for k, d in (("hand", 8), ("body", 8), ("transl", 8), ("pet", 8))
+    }
+    books["pet"][5] = books["pet"][7]  # two codes with one codebook vector
+    with torch.no_grad():
+        g.tok.weight.zero_()  # only the code-vector part left
+    g.set_code_vectors(books)
+    tab = g.embedding_table()
+    off = lay.offsets["pet"]
+    assert torch.equal(tab[off + 5], tab[off + 7]) and not torch.equal(tab[off + 5], tab[off + 6])
+    x = torch.randn(1, 3, g.width)
+    _lt, lp = g.logits(x, tab)  # tied heads: equal embeddings, equal logits
+    assert torch.equal(lp[..., 5], lp[..., 7])
+    toks = torch.arange(lay.seq_len)[None].repeat(64, 1) % (lay.vocab - 1)
+    pt, pp = lay.generated_positions()
+    torch.manual_seed(3)
+    c = g.corrupted(toks, pt, pp, 0.5)
+    changed = c != toks
+    assert not changed[:, : lay.prefix_len + 1].any()  # human prefix and BOS untouched
+    frac = float(changed.float().mean() * lay.seq_len / (len(pt) + len(pp)))
+    assert 0.15 < frac < 0.35  # tau ~ U(0, 0.5): a quarter of the generated inputs on average
+    for pos, kind in ((pt, "transl"), (pp, "pet")):  # random codes of their own vocabulary
+        new = c[:, pos][changed[:, pos]] - lay.offsets[kind]
+        assert int(new.min()) >= 0 and int(new.max()) < lay.sizes[kind]

@@ -16,7 +16,10 @@ _TOK = {
 }
 
 
-def tiny_config(**ablation) -> dict:
+def tiny_config(time_gpt: bool = False, **ablation) -> dict:
+    """The tiny config; ``time_gpt``: the GPT of small / medium / paper (time positions, code
+    embeddings, input corruption)."""
+    gpt_time = {"positions": "time", "code_embeddings": True, "corrupt": 0.5} if time_gpt else {}
     return from_dict(
         {
             "name": "tiny",
@@ -33,6 +36,7 @@ def tiny_config(**ablation) -> dict:
                 "epochs": 2,
                 "batch": 4,
                 "dropout": 0.0,
+                **gpt_time,
             },
             "ablation": {k: bool(v) for k, v in ablation.items()},
             "train": {"log_every": 1000},

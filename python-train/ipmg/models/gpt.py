@@ -18,6 +18,23 @@ Two heads: ``logits_transl`` predicts the translation code that follows BOS or a
 ``logits_pet`` predicts the pet code that follows a translation token. Loss CE(pet) +
 CE(transl). Cross-attention to the projected audio in every block.
 
+Positions (``gpt.positions``). ``"absolute"``: a learned embedding per sequence position (the
+bundles trained before ``"time"`` existed). ``"time"``: position i carries the centre time t_i
+(frames) of the frames its token codes, :meth:`ipmg.config.TokenLayout.position_times`; its
+embedding is ``W sin/cos(2 pi t_i / period_k)`` (periods from 2 tokens to 4 windows) plus a
+learned embedding of its stream, and every attention logit gets ``-m_h |t_i - t_j|`` (ALiBi with
+per-head slopes m_h from 4 /s down to 0.1 /s and 0 for the last head; the same towards the audio
+frame times in the cross-attention). A generated token at time t so starts out looking at the
+human tokens and the audio of time t, which the learned absolute embeddings had to discover
+from a few thousand windows (val next-token accuracy 0.015 after 270 steps, where copying the
+previous pet token scores 0.41).
+
+Code embeddings (``gpt.code_embeddings``): the embedding of code k of a vocabulary is
+``e_k + P c_k``, c_k its (centred, unit-spread) codebook vector from the tokenizer and P a learned
+projection per vocabulary; the output heads are tied to these embeddings
+(``logits = h . (e_k + P c_k) + b_k``). Codes of similar poses start with similar embeddings
+and logits, so what is learnt for one code carries over to its neighbours.
+
 Shape comments: B batch, S new positions, Tp cached positions, T = Tp + S, L layers (or the
 sequence length), H heads, dh head width, C model width, A audio memory length, M audio
 feature frames, F feature size, P prefix length, Nt / Np translation / pet tokens, V* logits.
@@ -32,6 +49,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..config import ModelConfig, TokenLayout
+
+#: the vocabularies in the order of their offsets
+KINDS = ("hand", "body", "transl", "pet")
+
+#: frames per second of the windows (``data.window`` frames at 30 fps)
+FPS = 30.0
 
 
 def vocab_layout(cfg: dict) -> TokenLayout:
@@ -59,7 +82,8 @@ class SelfAttention(nn.Module):
         self.drop = nn.Dropout(dropout)
 
     def forward(self, x, past_k, past_v, bias):
-        """x (B, S, C), past (B, H, Tp, dh), bias (S, Tp + S) -> (B, S, C), present k, v."""
+        """x (B, S, C), past (B, H, Tp, dh), bias (S, Tp + S) or (H, S, Tp + S) -> (B, S, C),
+        present k, v."""
         b, s, _ = x.shape
         qkv = self.qkv(x).reshape(b, s, 3, self.h, self.dh)  # (B, S, 3, H, dh)
         q, k, v = qkv.permute(2, 0, 3, 1, 4)  # (B, H, S, dh) each
@@ -89,10 +113,13 @@ class CrossAttention(nn.Module):
         k, v = kv.permute(2, 0, 3, 1, 4)  # (B, H, A, dh) each
         return k, v
 
-    def forward(self, x, k, v):
+    def forward(self, x, k, v, bias=None):
+        """x (B, S, C), k/v (B, H, A, dh), bias None or (H, S, A) -> (B, S, C)."""
         b, s, _ = x.shape
         q = self.q(x).reshape(b, s, self.h, self.dh).transpose(1, 2)  # (B, H, S, dh)
         att = (q @ k.transpose(-1, -2)) * (1.0 / math.sqrt(self.dh))  # (B, H, S, A)
+        if bias is not None:
+            att = att + bias  # (B, H, S, A)
         att = torch.softmax(att, dim=-1)  # (B, H, S, A)
         y = (self.drop(att) @ v).transpose(1, 2).reshape(b, s, -1)  # (B, S, C)
         return self.proj(y)
@@ -114,11 +141,11 @@ class Block(nn.Module):
         )
         self.drop = nn.Dropout(dropout)
 
-    def forward(self, x, past_k, past_v, bias, ck, cv):
+    def forward(self, x, past_k, past_v, bias, ck, cv, cbias=None):
         h, k, v = self.attn(self.ln1(x), past_k, past_v, bias)  # (B, S, C), (B, H, T, dh) x 2
         x = x + self.drop(h)  # (B, S, C)
         if self.cross is not None:
-            x = x + self.drop(self.cross(self.ln2(x), ck, cv))  # (B, S, C)
+            x = x + self.drop(self.cross(self.ln2(x), ck, cv, cbias))  # (B, S, C)
         x = x + self.mlp(self.ln3(x))  # (B, S, C)
         return x, k, v
 
@@ -161,8 +188,31 @@ class IPMG(nn.Module):
         self.dh = g.head_dim
         self.prefix_len = self.layout.prefix_len
         self.tok = nn.Embedding(self.layout.vocab, self.width)
-        self.pos = nn.Parameter(torch.zeros(self.layout.seq_len, self.width))
-        nn.init.normal_(self.pos, std=0.02)
+        self.time_positions = g.positions == "time"
+        if self.time_positions:
+            times, streams = self.layout.position_times(config.window)
+            t = torch.tensor(times, dtype=torch.float32)  # (L,) frame time of each position
+            self.register_buffer("pos_frames", t, persistent=False)
+            self.register_buffer(
+                "pos_features",
+                time_features(
+                    t, self.width, 2.0 * self.layout.pet_downsampling, 4.0 * config.window
+                ),
+                persistent=False,
+            )  # (L, C)
+            self.register_buffer(
+                "pos_stream", torch.tensor(streams, dtype=torch.long), persistent=False
+            )  # (L,)
+            self.register_buffer(
+                "slopes", alibi_slopes(self.heads) / FPS, persistent=False
+            )  # (H,) per frame
+            self.time_proj = nn.Linear(self.width, self.width, bias=False)
+            self.stream = nn.Embedding(int(max(streams)) + 1, self.width)
+            # audio memory frame a covers frames [a, a + 1) * window / A of the window
+            self.audio_frame_len = config.window / max(1, config.audio_frames // config.audio.pool)
+        else:
+            self.pos = nn.Parameter(torch.zeros(self.layout.seq_len, self.width))
+            nn.init.normal_(self.pos, std=0.02)
         self.blocks = nn.ModuleList(
             [
                 Block(self.width, self.heads, g.ffn, g.dropout, self.use_audio)
@@ -170,8 +220,27 @@ class IPMG(nn.Module):
             ]
         )
         self.ln = nn.LayerNorm(self.width)
-        self.head_transl = nn.Linear(self.width, self.layout.sizes["transl"])
-        self.head_pet = nn.Linear(self.width, self.layout.sizes["pet"])
+        self.code_embeddings = g.code_embeddings
+        if self.code_embeddings:
+            # codebook vectors of each vocabulary (set from the tokenizers before training:
+            # :meth:`set_code_vectors`), projected to the model width
+            dims = {
+                "hand": config.hand.code_dim,
+                "body": config.body.code_dim,
+                "transl": config.transl.code_dim,
+                "pet": config.petvae.code_dim,
+            }
+            self.code_proj = nn.ModuleDict()
+            for kind in KINDS:
+                self.register_buffer(
+                    f"code_vec_{kind}", torch.zeros(self.layout.sizes[kind], dims[kind])
+                )  # (V_kind, D_kind)
+                self.code_proj[kind] = nn.Linear(dims[kind], self.width, bias=False)
+            self.bias_transl = nn.Parameter(torch.zeros(self.layout.sizes["transl"]))
+            self.bias_pet = nn.Parameter(torch.zeros(self.layout.sizes["pet"]))
+        else:
+            self.head_transl = nn.Linear(self.width, self.layout.sizes["transl"])
+            self.head_pet = nn.Linear(self.width, self.layout.sizes["pet"])
         self.drop = nn.Dropout(g.dropout)
         if self.use_audio:
             a = config.audio
@@ -187,6 +256,33 @@ class IPMG(nn.Module):
             nn.init.normal_(m.weight, std=0.02)
             if isinstance(m, nn.Linear) and m.bias is not None:
                 nn.init.zeros_(m.bias)
+
+    @torch.no_grad()
+    def set_code_vectors(self, codebooks: dict[str, torch.Tensor]) -> None:
+        """Codebooks (V_kind, D_kind) of ``hand``, ``body``, ``transl``, ``pet`` -> the code
+        vectors of the embeddings, centred and scaled to unit mean spread per vocabulary."""
+        for kind in KINDS:
+            e = codebooks[kind].to(self.tok.weight)
+            e = e - e.mean(0)
+            getattr(self, f"code_vec_{kind}").copy_(e / e.std().clamp_min(1e-6))
+
+    def embedding_table(self) -> torch.Tensor:
+        """The (V, C) token embeddings: per-id embeddings, plus the projected code vectors
+        with ``code_embeddings`` (vocabularies in offset order, BOS last)."""
+        if not self.code_embeddings:
+            return self.tok.weight
+        parts = [self.code_proj[k](getattr(self, f"code_vec_{k}")) for k in KINDS]  # (V_k, C)
+        parts.append(torch.zeros_like(self.tok.weight[:1]))  # BOS
+        return self.tok.weight + torch.cat(parts)  # (V, C)
+
+    def logits(self, x: torch.Tensor, table: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Final hidden states (B, S, C) -> logits_transl (B, S, Vt), logits_pet (B, S, Vp)."""
+        if not self.code_embeddings:
+            return self.head_transl(x), self.head_pet(x)
+        off, sz = self.layout.offsets, self.layout.sizes
+        wt = table[off["transl"] : off["transl"] + sz["transl"]]  # (Vt, C)
+        wp = table[off["pet"] : off["pet"] + sz["pet"]]  # (Vp, C)
+        return F.linear(x, wt, self.bias_transl), F.linear(x, wp, self.bias_pet)
 
     def cross_memory(self, audio_mem: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Audio memory (B, A, C) -> cross keys/values (L, B, H, A, dh) each."""
@@ -213,23 +309,50 @@ class IPMG(nn.Module):
             ok, torch.zeros((), device=device), torch.full((), float("-inf"), device=device)
         )
 
+    def time_bias(self, past_len, s, audio_len=None):
+        """ALiBi-style time-distance biases of new positions past..past+S-1 (``positions =
+        "time"``): self-attention (H, S, T) = -slope_h |t_i - t_j|, and towards the audio memory
+        (H, S, A) = -slope_h |t_i - t_a| (t in frames; slopes per frame, the last head 0)."""
+        tq = self.pos_frames[past_len : past_len + s]  # (S,)
+        tk = self.pos_frames[: past_len + s]  # (T,)
+        sl = self.slopes[:, None, None]  # (H, 1, 1)
+        self_b = -sl * (tq[:, None] - tk[None, :]).abs()  # (H, S, T)
+        if audio_len is None:
+            return self_b, None
+        ta = (
+            torch.arange(audio_len, device=tq.device, dtype=tq.dtype) + 0.5
+        ) * self.audio_frame_len
+        return self_b, -sl * (tq[:, None] - ta[None, :]).abs()  # (H, S, A)
+
     def step(self, tokens, past_k, past_v, cross_k=None, cross_v=None):
         """tokens (B, S) global ids; past (L, B, H, Tp, dh) -> logits_transl (B, S, Vt),
         logits_pet (B, S, Vp), present_k, present_v (L, B, H, Tp + S, dh)."""
         s = tokens.shape[1]
         past_len = past_k.shape[3]
-        x = self.tok(tokens) + self.pos[past_len : past_len + s]  # (B, S, C)
-        x = self.drop(x)
         bias = self.mask_bias(past_len, s, tokens.device)  # (S, T)
+        cbias = None
+        if self.time_positions:
+            pos = self.time_proj(self.pos_features[past_len : past_len + s])  # (S, C)
+            pos = pos + self.stream(self.pos_stream[past_len : past_len + s])  # (S, C)
+            audio_len = cross_k.shape[3] if cross_k is not None else None
+            tb, cbias = self.time_bias(past_len, s, audio_len)  # (H, S, T), (H, S, A) | None
+            bias = bias + tb  # (H, S, T)
+        else:
+            pos = self.pos[past_len : past_len + s]  # (S, C)
+        table = self.embedding_table()  # (V, C)
+        x = self.drop(F.embedding(tokens, table) + pos)  # (B, S, C)
         ks, vs = [], []
         for i, blk in enumerate(self.blocks):
             ck = cross_k[i] if cross_k is not None else None  # (B, H, A, dh)
             cv = cross_v[i] if cross_v is not None else None
-            x, k, v = blk(x, past_k[i], past_v[i], bias, ck, cv)  # (B, S, C), (B, H, T, dh) x 2
+            x, k, v = blk(
+                x, past_k[i], past_v[i], bias, ck, cv, cbias
+            )  # (B, S, C), (B, H, T, dh) x 2
             ks.append(k)
             vs.append(v)
         x = self.ln(x)  # (B, S, C)
-        return self.head_transl(x), self.head_pet(x), torch.stack(ks), torch.stack(vs)
+        lt, lp = self.logits(x, table)  # (B, S, Vt), (B, S, Vp)
+        return lt, lp, torch.stack(ks), torch.stack(vs)
 
     def forward(self, tokens: torch.Tensor, audio_feats: torch.Tensor | None = None):
         """Full-sequence forward for training: tokens (B, L), audio features (B, M, F)."""
@@ -267,8 +390,11 @@ class IPMG(nn.Module):
         (B, n_pet) marks valid pet tokens; ``codes["token_mask_transl"]`` (B, n_transl) the valid
         translation tokens (default: ``token_mask``, the layouts with equal counts)."""
         tokens = self.full_tokens(codes)  # (B, L)
-        lt, lp = self(tokens, audio_feats)  # (B, L, Vt), (B, L, Vp)
         pt, pp = self.layout.generated_positions()
+        tau = self.config.gpt.corrupt
+        if self.training and tau > 0:
+            tokens = self.corrupted(tokens, pt, pp, tau)  # (B, L)
+        lt, lp = self(tokens, audio_feats)  # (B, L, Vt), (B, L, Vp)
         it = torch.as_tensor(pt, device=tokens.device) - 1  # (Nt,) positions predicting transl
         ip = torch.as_tensor(pp, device=tokens.device) - 1  # (Np,) positions predicting pet
         w_p = token_mask.float()  # (B, Np)
@@ -289,6 +415,20 @@ class IPMG(nn.Module):
             "acc_pet": acc_p,
             "acc_transl": acc_t,
         }
+
+    def corrupted(self, tokens: torch.Tensor, pt: list[int], pp: list[int], tau: float):
+        """tokens (B, L) -> a copy with a fraction ~ U(0, tau) per window of the generated
+        translation / pet tokens replaced by random codes of their vocabulary (inputs only)."""
+        off, sz = self.layout.offsets, self.layout.sizes
+        out = tokens.clone()
+        b = tokens.shape[0]
+        frac = torch.rand(b, 1, device=tokens.device) * tau  # (B, 1)
+        for pos, kind in ((pt, "transl"), (pp, "pet")):
+            idx = torch.as_tensor(pos, device=tokens.device)  # (N,)
+            hit = torch.rand(b, len(pos), device=tokens.device) < frac  # (B, N)
+            rnd = torch.randint(0, sz[kind], (b, len(pos)), device=tokens.device) + off[kind]
+            out[:, idx] = torch.where(hit, rnd, out[:, idx])  # (B, N)
+        return out
 
     @torch.no_grad()
     def sample(
@@ -327,6 +467,30 @@ class IPMG(nn.Module):
             nxt = order[(i + 1) % len(order)]
             logits = lt[:, -1] if nxt == "transl" else lp[:, -1]
         return torch.stack(out_t, 1), torch.stack(out_p, 1)  # (B, Nt), (B, Np)
+
+
+def time_features(t: torch.Tensor, width: int, p_min: float, p_max: float) -> torch.Tensor:
+    """Sinusoids of the frame time t (L,) -> (L, width): sin and cos at ``width / 2`` periods
+    spaced geometrically from ``p_min`` to ``p_max`` frames."""
+    half = width // 2
+    k = torch.arange(half, dtype=torch.float32) / max(1, half - 1)
+    period = p_min * (p_max / p_min) ** k  # (width / 2,) frames
+    ang = 2.0 * math.pi * t[:, None] / period[None, :]  # (L, width / 2)
+    out = torch.zeros(t.shape[0], width)
+    out[:, 0 : 2 * half : 2] = torch.sin(ang)
+    out[:, 1 : 2 * half : 2] = torch.cos(ang)
+    return out
+
+
+def alibi_slopes(heads: int) -> torch.Tensor:
+    """Time-distance penalty per head (per second): geometric from 4 /s (a head that sees about
+    +-0.25 s) down to 0.1 /s (about +-10 s), and 0 for the last head (no bias), so every
+    generated token has a local view of the human and the audio and a global one."""
+    if heads == 1:
+        return torch.zeros(1)
+    n = heads - 1
+    k = torch.arange(n, dtype=torch.float32) / max(1, n - 1)
+    return torch.cat([4.0 * (0.025**k), torch.zeros(1)])  # (H,)
 
 
 def sample_logits(
