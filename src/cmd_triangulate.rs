@@ -53,6 +53,31 @@ impl From<MotionArg> for MotionModel {
     }
 }
 
+/// A number, or `auto` (estimated from the data).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Auto {
+    Auto,
+    Value(f64),
+}
+
+fn parse_auto(s: &str, what: &str, ok: impl Fn(f64) -> bool) -> Result<Auto, String> {
+    if s.eq_ignore_ascii_case("auto") {
+        return Ok(Auto::Auto);
+    }
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && ok(v) => Ok(Auto::Value(v)),
+        _ => Err(format!("expected `auto` or {what}, got `{s}`")),
+    }
+}
+
+fn parse_auto_px(s: &str) -> Result<Auto, String> {
+    parse_auto(s, "a threshold in pixels > 0", |v| v > 0.0)
+}
+
+fn parse_auto_score(s: &str) -> Result<Auto, String> {
+    parse_auto(s, "a score in [0, 1]", |v| (0.0..=1.0).contains(&v))
+}
+
 #[derive(Args, Debug)]
 pub struct TriangulateArgs {
     /// Session folder (sessions/<id>/); with --all, a dataset folder.
@@ -77,9 +102,15 @@ pub struct TriangulateArgs {
     /// Process only shard i of n (0-based, e.g. 3/16) of the dataset's sessions (Slurm arrays).
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
-    /// Robust inlier threshold in pixels.
-    #[arg(long, default_value_t = 12.0)]
-    pub threshold: f64,
+    /// Robust inlier threshold in pixels, or `auto`: 4 times the detector noise estimated from
+    /// this clip's multi-view points (12 px when fewer than 60 residuals of points seen by 3+
+    /// views are available).
+    #[arg(long, default_value = "auto", value_parser = parse_auto_px)]
+    pub threshold: Auto,
+    /// Both scores a point seen by exactly two views needs, or `auto`: the clip's 10th
+    /// percentile of detection scores (0.7 when there are none).
+    #[arg(long, default_value = "auto", value_parser = parse_auto_score)]
+    pub two_view_min_score: Auto,
     /// RTS motion model.
     #[arg(long, value_enum, default_value = "cv")]
     pub motion: MotionArg,
@@ -116,7 +147,14 @@ pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
     if params.stages.is_empty() {
         bail!("--stages is empty; use e.g. --stages robust,rts,refine");
     }
-    params.robust.threshold_px = a.threshold;
+    if let Auto::Value(t) = a.threshold {
+        params.robust.threshold_px = t;
+        params.auto_threshold = false;
+    }
+    if let Auto::Value(s) = a.two_view_min_score {
+        params.robust.two_view_min_score = s;
+        params.auto_two_view = false;
+    }
     params.rts.model = a.motion.into();
     params.rts.max_gap = a.max_gap;
     params.use_masks = !a.no_masks;
@@ -194,6 +232,21 @@ fn print_result(r: &SessionResult) {
         r.cameras,
         r.masked,
         r.out.display()
+    );
+    let how = |auto: bool| if auto { "estimated" } else { "given" };
+    let noise = r
+        .estimates
+        .and_then(|e| {
+            e.noise_px
+                .map(|n| format!(" (detector noise {n:.2} px from {} residuals)", e.residuals))
+        })
+        .unwrap_or_default();
+    println!(
+        "  robust: inlier threshold {:.2} px {}{noise}; two-view minimum score {:.3} {}",
+        r.robust.threshold_px,
+        how(r.estimates.is_some_and(|e| e.noise_px.is_some()) && r.threshold_auto),
+        r.robust.two_view_min_score,
+        how(r.estimates.is_some_and(|e| e.score_low.is_some()) && r.two_view_auto),
     );
     println!(
         "  {:<8} {:>9} {:>11} {:>11} {:>10} {:>9} {:>9}",

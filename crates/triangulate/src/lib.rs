@@ -2,7 +2,8 @@
 //!
 //! Stages, each usable on its own:
 //! - [`dlt`]: undistortion and confidence-weighted, normalised DLT with Gauss-Newton polish.
-//! - [`robust`]: outlier-view rejection (pair hypotheses + inlier refit), fast at 12-24+ views.
+//! - [`robust`]: outlier-view rejection (pair hypotheses + inlier refit), fast at 12-24+ views;
+//!   its inlier threshold and two-view score minimum come from the clip ([`estimate`]).
 //! - [`rts`]: Rauch-Tung-Striebel smoothing per joint with per-frame measurement covariance.
 //! - [`refine`]: sparse Levenberg-Marquardt over robust reprojection + temporal smoothness +
 //!   bone-length constancy + left/right symmetry.
@@ -14,6 +15,7 @@
 mod banded;
 pub mod bundle;
 pub mod dlt;
+pub mod estimate;
 pub mod pipeline;
 pub mod refine;
 pub mod robust;

@@ -1,6 +1,7 @@
 //! The `ipet triangulate` pipeline on a session folder: read, mask, triangulate, smooth,
 //! refine, write, report.
 
+use crate::estimate::{estimate, ClipEstimates};
 use crate::refine::{estimate_bone_lengths, refine, RefineInput, RefineParams};
 use crate::robust::{drop_masked, triangulate_clip, RobustParams};
 use crate::rts::{rts_smooth, RtsParams};
@@ -49,6 +50,12 @@ pub struct PipelineParams {
     pub refine: RefineParams,
     /// Drop dog detections inside human masks (only for the dog skeleton).
     pub use_masks: bool,
+    /// Replace `robust.threshold_px` by `K_SIGMA` times the clip's estimated detector noise
+    /// ([`crate::estimate`]); it stays when the clip has too few points seen by three views.
+    pub auto_threshold: bool,
+    /// Replace `robust.two_view_min_score` by the clip's low score quantile
+    /// ([`crate::estimate`]).
+    pub auto_two_view: bool,
 }
 
 impl Default for PipelineParams {
@@ -59,6 +66,8 @@ impl Default for PipelineParams {
             rts: RtsParams::default(),
             refine: RefineParams::default(),
             use_masks: true,
+            auto_threshold: true,
+            auto_two_view: true,
         }
     }
 }
@@ -94,6 +103,13 @@ pub struct SessionResult {
     pub out: PathBuf,
     pub track: Track3d,
     pub bone_lengths: Vec<f32>,
+    /// The robust stage's settings as used (after the clip's estimates).
+    pub robust: RobustParams,
+    /// What the clip's detections said (with `auto_threshold` or `auto_two_view`).
+    pub estimates: Option<ClipEstimates>,
+    /// `robust.threshold_px` / `two_view_min_score` were to come from the estimates.
+    pub threshold_auto: bool,
+    pub two_view_auto: bool,
 }
 
 /// Compare with ground truth: per (frame, joint) Euclidean error over entries where both exist.
@@ -306,6 +322,17 @@ pub fn run_session(
 ) -> Result<SessionResult, TriError> {
     let (info, calib, dets, masked) = load_inputs(dir, skeleton, params.use_masks)?;
     let views: Vec<_> = dets.iter().map(|d| d.view()).collect();
+    let mut robust = params.robust.clone();
+    let estimates = (params.auto_threshold || params.auto_two_view)
+        .then(|| estimate(&calib.cameras, &views, &params.robust));
+    if let Some(e) = &estimates {
+        if let (true, Some(t)) = (params.auto_threshold, e.threshold_px()) {
+            robust.threshold_px = t;
+        }
+        if let (true, Some(s)) = (params.auto_two_view, e.score_low) {
+            robust.two_view_min_score = s;
+        }
+    }
     let gt = match SessionPaths::new(dir).gt_of(&skeleton.name) {
         Some((p, key)) => {
             if p.exists() {
@@ -339,10 +366,10 @@ pub fn run_session(
                 &views,
                 &RobustParams {
                     reject: false,
-                    ..params.robust.clone()
+                    ..robust.clone()
                 },
             ),
-            Stage::Robust => triangulate_clip(&calib.cameras, &views, &params.robust),
+            Stage::Robust => triangulate_clip(&calib.cameras, &views, &robust),
             Stage::Rts => {
                 let base = track.as_ref().ok_or_else(|| {
                     TriError::Invalid("stage rts needs dlt or robust before it".into())
@@ -391,6 +418,10 @@ pub fn run_session(
         out: out.clone(),
         track,
         bone_lengths,
+        robust,
+        estimates,
+        threshold_auto: params.auto_threshold,
+        two_view_auto: params.auto_two_view,
     };
     ipet_core::fsutil::write_string_atomic(&with_suffix(&out, "_report.toml"), &report_toml(&res))?;
     Ok(res)
@@ -468,6 +499,22 @@ fn report_toml(r: &SessionResult) -> String {
         r.masked,
         r.out.display().to_string()
     );
+    s.push_str(&format!(
+        "[robust]\nthreshold_px = {:.3}\ntwo_view_min_score = {:.4}\n",
+        r.robust.threshold_px, r.robust.two_view_min_score
+    ));
+    if let Some(e) = &r.estimates {
+        if let Some(n) = e.noise_px {
+            s.push_str(&format!(
+                "estimated_noise_px = {n:.3}\nnoise_residuals = {}\n",
+                e.residuals
+            ));
+        }
+        if let (Some(m), Some(l)) = (e.score_median, e.score_low) {
+            s.push_str(&format!("score_median = {m:.4}\nscore_p10 = {l:.4}\n"));
+        }
+    }
+    s.push('\n');
     for st in &r.stages {
         s.push_str(&format!(
             "[[stage]]\nname = \"{}\"\nseconds = {:.4}\nmean_reprojection_px = {:.3}\n",
