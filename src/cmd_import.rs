@@ -1,12 +1,13 @@
 //! `ipet import`: build a session folder from other tools' files (DeepLabCut, MMPose,
-//! OpenPose; anipose, Pose2Sim or EasyMocap calibration), ready for `ipet triangulate`.
+//! OpenPose / Pose2Sim; anipose, Pose2Sim or EasyMocap calibration), ready for
+//! `ipet triangulate`.
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use ipet_core::npz::NpzOut;
 use ipet_core::session::{SessionInfo, SessionPaths};
 use ipet_core::{Calibration, Skeleton};
-use ipet_import::{self as import, InstancePick, OpenPoseKind};
+use ipet_import::{self as import, InstancePick, KeypointSet, OpenPoseFolder, OpenPoseKind};
 use ndarray::{s, Array3};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -17,16 +18,60 @@ pub enum Format {
     Dlc,
     /// MMPose predictions JSON, one file per camera.
     Mmpose,
-    /// OpenPose JSON folder (one *_keypoints.json per frame), one folder per camera.
+    /// OpenPose / Pose2Sim JSON folder (one JSON per frame: *_keypoints.json, or any
+    /// *.json ending in the frame number such as cam01.0000.json), one folder per camera.
     Openpose,
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum OpenPoseSet {
+/// `--keypoints`: the keypoint set of the files (or an OpenPose hand array).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum KeypointsArg {
+    /// OpenPose BODY_25 (25 points).
+    #[value(name = "body25")]
     Body25,
+    /// OpenPose BODY_25B (25 points; Pose2Sim's default model).
+    #[value(name = "body25b")]
+    Body25b,
+    /// COCO-17 (MMPose/RTMPose body, YOLO-pose).
+    #[value(name = "coco17")]
+    Coco17,
+    /// OpenPose COCO (18 points, with a neck).
+    #[value(name = "coco18")]
     Coco18,
+    /// HALPE-26 (AlphaPose, RTMPose body with feet).
+    #[value(name = "halpe26")]
+    Halpe26,
+    /// COCO-WholeBody 133 (RTMPose/MMPose whole body).
+    #[value(name = "wholebody133")]
+    Wholebody133,
+    /// AP-10K (17 animal points).
+    #[value(name = "ap10k")]
+    Ap10k,
+    /// AnimalPose (20 animal points).
+    #[value(name = "animalpose")]
+    Animalpose,
+    /// OpenPose's hand_left_keypoints_2d (21 points, to --skeleton hands).
+    #[value(name = "hand-left")]
     HandLeft,
+    /// OpenPose's hand_right_keypoints_2d (21 points, to --skeleton hands).
+    #[value(name = "hand-right")]
     HandRight,
+}
+
+impl KeypointsArg {
+    fn set(self) -> Option<KeypointSet> {
+        Some(match self {
+            Self::Body25 => KeypointSet::Body25,
+            Self::Body25b => KeypointSet::Body25B,
+            Self::Coco17 => KeypointSet::Coco17,
+            Self::Coco18 => KeypointSet::Coco18,
+            Self::Halpe26 => KeypointSet::Halpe26,
+            Self::Wholebody133 => KeypointSet::WholeBody133,
+            Self::Ap10k => KeypointSet::Ap10k,
+            Self::Animalpose => KeypointSet::AnimalPose,
+            Self::HandLeft | Self::HandRight => return None,
+        })
+    }
 }
 
 #[derive(Args, Debug)]
@@ -43,16 +88,21 @@ pub struct ImportArgs {
     /// Input format of the keypoint files.
     #[arg(long, value_enum)]
     pub format: Format,
-    /// Skeleton the keypoints are mapped to by joint name: dog, body, hands or a TOML file.
+    /// Skeleton the keypoints are mapped to: dog, body (SMPL-24), hands or a TOML file. A
+    /// known keypoint set uses its shipped map to dog / body / hands (docs/FORMATS.md);
+    /// otherwise joints are matched by name.
     #[arg(long, default_value = "dog")]
     pub skeleton: String,
-    /// Joint-name mapping: `animalpose` (MMPose/AnimalPose names to ipet's dog by position),
-    /// or a TOML file of `source = "target"` lines.
+    /// Joint-name mapping instead of the shipped one: `animalpose` (MMPose/AnimalPose names
+    /// to ipet's dog by position), or a TOML file of `source = "target"` lines.
     #[arg(long)]
     pub joint_map: Option<String>,
-    /// Which OpenPose array to read.
-    #[arg(long, value_enum, default_value = "body25")]
-    pub openpose: OpenPoseSet,
+    /// Keypoint set of the JSON files (openpose, mmpose). Default: Pose2Sim's Config.toml
+    /// (`pose_model`) in the keypoint folder or up to 3 folders above it, else the only set
+    /// with the files' number of keypoints; BODY_25 / BODY_25B (75 numbers) and COCO-17 /
+    /// AP-10K (17 points) cannot be told apart without it.
+    #[arg(long, value_enum, alias = "openpose")]
+    pub keypoints: Option<KeypointsArg>,
     /// Frames per second of the recordings.
     #[arg(long, default_value_t = 60.0)]
     pub fps: f64,
@@ -107,11 +157,181 @@ fn mapping(spec: Option<&str>) -> Result<Option<HashMap<String, String>>> {
     }
 }
 
-pub fn run(a: ImportArgs, quiet: bool) -> Result<()> {
+/// Read one camera's keypoints: the data, its keypoint set (if known) and how the set was
+/// decided. `user_map`: a --joint-map is given (then an MMPose file keeps its own names
+/// unless --keypoints or its meta_info names say which set it is).
+fn read_keypoints(
+    a: &ImportArgs,
+    path: &Path,
+    user_map: bool,
+) -> Result<(import::Keypoints2d, Option<KeypointSet>, String)> {
+    let flag = a.keypoints;
+    let given = || "--keypoints".to_string();
+    match a.format {
+        Format::Dlc => {
+            if flag.is_some() {
+                bail!(
+                    "--keypoints applies to --format openpose and mmpose; a DeepLabCut CSV names \
+                     its body parts (map them with --joint-map)"
+                );
+            }
+            Ok((import::read_deeplabcut_csv(path)?, None, String::new()))
+        }
+        Format::Mmpose => {
+            if matches!(flag, Some(KeypointsArg::HandLeft | KeypointsArg::HandRight)) {
+                bail!("--keypoints hand-left / hand-right read OpenPose JSON (--format openpose)");
+            }
+            let mut kp = import::read_mmpose_json(path, InstancePick::HighestScore)?;
+            let n = kp.n_joints();
+            let set = match flag.and_then(KeypointsArg::set) {
+                Some(s) => Some((s, given())),
+                None => match KeypointSet::with_names(&kp.joints) {
+                    Some(s) => Some((s, "its meta_info keypoint names".to_string())),
+                    None if user_map => None,
+                    None => match KeypointSet::with_len(n).as_slice() {
+                        [one] => Some((*one, format!("the only keypoint set with {n} points"))),
+                        [] => None,
+                        many => bail!(
+                            "{}: {n} keypoints per instance, which {} both have; say which with {}",
+                            path.display(),
+                            many.iter()
+                                .map(|s| s.label())
+                                .collect::<Vec<_>>()
+                                .join(" and "),
+                            many.iter()
+                                .map(|s| format!("--keypoints {}", s.flag()))
+                                .collect::<Vec<_>>()
+                                .join(" or ")
+                        ),
+                    },
+                },
+            };
+            match set {
+                Some((s, how)) => {
+                    if n != s.len() {
+                        bail!(
+                            "{}: {n} keypoints per instance, but {s} has {}; pass the --keypoints \
+                             of the model that wrote the file",
+                            path.display(),
+                            s.len()
+                        );
+                    }
+                    kp.joints = s.joint_names();
+                    Ok((kp, Some(s), how))
+                }
+                None => Ok((kp, None, String::new())),
+            }
+        }
+        Format::Openpose => {
+            let folder = OpenPoseFolder::open(path)?;
+            let (kind, set, how) = match flag {
+                Some(KeypointsArg::HandLeft) => (OpenPoseKind::HandLeft, None, String::new()),
+                Some(KeypointsArg::HandRight) => (OpenPoseKind::HandRight, None, String::new()),
+                Some(f) => match f.set() {
+                    Some(s) => (OpenPoseKind::Pose(s), Some(s), given()),
+                    None => bail!("--keypoints {f:?} is not a body keypoint set"),
+                },
+                None => {
+                    let (s, origin) = folder.detect_set()?;
+                    (OpenPoseKind::Pose(s), Some(s), origin.to_string())
+                }
+            };
+            // people[0] of each frame, as before (multi-person association is not built yet).
+            let kp = folder.read(kind, InstancePick::Index(0))?;
+            Ok((kp, set, how))
+        }
+    }
+}
+
+/// Map one camera's keypoints to the skeleton: `--joint-map`, else the keypoint set's shipped
+/// map to a built-in skeleton, else by name. Returns the data and a line saying how.
+fn map_to_skeleton(
+    a: &ImportArgs,
+    kp: &import::Keypoints2d,
+    set: Option<KeypointSet>,
+    skeleton: &Skeleton,
+    map: Option<&HashMap<String, String>>,
+) -> Result<(Array3<f32>, String)> {
+    let mapped = |d: &Array3<f32>| -> Vec<String> {
+        (0..skeleton.len())
+            .filter(|&j| d.slice(s![.., j, 2]).iter().any(|&c| c > 0.0))
+            .map(|j| skeleton.joints[j].clone())
+            .collect()
+    };
+    if let Some(m) = map {
+        let d = import::map_joints(kp, skeleton, Some(m))?;
+        let note = format!("--joint-map: {} of {} joints", m.len(), skeleton.len());
+        return Ok((d, note));
+    }
+    let builtin = Skeleton::builtin(&a.skeleton).is_some();
+    if let (Some(s), true) = (set, builtin) {
+        let Some(table) = s.shipped_map(&skeleton.name) else {
+            let to = s.shipped_skeletons();
+            bail!(
+                "no shipped map from {s} keypoints to skeleton `{}` (there is one to {}); pass \
+                 --skeleton {} or a --joint-map FILE",
+                skeleton.name,
+                to.join(", "),
+                to.first().copied().unwrap_or("FILE")
+            );
+        };
+        let d = import::map_joints_table(kp, skeleton, table)?;
+        let named: Vec<&str> = table.iter().map(|(t, _)| *t).collect();
+        let missing: Vec<&str> = skeleton
+            .joints
+            .iter()
+            .map(String::as_str)
+            .filter(|j| !named.contains(j))
+            .collect();
+        let averaged: Vec<String> = table
+            .iter()
+            .filter(|(_, src)| src.len() > 1)
+            .map(|(t, src)| format!("{t} = mean({})", src.join(", ")))
+            .collect();
+        let mut note = format!(
+            "{s} -> {} (shipped map): {} of {} joints",
+            skeleton.name,
+            table.len(),
+            skeleton.len()
+        );
+        if !averaged.is_empty() {
+            note.push_str(&format!("; {}", averaged.join(", ")));
+        }
+        if !missing.is_empty() {
+            note.push_str(&format!("; no source for {}", missing.join(", ")));
+        }
+        return Ok((d, note));
+    }
+    let d = import::map_joints(kp, skeleton, None)?;
+    let note = format!("by name: {} of {} joints", mapped(&d).len(), skeleton.len());
+    Ok((d, note))
+}
+
+pub fn run(mut a: ImportArgs, quiet: bool) -> Result<()> {
     let skeleton = Skeleton::builtin_or_file(&a.skeleton)?;
     let calib = read_calibration(&a)?;
-    let map = mapping(a.joint_map.as_deref())?;
+    // For JSON inputs `--joint-map animalpose` is the AnimalPose set with its shipped map
+    // (an MMPose inferencer file has no names to map by); a DeepLabCut CSV maps its names.
+    let map = if a.joint_map.as_deref() == Some("animalpose") && !matches!(a.format, Format::Dlc) {
+        match a.keypoints {
+            None | Some(KeypointsArg::Animalpose) => a.keypoints = Some(KeypointsArg::Animalpose),
+            Some(k) => bail!(
+                "--joint-map animalpose maps AnimalPose keypoints, but --keypoints {} says the \
+                 files hold another set; drop one of the two",
+                k.to_possible_value()
+                    .map(|v| v.get_name().to_string())
+                    .unwrap_or_default()
+            ),
+        }
+        None
+    } else {
+        mapping(a.joint_map.as_deref())?
+    };
     let mut per_cam: Vec<(usize, String, Array3<f32>)> = Vec::new();
+    // (camera, set, how it was decided) of the first input with a keypoint set.
+    let mut chosen: Option<(String, KeypointSet, String)> = None;
+    let mut map_note: Option<String> = None;
+    let mut coverage: Vec<String> = Vec::new();
     for spec in &a.inputs {
         let (cam, path) = spec
             .split_once('=')
@@ -127,26 +347,33 @@ pub fn run(a: ImportArgs, quiet: bool) -> Result<()> {
             bail!("`{spec}`: camera `{cam}` given twice");
         }
         let path = Path::new(path);
-        let kp = match a.format {
-            Format::Dlc => import::read_deeplabcut_csv(path)?,
-            Format::Mmpose => import::read_mmpose_json(path, InstancePick::HighestScore)?,
-            Format::Openpose => import::read_openpose_folder(
-                path,
-                match a.openpose {
-                    OpenPoseSet::Body25 => OpenPoseKind::Body25,
-                    OpenPoseSet::Coco18 => OpenPoseKind::Coco18,
-                    OpenPoseSet::HandLeft => OpenPoseKind::HandLeft,
-                    OpenPoseSet::HandRight => OpenPoseKind::HandRight,
-                },
-            )?,
-        };
-        let data = import::map_joints(&kp, &skeleton, map.as_ref()).with_context(|| {
-            format!(
-                "{}: joints do not match skeleton `{}`",
-                path.display(),
-                skeleton.name
-            )
-        })?;
+        let (kp, set, how) = read_keypoints(&a, path, map.is_some())?;
+        if let Some(s) = set {
+            match &chosen {
+                Some((first_cam, first, first_how)) if *first != s => bail!(
+                    "`{spec}`: camera `{cam}` holds {s} ({how}) but camera `{first_cam}` holds \
+                     {first} ({first_how}); import cameras of one keypoint set together, or say \
+                     which with --keypoints"
+                ),
+                Some(_) => {}
+                None => chosen = Some((cam.to_string(), s, how.clone())),
+            }
+        }
+        let (data, note) =
+            map_to_skeleton(&a, &kp, set, &skeleton, map.as_ref()).with_context(|| {
+                format!(
+                    "{}: joints do not match skeleton `{}`",
+                    path.display(),
+                    skeleton.name
+                )
+            })?;
+        if map_note.is_none() {
+            map_note = Some(note);
+        }
+        let detected = (0..data.shape()[0])
+            .filter(|&f| (0..data.shape()[1]).any(|j| data[[f, j, 2]] > 0.0))
+            .count();
+        coverage.push(format!("{cam} {detected}/{}", data.shape()[0]));
         per_cam.push((ci, cam.to_string(), data));
     }
     per_cam.sort_by_key(|(i, _, _)| *i);
@@ -214,6 +441,13 @@ pub fn run(a: ImportArgs, quiet: bool) -> Result<()> {
     }
     std::fs::rename(&tmp, &a.out).with_context(|| format!("{}: cannot write", a.out.display()))?;
     if !quiet {
+        if let Some((_, set, how)) = &chosen {
+            println!("keypoints: {set} ({how})");
+        }
+        if let Some(note) = &map_note {
+            println!("joints: {note}");
+        }
+        println!("frames with a detection: {}", coverage.join(", "));
         println!(
             "imported {} cameras x {} frames ({} joints, skeleton `{}`) into {}",
             per_cam.len(),

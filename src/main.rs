@@ -73,7 +73,7 @@ enum Cmd {
     /// Build a session folder from DeepLabCut / MMPose / OpenPose keypoints and an anipose,
     /// Pose2Sim or EasyMocap calibration, ready for `ipet triangulate`.
     #[command(
-        after_help = "Examples:\n  ipet import mydata/sessions/day1 --calibration calibration.toml --format dlc cam1=cam1DLC.csv cam2=cam2DLC.csv\n  ipet import s1 --calibration Calib.toml --format mmpose --joint-map animalpose --fps 30 c1=c1.json c2=c2.json\n  ipet import s1 --calibration intri.yml --extri extri.yml --format openpose --skeleton body 01=out/01 02=out/02"
+        after_help = "Examples:\n  ipet import mydata/sessions/day1 --calibration calibration.toml --format dlc cam1=cam1DLC.csv cam2=cam2DLC.csv\n  ipet import s1 --calibration Calib.toml --format mmpose --keypoints animalpose --fps 30 c1=c1.json c2=c2.json\n  ipet import t01 --calibration Calib.toml --format openpose --skeleton body --fps 60 cam_01=T01/pose-associated/cam01_json cam_02=T01/pose-associated/cam02_json   # Pose2Sim: BODY_25B from its Config.toml\n  ipet import s1 --calibration intri.yml --extri extri.yml --format openpose --keypoints body25 --skeleton body 01=out/01 02=out/02\n  ipet import s1 --calibration intri.yml --extri extri.yml --format openpose --keypoints hand-left --skeleton hands 01=out/01 02=out/02"
     )]
     Import(cmd_import::ImportArgs),
     /// Calibration tools: bundle adjustment from multi-view correspondences.

@@ -5,26 +5,33 @@
 //! |---|---|---|
 //! | DeepLabCut | [`read_deeplabcut_csv`], [`read_deeplabcut_csv_individual`] | `analyze_videos` prediction CSV (single- and multi-animal) |
 //! | MMPose | [`read_mmpose_json`] | inferencer `--pred-out-dir` JSON, `topdown_demo_with_mmdet.py --save-predictions` JSON |
-//! | OpenPose | [`read_openpose_folder`], [`read_openpose_folder_pick`] | a `--write_json` folder, one `*_keypoints.json` per frame |
-//! | Pose2Sim | [`read_pose2sim_calibration`] | `Calib.toml` |
+//! | OpenPose, Pose2Sim | [`OpenPoseFolder`], [`read_openpose_folder`], [`read_openpose_folder_pick`] | a folder of per-frame JSON (`*_keypoints.json`, or any `*.json` whose name ends in the frame number, as Pose2Sim's `cam01.0000.json`) |
+//! | Pose2Sim | [`read_pose2sim_calibration`], [`find_pose2sim_pose_model`] | `Calib.toml`; `Config.toml`'s `[pose] pose_model` |
 //! | EasyMocap | [`read_easymocap_calibration`], [`read_easymocap_calibration_sized`] | `intri.yml` + `extri.yml` (OpenCV FileStorage YAML) |
 //!
 //! The 2D readers return [`Keypoints2d`]: one camera's `(F, J, 3)` array of `x, y, score`
 //! (pixels of the distorted image, score in `[0, 1]`) in `float32`, with `x = y = NaN` and
 //! `score = 0` where a joint is missing, and the tool's joint names. Row `f` is frame `f` as the
-//! tool numbers it (see each reader). [`map_joints`] then reorders the columns into an ipet
-//! skeleton's joint order, which is the layout of `keypoints2d/<camera>.npz`
-//! (`docs/FORMATS.md`); write it with `ipet_core::npz::NpzOut`.
+//! tool numbers it (see each reader). [`map_joints`] (by name or a name → name mapping) or
+//! [`map_joints_table`] (a shipped map of a [`KeypointSet`], with averaged joints) then
+//! reorders the columns into an ipet skeleton's joint order, which is the layout of
+//! `keypoints2d/<camera>.npz` (`docs/FORMATS.md`); write it with `ipet_core::npz::NpzOut`.
+//!
+//! Which keypoint set a file holds ([`keypoint_sets`]) is never assumed: it is given, or read
+//! from Pose2Sim's `Config.toml`, or the only set with the file's number of keypoints
+//! ([`OpenPoseFolder::detect_set`]); BODY_25 and BODY_25B (or COCO-17 and AP-10K) are told apart
+//! only by the first two.
 //!
 //! Across all readers: a score of exactly 0 (after clamping, for MMPose) means *missing*, so
 //! its `x, y` become NaN; any other non-finite number in a file is an error.
 //!
 //! Every error is an [`ImportError::Input`] whose one-line message names the file, the place
-//! (line, column, key, frame, person) and what is wrong or what to do. [`map_joints`] returns
-//! [`ImportError::Invalid`] (it reads no file).
+//! (line, column, key, frame, person) and what is wrong or what to do. [`map_joints`] and
+//! [`map_joints_table`] return [`ImportError::Invalid`] (they read no file).
 
 mod deeplabcut;
 mod easymocap;
+pub mod keypoint_sets;
 mod mmpose;
 mod opencv_yaml;
 mod openpose;
@@ -32,12 +39,15 @@ mod pose2sim;
 
 pub use deeplabcut::{read_deeplabcut_csv, read_deeplabcut_csv_individual};
 pub use easymocap::{read_easymocap_calibration, read_easymocap_calibration_sized};
+pub use keypoint_sets::{
+    animalpose_to_dog_mapping, KeypointSet, MapEntry, ANIMALPOSE as MMPOSE_ANIMALPOSE_JOINTS,
+};
 pub use mmpose::read_mmpose_json;
 pub use openpose::{
-    read_openpose_folder, read_openpose_folder_pick, OpenPoseKind, OPENPOSE_BODY25_JOINTS,
-    OPENPOSE_COCO18_JOINTS,
+    read_openpose_folder, read_openpose_folder_pick, OpenPoseFolder, OpenPoseKind, SetOrigin,
+    OPENPOSE_BODY25_JOINTS, OPENPOSE_COCO18_JOINTS,
 };
-pub use pose2sim::read_pose2sim_calibration;
+pub use pose2sim::{find_pose2sim_pose_model, read_pose2sim_calibration};
 
 use ipet_core::Skeleton;
 use ndarray::Array3;
@@ -151,16 +161,16 @@ pub fn map_joints(
     skeleton: &Skeleton,
     mapping: Option<&HashMap<String, String>>,
 ) -> Result<Array3<f32>, ImportError> {
-    let mut source_of: Vec<Option<usize>> = vec![None; skeleton.len()];
+    let mut plan: Vec<Option<Vec<usize>>> = vec![None; skeleton.len()];
     let mut assign = |src: usize, target: usize| -> Result<(), ImportError> {
-        if let Some(prev) = source_of[target] {
+        if let Some(prev) = &plan[target] {
             return Err(ImportError::Invalid(format!(
                 "source joints `{}` and `{}` both map to skeleton joint `{}`; map each skeleton \
                  joint from one source only",
-                kp.joints[prev], kp.joints[src], skeleton.joints[target]
+                kp.joints[prev[0]], kp.joints[src], skeleton.joints[target]
             )));
         }
-        source_of[target] = Some(src);
+        plan[target] = Some(vec![src]);
         Ok(())
     };
     match mapping {
@@ -175,13 +185,7 @@ pub fn map_joints(
             let mut entries: Vec<(&String, &String)> = m.iter().collect();
             entries.sort();
             for (src, dst) in entries {
-                let s = kp.joints.iter().position(|j| j == src).ok_or_else(|| {
-                    ImportError::Invalid(format!(
-                        "joint mapping: source joint `{src}` is not in the keypoints (they have {}); \
-                         fix the mapping's key",
-                        name_list(&kp.joints)
-                    ))
-                })?;
+                let s = source_index(kp, src)?;
                 let t = skeleton.index_of(dst).ok_or_else(|| {
                     ImportError::Invalid(format!(
                         "joint mapping: `{src}` -> `{dst}`, but skeleton `{}` has no joint `{dst}` \
@@ -194,7 +198,7 @@ pub fn map_joints(
             }
         }
     }
-    if source_of.iter().all(Option::is_none) {
+    if plan.iter().all(Option::is_none) {
         let how = if mapping.is_some() {
             "the joint mapping is empty"
         } else {
@@ -208,57 +212,96 @@ pub fn map_joints(
             name_list(&skeleton.joints)
         )));
     }
-    let frames = kp.frames();
-    let mut out = Array3::from_elem((frames, skeleton.len(), 3), f32::NAN);
-    out.slice_mut(ndarray::s![.., .., 2]).fill(0.0);
-    for (t, src) in source_of.iter().enumerate() {
-        if let Some(s) = *src {
-            out.slice_mut(ndarray::s![.., t, ..])
-                .assign(&kp.data.slice(ndarray::s![.., s, ..]));
-        }
-    }
-    Ok(out)
+    Ok(assemble(kp, &plan))
 }
 
-/// MMPose's AnimalPose keypoint names (`configs/_base_/datasets/animalpose.py`), in its order.
-pub const MMPOSE_ANIMALPOSE_JOINTS: [&str; 20] = [
-    "L_Eye",
-    "R_Eye",
-    "L_EarBase",
-    "R_EarBase",
-    "Nose",
-    "Throat",
-    "TailBase",
-    "Withers",
-    "L_F_Elbow",
-    "R_F_Elbow",
-    "L_B_Elbow",
-    "R_B_Elbow",
-    "L_F_Knee",
-    "R_F_Knee",
-    "L_B_Knee",
-    "R_B_Knee",
-    "L_F_Paw",
-    "R_F_Paw",
-    "L_B_Paw",
-    "R_B_Paw",
-];
-
-/// A mapping for [`map_joints`] from MMPose's AnimalPose names to ipet's dog skeleton **by
-/// position**: index `i` of [`MMPOSE_ANIMALPOSE_JOINTS`] goes to index `i` of
-/// `ipet_core::skeleton::DOG_JOINTS`.
+/// Reorder the columns of `kp` into `skeleton`'s joint order through a table of `(target
+/// joint, source joints)` entries, such as a [`KeypointSet::shipped_map`]: `(F, S, 3)`.
 ///
-/// The two lists agree except at indices 8-15: MMPose names the joints linked to the throat
-/// and tail base (8-11) `*_Elbow` and the next ones down (12-15) `*_Knee`; ipet's Table 7 names
-/// 8-11 `*_Knee` (parent Throat / TailBase) and 12-15 `*_Elbow`. Matching those by name would
-/// put each upper leg joint of an MMPose model on ipet's middle one; this mapping keeps the
-/// tree (`L_F_Elbow` → `L_F_Knee`, `L_F_Knee` → `L_F_Elbow`, ...).
-pub fn animalpose_to_dog_mapping() -> HashMap<String, String> {
-    MMPOSE_ANIMALPOSE_JOINTS
-        .iter()
-        .zip(ipet_core::skeleton::DOG_JOINTS.iter())
-        .map(|(a, b)| (a.to_string(), b.to_string()))
-        .collect()
+/// One source is copied. Several sources are averaged per frame and camera: `x, y` = the
+/// mean of the sources' pixels, score = the lowest of their scores, and the target is missing
+/// wherever any source is. (The mean of two projected points is the projection of their 3D
+/// midpoint up to a perspective error of about half their pixel distance times their
+/// relative depth difference: ~1 px for two hips 0.2 m apart seen from 3 m.) Skeleton joints
+/// the table does not name are missing. Errors: a source not in `kp`, a target not in
+/// `skeleton`, a target twice, an entry without sources.
+pub fn map_joints_table(
+    kp: &Keypoints2d,
+    skeleton: &Skeleton,
+    table: &[(&str, &[&str])],
+) -> Result<Array3<f32>, ImportError> {
+    let mut plan: Vec<Option<Vec<usize>>> = vec![None; skeleton.len()];
+    for (target, sources) in table {
+        let t = skeleton.index_of(target).ok_or_else(|| {
+            ImportError::Invalid(format!(
+                "joint map: skeleton `{}` has no joint `{target}` (it has {}); use the skeleton \
+                 the map is for",
+                skeleton.name,
+                name_list(&skeleton.joints)
+            ))
+        })?;
+        if sources.is_empty() {
+            return Err(ImportError::Invalid(format!(
+                "joint map: `{target}` has no source joint"
+            )));
+        }
+        if plan[t].is_some() {
+            return Err(ImportError::Invalid(format!(
+                "joint map: skeleton joint `{target}` is given twice; give each one once"
+            )));
+        }
+        let idx = sources
+            .iter()
+            .map(|s| source_index(kp, s))
+            .collect::<Result<Vec<_>, _>>()?;
+        plan[t] = Some(idx);
+    }
+    Ok(assemble(kp, &plan))
+}
+
+/// Index of joint `name` in `kp`, or an error naming the joints it has.
+fn source_index(kp: &Keypoints2d, name: &str) -> Result<usize, ImportError> {
+    kp.joints.iter().position(|j| j == name).ok_or_else(|| {
+        ImportError::Invalid(format!(
+            "joint mapping: source joint `{name}` is not in the keypoints (they have {}); \
+             fix the mapping's key",
+            name_list(&kp.joints)
+        ))
+    })
+}
+
+/// `(F, S, 3)` from a plan: per skeleton joint, the source columns whose mean it is.
+fn assemble(kp: &Keypoints2d, plan: &[Option<Vec<usize>>]) -> Array3<f32> {
+    let frames = kp.frames();
+    let mut out = Array3::from_elem((frames, plan.len(), 3), f32::NAN);
+    out.slice_mut(ndarray::s![.., .., 2]).fill(0.0);
+    for (t, src) in plan.iter().enumerate() {
+        match src.as_deref() {
+            None | Some([]) => {}
+            Some([s]) => out
+                .slice_mut(ndarray::s![.., t, ..])
+                .assign(&kp.data.slice(ndarray::s![.., *s, ..])),
+            Some(many) => {
+                let n = many.len() as f32;
+                for f in 0..frames {
+                    let mut x = 0.0f32;
+                    let mut y = 0.0f32;
+                    let mut score = f32::INFINITY;
+                    for &s in many {
+                        x += kp.data[[f, s, 0]];
+                        y += kp.data[[f, s, 1]];
+                        score = score.min(kp.data[[f, s, 2]]);
+                    }
+                    if score > 0.0 && x.is_finite() && y.is_finite() {
+                        out[[f, t, 0]] = x / n;
+                        out[[f, t, 1]] = y / n;
+                        out[[f, t, 2]] = score;
+                    }
+                }
+            }
+        }
+    }
+    out
 }
 
 /// `a, b, c, ... (N in all)` for error messages, at most 8 names.
@@ -322,6 +365,13 @@ pub(crate) mod test_util {
         PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join("tests/fixtures")
             .join(name)
+    }
+
+    /// The real Pose2Sim subset under the workspace's `tests/data/pose2sim/` (see its README).
+    pub fn pose2sim_data(rel: &str) -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../tests/data/pose2sim")
+            .join(rel)
     }
 
     /// Assert two f32 arrays are equal, NaN matching NaN.
@@ -427,17 +477,60 @@ mod tests {
     }
 
     #[test]
-    fn import_animalpose_mapping_swaps_only_middle_leg_joints() {
-        let m = animalpose_to_dog_mapping();
-        assert_eq!(m.len(), 20);
-        assert_eq!(m["L_F_Elbow"], "L_F_Knee");
-        assert_eq!(m["R_B_Knee"], "R_B_Elbow");
-        assert_eq!(m["Withers"], "Withers");
-        let same = m.iter().filter(|(a, b)| a == b).count();
-        assert_eq!(same, 12);
-        // The MMPose tree (Throat - L_F_Elbow) lands on ipet's bone (Throat - L_F_Knee).
-        let sk = Skeleton::dog();
-        let knee = sk.index_of(&m["L_F_Elbow"]).unwrap();
-        assert_eq!(sk.parents[knee], sk.index_of("Throat"));
+    fn import_map_joints_table_averages_with_the_lower_score() {
+        let sk = Skeleton::body();
+        let mut k = Keypoints2d::missing(vec!["LHip".into(), "RHip".into(), "LKnee".into()], 3);
+        k.set(0, 0, 100.0, 200.0, 0.75);
+        k.set(0, 1, 140.0, 210.0, 0.5);
+        k.set(0, 2, 101.0, 300.0, 0.25);
+        k.set(1, 0, 100.0, 200.0, 0.75); // RHip missing in frame 1
+        let table: &[(&str, &[&str])] = &[
+            ("pelvis", &["LHip", "RHip"]),
+            ("left_hip", &["LHip"]),
+            ("left_knee", &["LKnee"]),
+        ];
+        let m = map_joints_table(&k, &sk, table).unwrap();
+        assert_eq!(m.shape(), &[3, 24, 3]);
+        let pelvis = ipet_core::skeleton::smpl::PELVIS;
+        let l_knee = ipet_core::skeleton::smpl::L_KNEE;
+        assert_same(
+            m.slice(ndarray::s![0, pelvis, ..]).as_slice().unwrap(),
+            &[120.0, 205.0, 0.5],
+        );
+        assert_same(
+            m.slice(ndarray::s![0, l_knee, ..]).as_slice().unwrap(),
+            &[101.0, 300.0, 0.25],
+        );
+        // One source missing: the mean is missing, the single-source joint is not.
+        assert_same(
+            m.slice(ndarray::s![1, pelvis, ..]).as_slice().unwrap(),
+            &[f32::NAN, f32::NAN, 0.0],
+        );
+        assert_same(
+            m.slice(ndarray::s![1, ipet_core::skeleton::smpl::L_HIP, ..])
+                .as_slice()
+                .unwrap(),
+            &[100.0, 200.0, 0.75],
+        );
+        // Joints the table does not name are missing everywhere.
+        assert!(m
+            .slice(ndarray::s![.., ipet_core::skeleton::smpl::SPINE1, 0])
+            .iter()
+            .all(|v| v.is_nan()));
+        let e = map_joints_table(&k, &sk, &[("pelvis", &["MidHip"])])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("source joint `MidHip` is not in the keypoints"),
+            "{e}"
+        );
+        let e = map_joints_table(&k, &sk, &[("Withers", &["LHip"])])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("skeleton `body` has no joint `Withers`"), "{e}");
+        let e = map_joints_table(&k, &sk, &[("pelvis", &["LHip"]), ("pelvis", &["RHip"])])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`pelvis` is given twice"), "{e}");
     }
 }

@@ -26,7 +26,7 @@ use super::{input_err, line_of, one_line, read_text};
 use crate::ImportError;
 use ipet_core::{Calibration, Camera};
 use nalgebra::{Matrix3, Vector3};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Read a Pose2Sim `Calib.toml`.
 pub fn read_pose2sim_calibration(path: &Path) -> Result<Calibration, ImportError> {
@@ -225,6 +225,47 @@ pub(crate) fn check_k(k: &Matrix3<f64>) -> Result<(), String> {
         return Err("must be upper triangular with last row [0, 0, 1]".into());
     }
     Ok(())
+}
+
+/// How many folders above a keypoint folder [`find_pose2sim_pose_model`] looks.
+pub const CONFIG_SEARCH_LEVELS: usize = 3;
+
+/// Pose2Sim's keypoint model for the keypoint folder `dir`: the `[pose] pose_model` of the
+/// nearest `Config.toml` in `dir` or up to [`CONFIG_SEARCH_LEVELS`] folders above it (Pose2Sim
+/// keeps one per session, optionally overridden per participant or trial; a `Config.toml`
+/// without `pose_model` is passed over). Returns `(the Config.toml, pose_model)`, or `None` when
+/// there is none. Errors: a `Config.toml` that cannot be read or is not TOML, a `pose_model`
+/// that is not a string.
+pub fn find_pose2sim_pose_model(dir: &Path) -> Result<Option<(PathBuf, String)>, ImportError> {
+    let start = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf());
+    for folder in start.ancestors().take(CONFIG_SEARCH_LEVELS + 1) {
+        let cfg = folder.join("Config.toml");
+        if !cfg.is_file() {
+            continue;
+        }
+        let text = read_text(&cfg)?;
+        let table: toml::Table = toml::from_str(&text).map_err(|e| {
+            input_err(
+                &cfg,
+                format!(
+                    "malformed TOML: {}; fix it, or pass --keypoints to say which keypoint set \
+                     the files hold",
+                    one_line(&e.to_string())
+                ),
+            )
+        })?;
+        let Some(model) = table.get("pose").and_then(|p| p.get("pose_model")) else {
+            continue;
+        };
+        let model = model.as_str().ok_or_else(|| {
+            input_err(
+                &cfg,
+                format!("`pose.pose_model` must be a string such as 'BODY_25B', not {model}"),
+            )
+        })?;
+        return Ok(Some((cfg, model.to_string())));
+    }
+    Ok(None)
 }
 
 #[cfg(test)]
