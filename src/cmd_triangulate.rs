@@ -276,4 +276,14 @@ fn print_result(r: &SessionResult) {
             ),
         }
     }
+    if let Some(last) = r.stages.last() {
+        let f = last.sources;
+        println!(
+            "  points: {:.1}% measured, {:.1}% smoothed, {:.1}% filled (gaps <= --max-gap), {:.1}% missing",
+            100.0 * f[1],
+            100.0 * f[2],
+            100.0 * f[3],
+            100.0 * f[0]
+        );
+    }
 }

@@ -89,6 +89,9 @@ pub struct StageResult {
     pub seconds: f64,
     pub gt: Option<ErrorStats>,
     pub mean_reprojection_px: f64,
+    /// Fractions of the (F, J) entries missing, measured, smoothed, filled
+    /// ([`Track3d::source`]).
+    pub sources: [f64; 4],
 }
 
 /// Outcome of one session.
@@ -350,12 +353,15 @@ pub fn run_session(
     };
     let mut results = Vec::new();
     let mut track: Option<Track3d> = None;
+    // (F, J) sources of the triangulation stage: which points were measured
+    let mut measured: Option<ndarray::Array2<u8>> = None;
     let record = |stage: Stage, t: &Track3d, secs: f64, results: &mut Vec<StageResult>| {
         results.push(StageResult {
             stage,
             seconds: secs,
             gt: gt.as_ref().map(|g| error_stats(&t.points, g)),
             mean_reprojection_px: mean_finite(&t.error),
+            sources: t.source_fractions(),
         });
     };
     for &stage in &params.stages {
@@ -398,6 +404,15 @@ pub fn run_session(
                 refine(&input, &rp).track
             }
         };
+        let mut next = next;
+        match stage {
+            Stage::Dlt | Stage::Robust => measured = Some(next.source.clone()),
+            Stage::Rts | Stage::Refine => {
+                if let Some(m) = &measured {
+                    next.drop_beyond_gaps(m, params.rts.max_gap);
+                }
+            }
+        }
         record(stage, &next, t0.elapsed().as_secs_f64(), &mut results);
         track = Some(next);
     }
@@ -435,7 +450,7 @@ fn with_suffix(p: &Path, suffix: &str) -> PathBuf {
     p.with_file_name(format!("{stem}{suffix}"))
 }
 
-/// Write the npz (keys `points, error, n_views, score, variance, used, bone_lengths`) and the
+/// Write the npz (keys `points, error, n_views, score, variance, used, source, bone_lengths`) and the
 /// anipose-compatible CSV next to it.
 pub fn write_outputs(
     out: &Path,
@@ -451,13 +466,14 @@ pub fn write_outputs(
         .add("score", t.score.clone())
         .add("variance", t.variance.clone())
         .add("used", t.used.clone())
+        .add("source", t.source.clone())
         .add("bone_lengths", Array1::from(bone_lengths.to_vec()));
     z.write(out)?;
     let _ = calib;
     let mut csv = String::new();
     let mut head: Vec<String> = Vec::new();
     for j in &skeleton.joints {
-        for s in ["x", "y", "z", "error", "ncams", "score"] {
+        for s in ["x", "y", "z", "error", "ncams", "score", "source"] {
             head.push(format!("{j}_{s}"));
         }
     }
@@ -480,6 +496,7 @@ pub fn write_outputs(
             row.push(fmt(t.error[[f, j]]));
             row.push(t.n_views[[f, j]].to_string());
             row.push(fmt(t.score[[f, j]]));
+            row.push(crate::track::source::NAMES[(t.source[[f, j]] as usize).min(3)].to_string());
         }
         row.push(f.to_string());
         csv.push_str(&row.join(","));
@@ -521,6 +538,11 @@ fn report_toml(r: &SessionResult) -> String {
             st.stage.as_str(),
             st.seconds,
             st.mean_reprojection_px
+        ));
+        let fr = st.sources;
+        s.push_str(&format!(
+            "missing = {:.4}\nmeasured = {:.4}\nsmoothed = {:.4}\nfilled = {:.4}\n",
+            fr[0], fr[1], fr[2], fr[3]
         ));
         if let Some(g) = st.gt {
             s.push_str(&format!(

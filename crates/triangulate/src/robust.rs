@@ -418,6 +418,7 @@ pub fn triangulate_clip_traced(
                     track.error[[f, j]] = pt.error as f32;
                     track.variance[[f, j]] = pt.variance as f32;
                     track.n_views[[f, j]] = o.n;
+                    track.source[[f, j]] = crate::track::source::MEASURED;
                 }
                 None => {
                     // Fewer than two views: report how many there were; rejected: no inliers.

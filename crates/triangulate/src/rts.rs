@@ -208,6 +208,7 @@ pub fn rts_smooth(track: &Track3d, fps: f64, params: &RtsParams) -> Track3d {
 
     let mut out = track.clone();
     let cameras = track.used.shape()[2];
+    // sources are set below from the smoothed points
     for (j, res) in per_joint.iter().enumerate() {
         for f in 0..frames {
             let measured = res.measured[f];
@@ -225,6 +226,7 @@ pub fn rts_smooth(track: &Track3d, fps: f64, params: &RtsParams) -> Track3d {
             }
         }
     }
+    out.mark_sources_after(track);
     out
 }
 

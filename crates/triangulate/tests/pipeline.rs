@@ -59,10 +59,55 @@ fn each_stage_improves_on_plain_dlt_against_ground_truth() {
     z.read::<u8>("used", &[Some(frames), Some(20), Some(12)])
         .unwrap();
     z.f32("bone_lengths", &[Some(20)]).unwrap();
+    // Every point says how it was obtained; a filled point lies in a gap of at most --max-gap
+    // frames between measured frames of its joint, and nothing else is estimated.
+    let source = z.read::<u8>("source", &[Some(frames), Some(20)]).unwrap();
+    let robust_track = run_session(
+        &s,
+        &Skeleton::dog(),
+        &PipelineParams {
+            stages: vec![Stage::Robust],
+            ..PipelineParams::default()
+        },
+        Some(&s.join("robust_only.npz")),
+    )
+    .unwrap()
+    .track;
+    let max_gap = PipelineParams::default().rts.max_gap;
+    let (mut n_filled, mut n_measured) = (0, 0);
+    for j in 0..20 {
+        let meas: Vec<usize> = (0..frames)
+            .filter(|&f| robust_track.source[[f, j]] == 1)
+            .collect();
+        for f in 0..frames {
+            let v = source[[f, j]];
+            assert!(v <= 3);
+            assert_eq!(v == 0, !r.track.has(f, j), "frame {f} joint {j}");
+            if v == 3 {
+                n_filled += 1;
+                let before = meas.iter().rev().find(|&&m| m < f).copied();
+                let after = meas.iter().find(|&&m| m > f).copied();
+                let (Some(a), Some(b)) = (before, after) else {
+                    panic!("filled point at frame {f} joint {j} outside any gap")
+                };
+                assert!(b - a - 1 <= max_gap, "gap {a}..{b} longer than {max_gap}");
+            }
+            if v == 2 {
+                n_measured += 1;
+                assert_eq!(robust_track.source[[f, j]], 1, "smoothed but not measured");
+            }
+        }
+    }
+    assert!(
+        n_measured > frames * 20 / 2,
+        "{n_measured} smoothed, {n_filled} filled"
+    );
     let csv = std::fs::read_to_string(r.out.with_extension("csv")).unwrap();
     let head = csv.lines().next().unwrap();
     assert!(
-        head.starts_with("L_Eye_x,L_Eye_y,L_Eye_z,L_Eye_error,L_Eye_ncams,L_Eye_score,R_Eye_x"),
+        head.starts_with(
+            "L_Eye_x,L_Eye_y,L_Eye_z,L_Eye_error,L_Eye_ncams,L_Eye_score,L_Eye_source,R_Eye_x"
+        ),
         "{head}"
     );
     assert!(head.ends_with(",fnum"));
@@ -70,6 +115,14 @@ fn each_stage_improves_on_plain_dlt_against_ground_truth() {
     let rep = std::fs::read_to_string(s.join("triangulated/dog_report.toml")).unwrap();
     let t: toml::Table = toml::from_str(&rep).unwrap();
     assert_eq!(t["stage"].as_array().unwrap().len(), 4);
+    let last = &t["stage"].as_array().unwrap()[3];
+    let frac = |k: &str| last[k].as_float().unwrap();
+    let total = frac("missing") + frac("measured") + frac("smoothed") + frac("filled");
+    assert!(
+        (total - 1.0).abs() < 1e-3 && frac("measured") == 0.0,
+        "{last:?}"
+    );
+    assert!(t["robust"]["threshold_px"].as_float().unwrap() > 1.0);
     // Bone lengths recovered within 1 cm of the generator's.
     let gt = NpzIn::open(&s.join("gt/dog.npz"))
         .unwrap()

@@ -172,6 +172,7 @@ pub fn refine(input: &RefineInput, params: &RefineParams) -> Refined {
 
     // Stitching (chunks.rs) and the reprojection error of the result (views.rs).
     let mut track = stitch(init, &solved, params);
+    track.mark_sources_after(init);
     ctx.views.reprojection_errors(&mut track);
     let bone_lengths = estimate_bone_lengths(&track, input.skeleton);
     Refined {
