@@ -246,6 +246,52 @@ fn import_pose2sim_body25b_to_smpl_then_triangulate() {
     for (j, d) in distance_to_pose2sim(&s) {
         assert!(d < 0.06, "{}: {d} m from Pose2Sim's", SMPL_JOINTS[j]);
     }
+    // Coverage and honesty on a real detector (median score 0.62, ~13 px noise at 1088x1920):
+    // every detected joint is triangulated (the fixed two-view minimum of 0.7 kept 44 % of the
+    // entries), at most 1 % of them filled, each point says so, and the points reproject
+    // within a bound of the detector's noise.
+    let mut z = ipet_core::npz::NpzIn::open(&s.join("triangulated/body.npz")).unwrap();
+    let src = z.read::<u8>("source", &[Some(60), Some(24)]).unwrap();
+    let err = z.f32("error", &[Some(60), Some(24)]).unwrap();
+    let detected: Vec<usize> = (0..24)
+        .filter(|&j| {
+            ![
+                smpl::SPINE1,
+                smpl::SPINE2,
+                smpl::SPINE3,
+                smpl::L_COLLAR,
+                smpl::R_COLLAR,
+                smpl::L_HAND,
+                smpl::R_HAND,
+            ]
+            .contains(&j)
+        })
+        .collect();
+    let n = (60 * detected.len()) as f64;
+    let count = |v: u8| {
+        detected
+            .iter()
+            .map(|&j| (0..60).filter(|&f| src[[f, j]] == v).count())
+            .sum::<usize>() as f64
+    };
+    let (missing, filled) = (count(0), count(3));
+    assert!(missing / n <= 0.01, "missing {}", missing / n);
+    assert!(filled / n <= 0.01, "filled {}", filled / n);
+    for j in [smpl::SPINE1, smpl::L_COLLAR] {
+        assert!(
+            (0..60).all(|f| src[[f, j]] == 0),
+            "an undetected joint was invented"
+        );
+    }
+    let mut e: Vec<f32> = detected
+        .iter()
+        .flat_map(|&j| (0..60).map(move |f| (f, j)))
+        .map(|(f, j)| err[[f, j]])
+        .filter(|v| v.is_finite())
+        .collect();
+    e.sort_by(f32::total_cmp);
+    let med = e[e.len() / 2];
+    assert!(med < 16.0, "median reprojection {med} px");
 }
 
 #[test]
