@@ -71,7 +71,9 @@ LIMBS = [
 
 def skeleton_toml() -> str:
     names = list(PARENTS)
-    sym = [[n, "R" + n[1:]] for n in names if n.startswith("L") and "R" + n[1:] in PARENTS]
+    sym = [
+        [n, "R" + n[1:]] for n in names if n.startswith("L") and "R" + n[1:] in PARENTS
+    ]
     return (
         'name = "body25b"\n'
         f"joints = {json.dumps(names)}\n"
@@ -86,7 +88,9 @@ def read_trc(path: Path) -> tuple[list[str], np.ndarray]:
     lines = path.read_text().splitlines()
     names = [n for n in lines[3].split("\t")[2:] if n]
     rows = [ln.split("\t") for ln in lines[5:] if ln.strip()]
-    a = np.array([[float(v) if v else np.nan for v in r[2 : 2 + 3 * len(names)]] for r in rows])
+    a = np.array(
+        [[float(v) if v else np.nan for v in r[2 : 2 + 3 * len(names)]] for r in rows]
+    )
     trc = a.reshape(len(rows), len(names), 3)
     return names, trc[..., [2, 0, 1]]
 
@@ -101,7 +105,9 @@ def cameras(calib: Path) -> list[dict]:
             {
                 "name": c.get("name", k),
                 "K": np.array(c["matrix"], float),
-                "d": np.array(list(c["distortions"]) + [0.0] * (5 - len(c["distortions"]))),
+                "d": np.array(
+                    list(c["distortions"]) + [0.0] * (5 - len(c["distortions"]))
+                ),
                 "r": np.array(c["rotation"], float),
                 "t": np.array(c["translation"], float),
             }
@@ -125,8 +131,16 @@ def project(cam: dict, x: np.ndarray) -> np.ndarray:
     k1, k2, p1, p2, k3 = cam["d"]
     r2 = (p**2).sum(-1)
     radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
-    xd = p[..., 0] * radial + 2 * p1 * p[..., 0] * p[..., 1] + p2 * (r2 + 2 * p[..., 0] ** 2)
-    yd = p[..., 1] * radial + p1 * (r2 + 2 * p[..., 1] ** 2) + 2 * p2 * p[..., 0] * p[..., 1]
+    xd = (
+        p[..., 0] * radial
+        + 2 * p1 * p[..., 0] * p[..., 1]
+        + p2 * (r2 + 2 * p[..., 0] ** 2)
+    )
+    yd = (
+        p[..., 1] * radial
+        + p1 * (r2 + 2 * p[..., 1] ** 2)
+        + 2 * p2 * p[..., 0] * p[..., 1]
+    )
     K = cam["K"]
     return np.stack([K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]], -1)
 
@@ -171,7 +185,9 @@ def limb_std(pts: np.ndarray, names: list[str]) -> dict:
     for a, b in LIMBS:
         d = np.linalg.norm(pts[:, names.index(a)] - pts[:, names.index(b)], axis=-1)
         d = d[np.isfinite(d)]
-        out[f"{a}-{b}"] = (float(np.mean(d)), float(np.std(d))) if d.size else (np.nan, np.nan)
+        out[f"{a}-{b}"] = (
+            (float(np.mean(d)), float(np.std(d))) if d.size else (np.nan, np.nan)
+        )
     return out
 
 
@@ -180,7 +196,9 @@ def main() -> None:
     ap.add_argument("--trial", type=Path, default=DATA / "S00_P00_T01_BalancingTrial")
     ap.add_argument("--calib", type=Path, default=DATA / "Calib_qualisys.toml")
     ap.add_argument("--ipet", default=str(ROOT / "target" / "release" / "ipet"))
-    ap.add_argument("--folder", default="pose-associated", choices=["pose-associated", "pose"])
+    ap.add_argument(
+        "--folder", default="pose-associated", choices=["pose-associated", "pose"]
+    )
     ap.add_argument("--out", type=Path, default=None)
     a = ap.parse_args()
     work = a.out or Path(tempfile.mkdtemp(prefix="bench-pose2sim-"))
@@ -192,7 +210,7 @@ def main() -> None:
     session = work / "session"
     pairs = [f"{c['name']}={f}" for c, f in zip(cams, folders)]
     t0 = time.perf_counter()
-    run = lambda *args: subprocess.run(  # noqa: E731
+    run = lambda *args: subprocess.run(
         [a.ipet, "-q", *args], check=True, capture_output=True, text=True
     )
     if session.exists():
@@ -212,7 +230,10 @@ def main() -> None:
     ipet_pts = z["points"].astype(np.float64)
     source = z["source"]
     trc_names, trc = read_trc(next((a.trial / "pose-3d").glob("*_0-100.trc")))
-    idx = [names.index(next(k for k in names if TRC_NAME.get(k, k) == m)) for m in trc_names]
+    idx = [
+        names.index(next(k for k in names if TRC_NAME.get(k, k) == m))
+        for m in trc_names
+    ]
     ours = ipet_pts[:, idx]
     dets = [detections(f, [names[i] for i in idx]) for f in folders]
     frames = min(len(ours), len(trc), *(len(d) for d in dets))
@@ -230,12 +251,19 @@ def main() -> None:
             "reproj_p90_px": float(np.percentile(e, 90)),
             "limbs": limb_std(pts, sub),
         }
-    fr = np.bincount(source[:frames, idx].ravel(), minlength=4) / source[:frames, idx].size
-    res["ipet"]["sources"] = dict(zip(["missing", "measured", "smoothed", "filled"], fr.tolist()))
+    fr = (
+        np.bincount(source[:frames, idx].ravel(), minlength=4)
+        / source[:frames, idx].size
+    )
+    res["ipet"]["sources"] = dict(
+        zip(["missing", "measured", "smoothed", "filled"], fr.tolist())
+    )
     res["ipet"]["seconds"] = {"import": t1 - t0, "triangulate": t2 - t1}
     res["ipet"]["console"] = [ln for ln in tri.stdout.splitlines() if "robust:" in ln]
     res["entries_compared"] = int(common.sum())
-    print(f"pose2sim {a.trial.name} ({a.folder}), {frames} frames, 4 cameras, 21 markers")
+    print(
+        f"pose2sim {a.trial.name} ({a.folder}), {frames} frames, 4 cameras, 21 markers"
+    )
     for label in ("ipet", "Pose2Sim"):
         r = res[label]
         stds = [s for _m, s in r["limbs"].values()]
