@@ -13,6 +13,7 @@
 //!
 //! After sampling, [`dog_size`] fits the generated dog to a target dog's bone lengths and
 //! [`contact`] measures (and pushes out of) the dog keypoints inside the human's body capsules.
+//! Every model file is checked against the manifest's SHA-256 before use ([`verify`]).
 
 pub mod audio;
 pub mod backend;
@@ -32,6 +33,7 @@ pub mod runtime;
 pub mod sample;
 #[cfg(feature = "tch")]
 pub mod tch_backend;
+pub mod verify;
 
 pub use error::{GenError, Result};
 pub use manifest::Manifest;

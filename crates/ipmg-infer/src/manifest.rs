@@ -51,6 +51,10 @@ pub struct Manifest {
     /// The training run's `metrics.json` (only the parts `ipet generate` reports).
     #[serde(default)]
     pub metrics: Option<RunMetrics>,
+    /// SHA-256 (hex) of every file of the bundle by file name; checked when a backend opens a
+    /// model ([`crate::verify`]).
+    #[serde(default)]
+    pub files: BTreeMap<String, String>,
 }
 
 /// What a bundle's training run measured (`metrics` in the manifest).

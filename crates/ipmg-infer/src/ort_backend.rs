@@ -102,6 +102,16 @@ impl OrtBackend {
     /// Opens the models the loop needs (and the context encoders when present) and checks
     /// their signatures against the manifest.
     pub fn open(bundle: &Path, man: &Manifest, opts: OrtOptions) -> Result<OrtBackend> {
+        let files: Vec<String> = man
+            .models_to_open()
+            .into_iter()
+            .filter_map(|m| {
+                man.onnx_path(bundle, m)
+                    .file_name()
+                    .map(|f| f.to_string_lossy().into_owned())
+            })
+            .collect();
+        crate::verify::verify_files(bundle, man, &files)?;
         let env = crate::runtime::environment()?;
         let mut sessions = BTreeMap::new();
         for name in man.models_to_open() {

@@ -199,6 +199,12 @@ impl TchBackend {
         if opts.threads > 0 {
             tch::set_num_threads(i32::try_from(opts.threads).unwrap_or(i32::MAX));
         }
+        let files: Vec<String> = man
+            .models_to_open()
+            .into_iter()
+            .filter_map(|m| man.model(m).and_then(|s| s.torchscript.clone()))
+            .collect();
+        crate::verify::verify_files(bundle, man, &files)?;
         let mut modules = BTreeMap::new();
         for name in man.models_to_open() {
             let spec = man.model(name).ok_or_else(|| {

@@ -296,14 +296,61 @@ fn broken_bundles_are_refused() {
         e.contains("body_encoder.onnx") && e.contains("rotations") && e.contains("re-export"),
         "{e}"
     );
-    // corrupt ONNX
+    // damaged weights that still parse as ONNX: one byte in the middle of gpt_step.onnx
     std::fs::write(&man_path, &text).unwrap();
-    std::fs::write(b.join("gpt_step.onnx"), b"not an onnx model").unwrap();
+    let step = b.join("gpt_step.onnx");
+    let good = std::fs::read(&step).unwrap();
+    let mut bad = good.clone();
+    let mid = bad.len() / 2;
+    bad[mid] ^= 0x5a;
+    std::fs::write(&step, &bad).unwrap();
     let man = Manifest::read(&b).unwrap();
     let e = OrtBackend::open(&b, &man, OrtOptions::default())
         .unwrap_err()
         .to_string();
-    assert!(e.contains("gpt_step.onnx") && e.contains("corrupt"), "{e}");
+    assert!(
+        e.contains("gpt_step.onnx") && e.contains("SHA-256") && e.contains("damaged"),
+        "{e}"
+    );
+    assert_eq!(e.lines().count(), 1, "{e}");
+    // not an ONNX model at all
+    std::fs::write(&step, b"not an onnx model").unwrap();
+    let e = OrtBackend::open(&b, &man, OrtOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("gpt_step.onnx") && e.contains("SHA-256"), "{e}");
+    // the right file, a wrong hash in the manifest
+    std::fs::write(&step, &good).unwrap();
+    let mut m3 = m.clone();
+    m3["files"]["gpt_step.onnx"] = serde_json::json!("00".repeat(32));
+    std::fs::write(&man_path, serde_json::to_string(&m3).unwrap()).unwrap();
+    let man = Manifest::read(&b).unwrap();
+    let e = OrtBackend::open(&b, &man, OrtOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("gpt_step.onnx") && e.contains("does not match"),
+        "{e}"
+    );
+    // no hashes at all (a bundle exported before they existed)
+    let mut m4 = m.clone();
+    m4.as_object_mut().unwrap().remove("files");
+    std::fs::write(&man_path, serde_json::to_string(&m4).unwrap()).unwrap();
+    let man = Manifest::read(&b).unwrap();
+    let e = OrtBackend::open(&b, &man, OrtOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("manifest.json") && e.contains("ipmg export"),
+        "{e}"
+    );
+    // restored: it opens again (and the verification cache does not hide a later change)
+    std::fs::write(&man_path, &text).unwrap();
+    let man = Manifest::read(&b).unwrap();
+    OrtBackend::open(&b, &man, OrtOptions::default()).unwrap();
+    OrtBackend::open(&b, &man, OrtOptions::default()).unwrap();
+    std::fs::write(&step, &bad).unwrap();
+    assert!(OrtBackend::open(&b, &man, OrtOptions::default()).is_err());
     // not a bundle
     let e = Manifest::read(d.path()).unwrap_err().to_string();
     assert!(
