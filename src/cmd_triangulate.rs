@@ -285,5 +285,12 @@ fn print_result(r: &SessionResult) {
             100.0 * f[3],
             100.0 * f[0]
         );
+        if f[0] > 0.5 {
+            eprintln!(
+                "warning: {}: {:.0}% of the (frame, joint) entries have no point; check the detections' scores and the calibration, or pass --threshold",
+                r.session.display(),
+                100.0 * f[0]
+            );
+        }
     }
 }

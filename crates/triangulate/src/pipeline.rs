@@ -282,6 +282,7 @@ pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<I
         let mut a = a
             .slice(ndarray::s![trim..trim + info.frames, .., ..])
             .to_owned();
+        check_detections(&a, &p, key)?;
         if use_masks && skeleton.name == "dog" {
             let mp = paths.mask(name);
             let png_dir = paths.mask_png_dir(name);
@@ -309,11 +310,46 @@ pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<I
         }
         dets.push(a);
     }
+    if cams.len() < 2 {
+        return Err(TriError::Input {
+            path: st,
+            message: format!(
+                "lists {} camera(s); triangulation needs at least 2 calibrated views",
+                cams.len()
+            ),
+        });
+    }
     let calib = Calibration {
         cameras: cams,
         metadata: calib.metadata,
     };
     Ok((info, calib, dets, masked))
+}
+
+/// Detections must be `x, y` finite or NaN (missing) and scores in `[0, 1]` (NaN = missing);
+/// anything else (inf, a negative or > 1 score) is refused with the first place it occurs.
+fn check_detections(a: &ndarray::Array3<f32>, path: &Path, key: &str) -> Result<(), TriError> {
+    for ((f, j, c), &v) in a.indexed_iter() {
+        let bad = if c < 2 {
+            v.is_infinite()
+        } else {
+            !v.is_nan() && !(0.0..=1.0).contains(&v)
+        };
+        if bad {
+            let what = if c < 2 {
+                format!("`{key}` frame {f} joint {j}: coordinate {v} is not finite (missing points are NaN)")
+            } else {
+                format!(
+                    "`{key}` frame {f} joint {j}: score {v} is outside [0, 1] (0 or NaN = missing)"
+                )
+            };
+            return Err(TriError::Input {
+                path: path.to_path_buf(),
+                message: format!("{what}; fix the detections or re-import them"),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Run the pipeline on one session and write `<out>` (npz), `<out>.csv` and `<out>_report.toml`.
@@ -406,7 +442,20 @@ pub fn run_session(
         };
         let mut next = next;
         match stage {
-            Stage::Dlt | Stage::Robust => measured = Some(next.source.clone()),
+            Stage::Dlt | Stage::Robust => {
+                if !next.points.iter().any(|v| v.is_finite()) {
+                    return Err(TriError::Input {
+                        path: dir.join("keypoints2d"),
+                        message: format!(
+                            "no {} joint could be triangulated in any frame (no joint is detected \
+                             in two views with a score of at least {}); check the detections, the \
+                             calibration and --skeleton",
+                            skeleton.name, robust.min_score
+                        ),
+                    });
+                }
+                measured = Some(next.source.clone());
+            }
             Stage::Rts | Stage::Refine => {
                 if let Some(m) = &measured {
                     next.drop_beyond_gaps(m, params.rts.max_gap);

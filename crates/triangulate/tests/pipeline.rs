@@ -260,6 +260,94 @@ fn bad_inputs_are_named() {
     assert_err(e, &dir.path().join("session.toml"), "not found");
 }
 
+/// Rewrite camera `cam`'s `dog` detections with `edit`.
+fn edit_dog(s: &Path, cam: &str, edit: impl Fn(&mut ndarray::ArrayD<f32>)) {
+    let p = s.join(format!("keypoints2d/{cam}.npz"));
+    let mut z = NpzIn::open(&p).unwrap();
+    let mut dog = z.f32("dog", &[None, Some(20), Some(3)]).unwrap();
+    let body = z.f32("body", &[None, Some(24), Some(3)]).unwrap();
+    let hands = z.f32("hands", &[None, Some(42), Some(3)]).unwrap();
+    edit(&mut dog);
+    let mut o = NpzOut::new();
+    o.add("dog", dog).add("body", body).add("hands", hands);
+    o.write(&p).unwrap();
+}
+
+/// What used to give all-NaN output with exit 0 (issue 17.3) is refused, naming the file.
+#[test]
+fn unusable_detections_are_refused_not_triangulated_to_nan() {
+    let (_d, s) = session(1.0, 35);
+    let p = PipelineParams::default();
+    let cam01 = s.join("keypoints2d/cam01.npz");
+    let orig = std::fs::read(&cam01).unwrap();
+    // infinite coordinates
+    edit_dog(&s, "cam01", |d| d[[3, 4, 0]] = f32::INFINITY);
+    assert_err(
+        run_session(&s, &Skeleton::dog(), &p, None),
+        &cam01,
+        "frame 3 joint 4: coordinate inf is not finite",
+    );
+    // negative and > 1 scores
+    std::fs::write(&cam01, &orig).unwrap();
+    edit_dog(&s, "cam01", |d| d[[5, 2, 2]] = -0.5);
+    assert_err(
+        run_session(&s, &Skeleton::dog(), &p, None),
+        &cam01,
+        "score -0.5 is outside [0, 1]",
+    );
+    std::fs::write(&cam01, &orig).unwrap();
+    edit_dog(&s, "cam01", |d| d[[0, 0, 2]] = 7.0);
+    assert_err(
+        run_session(&s, &Skeleton::dog(), &p, None),
+        &cam01,
+        "score 7 is outside [0, 1]",
+    );
+    std::fs::write(&cam01, &orig).unwrap();
+    // no detections anywhere
+    let info = SessionInfo::read(&s.join("session.toml")).unwrap();
+    let saved: Vec<Vec<u8>> = info
+        .cameras
+        .iter()
+        .map(|c| std::fs::read(s.join(format!("keypoints2d/{c}.npz"))).unwrap())
+        .collect();
+    for c in &info.cameras {
+        edit_dog(&s, c, |d| {
+            d.slice_mut(s![.., .., 0..2]).fill(f32::NAN);
+            d.slice_mut(s![.., .., 2]).fill(0.0);
+        });
+    }
+    assert_err(
+        run_session(&s, &Skeleton::dog(), &p, None),
+        &s.join("keypoints2d"),
+        "no dog joint could be triangulated in any frame",
+    );
+    for (c, b) in info.cameras.iter().zip(&saved) {
+        std::fs::write(s.join(format!("keypoints2d/{c}.npz")), b).unwrap();
+    }
+    assert!(
+        !s.join("triangulated/dog.npz").exists(),
+        "nothing is written on refusal"
+    );
+    // one camera
+    let st = s.join("session.toml");
+    let text = std::fs::read_to_string(&st).unwrap();
+    let one = SessionInfo::read(&st).unwrap();
+    let mut lines: Vec<String> = Vec::new();
+    for l in text.lines() {
+        if l.trim_start().starts_with("cameras") {
+            lines.push(format!("cameras = [\"{}\"]", one.cameras[0]));
+        } else {
+            lines.push(l.to_string());
+        }
+    }
+    std::fs::write(&st, lines.join("\n") + "\n").unwrap();
+    assert_err(
+        run_session(&s, &Skeleton::dog(), &p, None),
+        &st,
+        "needs at least 2 calibrated views",
+    );
+}
+
 /// Real recordings carry masks as one PNG per frame (`masks/<camera>/<frame>.png`, any
 /// resolution that divides the image): converting the synthetic npz masks to that form must
 /// drop exactly the same detections.
