@@ -195,9 +195,16 @@ impl NpzIn {
         Ok(a)
     }
 
-    /// Read a `float32` array.
+    /// Read a floating-point array as `float32`: a `float64` array (what numpy writes by
+    /// default) is converted. Errors are those of a `float32` read.
     pub fn f32(&mut self, key: &str, shape: &[Dim]) -> Result<ArrayD<f32>> {
-        self.read::<f32>(key, shape)
+        match self.read::<f32>(key, shape) {
+            Ok(a) => Ok(a),
+            Err(e) => match self.read::<f64>(key, shape) {
+                Ok(a) => Ok(a.mapv(|v| v as f32)),
+                Err(_) => Err(e),
+            },
+        }
     }
 
     /// The path of this archive.

@@ -587,8 +587,12 @@ fn load_session(root: &Path, notes: &mut Vec<String>) -> Result<(SessionContext,
         layers.push(l);
     }
     // Generated samples.
+    // a bad auto-discovered file is skipped with a note, never fatal for the session
     for f in sorted_files(&sp.generated_dir(), "npz") {
-        layers.extend(load_generated(&f, Some(fps))?);
+        match load_generated(&f, Some(fps)) {
+            Ok(l) => layers.extend(l),
+            Err(e) => notes.push(format!("skipped a generated layer: {e}")),
+        }
     }
     for l in &layers {
         if l.frames() != info.frames {
@@ -756,7 +760,7 @@ pub fn load_fit(p: &Path, fps: f64) -> Result<Layer> {
 pub fn load_generated(p: &Path, default_fps: Option<f64>) -> Result<Vec<Layer>> {
     let mut z = NpzIn::open(p)?;
     let fps = fps_key(&mut z, default_fps)?.unwrap_or(60.0);
-    let a = z.read::<f32>("keypoints", &[None, None, Some(20), Some(3)]);
+    let a = z.f32("keypoints", &[None, None, Some(20), Some(3)]);
     let samples: Vec<ArrayD<f32>> = match a {
         Ok(a) => a.axis_iter(Axis(0)).map(|s| s.to_owned()).collect(),
         Err(_) => vec![z
@@ -834,7 +838,7 @@ pub fn load_npz_layers(
         return Ok(vec![layer_of(p, fps, parts)]);
     }
     if has("keypoints") {
-        let a = z.read::<f32>("keypoints", &[None, None, None, None]);
+        let a = z.f32("keypoints", &[None, None, None, None]);
         if a.is_ok() {
             drop(z);
             return load_generated(p, Some(fps));

@@ -299,3 +299,63 @@ fn png_mask_folders_load_with_trim_and_reduction() {
         .to_string();
     assert!(e.contains("000008.png") && e.contains("one size"), "{e}");
 }
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let t = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &t);
+        } else {
+            std::fs::copy(e.path(), t).unwrap();
+        }
+    }
+}
+
+/// `ipet generate` writes float64 keypoints: the session still opens with them as layers, and
+/// a broken auto-discovered file is skipped with a note instead of failing the session.
+#[test]
+fn float64_generated_layers_open_and_a_bad_one_is_skipped() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = tmp.path().join("session");
+    copy_dir(&fixture(), &s);
+    let dog = gt_dog();
+    let frames = dog.shape()[0];
+    let mut k = Array4::<f64>::zeros((2, frames, 20, 3));
+    for f in 0..frames {
+        for j in 0..20 {
+            for c in 0..3 {
+                k[[0, f, j, c]] = dog[[f, j, c]] as f64;
+                k[[1, f, j, c]] = dog[[f, j, c]] as f64 + if c == 1 { 0.25 } else { 0.0 };
+            }
+        }
+    }
+    NpzOut::new()
+        .add("keypoints", k)
+        .write(&s.join("generated/ipmg.npz"))
+        .unwrap();
+    NpzOut::new()
+        .add("keypoints", Array4::<f32>::zeros((1, 10, 17, 3)))
+        .write(&s.join("generated/broken.npz"))
+        .unwrap();
+    let pr = data::load(&[s.clone()], &LoadOptions::default()).unwrap();
+    let names: Vec<&str> = pr.layers.iter().map(|l| l.name.as_str()).collect();
+    assert!(
+        names.contains(&"gen:ipmg#0") && names.contains(&"gen:ipmg#1"),
+        "{names:?}"
+    );
+    assert!(!names.iter().any(|n| n.contains("broken")), "{names:?}");
+    assert!(
+        pr.notes
+            .iter()
+            .any(|n| n.starts_with("skipped a generated layer") && n.contains("broken.npz")),
+        "{:?}",
+        pr.notes
+    );
+    // the float64 sample 1 is sample 0 shifted by 0.25 m
+    let i0 = names.iter().position(|n| *n == "gen:ipmg#0").unwrap();
+    let i1 = names.iter().position(|n| *n == "gen:ipmg#1").unwrap();
+    let m = data::layer_mpjpe(&pr, i0, i1, 3);
+    assert!((m[0].1 - 0.25).abs() < 1e-6, "{m:?}");
+}
