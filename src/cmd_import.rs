@@ -1,6 +1,6 @@
-//! `ipet import`: build a session folder from other tools' files (DeepLabCut, MMPose,
-//! OpenPose / Pose2Sim; anipose, Pose2Sim or EasyMocap calibration), ready for
-//! `ipet triangulate`.
+//! `ipet import`: build a session folder from other tools' files (DeepLabCut CSV / .h5, SLEAP
+//! analysis .h5, MMPose, OpenPose / Pose2Sim; anipose, Pose2Sim or EasyMocap calibration),
+//! ready for `ipet triangulate`.
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
@@ -14,8 +14,12 @@ use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum Format {
-    /// DeepLabCut CSV (scorer / bodyparts / coords header rows), one file per camera.
+    /// DeepLabCut predictions, one file per camera: the .h5 (its default output) or the CSV
+    /// (scorer / [individuals /] bodyparts / coords header rows), by extension.
     Dlc,
+    /// SLEAP analysis .h5 (File > Export Analysis HDF5: tracks, node_names, ...), one file per
+    /// camera.
+    Sleap,
     /// MMPose predictions JSON, one file per camera.
     Mmpose,
     /// OpenPose / Pose2Sim JSON folder (one JSON per frame: *_keypoints.json, or any
@@ -93,6 +97,10 @@ pub struct ImportArgs {
     /// otherwise joints are matched by name.
     #[arg(long, default_value = "dog")]
     pub skeleton: String,
+    /// The animal to read from multi-animal files: a DeepLabCut individual (its
+    /// `individuals` name) or a SLEAP track (its `track_names` entry). Default: the first.
+    #[arg(long, value_name = "NAME")]
+    pub individual: Option<String>,
     /// Joint-name mapping instead of the shipped one: `animalpose` (MMPose/AnimalPose names
     /// to ipet's dog by position), or a TOML file of `source = "target"` lines.
     #[arg(long)]
@@ -171,11 +179,25 @@ fn read_keypoints(
         Format::Dlc => {
             if flag.is_some() {
                 bail!(
-                    "--keypoints applies to --format openpose and mmpose; a DeepLabCut CSV names \
+                    "--keypoints applies to --format openpose and mmpose; a DeepLabCut file names \
                      its body parts (map them with --joint-map)"
                 );
             }
-            Ok((import::read_deeplabcut_csv(path)?, None, String::new()))
+            let kp = import::read_deeplabcut(path, a.individual.as_deref())?;
+            Ok((kp, None, String::new()))
+        }
+        Format::Sleap => {
+            if flag.is_some() {
+                bail!(
+                    "--keypoints applies to --format openpose and mmpose; a SLEAP analysis file \
+                     names its nodes (map them with --joint-map)"
+                );
+            }
+            let kp = match a.individual.as_deref() {
+                None => import::read_sleap_analysis(path)?,
+                Some(t) => import::read_sleap_analysis_track(path, t)?,
+            };
+            Ok((kp, None, String::new()))
         }
         Format::Mmpose => {
             if matches!(flag, Some(KeypointsArg::HandLeft | KeypointsArg::HandRight)) {
@@ -311,8 +333,16 @@ pub fn run(mut a: ImportArgs, quiet: bool) -> Result<()> {
     let skeleton = Skeleton::builtin_or_file(&a.skeleton)?;
     let calib = read_calibration(&a)?;
     // For JSON inputs `--joint-map animalpose` is the AnimalPose set with its shipped map
-    // (an MMPose inferencer file has no names to map by); a DeepLabCut CSV maps its names.
-    let map = if a.joint_map.as_deref() == Some("animalpose") && !matches!(a.format, Format::Dlc) {
+    // (an MMPose inferencer file has no names to map by); DeepLabCut / SLEAP files map their
+    // names.
+    if a.individual.is_some() && !matches!(a.format, Format::Dlc | Format::Sleap) {
+        bail!(
+            "--individual applies to --format dlc and sleap (multi-animal files); OpenPose and \
+             MMPose files are read one person per frame"
+        );
+    }
+    let named = matches!(a.format, Format::Dlc | Format::Sleap);
+    let map = if a.joint_map.as_deref() == Some("animalpose") && !named {
         match a.keypoints {
             None | Some(KeypointsArg::Animalpose) => a.keypoints = Some(KeypointsArg::Animalpose),
             Some(k) => bail!(

@@ -17,13 +17,14 @@
 //! - Every data row starts with the frame index, a non-negative integer, strictly increasing:
 //!   row `f` of the result is frame `f`; frames without a row are missing.
 //! - Cells are numbers; an empty cell or `nan` is missing. A point is missing when `x` or `y`
-//!   is missing or the likelihood is 0; a point with `x` and `y` needs a likelihood in
-//!   `[0, 1]`. Double-quoted cells (`"a,b"`, `""` for a quote) are understood; blank lines
+//!   is missing, the likelihood is 0, or the likelihood is empty (DeepLabCut's stitched and
+//!   filtered multi-animal tracks hold interpolated positions without one: not detections);
+//!   a likelihood must be in `[0, 1]`. Double-quoted cells (`"a,b"`, `""` for a quote) are understood; blank lines
 //!   are skipped; `\r\n` line ends are fine.
 //! - Multi-animal files: one individual is read, the first in column order unless named.
 //!
 //! Not read: labelled-data files (`CollectedData_*.csv`, whose index is image paths and that
-//! have no likelihood) and the `.h5` files.
+//! have no likelihood). The `.h5` files are [`super::read_deeplabcut_h5`]'s.
 
 use super::{input_err, name_list, read_text, Keypoints2d};
 use crate::ImportError;
@@ -287,28 +288,7 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
             col,
         });
     }
-    let parts = match (want, &individuals) {
-        (None, _) => &groups[0].1,
-        (Some(w), Some(_)) => match groups.iter().find(|(g, _)| g == w) {
-            Some((_, p)) => p,
-            None => {
-                let names: Vec<String> = groups.iter().map(|(g, _)| g.clone()).collect();
-                return Err(input_err(
-                    path,
-                    format!("no individual `{w}`; the file has {}", name_list(&names)),
-                ));
-            }
-        },
-        (Some(w), None) => {
-            return Err(input_err(
-                path,
-                format!(
-                    "individual `{w}` requested, but this single-animal file has no `individuals` \
-                     row; read it without naming an individual"
-                ),
-            ))
-        }
-    };
+    let parts = pick_individual(path, &groups, individuals.is_some(), want)?;
     let joints: Vec<String> = parts.iter().map(|p| p.name.clone()).collect();
 
     // Data rows.
@@ -351,28 +331,17 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
                 })?;
             }
             let [x, y, lik] = v;
-            if x.is_finite() && y.is_finite() {
-                if lik.is_nan() {
-                    return Err(err(
-                        ln,
-                        format!(
-                            "column {} (`{}` likelihood): empty, but x and y are given; a detected \
-                             point needs a likelihood",
-                            p.col + 3,
-                            p.name
-                        ),
-                    ));
-                }
-                if !(0.0..=1.0).contains(&lik) {
-                    return Err(err(
-                        ln,
-                        format!(
-                            "column {} (`{}` likelihood): {lik} is outside [0, 1]",
-                            p.col + 3,
-                            p.name
-                        ),
-                    ));
-                }
+            // x and y without a likelihood: a position DeepLabCut interpolated (stitched or
+            // filtered tracks), not a detection; `set` stores it as missing.
+            if x.is_finite() && y.is_finite() && !lik.is_nan() && !(0.0..=1.0).contains(&lik) {
+                return Err(err(
+                    ln,
+                    format!(
+                        "column {} (`{}` likelihood): {lik} is outside [0, 1]",
+                        p.col + 3,
+                        p.name
+                    ),
+                ));
             }
             pts.push(v);
         }
@@ -399,6 +368,39 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
         }
     }
     Ok(kp)
+}
+
+/// One individual's columns out of `groups` ((individual, parts) in column order, at least one):
+/// the first without `want`, else the one named `want`. `multi`: the file names individuals.
+pub(crate) fn pick_individual<'a, T>(
+    path: &Path,
+    groups: &'a [(String, Vec<T>)],
+    multi: bool,
+    want: Option<&str>,
+) -> Result<&'a [T], ImportError> {
+    match (want, multi) {
+        (None, _) => groups
+            .first()
+            .map(|(_, p)| p.as_slice())
+            .ok_or_else(|| input_err(path, "no bodypart columns")),
+        (Some(w), true) => match groups.iter().find(|(g, _)| g == w) {
+            Some((_, p)) => Ok(p),
+            None => {
+                let names: Vec<String> = groups.iter().map(|(g, _)| g.clone()).collect();
+                Err(input_err(
+                    path,
+                    format!("no individual `{w}`; the file has {}", name_list(&names)),
+                ))
+            }
+        },
+        (Some(w), false) => Err(input_err(
+            path,
+            format!(
+                "individual `{w}` requested, but this is a single-animal file (no `individuals` \
+                 row or column level); read it without naming an individual"
+            ),
+        )),
+    }
 }
 
 /// At most 40 characters of a cell for a message.
@@ -496,7 +498,10 @@ mod tests {
         let e = read_deeplabcut_csv_individual(&fixture("dlc_single.csv"), "dog1")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("has no `individuals` row"), "{e}");
+        assert!(
+            e.contains("single-animal file (no `individuals` row"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -553,7 +558,6 @@ mod tests {
             (good.replacen("scorer", "bodyparts", 1), "line 1: expected the `scorer` header row, found `bodyparts`; is this a DeepLabCut prediction CSV (analyze_videos with save_as_csv=True)?"),
             (good.replace("\n2,", "\n0,"), "line 6: frame index 0 after 1; rows must be in increasing frame order"),
             (good.replace("301.0,151.0,0.25", "301.0,151.0"), "line 5: 9 cells, expected 10 as in the header"),
-            (good.replace("301.0,151.0,0.25", "301.0,151.0,"), "line 5: column 10 (`Withers` likelihood): empty, but x and y are given; a detected point needs a likelihood"),
             (good.replace("301.0,151.0,0.25", "301.0,151.0,1.5"), "line 5: column 10 (`Withers` likelihood): 1.5 is outside [0, 1]"),
             (good.replace("x,y,likelihood\n", "x,y,likelihood\n\nabc"), "line 5: column 1: frame index `abc0` is not a non-negative integer"),
             (good.replacen("x,y,likelihood", "x,likelihood,y", 1), "line 3: columns 2-4 (`Nose`): coords `x, likelihood, y`, expected `x, y, likelihood`"),
@@ -576,6 +580,11 @@ mod tests {
         assert!(split_csv("a,\"b").is_err());
         let dir = tempfile::tempdir().unwrap();
         let good = std::fs::read_to_string(fixture("dlc_single.csv")).unwrap();
+        // x and y without a likelihood (an interpolated position): missing.
+        let p = dir.path().join("nolik.csv");
+        std::fs::write(&p, good.replace("301.0,151.0,0.25", "301.0,151.0,")).unwrap();
+        let kp = read_deeplabcut_csv(&p).unwrap();
+        assert_same(&kp.data.slice(s![1, 2, ..]).to_vec(), &[NAN, NAN, 0.0]);
         let p = dir.path().join("crlf.csv");
         std::fs::write(&p, good.replace('\n', "\r\n")).unwrap();
         let a = read_deeplabcut_csv(&p).unwrap();

@@ -4,6 +4,8 @@
 //! | tool | reader | what |
 //! |---|---|---|
 //! | DeepLabCut | [`read_deeplabcut_csv`], [`read_deeplabcut_csv_individual`] | `analyze_videos` prediction CSV (single- and multi-animal) |
+//! | DeepLabCut | [`read_deeplabcut_h5`], [`read_deeplabcut_h5_individual`]; [`read_deeplabcut`] (by extension) | the prediction `.h5` (pandas/PyTables table `df_with_missing`, single- and multi-animal) |
+//! | SLEAP | [`read_sleap_analysis`], [`read_sleap_analysis_track`] | analysis `.h5` (`tracks`, `node_names`, `track_names`, `point_scores`, `track_occupancy`) |
 //! | MMPose | [`read_mmpose_json`] | inferencer `--pred-out-dir` JSON, `topdown_demo_with_mmdet.py --save-predictions` JSON |
 //! | OpenPose, Pose2Sim | [`OpenPoseFolder`], [`read_openpose_folder`], [`read_openpose_folder_pick`] | a folder of per-frame JSON (`*_keypoints.json`, or any `*.json` whose name ends in the frame number, as Pose2Sim's `cam01.0000.json`) |
 //! | Pose2Sim | [`read_pose2sim_calibration`], [`find_pose2sim_pose_model`] | `Calib.toml`; `Config.toml`'s `[pose] pose_model` |
@@ -30,14 +32,19 @@
 //! [`map_joints_table`] return [`ImportError::Invalid`] (they read no file).
 
 mod deeplabcut;
+mod deeplabcut_h5;
 mod easymocap;
+mod h5;
 pub mod keypoint_sets;
 mod mmpose;
 mod opencv_yaml;
 mod openpose;
+mod pickle;
 mod pose2sim;
+mod sleap;
 
 pub use deeplabcut::{read_deeplabcut_csv, read_deeplabcut_csv_individual};
+pub use deeplabcut_h5::{read_deeplabcut, read_deeplabcut_h5, read_deeplabcut_h5_individual};
 pub use easymocap::{read_easymocap_calibration, read_easymocap_calibration_sized};
 pub use keypoint_sets::{
     animalpose_to_dog_mapping, KeypointSet, MapEntry, ANIMALPOSE as MMPOSE_ANIMALPOSE_JOINTS,
@@ -48,6 +55,7 @@ pub use openpose::{
     OPENPOSE_BODY25_JOINTS, OPENPOSE_COCO18_JOINTS,
 };
 pub use pose2sim::{find_pose2sim_pose_model, read_pose2sim_calibration};
+pub use sleap::{read_sleap_analysis, read_sleap_analysis_track};
 
 use ipet_core::Skeleton;
 use ndarray::Array3;
@@ -371,6 +379,14 @@ pub(crate) mod test_util {
     pub fn pose2sim_data(rel: &str) -> PathBuf {
         PathBuf::from(env!("CARGO_MANIFEST_DIR"))
             .join("../../tests/data/pose2sim")
+            .join(rel)
+    }
+
+    /// A file of the workspace's `tests/data/` (real files with their licences, see the
+    /// folders' READMEs).
+    pub fn test_data(rel: &str) -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../tests/data")
             .join(rel)
     }
 
