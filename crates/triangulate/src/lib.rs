@@ -21,6 +21,7 @@ pub mod refine;
 pub mod robust;
 pub mod rts;
 pub mod track;
+pub mod trc;
 
 pub use track::Track3d;
 
