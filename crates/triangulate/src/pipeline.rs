@@ -471,7 +471,7 @@ pub fn run_session(
     let out = out
         .map(Path::to_path_buf)
         .unwrap_or_else(|| SessionPaths::new(dir).triangulated(&skeleton.name));
-    write_outputs(&out, &track, &bone_lengths, skeleton, &calib)?;
+    write_outputs(&out, &track, &bone_lengths, skeleton, &calib, info.fps)?;
     let res = SessionResult {
         session: dir.to_path_buf(),
         skeleton: skeleton.name.clone(),
@@ -499,14 +499,15 @@ fn with_suffix(p: &Path, suffix: &str) -> PathBuf {
     p.with_file_name(format!("{stem}{suffix}"))
 }
 
-/// Write the npz (keys `points, error, n_views, score, variance, used, source, bone_lengths`) and the
-/// anipose-compatible CSV next to it.
+/// Write the npz (keys `points, error, n_views, score, variance, used, source, bone_lengths`), the
+/// anipose-compatible CSV and a TRC (Pose2Sim's Y-up axes) next to it.
 pub fn write_outputs(
     out: &Path,
     t: &Track3d,
     bone_lengths: &[f32],
     skeleton: &Skeleton,
     calib: &Calibration,
+    fps: f64,
 ) -> Result<(), TriError> {
     let mut z = NpzOut::new();
     z.add("points", t.points.clone())
@@ -552,6 +553,14 @@ pub fn write_outputs(
         csv.push('\n');
     }
     ipet_core::fsutil::write_string_atomic(&out.with_extension("csv"), &csv)?;
+    // Pose2Sim / OpenSim users: the same points as TRC, in Pose2Sim's Y-up axes
+    let trc = crate::trc::TrcOptions::pose2sim(fps);
+    crate::trc::write_trc(
+        &out.with_extension("trc"),
+        t.points.view(),
+        &skeleton.joints,
+        &trc,
+    )?;
     Ok(())
 }
 

@@ -112,6 +112,18 @@ fn each_stage_improves_on_plain_dlt_against_ground_truth() {
     );
     assert!(head.ends_with(",fnum"));
     assert_eq!(csv.lines().count(), frames + 1);
+    // the TRC beside them: Pose2Sim's header, one row per frame, 20 markers
+    let trc = std::fs::read_to_string(r.out.with_extension("trc")).unwrap();
+    assert!(
+        trc.starts_with("PathFileType\t4\t(X/Y/Z)"),
+        "{}",
+        &trc[..80]
+    );
+    assert!(trc.lines().nth(3).unwrap().contains("L_Eye\t\t\tR_Eye"));
+    assert_eq!(
+        trc.lines().filter(|l| !l.trim().is_empty()).count(),
+        frames + 5
+    );
     let rep = std::fs::read_to_string(s.join("triangulated/dog_report.toml")).unwrap();
     let t: toml::Table = toml::from_str(&rep).unwrap();
     assert_eq!(t["stage"].as_array().unwrap().len(), 4);
