@@ -114,6 +114,11 @@ pub struct ImportArgs {
     /// Frames per second of the recordings.
     #[arg(long, default_value_t = 60.0)]
     pub fps: f64,
+    /// OUT may exist: replace the files an import writes there (session.toml,
+    /// calibration.toml, keypoints2d/<camera>.npz) and keep everything else (videos, gt/, your
+    /// own files). Without it an existing non-empty OUT is refused.
+    #[arg(long)]
+    pub force: bool,
     /// Keypoint files, one per camera: CAMERA=PATH (camera names as in the calibration).
     #[arg(required = true, value_name = "CAMERA=PATH")]
     pub inputs: Vec<String>,
@@ -329,7 +334,74 @@ fn map_to_skeleton(
     Ok((d, note))
 }
 
+/// A valid `--fps`; an existing OUT refused unless empty or `--force` (never deleted).
+fn check_out(a: &ImportArgs) -> Result<()> {
+    if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 10_000.0) {
+        bail!("--fps {} must be a frame rate in (0, 10000]", a.fps);
+    }
+    if !a.out.exists() {
+        return Ok(());
+    }
+    if !a.out.is_dir() {
+        bail!(
+            "{}: exists and is not a folder; choose another session folder",
+            a.out.display()
+        );
+    }
+    let empty = std::fs::read_dir(&a.out)
+        .with_context(|| format!("{}: cannot list", a.out.display()))?
+        .next()
+        .is_none();
+    if !empty && !a.force {
+        bail!(
+            "{}: already exists and is not empty; ipet import never deletes a folder: choose a new one, or pass --force to replace only the files an import writes (session.toml, calibration.toml, keypoints2d/<camera>.npz)",
+            a.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// Move what the import wrote into `tmp` into `out`: a rename when `out` does not exist (or is
+/// empty), else file by file, replacing only those files.
+fn install(tmp: &Path, out: &Path) -> Result<()> {
+    let empty = out.is_dir()
+        && std::fs::read_dir(out)
+            .map(|mut d| d.next().is_none())
+            .unwrap_or(false);
+    if empty {
+        std::fs::remove_dir(out).with_context(|| format!("{}: cannot replace", out.display()))?;
+    }
+    if !out.exists() {
+        std::fs::rename(tmp, out).with_context(|| format!("{}: cannot write", out.display()))?;
+        return Ok(());
+    }
+    let mut files = Vec::new();
+    let mut stack = vec![tmp.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).with_context(|| format!("{}: cannot list", d.display()))? {
+            let p = e?.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                files.push(p);
+            }
+        }
+    }
+    for f in files {
+        let rel = f.strip_prefix(tmp).unwrap_or(&f);
+        let to = out.join(rel);
+        if let Some(dir) = to.parent() {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("{}: cannot create", dir.display()))?;
+        }
+        std::fs::rename(&f, &to).with_context(|| format!("{}: cannot write", to.display()))?;
+    }
+    let _ = std::fs::remove_dir_all(tmp);
+    Ok(())
+}
+
 pub fn run(mut a: ImportArgs, quiet: bool) -> Result<()> {
+    check_out(&a)?;
     let skeleton = Skeleton::builtin_or_file(&a.skeleton)?;
     let calib = read_calibration(&a)?;
     // For JSON inputs `--joint-map animalpose` is the AnimalPose set with its shipped map
@@ -465,11 +537,7 @@ pub fn run(mut a: ImportArgs, quiet: bool) -> Result<()> {
         commands: Vec::new(),
     };
     info.write(&paths.session_toml())?;
-    if a.out.exists() {
-        std::fs::remove_dir_all(&a.out)
-            .with_context(|| format!("{}: cannot replace", a.out.display()))?;
-    }
-    std::fs::rename(&tmp, &a.out).with_context(|| format!("{}: cannot write", a.out.display()))?;
+    install(&tmp, &a.out)?;
     if !quiet {
         if let Some((_, set, how)) = &chosen {
             println!("keypoints: {set} ({how})");

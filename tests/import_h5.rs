@@ -221,7 +221,7 @@ fn import_sleap_analysis_generated_file() {
     // Absent in frame 2 (track_occupancy 0).
     assert!((0..20).all(|j| k[[2, j, 2]] == 0.0 && k[[2, j, 0]].is_nan()));
     let o = import(
-        &out,
+        &d.path().join("s2"),
         "sleap",
         &map,
         &[],

@@ -521,3 +521,62 @@ fn import_mmpose_sets_by_length_or_flag_with_shipped_maps() {
         stderr(&o)
     );
 }
+
+/// Issue 17.1: an import into an existing folder deleted it (videos, gt/, a user's files).
+#[test]
+fn import_never_deletes_an_existing_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = tmp.path().join("mine");
+    std::fs::create_dir_all(s.join("videos")).unwrap();
+    std::fs::write(s.join("videos/cam01.mp4"), b"my video").unwrap();
+    std::fs::write(s.join("notes.txt"), b"my notes").unwrap();
+    let folders = data(&format!("{TRIAL}/pose-associated"));
+    let o = import(&s, &folders, &[]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert_eq!(e.lines().count(), 1, "{e}");
+    assert!(
+        e.contains("already exists and is not empty") && e.contains("--force"),
+        "{e}"
+    );
+    assert_eq!(std::fs::read(s.join("notes.txt")).unwrap(), b"my notes");
+    assert!(!s.join("session.toml").exists());
+    // --force replaces only what an import writes
+    let o = import(&s, &folders, &["--force"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(s.join("notes.txt")).unwrap(), b"my notes");
+    assert_eq!(
+        std::fs::read(s.join("videos/cam01.mp4")).unwrap(),
+        b"my video"
+    );
+    assert!(s.join("session.toml").is_file() && s.join("keypoints2d/cam_01.npz").is_file());
+    let o = import(&s, &folders, &["--force"]);
+    assert!(
+        o.status.success(),
+        "a second --force import: {}",
+        stderr(&o)
+    );
+    assert_eq!(std::fs::read(s.join("notes.txt")).unwrap(), b"my notes");
+    // an empty folder is fine without --force; a bad --fps is refused before anything
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    assert!(import(&empty, &folders, &[]).status.success());
+    let z = tmp.path().join("zero");
+    let o = ipet(&[
+        "import",
+        z.to_str().unwrap(),
+        "--calibration",
+        data("Calib_qualisys.toml").to_str().unwrap(),
+        "--format",
+        "openpose",
+        "--fps",
+        "0",
+        "cam_01=x",
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("--fps 0 must be a frame rate"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!z.exists());
+}
