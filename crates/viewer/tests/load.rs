@@ -339,7 +339,7 @@ fn float64_generated_layers_open_and_a_bad_one_is_skipped() {
         .add("keypoints", Array4::<f32>::zeros((1, 10, 17, 3)))
         .write(&s.join("generated/broken.npz"))
         .unwrap();
-    let pr = data::load(&[s.clone()], &LoadOptions::default()).unwrap();
+    let pr = data::load(std::slice::from_ref(&s), &LoadOptions::default()).unwrap();
     let names: Vec<&str> = pr.layers.iter().map(|l| l.name.as_str()).collect();
     assert!(
         names.contains(&"gen:ipmg#0") && names.contains(&"gen:ipmg#1"),
