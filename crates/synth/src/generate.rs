@@ -6,7 +6,7 @@
 //! cameras are observed and written one at a time per worker.
 
 use crate::audio::{self, Speaker};
-use crate::dog::{simulate_dog, DogTrack};
+use crate::dog::{simulate_dog_with, DogTrack, Softness};
 use crate::human::{animate_human, HumanParams, HumanTrack};
 use crate::observe::{observe_camera, CameraStats, DetectorModel, Observation, MASK_SCALE};
 use crate::plan::{draw_script, front_distance};
@@ -50,6 +50,9 @@ pub struct SynthConfig {
     pub snr_db: f64,
     /// Number of capture cameras (the paper: 12).
     pub cameras: usize,
+    /// How non-rigid the dogs are (`synth::dog::soft`). Default: [`Softness::default`], real
+    /// dogs' soft landmarks; [`Softness::rigid`] for a rigid tree.
+    pub softness: Softness,
 }
 
 impl Default for SynthConfig {
@@ -64,6 +67,7 @@ impl Default for SynthConfig {
             detector: DetectorModel::default(),
             snr_db: 20.0,
             cameras: 12,
+            softness: Softness::default(),
         }
     }
 }
@@ -116,7 +120,8 @@ pub struct SimulatedSession {
     pub audio: Vec<f32>,
 }
 
-/// Simulate one session (script, dog, human, rig, audio) without writing anything.
+/// Simulate one session (script, dog, human, rig, audio) without writing anything, with the
+/// default non-rigid dog.
 pub fn simulate_session(
     plan: &PlannedSession,
     dog: &Dog,
@@ -126,6 +131,22 @@ pub fn simulate_session(
     snr_db: f64,
     cameras: usize,
 ) -> SimulatedSession {
+    let soft = Softness::default();
+    simulate_session_with(plan, dog, human, seconds, fps, snr_db, cameras, &soft)
+}
+
+/// [`simulate_session`] with the dog's non-rigidity `softness`.
+#[allow(clippy::too_many_arguments)]
+pub fn simulate_session_with(
+    plan: &PlannedSession,
+    dog: &Dog,
+    human: &Human,
+    seconds: f64,
+    fps: f64,
+    snr_db: f64,
+    cameras: usize,
+    softness: &Softness,
+) -> SimulatedSession {
     let frames = (seconds * fps).round().max(1.0) as usize;
     let script = draw_script(plan.category, dog, human, fps, frames, plan.seed);
     let h0 = script.human_root(0.0);
@@ -133,7 +154,7 @@ pub fn simulate_session(
     let ang = h0.yaw + rng.random_range(-0.5..0.5);
     let start = h0.pos + Vector2::new(ang.cos(), ang.sin()) * (front_distance(dog) + 0.2);
     let start_yaw = (h0.pos - start).y.atan2((h0.pos - start).x);
-    let dog_track = simulate_dog(&script, dog, start, start_yaw, plan.seed);
+    let dog_track = simulate_dog_with(&script, dog, start, start_yaw, plan.seed, softness);
     let params = HumanParams {
         height: human.info.height,
         gesture_speed: human.gesture_speed,
@@ -211,7 +232,7 @@ pub fn write_session(
     }
     std::fs::create_dir_all(&tmp_dir).map_err(io_err(&tmp_dir))?;
     let paths = SessionPaths::new(&tmp_dir);
-    let sim = simulate_session(
+    let sim = simulate_session_with(
         plan,
         dog,
         human,
@@ -219,6 +240,7 @@ pub fn write_session(
         cfg.fps,
         cfg.snr_db,
         cfg.cameras,
+        &cfg.softness,
     );
     let frames = sim.script.frames;
 
@@ -233,6 +255,7 @@ pub fn write_session(
         .add("root", sim.dog.root.clone())
         .add("rest_offsets", sim.dog.rest_offsets.clone())
         .add("bone_lengths", sim.dog.bone_lengths.clone())
+        .add("bone_length_std", sim.dog.bone_length_std.clone())
         .add("behaviour", sim.dog.behaviour.clone())
         .add("command", sim.dog.command.clone())
         .add("contacts", sim.dog.contacts.clone())

@@ -9,11 +9,16 @@
 //! - **Out of frame.** A point behind the camera or outside the image is undetected.
 //! - **Jitter.** Isotropic Gaussian pixel noise, `σ = jitter_px + jitter_rel · d` with `d` the
 //!   diagonal of the projected skeleton's bounding box (bigger in the image, bigger errors).
+//! - **Correlated error** (dog only). A detector's error on a keypoint persists over frames (the
+//!   same appearance gives the same bias): per camera and keypoint a 2D offset
+//!   `(corr_px + corr_rel · d) · z(t)`, `z` an AR(1) process per axis with unit variance and
+//!   correlation time `corr_frames`; the score does not see it.
 //! - **Outliers.** With probability `outlier_rate` a keypoint is displaced 30-200 px.
 //! - **Left/right swaps** (dog only). Per symmetric group (eyes, ears, front legs, back legs) a
 //!   two-state Markov chain enters "swapped" with probability `swap_rate` per frame and leaves it
-//!   after `swap_mean_frames` frames on average; a swapped keypoint is reported at its mirror's
-//!   position. A leg swaps as a whole (knee, elbow and paw together).
+//!   after `swap_mean_frames` frames on average (so a swap lasts several frames); a swapped
+//!   keypoint is reported at its mirror's position. A leg swaps as a whole (knee, elbow and paw
+//!   together).
 //! - **Human occlusion** (dog only). A dog keypoint whose camera ray enters a human capsule
 //!   before reaching it is occluded; the detector then misses it (`occluded_drop_prob`) or
 //!   guesses somewhere 20-120 px off with a medium score.
@@ -24,7 +29,7 @@
 //!   drop dog keypoints in human-occluded regions.
 //!
 //! Everything is deterministic from the `seed`: each frame and stream (dog, body, hands, swap
-//! chain) has its own derived random generator, and every keypoint consumes the same number of
+//! chain, correlated error) has its own derived random generator, and every keypoint consumes the same number of
 //! draws whatever happens to it, so changing one part of the scene does not reshuffle the noise
 //! of the rest.
 
@@ -50,7 +55,7 @@ pub const HAND_KEYPOINTS: usize = 42;
 
 /// What happened to a dog keypoint detection (`Observation::dog_error_kind`).
 pub mod error_kind {
-    /// Detected at its true position plus Gaussian jitter.
+    /// Detected at its true position plus Gaussian jitter and the correlated error.
     pub const CLEAN: u8 = 0;
     /// Detected, displaced by a gross error ([`super::DetectorModel::outlier_rate`]).
     pub const OUTLIER: u8 = 1;
@@ -77,6 +82,15 @@ pub struct DetectorModel {
     /// Dog keypoint jitter, part of σ proportional to the projected dog's bounding-box diagonal
     /// (dimensionless fraction). Default 0.01.
     pub jitter_rel: f64,
+    /// Dog keypoint error correlated in time: constant part of its standard deviation per axis
+    /// (pixels). Default 1.0.
+    pub corr_px: f64,
+    /// Correlated error, part of its σ proportional to the projected dog's bounding-box
+    /// diagonal (dimensionless fraction). Default 0.005.
+    pub corr_rel: f64,
+    /// Correlation time of the correlated error (frames): an AR(1) process with coefficient
+    /// `exp(−1 / corr_frames)`; 0 makes it white. Default 12 (0.2 s at 60 fps).
+    pub corr_frames: f64,
     /// Probability that a visible, unswapped dog keypoint is a gross outlier. Default 0.02.
     pub outlier_rate: f64,
     /// Smallest outlier displacement (pixels), dog, body and hands. Default 30.
@@ -139,6 +153,9 @@ impl Default for DetectorModel {
         Self {
             jitter_px: 1.5,
             jitter_rel: 0.01,
+            corr_px: 1.0,
+            corr_rel: 0.005,
+            corr_frames: 12.0,
             outlier_rate: 0.02,
             outlier_min_px: 30.0,
             outlier_max_px: 200.0,
@@ -198,6 +215,9 @@ impl DetectorModel {
         Self {
             jitter_px: nonneg(self.jitter_px),
             jitter_rel: nonneg(self.jitter_rel),
+            corr_px: nonneg(self.corr_px),
+            corr_rel: nonneg(self.corr_rel),
+            corr_frames: nonneg(self.corr_frames),
             outlier_rate: prob(self.outlier_rate),
             outlier_min_px,
             outlier_max_px,
@@ -315,6 +335,7 @@ const STREAM_DOG: u64 = 1;
 const STREAM_SWAP: u64 = 2;
 const STREAM_BODY: u64 = 3;
 const STREAM_HANDS: u64 = 4;
+const STREAM_CORR: u64 = 5;
 
 fn splitmix64(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -743,6 +764,23 @@ pub fn observe_camera(
     let exit_prob = 1.0 / m.swap_mean_frames;
     let mut swapped = vec![false; groups.len()];
     let mut swap_rng = stream_rng(seed, STREAM_SWAP, 0);
+    // The correlated error: one unit-variance AR(1) state per keypoint and axis, two draws per
+    // keypoint every frame, started stationary.
+    let mut corr_rng = stream_rng(seed, STREAM_CORR, 0);
+    let corr_a = if m.corr_frames > 0.0 {
+        (-1.0 / m.corr_frames).exp()
+    } else {
+        0.0
+    };
+    let corr_b = (1.0 - corr_a * corr_a).sqrt();
+    let mut corr: Vec<Vector2<f64>> = (0..DOG_KEYPOINTS)
+        .map(|_| {
+            Vector2::new(
+                corr_rng.sample(StandardNormal),
+                corr_rng.sample(StandardNormal),
+            )
+        })
+        .collect();
 
     let mut out_dog = undetected(n_frames, DOG_KEYPOINTS);
     let mut out_body = undetected(n_frames, BODY_JOINTS);
@@ -766,6 +804,15 @@ pub fn observe_camera(
         }
 
         // ---- Dog.
+        if f > 0 {
+            for c in corr.iter_mut() {
+                let n = Vector2::new(
+                    corr_rng.sample(StandardNormal),
+                    corr_rng.sample(StandardNormal),
+                );
+                *c = *c * corr_a + n * corr_b;
+            }
+        }
         let mut rng = stream_rng(seed, STREAM_DOG, f as u64);
         let proj = project_frame(camera, &grid, dog, f, DOG_KEYPOINTS);
         let mut occ = [false; DOG_KEYPOINTS];
@@ -781,8 +828,9 @@ pub fn observe_camera(
                 dog_projected[[f, j, 1]] = p.y as f32;
             }
         }
-        let sigma =
-            m.jitter_px + m.jitter_rel * bbox_diag(proj.iter().filter_map(|p| p.1.as_ref()));
+        let diag = bbox_diag(proj.iter().filter_map(|p| p.1.as_ref()));
+        let sigma = m.jitter_px + m.jitter_rel * diag;
+        let corr_sigma = m.corr_px + m.corr_rel * diag;
         for j in 0..DOG_KEYPOINTS {
             let dr = Draws::new(&mut rng);
             let Some(truth) = proj[j].1 else {
@@ -808,14 +856,15 @@ pub fn observe_camera(
             let swap_to = group_of[j]
                 .filter(|&g| swapped[g] && partner != j && !occ[partner])
                 .and_then(|_| proj[partner].1);
+            let off = corr[j] * corr_sigma;
             if let Some(other) = swap_to {
-                let p = clip_to_image(other + dr.n * sigma, size);
+                let p = clip_to_image(other + off + dr.n * sigma, size);
                 let s = m.swap_score_mean + m.swap_score_sd * dr.n_score;
                 write_det(&mut out_dog, f, j, p, m.clamp_score(s));
                 dog_error_kind[[f, j]] = error_kind::SWAPPED;
                 continue;
             }
-            let (p, s) = detect_simple(&m, truth, sigma, m.outlier_rate, &dr, size);
+            let (p, s) = detect_simple(&m, truth + off, sigma, m.outlier_rate, &dr, size);
             write_det(&mut out_dog, f, j, p, s);
             dog_error_kind[[f, j]] = if dr.u_outlier < m.outlier_rate {
                 error_kind::OUTLIER
@@ -1053,11 +1102,67 @@ mod tests {
         (hit, dist)
     }
 
+    /// The default detector without swaps and without the correlated error.
     fn no_swaps() -> DetectorModel {
         DetectorModel {
+            corr_px: 0.0,
+            corr_rel: 0.0,
             swap_rate: 0.0,
             ..DetectorModel::default()
         }
+    }
+
+    #[test]
+    fn observe_correlated_error_persists_over_frames() {
+        // Only the correlated error: no jitter, outliers or swaps.
+        let m = DetectorModel {
+            jitter_px: 0.0,
+            jitter_rel: 0.0,
+            outlier_rate: 0.0,
+            swap_rate: 0.0,
+            ..DetectorModel::default()
+        };
+        let n = 3000;
+        let o = run(n, &no_capsules, &m, 17);
+        let cam = camera();
+        let mut e: Vec<Vec<Vector2<f64>>> = vec![Vec::new(); DOG_KEYPOINTS];
+        let mut sig = Vec::new();
+        for f in 0..n {
+            let pts: Vec<Vector2<f64>> = (0..DOG_KEYPOINTS)
+                .map(|j| projected(&o, f, j))
+                .filter(|p| cam.in_image(p))
+                .collect();
+            sig.push(m.corr_px + m.corr_rel * bbox_diag(pts.iter()));
+            for (j, ej) in e.iter_mut().enumerate() {
+                let (p, _) = detected(&o.dog, f, j).unwrap_or((Vector2::repeat(f64::NAN), 0.0));
+                ej.push((p - projected(&o, f, j)) / sig[f]);
+            }
+        }
+        let (mut var, mut c1, mut c12, mut k) = (0.0, 0.0, 0.0, 0usize);
+        for ej in &e {
+            for f in 12..n {
+                var += ej[f].norm_squared() / 2.0;
+                c1 += ej[f].dot(&ej[f - 1]) / 2.0;
+                c12 += ej[f].dot(&ej[f - 12]) / 2.0;
+                k += 1;
+            }
+        }
+        let (r1, r12) = (c1 / var, c12 / var);
+        let var = var / k as f64;
+        eprintln!(
+            "correlated error: variance {var:.3} σ², lag-1 correlation {r1:.3}, lag-12 {r12:.3}"
+        );
+        // Unit variance per axis, AR(1) correlations exp(-1/12) = 0.92 and exp(-1) = 0.37.
+        assert!((var - 1.0).abs() < 0.15, "{var}");
+        assert!((r1 - (-1.0f64 / 12.0).exp()).abs() < 0.03, "{r1}");
+        assert!((r12 - (-1.0f64).exp()).abs() < 0.1, "{r12}");
+        // Scores do not see it: every detection scores like an error-free one.
+        let s_mean = (0..n)
+            .flat_map(|f| (0..DOG_KEYPOINTS).map(move |j| (f, j)))
+            .map(|(f, j)| o.dog[[f, j, 2]] as f64)
+            .sum::<f64>()
+            / (n * DOG_KEYPOINTS) as f64;
+        assert!((s_mean - m.score_base).abs() < 0.05, "{s_mean}");
     }
 
     #[test]

@@ -1,12 +1,16 @@
-//! The dog: a 20-keypoint body with fixed bone lengths, a behaviour model that reacts to the
-//! human, and a gait / posture controller.
+//! The dog: a 20-keypoint body of soft landmarks on a flexing skeleton, a behaviour model that
+//! reacts to the human, and a gait / posture controller.
 //!
 //! ## Body
-//! Keypoints are produced by forward kinematics over the Table 7 tree rooted at Withers, so
-//! every bone keeps its length exactly in every frame. The head (eyes, ear bases, nose) is a
-//! rigid body hinged at the Throat; the torso (Withers, TailBase, Throat) is a rigid spine
-//! with a neck hinge; each leg is a 3-bone chain (`Throat -> F_Knee -> F_Elbow -> F_Paw`,
-//! `TailBase -> B_Knee -> B_Elbow -> B_Paw`) placed by analytic IK onto its paw target.
+//! The skeleton is placed by forward kinematics over the Table 7 tree rooted at Withers: the
+//! head (eyes, ear bases, nose) is a rigid body hinged at the Throat; the torso (Withers,
+//! TailBase, Throat) is a spine with a neck hinge; each leg is a 3-bone chain (`Throat ->
+//! F_Knee -> F_Elbow -> F_Paw`, `TailBase -> B_Knee -> B_Elbow -> B_Paw`) placed by analytic
+//! IK onto its paw target. The keypoints are soft landmarks on that skeleton ([`soft`]): the
+//! neck and spine flex, the shoulder blades and hips slide with the legs, and every landmark
+//! but the paws wanders a little, so only the distal limb segments keep their lengths (near
+//! rigid); [`Softness::rigid`] gives the rigid dog, whose every bone keeps its rest length in
+//! every frame.
 //!
 //! ## Behaviour
 //! The dog perceives each command of the script after a per-dog latency (puppies are slower)
@@ -26,6 +30,10 @@
 //! except when a leg would have to over-stretch; [`DogTrack::foot_slide`] measures it and
 //! [`FOOT_SLIDE_BOUND`] states the bound the tests enforce.
 
+pub mod soft;
+
+pub use soft::Softness;
+
 use crate::plan::{front_distance, AREA};
 use crate::population::{Dog, DogBody};
 use crate::script::{smoothstep, wrap_angle, Activity, CommandWord, Script};
@@ -34,6 +42,7 @@ use nalgebra::{Rotation3, UnitQuaternion, Vector2, Vector3};
 use ndarray::{Array1, Array2, Array3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use soft::SoftNoise;
 use std::f64::consts::PI;
 
 /// Per-frame behaviour labels stored in `gt/dog.npz` (`behaviour`).
@@ -136,18 +145,24 @@ impl DogShape {
 /// Output of the dog simulation for one session.
 #[derive(Debug, Clone)]
 pub struct DogTrack {
-    /// (F, 20, 3) keypoints, world metres.
+    /// (F, 20, 3) keypoints (the soft landmarks a detector sees), world metres.
     pub keypoints: Array3<f32>,
     /// (F, 20, 3) axis-angle: row 7 (Withers) is the torso orientation; every other row `j`
-    /// is the global rotation `R_j` with `p_j - p_parent(j) = R_j * rest_offsets[j]`, taken
-    /// as the shortest-arc (swing) rotation composed with the torso orientation.
+    /// is the global rotation `R_j` with `p_j - p_parent(j) = s_j R_j rest_offsets[j]`, `s_j`
+    /// the bone's length in that frame over its rest length (1 for the rigid dog), taken as
+    /// the shortest-arc (swing) rotation composed with the torso orientation.
     pub rotations: Array3<f32>,
-    /// (F, 3) Withers position.
+    /// (F, 3) Withers position of the skeleton (m; the Withers keypoint is a soft landmark
+    /// near it).
     pub root: Array2<f32>,
-    /// (20, 3) rest pose bone offsets in the dog's body frame (x forward, y left, z up).
+    /// (20, 3) rest pose bone offsets in the dog's body frame (x forward, y left, z up; m).
     pub rest_offsets: Array2<f32>,
-    /// (20,) length of the bone from each keypoint to its parent (0 for Withers).
+    /// (20,) median over the frames of the length (m) of the bone from each keypoint to its
+    /// parent in `keypoints` (0 for Withers); the rest length for the rigid dog.
     pub bone_lengths: Array1<f32>,
+    /// (20,) standard deviation over the frames of that length (m; 0 for Withers, ~0 for the
+    /// rigid dog).
+    pub bone_length_std: Array1<f32>,
     /// (F,) behaviour label, see [`behaviour`].
     pub behaviour: Array1<u8>,
     /// (F,) index of the script command being executed, -1 when none.
@@ -771,7 +786,8 @@ pub fn rest_pose(shape: &DogShape) -> [Vector3<f64>; 20] {
     off
 }
 
-/// Simulate the dog for a whole session.
+/// Simulate the dog for a whole session, with the default non-rigidity
+/// ([`Softness::default`]).
 pub fn simulate_dog(
     script: &Script,
     dog: &Dog,
@@ -779,6 +795,19 @@ pub fn simulate_dog(
     start_yaw: f64,
     seed: u64,
 ) -> DogTrack {
+    simulate_dog_with(script, dog, start, start_yaw, seed, &Softness::default())
+}
+
+/// Simulate the dog for a whole session with the non-rigidity `softness` ([`soft`]).
+pub fn simulate_dog_with(
+    script: &Script,
+    dog: &Dog,
+    start: Vector2<f64>,
+    start_yaw: f64,
+    seed: u64,
+    softness: &Softness,
+) -> DogTrack {
+    let soft = softness.sanitized();
     let shape = DogShape::new(&dog.body);
     let fps = script.fps;
     let dt = 1.0 / fps;
@@ -826,6 +855,7 @@ pub fn simulate_dog(
     let mut out_contact = Array2::<u8>::zeros((frames, 4));
     let mut out_speed = Array1::<f32>::zeros(frames);
     let h = shape.h;
+    let noise = SoftNoise::new(&soft, frames, fps, seed);
 
     // Initialise legs planted at the rest pose.
     {
@@ -869,8 +899,20 @@ pub fn simulate_dog(
         let neck_rot = rot * Rotation3::from_euler_angles(0.0, -sim.neck_pitch, 0.0);
         let mut p = [Vector3::zeros(); 20];
         p[kp::WITHERS] = w;
-        p[kp::TAIL_BASE] = w + rot * rest[kp::TAIL_BASE];
-        p[kp::THROAT] = w + neck_rot * rest[kp::THROAT];
+        // The rigid skeleton's neck base and TailBase (they drive the gait), and the flexed
+        // ones (soft.rs: neck and spine flexion).
+        let throat_rigid = w + neck_rot * rest[kp::THROAT];
+        let tail_rigid = w + rot * rest[kp::TAIL_BASE];
+        let neck_n = (-sim.head_pitch / 0.5 + 1.2 * noise.neck[f]).tanh();
+        let gallop_w = if sim.gait == Gait::Gallop {
+            sim.speed / (sim.speed + 0.5)
+        } else {
+            0.0
+        };
+        let spine_s =
+            (gallop_w * (sim.phase * 2.0 * PI).sin() - 1.5 * sim.sit + noise.spine[f]).tanh();
+        p[kp::TAIL_BASE] = w + rot * (rest[kp::TAIL_BASE] * (1.0 + soft.spine_flex * spine_s));
+        p[kp::THROAT] = w + neck_rot * (rest[kp::THROAT] * (1.0 + soft.neck_flex * neck_n));
         let head_rot = Rotation3::from_euler_angles(0.0, 0.0, sim.yaw + sim.head_yaw)
             * Rotation3::from_euler_angles(0.0, -sim.head_pitch, 0.0);
         for (k, idx) in [
@@ -886,13 +928,17 @@ pub fn simulate_dog(
             p[*idx] = p[kp::THROAT] + head_rot * shape.head[k];
         }
 
-        // Gait phase from the distance the attach points travel.
-        let attach = [
-            p[kp::THROAT],
-            p[kp::THROAT],
+        // Gait phase from the distance the (rigid) attach points travel.
+        let attach = [throat_rigid, throat_rigid, tail_rigid, tail_rigid];
+        // Where the IK chains start: the front legs below the rigid neck base, the hind legs
+        // at the flexed TailBase (plus the shoulder / hip slide below).
+        let ik_top = [
+            throat_rigid,
+            throat_rigid,
             p[kp::TAIL_BASE],
             p[kp::TAIL_BASE],
         ];
+        let mut protraction = [0.0; 4];
         let mut travel: f64 = 0.0;
         for (a, prev) in attach.iter().zip(&sim.prev_attach) {
             let d = a - prev;
@@ -1061,8 +1107,20 @@ pub fn simulate_dog(
                     }
                 }
             };
+            // Shoulder-blade / hip sliding (soft.rs): the top of the leg follows the limb.
+            let slide = if front {
+                soft.scapula_slide
+            } else {
+                soft.hip_slide
+            };
+            let pp = ((paw - a).dot(&fwd3) / (0.35 * (l[0] + l[1] + l[2]))).clamp(-1.0, 1.0);
+            protraction[leg] = pp;
+            let mut top = ik_top[leg];
+            if slide > 0.0 {
+                top += (fwd3 + (rot * Vector3::z()) * 0.5) * (slide * h * pp);
+            }
             let e = paw - d3 * l[2];
-            let (knee, e2) = two_bone(a, e, l[0], l[1], pole);
+            let (knee, e2) = two_bone(top, e, l[0], l[1], pole);
             p[k[0]] = knee;
             p[k[1]] = e2;
             p[k[2]] = e2 + d3 * l[2];
@@ -1078,6 +1136,27 @@ pub fn simulate_dog(
                 if (actual - at).norm() > 1e-9 {
                     sim.legs[leg] = LegState::Stance { at: actual };
                 }
+            }
+        }
+
+        // Soft landmarks (soft.rs): throat drop, withers slide, per-landmark offsets.
+        if soft.throat_drop > 0.0 {
+            let d = (-sim.head_pitch / 0.6).clamp(-1.0, 1.0);
+            p[kp::THROAT] -= (rot * Vector3::z()) * (soft.throat_drop * h * d);
+        }
+        if soft.withers_slide > 0.0 {
+            let m = 0.5 * (protraction[0] + protraction[1]);
+            p[kp::WITHERS] += fwd3 * (soft.withers_slide * h * m);
+        }
+        for (j, pj) in p.iter_mut().enumerate() {
+            let sd = soft.landmark_sd(j);
+            if sd > 0.0 {
+                let z = Vector3::new(
+                    noise.landmark(f, j, 0),
+                    noise.landmark(f, j, 1),
+                    noise.landmark(f, j, 2),
+                );
+                *pj += rot * z * (sd * h);
             }
         }
 
@@ -1126,28 +1205,62 @@ pub fn simulate_dog(
         }
     }
     let mut rest_a = Array2::<f32>::zeros((20, 3));
-    let mut bl = Array1::<f32>::zeros(20);
     for j in 0..20 {
         for c in 0..3 {
             rest_a[[j, c]] = rest[j][c] as f32;
         }
-        bl[j] = if sk.parents[j].is_some() {
-            rest[j].norm() as f32
-        } else {
-            0.0
-        };
     }
+    let (bl, bl_std) = if soft.is_rigid() {
+        let rest_len = |j: usize| {
+            if sk.parents[j].is_some() {
+                rest[j].norm() as f32
+            } else {
+                0.0
+            }
+        };
+        (Array1::from_shape_fn(20, rest_len), Array1::zeros(20))
+    } else {
+        length_stats(&out_kp, &sk)
+    };
     DogTrack {
         keypoints: out_kp,
         rotations: out_rot,
         root: out_root,
         rest_offsets: rest_a,
         bone_lengths: bl,
+        bone_length_std: bl_std,
         behaviour: out_beh,
         command: out_cmd,
         contacts: out_contact,
         speed: out_speed,
     }
+}
+
+/// Per joint the median and the standard deviation over the frames of the length (m) of the
+/// bone joint → parent in `kp` (F, 20, 3); 0 for the root.
+pub fn length_stats(kp: &Array3<f32>, sk: &Skeleton) -> (Array1<f32>, Array1<f32>) {
+    let frames = kp.shape()[0];
+    let mut med = Array1::<f32>::zeros(sk.len());
+    let mut sd = Array1::<f32>::zeros(sk.len());
+    for (c, par) in sk.bones() {
+        let mut l: Vec<f64> = (0..frames)
+            .map(|f| {
+                (0..3)
+                    .map(|a| f64::from(kp[[f, c, a]] - kp[[f, par, a]]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            })
+            .collect();
+        if l.is_empty() {
+            continue;
+        }
+        let n = l.len() as f64;
+        let mean = l.iter().sum::<f64>() / n;
+        sd[c] = (l.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt() as f32;
+        l.sort_by(f64::total_cmp);
+        med[c] = l[l.len() / 2] as f32;
+    }
+    (med, sd)
 }
 
 #[cfg(test)]
@@ -1179,7 +1292,28 @@ mod tests {
         let sk = Skeleton::dog();
         for (i, cat) in Category::ALL.iter().enumerate() {
             for dog in [0usize, 2, 10, 11] {
-                let (_, t) = run(*cat, dog, 10 + i as u64, 30.0);
+                let (s, soft) = run(*cat, dog, 10 + i as u64, 30.0);
+                assert!(soft.keypoints.iter().all(|x| x.is_finite()));
+                let (mean, max) = soft.foot_slide(60.0);
+                assert!(
+                    mean < FOOT_SLIDE_BOUND.0 && max < FOOT_SLIDE_BOUND.1,
+                    "{cat:?} dog {dog} (soft): slide {mean} m/s, {max} m/frame"
+                );
+                // The rigid dog: every bone at its rest length.
+                let d = dogs(1);
+                let r = s.human_root(0.0);
+                let start = r.pos + Vector2::new(r.yaw.cos(), r.yaw.sin()) * 1.0;
+                let t = simulate_dog_with(
+                    &s,
+                    &d[dog],
+                    start,
+                    r.yaw + PI,
+                    10 + i as u64,
+                    &Softness::rigid(),
+                );
+                // Softness changes the landmarks, not what the dog does.
+                assert_eq!(soft.behaviour, t.behaviour);
+                assert_eq!(soft.root, t.root);
                 let k = &t.keypoints;
                 assert!(k.iter().all(|x| x.is_finite()));
                 for f in (0..t.frames()).step_by(5) {
