@@ -6,8 +6,21 @@ use crate::TriError;
 use ipet_core::{Camera, Skeleton};
 use ndarray::ArrayView3;
 
-/// Parameters of [`refine`](super::refine). The defaults need no tuning for 60 fps capture with 2D keypoints of
-/// about 2 px noise; all weights are relative to `w_reproj` (the energy's unit is px²).
+/// Parameters of [`refine`](super::refine). All weights are relative to `w_reproj` (the
+/// energy's unit is px², module documentation "The energy"). By default the three priors
+/// (smoothness, bone lengths, symmetry) take their weights and targets from the clip itself
+/// (module documentation, "Priors from the clip"): with `σ` the clip's pixel noise (px),
+///
+/// ```text
+/// w_smooth[f, j] = smooth_scale   · σ² / q[f, j]                        (px² s³ / m²)
+/// w_b            = rigidity_scale · σ² / (σ_nat,b² + σ_noise,b²)       (px² / m²)
+/// ```
+///
+/// with `q` the spectral density (m²/s³) of the joint's acceleration around frame `f`, and
+/// `σ_nat,b`, `σ_noise,b` (m) the natural and the measurement spread of bone `b`'s length over
+/// the clip. A finite `w_smooth`, `w_bone` or `w_sym` replaces that term's clip weights by one
+/// constant for every joint, bone or pair ([`RefineParams::fixed`]: the priors of earlier
+/// versions).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RefineParams {
     /// Weight of the reprojection term (1/px² per unit score). Default: 1.
@@ -17,20 +30,34 @@ pub struct RefineParams {
     /// keypoint noise).
     pub huber_px: f64,
     /// Weight of the temporal smoothness term `Σ ‖a‖² dt` (px² s³ / m², with `a` the
-    /// acceleration in m/s²). Default: 10, the white-acceleration prior `σ²/q` with σ = 2 px
-    /// keypoint noise and `q` = 0.4 m²/s³ *per view*: with ~10 views per point the data term
-    /// is ~10x stronger, so the effective prior is `q` ≈ 4 m²/s³. Chosen on synthetic sessions
-    /// (`ipet synth`, 60 fps, all categories): 0.2 (the single-view white-noise value) left
-    /// MPJPE at the robust stage's level, 5-20 gave the lowest error (mean 4.5-5.6 mm against
-    /// 5.7-5.9 mm after RTS alone), 100 over-smoothed gallops.
+    /// acceleration in m/s²). Non-finite (the default, NaN): per frame and joint from the clip,
+    /// `smooth_scale · σ² / q[f, j]`. A finite value (negative acts as 0) is used for every
+    /// frame and joint; 10 was the fixed default of earlier versions (on `ipet synth` dogs it
+    /// over-smooths swinging paws: the 95th percentile error rose above the RTS input's).
     pub w_smooth: f64,
-    /// Weight of the bone-length term (px²/m² per bone and frame). Default: 1e5, i.e. a bone
-    /// 6 mm off its clip length costs as much as a 2 px residual in one view (2e5 and 4e4 gave
-    /// MPJPE within 0.2 mm of it on the synthetic sessions).
+    /// Weight of the bone-length term (px²/m² per bone and frame). Non-finite (the default,
+    /// NaN): per bone from the clip, `rigidity_scale · σ² / (σ_nat,b² + σ_noise,b²)`, each bone
+    /// pulled to its own clip median length with a Huber loss (`prior_huber`). A finite value
+    /// (negative acts as 0) gives every bone that weight, a quadratic loss and the symmetric
+    /// clip lengths of [`estimate_bone_lengths`](super::estimate_bone_lengths) as targets; 1e5
+    /// was the fixed default of earlier versions (a bone 6 mm off its length costs as much as a
+    /// 2 px residual in one view).
     pub w_bone: f64,
-    /// Weight of the per-frame left/right bone-length difference (px²/m²). Default: 2e4, i.e. a
-    /// 1.4 cm left/right difference costs as much as a 2 px residual in one view.
+    /// Weight of the per-frame left − right bone-length difference (px²/m²). Non-finite (the
+    /// default, NaN): per symmetric pair from the clip, as `w_bone`, pulled to the clip's median
+    /// difference. A finite value (negative acts as 0): that weight for every pair, quadratic,
+    /// pulled to 0; 2e4 was the fixed default of earlier versions.
     pub w_sym: f64,
+    /// Multiplier (dimensionless) of the clip-estimated smoothness weights. Default: 1 (the
+    /// white-acceleration prior with the clip's own `q`, which makes the energy `2σ²` times the
+    /// negative log posterior).
+    pub smooth_scale: f64,
+    /// Multiplier (dimensionless) of the clip-estimated bone and symmetry weights. Default: 1.
+    pub rigidity_scale: f64,
+    /// Huber threshold of the clip-estimated bone and symmetry terms, in units of each term's
+    /// standard deviation `sqrt(σ_nat² + σ_noise²)` (dimensionless). Non-positive or non-finite
+    /// means quadratic. Default: 2.
+    pub prior_huber: f64,
     /// Levenberg–Marquardt iterations per chunk (each: one preconditioned conjugate-gradient
     /// solve, more if a step is rejected; at most `2 · iterations + 2` solves).
     /// Default: 3 (starting from the polished init, the first iteration does nearly all of the
@@ -42,9 +69,10 @@ pub struct RefineParams {
     /// `chunk / 2`.
     pub overlap: usize,
     /// Polish every point of `init` on its reprojection error before the solve (and estimate
-    /// the bone lengths from the polished points). Default true; the pipeline turns it off
-    /// when `init` comes from the RTS smoother, whose points are already good starting values
-    /// (the polish would only undo the smoothing and cost time).
+    /// the fixed prior's bone lengths from the polished points). Default true; the pipeline
+    /// turns it off when `init` comes from the RTS smoother, whose points are already good
+    /// starting values (the polish would only undo the smoothing and cost time). The clip
+    /// estimates use their own per-frame least-squares copies of the points either way.
     pub polish_init: bool,
 }
 
@@ -53,15 +81,81 @@ impl Default for RefineParams {
         Self {
             w_reproj: 1.0,
             huber_px: 5.0,
-            w_smooth: 10.0,
-            w_bone: 1.0e5,
-            w_sym: 2.0e4,
+            w_smooth: f64::NAN,
+            w_bone: f64::NAN,
+            w_sym: f64::NAN,
+            smooth_scale: 1.0,
+            rigidity_scale: 1.0,
+            prior_huber: 2.0,
             iterations: 3,
             chunk: 120,
             overlap: 20,
             polish_init: true,
         }
     }
+}
+
+impl RefineParams {
+    /// The fixed priors of earlier versions (before the clip estimates): `w_smooth` 10,
+    /// `w_bone` 1e5, `w_sym` 2e4 for every joint, bone and pair.
+    pub fn fixed() -> Self {
+        Self {
+            w_smooth: 10.0,
+            w_bone: 1.0e5,
+            w_sym: 2.0e4,
+            ..Self::default()
+        }
+    }
+}
+
+/// What [`refine`](super::refine) estimated from the clip and used as its priors (module
+/// documentation, "Priors from the clip").
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ClipPriors {
+    /// The pixel noise `σ` (px per axis, for a detection of score 1) the weights are relative
+    /// to; NaN when no point had three views.
+    pub noise_px: f64,
+    /// Per joint the median over the frames of the spectral density `q_j` (m²/s³) of its
+    /// acceleration; NaN with a fixed `w_smooth`.
+    pub motion_q: Vec<f64>,
+    /// Per joint the lag (frames) of the second differences `q_j` was read at; 0 with a fixed
+    /// `w_smooth` or too few frames.
+    pub motion_lag: Vec<usize>,
+    /// Per joint the median over the frames of the smoothness weight used (px² s³ / m²).
+    pub w_smooth: Vec<f64>,
+    /// The bone terms used.
+    pub bones: Vec<LengthPrior>,
+    /// The symmetry terms used (`child` / `parent`: the left bone's, `mirror_child` /
+    /// `mirror_parent`: the right bone's).
+    pub pairs: Vec<LengthPrior>,
+}
+
+/// One bone-length or symmetry term of the energy: `weight · ρ(ℓ − target)`, with `ℓ` the
+/// bone's length (or the left minus the right bone's length) in metres and `ρ` the Huber loss
+/// with threshold `huber` (m; infinite for a quadratic term).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LengthPrior {
+    /// The (left) bone's child joint.
+    pub child: usize,
+    /// The (left) bone's parent joint.
+    pub parent: usize,
+    /// The right bone's child joint (symmetry terms; `child` for bone terms).
+    pub mirror_child: usize,
+    /// The right bone's parent joint (symmetry terms; `parent` for bone terms).
+    pub mirror_parent: usize,
+    /// Target length or left − right difference (m).
+    pub target: f64,
+    /// Natural spread `σ_nat` (m) the clip shows beyond its measurement noise; NaN for fixed
+    /// weights.
+    pub sigma_natural: f64,
+    /// Measurement noise `σ_noise` (m) of one frame's length (difference); NaN for fixed weights.
+    pub sigma_noise: f64,
+    /// Frames the estimate is from (0 for fixed weights).
+    pub frames: usize,
+    /// Weight (px²/m²).
+    pub weight: f64,
+    /// Huber threshold (m), infinite for quadratic.
+    pub huber: f64,
 }
 
 /// Inputs of [`refine`](super::refine).
@@ -94,6 +188,8 @@ pub struct Refined {
     /// Per joint the length (m) of the bone joint → parent estimated from the refined track by
     /// [`estimate_bone_lengths`](super::estimate_bone_lengths): 0 for roots, NaN where never observed.
     pub bone_lengths: Vec<f32>,
+    /// The priors the energy used (estimated from the clip or fixed).
+    pub priors: ClipPriors,
 }
 
 /// Check that `input` is consistent: one observation array per camera, each of shape

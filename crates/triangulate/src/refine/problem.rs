@@ -2,7 +2,7 @@
 //! models of its points, its energy (px², module documentation) and Gauss–Newton normal
 //! equations, and the refresh of the models of points that moved.
 
-use super::data_model::DataModel;
+use super::data_model::{huber, DataModel};
 use super::setup::Ctx;
 use super::views::Sel;
 use crate::banded::BlockPattern;
@@ -26,9 +26,21 @@ const HUBER_REFRESH_FRACTION: f64 = 0.5;
 /// See [`HUBER_REFRESH_FRACTION`].
 const DATA_REFRESH_HUBER_M: f64 = 0.002;
 
+/// A length term's cost `weight · ρ(res)` (px²) with `ρ` the Huber loss of threshold `delta`
+/// (m; `res²` for an infinite one).
+fn prior_cost(weight: f64, res: f64, delta: f64) -> f64 {
+    if res.abs() <= delta {
+        weight * res * res
+    } else {
+        weight * huber(res.abs(), delta).0
+    }
+}
+
 /// The problem of one chunk of frames.
 pub(super) struct ChunkProblem<'c, 'a> {
     pub(super) ctx: &'c Ctx<'a>,
+    /// The chunk's first frame in the clip.
+    f0: usize,
     pub(super) frames: usize,
     /// Per local point `t·J + j`: a variable.
     pub(super) sup: Vec<bool>,
@@ -43,6 +55,7 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
     pub(super) fn new(ctx: &'c Ctx<'a>, range: Range<usize>, sup: Vec<bool>, x0: &[f64]) -> Self {
         let j_n = ctx.joints;
         let frames = range.len();
+        let f0 = range.start;
         let mut data = Vec::with_capacity(frames * j_n);
         let mut sel = Vec::new();
         let mut obs = Vec::new();
@@ -70,6 +83,7 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
         start.push(obs.len());
         Self {
             ctx,
+            f0,
             frames,
             sup,
             data,
@@ -137,6 +151,11 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
         Vector3::new(x[i], x[i + 1], x[i + 2])
     }
 
+    /// The smoothness weight (px²/m²) of the second difference centred at local frame `t`.
+    fn s2(&self, t: usize, j: usize) -> f64 {
+        self.ctx.s2[[self.f0 + t, j]]
+    }
+
     pub(super) fn sup3(&self, t: usize, j: usize) -> bool {
         self.sup[t * self.ctx.joints + j]
     }
@@ -155,20 +174,23 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                 e += self.data[t * jn + j].eval(&p).0;
                 if t >= 1 && t + 1 < self.frames && self.sup3(t - 1, j) && self.sup3(t + 1, j) {
                     let d = self.pt(x, t + 1, j) - 2.0 * p + self.pt(x, t - 1, j);
-                    e += ctx.s2 * d.norm_squared();
+                    e += self.s2(t, j) * d.norm_squared();
                 }
             }
-            for &(c, p, l) in &ctx.bones {
+            for b in &ctx.bones {
+                let (c, p) = (b.child, b.parent);
                 if self.sup3(t, c) && self.sup3(t, p) {
-                    let d = (self.pt(x, t, c) - self.pt(x, t, p)).norm() - l;
-                    e += ctx.params.w_bone * d * d;
+                    let d = (self.pt(x, t, c) - self.pt(x, t, p)).norm() - b.target;
+                    e += prior_cost(b.weight, d, b.huber);
                 }
             }
-            for &(l, pl, r, pr) in &ctx.sym {
+            for b in &ctx.sym {
+                let (l, pl, r, pr) = (b.child, b.parent, b.mirror_child, b.mirror_parent);
                 if self.sup3(t, l) && self.sup3(t, pl) && self.sup3(t, r) && self.sup3(t, pr) {
                     let d = (self.pt(x, t, l) - self.pt(x, t, pl)).norm()
-                        - (self.pt(x, t, r) - self.pt(x, t, pr)).norm();
-                    e += ctx.params.w_sym * d * d;
+                        - (self.pt(x, t, r) - self.pt(x, t, pr)).norm()
+                        - b.target;
+                    e += prior_cost(b.weight, d, b.huber);
                 }
             }
         }
@@ -179,11 +201,11 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
     /// block (t, t−1), `d2[t]` of (t, t−2).
     pub(super) fn smooth_bands(&self) -> (Vec<Array1<f64>>, Vec<Array1<f64>>) {
         let n = self.n();
-        let s2 = self.ctx.s2;
         let mut d1 = vec![Array1::zeros(n); self.frames];
         let mut d2 = vec![Array1::zeros(n); self.frames];
         for t in 1..self.frames.saturating_sub(1) {
             for j in 0..self.ctx.joints {
+                let s2 = self.s2(t, j);
                 if self.sup3(t - 1, j) && self.sup3(t, j) && self.sup3(t + 1, j) {
                     for a in 0..3 {
                         d1[t][3 * j + a] -= 2.0 * s2;
@@ -208,7 +230,6 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
     ) -> f64 {
         let ctx = self.ctx;
         let jn = ctx.joints;
-        let s2 = ctx.s2;
         let mut e = 0.0;
         g.iter_mut().for_each(|v| *v = 0.0);
         for (t, ht) in h.iter_mut().enumerate() {
@@ -240,6 +261,7 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                     {
                         continue;
                     }
+                    let s2 = self.s2(centre, j);
                     let d = self.pt(x, centre + 1, j) - 2.0 * self.pt(x, centre, j)
                         + self.pt(x, centre - 1, j);
                     if centre == t {
@@ -252,7 +274,8 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                     }
                 }
             }
-            for &(c, p, l) in &ctx.bones {
+            for b in &ctx.bones {
+                let (c, p, l) = (b.child, b.parent, b.target);
                 if !(self.sup3(t, c) && self.sup3(t, p)) {
                     continue;
                 }
@@ -262,19 +285,26 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                     continue;
                 }
                 let u = d / len;
-                let w = ctx.params.w_bone;
-                e += w * (len - l) * (len - l);
+                let res = len - l;
+                e += prior_cost(b.weight, res, b.huber);
+                let w = b.weight * huber(res.abs(), b.huber).1;
                 let uu = u * u.transpose() * w;
                 ht[pat.at(c, c)] += uu;
                 ht[pat.at(p, p)] += uu;
                 pat.add(ht, c.min(p), c.max(p), &(-uu));
-                let gr = u * (w * (len - l));
+                let gr = u * (w * res);
                 for a in 0..3 {
                     gt[3 * c + a] += gr[a];
                     gt[3 * p + a] -= gr[a];
                 }
             }
-            for &(l, pl, r, pr) in &ctx.sym {
+            for term in &ctx.sym {
+                let (l, pl, r, pr) = (
+                    term.child,
+                    term.parent,
+                    term.mirror_child,
+                    term.mirror_parent,
+                );
                 if !(self.sup3(t, l) && self.sup3(t, pl) && self.sup3(t, r) && self.sup3(t, pr)) {
                     continue;
                 }
@@ -285,9 +315,9 @@ impl<'c, 'a> ChunkProblem<'c, 'a> {
                     continue;
                 }
                 let (ul, ur) = (dl / nl, dr / nr);
-                let res = nl - nr;
-                let w = ctx.params.w_sym;
-                e += w * res * res;
+                let res = nl - nr - term.target;
+                e += prior_cost(term.weight, res, term.huber);
+                let w = term.weight * huber(res.abs(), term.huber).1;
                 let rows = [(l, ul), (pl, -ul), (r, -ur), (pr, ur)];
                 for &(a, ja) in &rows {
                     for &(b, jb) in &rows {

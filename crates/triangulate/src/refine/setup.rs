@@ -4,10 +4,11 @@
 
 use super::point_of;
 use super::views::Views;
-use super::{RefineInput, RefineParams};
+use super::{ClipPriors, LengthPrior, RefineInput, RefineParams};
 use crate::banded::BlockPattern;
 use crate::track::Track3d;
 use ipet_core::{Camera, Skeleton};
+use ndarray::Array2;
 
 /// Median of a non-empty slice (mean of the two middle values for even lengths).
 fn median(v: &mut [f64]) -> f64 {
@@ -72,71 +73,85 @@ pub fn estimate_bone_lengths(track: &Track3d, skeleton: &Skeleton) -> Vec<f32> {
     length.iter().map(|&v| v as f32).collect()
 }
 
+/// The skeleton's bones `(child, parent)` and symmetric pairs `[left child, left parent, right
+/// child, right parent]` whose joints are all within `joints`.
+pub(super) fn terms(skeleton: &Skeleton, joints: usize) -> (Vec<(usize, usize)>, Vec<[usize; 4]>) {
+    let in_range = |j: usize| j < joints;
+    let bones = skeleton
+        .bones()
+        .into_iter()
+        .filter(|&(c, p)| in_range(c) && in_range(p))
+        .collect();
+    let pairs = skeleton
+        .symmetric_bones()
+        .into_iter()
+        .filter_map(|(l, r)| {
+            let pl = skeleton.parents.get(l).copied().flatten()?;
+            let pr = skeleton.parents.get(r).copied().flatten()?;
+            let q = [l, pl, r, pr];
+            q.iter().all(|&j| in_range(j)).then_some(q)
+        })
+        .collect();
+    (bones, pairs)
+}
+
 /// Shared, read-only context of the chunk solves.
 pub(super) struct Ctx<'a> {
     pub(super) cams: &'a [Camera],
     pub(super) views: Views<'a>,
     pub(super) joints: usize,
-    /// (child, parent, length m) for bones with a finite positive length.
-    pub(super) bones: Vec<(usize, usize, f64)>,
-    /// (left child, left parent, right child, right parent) of symmetric bones.
-    pub(super) sym: Vec<(usize, usize, usize, usize)>,
+    /// The bone terms (`child`, `parent`, `target`, `weight`, `huber`).
+    pub(super) bones: Vec<LengthPrior>,
+    /// The symmetry terms (left `child`/`parent`, right `mirror_child`/`mirror_parent`).
+    pub(super) sym: Vec<LengthPrior>,
     pub(super) params: RefineParams,
     /// Huber threshold (px), infinite for least squares.
     pub(super) delta: f64,
-    /// Smoothness weight per squared second difference: `w_smooth · fps³` (px²/m²).
-    pub(super) s2: f64,
+    /// Per frame and joint the smoothness weight per squared second difference centred there:
+    /// `w_smooth[f, j] · fps³` (px²/m²), (F, J).
+    pub(super) s2: Array2<f64>,
     /// The 3 x 3 blocks of a frame's normal matrix the bone and symmetry terms fill.
     pub(super) pattern: BlockPattern,
 }
 
 impl<'a> Ctx<'a> {
     /// The context of `input`'s solve: `views` selects the observations, `delta` is the Huber
-    /// threshold (px, infinite for least squares), `lengths` the bone lengths (m, per joint).
+    /// threshold (px, infinite for least squares), `priors` the bone and symmetry terms,
+    /// `w_smooth` the (F, J) smoothness weights (px² s³ / m²).
     pub(super) fn new(
         input: &RefineInput<'a>,
         params: &RefineParams,
         views: Views<'a>,
         delta: f64,
-        lengths: &[f32],
+        priors: &ClipPriors,
+        w_smooth: &Array2<f64>,
     ) -> Self {
         let joints = input.init.joints();
-        let in_range = |j: usize| j < joints;
-        let bones: Vec<(usize, usize, f64)> = input
-            .skeleton
-            .bones()
-            .into_iter()
-            .filter(|&(c, p)| in_range(c) && in_range(p))
-            .filter_map(|(c, p)| {
-                let l = lengths[c] as f64;
-                (l.is_finite() && l > 0.0).then_some((c, p, l))
-            })
+        let bones: Vec<LengthPrior> = priors
+            .bones
+            .iter()
+            .filter(|b| b.weight > 0.0)
+            .copied()
             .collect();
-        let sym: Vec<(usize, usize, usize, usize)> = input
-            .skeleton
-            .symmetric_bones()
-            .into_iter()
-            .filter_map(|(l, r)| {
-                let pl = input.skeleton.parents[l]?;
-                let pr = input.skeleton.parents[r]?;
-                [l, pl, r, pr]
-                    .iter()
-                    .all(|&j| in_range(j))
-                    .then_some((l, pl, r, pr))
-            })
+        let sym: Vec<LengthPrior> = priors
+            .pairs
+            .iter()
+            .filter(|b| b.weight > 0.0)
+            .copied()
             .collect();
         let pattern = BlockPattern::new(
             joints,
             bones
                 .iter()
-                .map(|&(c, p, _)| (c, p))
-                .chain(sym.iter().flat_map(|&(l, pl, r, pr)| {
-                    let q = [l, pl, r, pr];
+                .map(|b| (b.child, b.parent))
+                .chain(sym.iter().flat_map(|b| {
+                    let q = [b.child, b.parent, b.mirror_child, b.mirror_parent];
                     q.into_iter().flat_map(move |a| {
-                        q.into_iter().filter(move |&b| a <= b).map(move |b| (a, b))
+                        q.into_iter().filter(move |&c| a <= c).map(move |c| (a, c))
                     })
                 })),
         );
+        let fps3 = input.fps.powi(3);
         Ctx {
             pattern,
             cams: input.cameras,
@@ -146,7 +161,7 @@ impl<'a> Ctx<'a> {
             sym,
             params: params.clone(),
             delta,
-            s2: params.w_smooth * input.fps.powi(3),
+            s2: w_smooth.mapv(|w| w * fps3),
         }
     }
 }

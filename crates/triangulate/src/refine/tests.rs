@@ -1,5 +1,6 @@
-//! Tests of the refine stage: bone lengths, chunking, the reprojection model, and refinement
-//! of simulated dog sessions (12 cameras, 2 px noise) against ground truth.
+//! Tests of the refine stage: bone lengths, chunking, the reprojection model, the priors from
+//! the clip, and refinement of simulated dog sessions (12 cameras, 2 px noise; the default,
+//! non-rigid synthetic dog unless said otherwise) against ground truth.
 
 use super::data_model::DataModel;
 use super::views::Sel;
@@ -11,6 +12,7 @@ use ndarray::{Array3, ArrayView3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+use synth::dog::Softness;
 
 const FPS: f64 = 60.0;
 
@@ -56,11 +58,16 @@ struct Scene {
 }
 
 fn scene(frames: usize, seed: u64) -> Scene {
+    scene_with(frames, seed, &Softness::default())
+}
+
+/// [`scene`] with the dog's non-rigidity `soft` (the default dog is non-rigid).
+fn scene_with(frames: usize, seed: u64, soft: &Softness) -> Scene {
     let dogs = synth::population::dogs(1);
     let dog = &dogs[6];
     let humans = synth::population::humans(1);
     let script = synth::plan::draw_script(Category::FreeForm, dog, &humans[0], FPS, frames, seed);
-    let sim = synth::dog::simulate_dog(&script, dog, Vector2::new(0.3, -0.2), 0.4, seed);
+    let sim = synth::dog::simulate_dog_with(&script, dog, Vector2::new(0.3, -0.2), 0.4, seed, soft);
     let j_n = 20;
     let gt = sim.keypoints.mapv(|v| v as f64);
     let cams = rig();
@@ -305,6 +312,13 @@ fn data_model_matches_the_reprojection_energy_near_its_start() {
     }
 }
 
+/// The ground truth as a track.
+fn gt_track(s: &Scene) -> Track3d {
+    let mut t = s.init.clone();
+    t.points = s.gt.mapv(|v| v as f32);
+    t
+}
+
 #[test]
 fn refine_improves_noisy_init_bones_and_symmetry() {
     let s = scene(600, 21);
@@ -312,6 +326,12 @@ fn refine_improves_noisy_init_bones_and_symmetry() {
     let (e0, e1) = (mpjpe(&s.init, &s.gt), mpjpe(&r.track, &s.gt));
     let (b0, b1) = (bone_std(&s.init), bone_std(&r.track));
     let (d0, d1) = (sym_diff(&s.init), sym_diff(&r.track));
+    let g = gt_track(&s);
+    println!(
+        "ground truth (non-rigid dog): bone-length std {:.2} mm, left/right difference {:.2} mm",
+        bone_std(&g) * 1e3,
+        sym_diff(&g) * 1e3
+    );
     println!(
         "MPJPE init {:.2} mm -> refined {:.2} mm",
         e0 * 1e3,
@@ -526,5 +546,155 @@ fn refine_leaves_unsupported_frames_nan() {
         for j in 0..20 {
             assert!(r.track.has(f, j));
         }
+    }
+}
+
+#[test]
+fn clip_priors_find_the_noise_the_motion_and_which_bones_flex() {
+    use ipet_core::skeleton::dog;
+    let sk = Skeleton::dog();
+    let prior_of = |r: &Refined, c: usize| *r.priors.bones.iter().find(|b| b.child == c).unwrap();
+    let distal = [
+        dog::L_F_ELBOW,
+        dog::R_F_ELBOW,
+        dog::L_B_ELBOW,
+        dog::R_B_ELBOW,
+        dog::L_F_PAW,
+        dog::R_F_PAW,
+        dog::L_B_PAW,
+        dog::R_B_PAW,
+    ];
+    for (name, soft) in [("soft", Softness::default()), ("rigid", Softness::rigid())] {
+        let s = scene_with(600, 21, &soft);
+        let r = run(&s, &s.init, &s.obs, &RefineParams::default());
+        let p = &r.priors;
+        // The scene's detections have 2 px noise per axis and scores uniform in 0.6..1: the
+        // score-weighted residual `s r²` has the lower quartile of 0.8 · (2 px)² χ²₂ nearly.
+        println!("{name}: pixel noise {:.2} px", p.noise_px);
+        assert!(p.noise_px > 1.5 && p.noise_px < 2.2, "{}", p.noise_px);
+        assert_eq!(p.bones.len(), sk.bones().len());
+        assert_eq!(p.pairs.len(), sk.symmetric_bones().len());
+        for b in &p.bones {
+            println!(
+                "  {:>9}: L {:6.1} mm, natural {:5.2} mm, noise {:4.2} mm, w {:.2e}",
+                ipet_core::skeleton::DOG_JOINTS[b.child],
+                b.target * 1e3,
+                b.sigma_natural * 1e3,
+                b.sigma_noise * 1e3,
+                b.weight
+            );
+            // The noise model: a bone's noise is that of its two ends, a few mm at 12 views.
+            assert!(b.sigma_noise > 5e-4 && b.sigma_noise < 5e-3, "{b:?}");
+            assert!(b.weight > 0.0 && b.huber > 0.0);
+        }
+        let neck = prior_of(&r, dog::THROAT);
+        let worst_distal = distal
+            .iter()
+            .map(|&c| prior_of(&r, c).sigma_natural)
+            .fold(0.0, f64::max);
+        if name == "soft" {
+            // The flexing neck is found soft, the distal limb segments near-rigid.
+            assert!(
+                neck.sigma_natural > 3.0 * worst_distal.max(1e-3),
+                "neck {neck:?}, distal {worst_distal}"
+            );
+            assert!(neck.weight < 0.5 * prior_of(&r, dog::L_F_PAW).weight);
+        } else {
+            assert!(neck.sigma_natural < 2e-3, "{neck:?}");
+            assert!(
+                p.bones.iter().all(|b| b.sigma_natural < 2.5e-3),
+                "{:?}",
+                p.bones
+            );
+        }
+        // (The MAD of 600 lengths has ~7 % sampling error, so a rigid bone's natural spread
+        // reads up to ~1.5 mm against 3 mm of noise.)
+        assert!(worst_distal < 2e-3, "{name}: distal {worst_distal}");
+        // Motion: the swinging paws move more than the withers; weights follow.
+        let q = |j: usize| p.motion_q[j];
+        println!(
+            "  q: withers {:.2}, throat {:.2}, paws {:.2} {:.2} {:.2} {:.2} m²/s³",
+            q(dog::WITHERS),
+            q(dog::THROAT),
+            q(dog::L_F_PAW),
+            q(dog::R_F_PAW),
+            q(dog::L_B_PAW),
+            q(dog::R_B_PAW)
+        );
+        for paw in [dog::L_F_PAW, dog::R_F_PAW, dog::L_B_PAW, dog::R_B_PAW] {
+            assert!(q(paw) > q(dog::WITHERS), "{name}: paw {paw} q {}", q(paw));
+            assert!(p.w_smooth[paw] < p.w_smooth[dog::WITHERS]);
+            assert!(p.motion_lag[paw] >= 1);
+        }
+    }
+}
+
+#[test]
+fn fixed_weights_give_the_fixed_priors() {
+    let s = scene(200, 3);
+    let r = run(&s, &s.init, &s.obs, &RefineParams::fixed());
+    let p = &r.priors;
+    assert!(p.noise_px.is_nan());
+    assert!(p.w_smooth.iter().all(|&w| w == 10.0));
+    assert!(p.motion_q.iter().all(|q| q.is_nan()));
+    let sk = Skeleton::dog();
+    assert_eq!(p.bones.len(), sk.bones().len());
+    for b in &p.bones {
+        assert_eq!((b.weight, b.huber), (1e5, f64::INFINITY));
+        assert_eq!(b.frames, 0);
+    }
+    // Symmetric targets: left and right bones share their length.
+    for (l, rr) in sk.symmetric_bones() {
+        let t = |c: usize| p.bones.iter().find(|b| b.child == c).unwrap().target;
+        assert_eq!(t(l), t(rr));
+    }
+    for q in &p.pairs {
+        assert_eq!((q.weight, q.target, q.huber), (2e4, 0.0, f64::INFINITY));
+    }
+    // One fixed term, the others from the clip.
+    let mixed = run(
+        &s,
+        &s.init,
+        &s.obs,
+        &RefineParams {
+            w_bone: 3e4,
+            ..RefineParams::default()
+        },
+    );
+    assert!(mixed.priors.noise_px.is_finite());
+    assert!(mixed.priors.bones.iter().all(|b| b.weight == 3e4));
+    assert!(mixed.priors.pairs.iter().all(|b| b.frames > 0));
+    assert!(mixed
+        .priors
+        .w_smooth
+        .iter()
+        .all(|w| w.is_finite() && *w > 0.0));
+}
+
+#[test]
+fn refine_on_a_rigid_dog_holds_its_bones() {
+    let s = scene_with(600, 21, &Softness::rigid());
+    let g = gt_track(&s);
+    assert!(bone_std(&g) < 1e-4);
+    for (name, params) in [
+        ("clip", RefineParams::default()),
+        ("fixed", RefineParams::fixed()),
+    ] {
+        let r = run(&s, &s.init, &s.obs, &params);
+        let (e1, b1, d1) = (
+            mpjpe(&r.track, &s.gt),
+            bone_std(&r.track),
+            sym_diff(&r.track),
+        );
+        println!(
+            "rigid dog, {name} priors: MPJPE {:.2} mm, bone-length std {:.2} mm, left/right {:.2} mm",
+            e1 * 1e3,
+            b1 * 1e3,
+            d1 * 1e3
+        );
+        assert!(
+            e1 < 0.005 && b1 < 0.002 && d1 < 0.0015,
+            "{name}: {e1} {b1} {d1}"
+        );
     }
 }
