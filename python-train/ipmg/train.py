@@ -370,9 +370,14 @@ def train_gpt(
     g = model_config(cfg).gpt
     gpt = sysm.gpt
     if gpt.code_embeddings:
-        gpt.set_code_vectors(
-            {k: getattr(sysm, "petvae" if k == "pet" else k).vq.embed for k in KINDS}
-        )
+        # tokenizers without a VQ codebook (the k-means pet tokenizer of "w/o PetVAE") give
+        # their codes learned embeddings only
+        books = {}
+        for k in KINDS:
+            vq = getattr(getattr(sysm, "petvae" if k == "pet" else k), "vq", None)
+            if vq is not None:
+                books[k] = vq.embed
+        gpt.set_code_vectors(books)
     model = dist.wrap(GPTLoss(gpt).to(device))
     decay = [p for n, p in gpt.named_parameters() if p.ndim >= 2 and "pos" not in n]
     no_decay = [p for n, p in gpt.named_parameters() if not (p.ndim >= 2 and "pos" not in n)]

@@ -260,11 +260,17 @@ class IPMG(nn.Module):
     @torch.no_grad()
     def set_code_vectors(self, codebooks: dict[str, torch.Tensor]) -> None:
         """Codebooks (V_kind, D_kind) of ``hand``, ``body``, ``transl``, ``pet`` -> the code
-        vectors of the embeddings, centred and scaled to unit mean spread per vocabulary."""
+        vectors of the embeddings, centred and scaled to unit mean spread per vocabulary. A
+        vocabulary missing from ``codebooks`` (or of another shape) gets zero vectors: its
+        codes keep their learned embeddings only."""
         for kind in KINDS:
-            e = codebooks[kind].to(self.tok.weight)
-            e = e - e.mean(0)
-            getattr(self, f"code_vec_{kind}").copy_(e / e.std().clamp_min(1e-6))
+            buf = getattr(self, f"code_vec_{kind}")
+            e = codebooks.get(kind)
+            if e is None or tuple(e.shape) != tuple(buf.shape):
+                buf.zero_()
+                continue
+            e = e.to(buf) - e.to(buf).mean(0)
+            buf.copy_(e / e.std().clamp_min(1e-6))
 
     def embedding_table(self) -> torch.Tensor:
         """The (V, C) token embeddings: per-id embeddings, plus the projected code vectors
