@@ -328,6 +328,14 @@ fn before_after_table() {
             if std::env::var("IPET_REFINE_PRIORS").is_ok() {
                 print_priors(&s, &mine);
             }
+            if let Some(reps) = env_f("IPET_REFINE_TIMING") {
+                let t = |p: &RefineParams| time_refine(&s, p, reps as usize);
+                println!(
+                    "  refine alone, fastest of {reps}: fixed {:.3} s, clip {:.3} s",
+                    t(&fixed_prior()),
+                    t(&mine)
+                );
+            }
             if std::env::var("IPET_REFINE_JOINTS").is_ok() {
                 let gt = gt_keypoints(&s);
                 let load = |n: &str| {
@@ -398,6 +406,33 @@ fn load_track(p: &Path) -> Track3d {
         .into_dimensionality()
         .unwrap();
     t
+}
+
+/// The fastest of `reps` refines (s) of session `s`'s RTS track (`rts.npz` of [`run`]).
+fn time_refine(s: &Path, params: &RefineParams, reps: usize) -> f64 {
+    let sk = Skeleton::dog();
+    let (info, calib, dets, _) = triangulate::pipeline::load_inputs(s, &sk, true).unwrap();
+    let init = load_track(&s.join("rts.npz"));
+    let views: Vec<_> = dets.iter().map(|d| d.view()).collect();
+    let input = triangulate::refine::RefineInput {
+        cameras: &calib.cameras,
+        observations: &views,
+        skeleton: &sk,
+        init: &init,
+        fps: info.fps,
+    };
+    let params = RefineParams {
+        polish_init: false,
+        ..params.clone()
+    };
+    (0..reps.max(1))
+        .map(|_| {
+            let t = std::time::Instant::now();
+            let r = triangulate::refine::refine(&input, &params);
+            assert!(r.track.frames() > 0);
+            t.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// What the refine estimates from session `s`'s RTS track (`rts.npz` of [`run`]).
