@@ -45,8 +45,12 @@
 //! `ρ`, `L_b` from [`estimate_bone_lengths`], `D_lr = 0`). The estimates are read from *raw*
 //! points: every point of `init` with at least two selected views moved by one Gauss–Newton
 //! step onto its per-frame least-squares position, with its per-axis variance `σ² h[f,j]`
-//! (`h` = trace of `(Σ s JᵀJ)⁻¹` / 3, m²/px², from the 2 x 3 projection Jacobians `J`). The raw
-//! points' errors are independent from frame to frame, which the RTS input's are not.
+//! (`h` = trace of `(Σ s JᵀJ)⁻¹` / 3, m²/px², from the 2 x 3 projection Jacobians `J`). A raw
+//! point carries only its own frame's detection errors, not the smoother's lag and blur; the
+//! estimates below treat those errors as independent from frame to frame. Where a detector's
+//! errors persist over frames (as `ipet synth`'s do, over ~12 frames), part of them cancels in
+//! the second differences, so `q` comes out somewhat low (more smoothing) at joints whose
+//! motion is near the noise; the bone spreads are not affected (they use one frame at a time).
 //!
 //! 1. **Pixel noise** `σ` (px): the scaled squared residuals `s r² / (1 − 3/(2n))` of the views
 //!    of raw points with `n >= 3` views are `σ² χ²₂`; `σ²` is their lower quartile over
