@@ -76,6 +76,10 @@ pub fn verify_files(bundle: &Path, man: &Manifest, names: &[String]) -> Result<(
     let mut new_lines = Vec::new();
     for name in names {
         let path = bundle.join(name);
+        if !path.exists() {
+            // a missing file: the backend that opens it says so, with its own hint
+            continue;
+        }
         let Some(want) = man.files.get(name) else {
             return Err(GenError::bundle(
                 &manifest,

@@ -183,8 +183,17 @@ fn copy_bundle(dst: &Path) -> PathBuf {
     d
 }
 
+/// The error of opening `dir`; the manifest's hashes are first set to the files' own (as a
+/// re-export would), so the checks behind the SHA-256 check are what is tested.
 fn open_err(dir: &Path, man: &Manifest) -> String {
-    let e = tch(dir, man)
+    let mut man = man.clone();
+    for (name, sha) in man.files.iter_mut() {
+        let p = dir.join(name);
+        if p.exists() {
+            *sha = ipmg_infer::verify::sha256_file(&p).unwrap();
+        }
+    }
+    let e = tch(dir, &man)
         .expect_err("a broken bundle must not open")
         .to_string();
     assert_eq!(e.lines().count(), 1, "one line: {e:?}");
@@ -199,8 +208,12 @@ fn broken_torchscript_files_give_one_line_errors() {
     let step = d.join("gpt_step.ts");
     let good = std::fs::read(&step).unwrap();
 
-    // garbage bytes
+    // garbage bytes: refused by the manifest's SHA-256 first, then (hashes updated) by libtorch
     std::fs::write(&step, b"this is not a TorchScript archive").unwrap();
+    let e = tch(&d, &man)
+        .expect_err("a damaged bundle must not open")
+        .to_string();
+    assert!(e.contains("gpt_step.ts") && e.contains("SHA-256"), "{e}");
     let e = open_err(&d, &man);
     assert!(e.starts_with(&step.display().to_string()), "{e}");
     assert!(e.contains("corrupt") && e.contains("re-export"), "{e}");
