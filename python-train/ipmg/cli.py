@@ -46,6 +46,7 @@ def _train(args: argparse.Namespace) -> int:
         device=args.device,
         stages=stages,
         init=args.init,
+        finetune=args.finetune,
         quiet=args.quiet,
     )
     print(json.dumps(metrics.get("tokenizers_val", {}), indent=1))
@@ -110,6 +111,11 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument(
         "--init",
         help="start from this run folder / bundle (e.g. --stages gpt on frozen tokenizers)",
+    )
+    t.add_argument(
+        "--finetune",
+        action="store_true",
+        help="with --init: start the GPT from the init's weights (same architecture)",
     )
     t.add_argument(
         "--set",

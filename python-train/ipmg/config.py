@@ -171,6 +171,17 @@ class GPTConfig:
     # random codes; the targets stay. The model cannot lean on its own past alone (at sampling
     # time that past is its own, imperfect), so it learns to read the human and the audio.
     corrupt: float = 0.0
+    # classifier-free guidance (Ho & Salimans 2022), training side: each window has its human
+    # prefix replaced by BOS tokens and its audio by silence with this probability, so one
+    # model is also the unconditional dog-motion LM
+    cond_drop: float = 0.0
+    # sampling with guidance w: logits l_u + w (l_c - l_u) from the conditional (l_c) and the
+    # null-condition (l_u) pass; 1 = plain conditional sampling (needs cond_drop > 0 when != 1)
+    guidance: float = 1.0
+    # loss weight of the generated tokens whose frames lie in a command's response window
+    # [start, end + 4 s] (session.toml `commands`); 1 = every token alike. The reactions are a
+    # few percent of the tokens, so the plain mean lets copying the dog's past dominate.
+    response_weight: float = 1.0
 
     @property
     def head_dim(self) -> int:
@@ -627,6 +638,13 @@ def validate(cfg: dict) -> None:
         raise ConfigError("`gpt.width` must be divisible by `gpt.heads`")
     if not 0.0 <= float(cfg["gpt"]["corrupt"]) < 1.0:
         raise ConfigError(f"`gpt.corrupt` must be in [0, 1), got {cfg['gpt']['corrupt']!r}")
+    for key, lo, hi in (("cond_drop", 0.0, 1.0), ("guidance", 0.0, 20.0)):
+        v = float(cfg["gpt"][key])
+        if not (lo <= v < hi):
+            raise ConfigError(f"`gpt.{key}` must be in [{lo:g}, {hi:g}), got {cfg['gpt'][key]!r}")
+    rw = float(cfg["gpt"]["response_weight"])
+    if not (1.0 <= rw <= 100.0):
+        raise ConfigError(f"`gpt.response_weight` must be in [1, 100], got {rw!r}")
     if cfg["gpt"]["positions"] not in ("absolute", "time"):
         raise ConfigError(
             f'`gpt.positions` must be "absolute" or "time", got {cfg["gpt"]["positions"]!r}'

@@ -475,7 +475,11 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             "max_positions": lay.seq_len,
         },
         "audio": audio,
-        "sampling": {"top_k": mc.gpt.top_k, "temperature": mc.gpt.temperature},
+        "sampling": {
+            "top_k": mc.gpt.top_k,
+            "temperature": mc.gpt.temperature,
+            "guidance": mc.gpt.guidance,
+        },
         "normalisation": norm,
         "models": models,
         "ablation": asdict(mc.ablation),

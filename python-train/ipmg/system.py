@@ -148,18 +148,21 @@ class System(nn.Module):
         temperature: float | None = None,
         seed: int = 0,
         audio: bool = True,
+        guidance: float | None = None,
     ) -> dict[str, np.ndarray]:
         """Sample dog motion for window arrays (numpy, as :func:`ipmg.windows.load_windows`).
 
         Returns numpy arrays with a (B, samples) leading shape: ``pet_codes``/``transl_codes``
         (N,), ``dog`` (T,20,3) canonical, ``dog_world`` (T,20,3) world (when ``origin`` and
         ``heading`` are given), ``transl`` (T,2), ``bones`` (20,). ``audio=False`` feeds
-        silence (the audio-dropout path)."""
+        silence (the audio-dropout path). ``guidance`` (default ``gpt.guidance``): classifier-free
+        guidance weight (:meth:`ipmg.models.gpt.IPMG.sample`)."""
         self.eval()
         dev = next(self.parameters()).device
         g = self.config.gpt
         top_k = g.top_k if top_k is None else top_k
         temperature = g.temperature if temperature is None else temperature
+        guidance = g.guidance if guidance is None else guidance
         a = {k: _t(arrays[k], dev) for k in ("body_rot", "body_pos", "hand_rot", "hand_pos")}
         b = a["body_pos"].shape[0]
         codes = self.human_codes(a)
@@ -178,7 +181,16 @@ class System(nn.Module):
         mel_r = None if mel is None else mel.repeat_interleave(samples, 0)
         gen = torch.Generator(device=dev)
         gen.manual_seed(seed)
-        tc, pc = self.gpt.sample(rep, mel_r, top_k=top_k, temperature=temperature, generator=gen)
+        null = None if mel_r is None else torch.full_like(mel_r, silence_value(self.cfg))
+        tc, pc = self.gpt.sample(
+            rep,
+            mel_r,
+            top_k=top_k,
+            temperature=temperature,
+            generator=gen,
+            guidance=guidance,
+            null_audio=null,
+        )
         size = (
             _t(arrays["bones"], dev).sum(-1).repeat_interleave(samples, 0)
             if "bones" in arrays

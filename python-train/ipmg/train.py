@@ -324,6 +324,35 @@ def encode_all(sysm: System, w: Windows, device: str, batch: int = 64) -> dict[s
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
+def response_token_weights(w: Windows, data: str | Path, weight: float, layout) -> dict:
+    """Loss weights of the generated tokens: ``weight`` for a token any of whose frames lies in
+    a command's response window [start, end + RESPONSE_S] (the session's ``session.toml``
+    commands), 1 elsewhere -> ``token_weight`` (B, Np) and ``token_weight_transl`` (B, Nt)
+    float32."""
+    from .data import load_dataset
+    from .evaluation.reaction import FPS, RESPONSE_S, _session_commands
+
+    ds = load_dataset(data)
+    n, t = w.arrays["mask"].shape
+    frames = np.ones((n, t), np.float32)  # (B, T)
+    cache: dict[str, list[dict]] = {}
+    for i, m in enumerate(w.meta):
+        sid = m["session"]
+        if sid not in cache:
+            cache[sid] = _session_commands(ds.session(sid).root)
+        for c in cache[sid]:
+            a = int(np.floor(float(c["start"]) * FPS)) - int(m["start"])
+            b = int(np.ceil((float(c["end"]) + RESPONSE_S) * FPS)) - int(m["start"])
+            a, b = max(0, a), min(t, b)
+            if a < b:
+                frames[i, a:b] = weight
+    dp, dt = layout.pet_downsampling, layout.transl_downsampling
+    return {
+        "token_weight": frames.reshape(n, -1, dp).max(-1),
+        "token_weight_transl": frames.reshape(n, -1, dt).max(-1),
+    }
+
+
 class GPTLoss(nn.Module):
     def __init__(self, gpt: nn.Module):
         super().__init__()
@@ -403,6 +432,11 @@ def train_gpt(
             c, m, tm = _gpt_batch(
                 codes, use_mel, idx, device, cfg["audio"]["dropout"], rng, silence_value(cfg)
             )
+            if g.cond_drop > 0:
+                null = torch.as_tensor(rng.random(len(idx)) < g.cond_drop, device=device)  # (B,)
+                c["null_prefix"] = null
+                if m is not None:
+                    m[null] = silence_value(cfg)
             with _autocast(device, cfg["train"]["amp"]):
                 loss, parts = model(c, m, tm)
             opt.zero_grad(set_to_none=True)
@@ -462,10 +496,14 @@ def train(
     stages: tuple[str, ...] = STAGES,
     init: str | Path | None = None,
     quiet: bool = False,
+    finetune: bool = False,
 ) -> dict:
     """Train the stages in order into the run folder ``out``; returns the metrics.
 
-    ``init`` starts from an existing run/bundle (e.g. train only ``gpt`` on frozen tokenizers)."""
+    ``init`` starts from an existing run/bundle (e.g. train only ``gpt`` on frozen tokenizers);
+    with ``finetune`` its GPT weights too (the architecture must be the same; training and
+    sampling options such as ``gpt.cond_drop`` may differ), else a fresh GPT when the GPT
+    config differs."""
     dist = Dist(device)
     device = dist.device
     seed_everything(cfg["seed"])  # the same initial model on every rank
@@ -504,11 +542,19 @@ def train(
         same_gpt = sysm.cfg["gpt"] == cfg["gpt"] and sysm.cfg["ablation"] == cfg["ablation"]
         sysm.cfg = cfg
         if "gpt" in stages and not same_gpt:
-            # another GPT (sizes, positions): a fresh one on the init's tokenizers and audio stats
+            # another GPT config: a fresh GPT on the init's tokenizers and audio stats, or
+            # (finetune) the init's GPT weights under the new training / sampling options
             from .models.gpt import IPMG
 
             sysm.gpt = IPMG(sysm.config).to(device)
-            if old_gpt.audio is not None and sysm.gpt.audio is not None:
+            if finetune:
+                try:
+                    sysm.gpt.load_state_dict(old_gpt.state_dict())
+                except RuntimeError as e:
+                    raise ValueError(
+                        f"{init}: --finetune needs the same GPT architecture as the init ({str(e).splitlines()[0]})"
+                    ) from e
+            elif old_gpt.audio is not None and sysm.gpt.audio is not None:
                 sysm.gpt.audio.mean.copy_(old_gpt.audio.mean)
                 sysm.gpt.audio.std.copy_(old_gpt.audio.std)
     else:
@@ -540,6 +586,12 @@ def train(
     if "gpt" in stages:
         ts = time.time()
         codes_tr = encode_all(sysm, tr, device)
+        if model_config(cfg).gpt.response_weight != 1.0:
+            codes_tr.update(
+                response_token_weights(
+                    tr, data, model_config(cfg).gpt.response_weight, sysm.config.layout
+                )
+            )
         last = train_gpt(sysm, codes_tr, tr.arrays["mel"], cfg, device, dist, log)
         metrics["gpt_train"] = last
         metrics["gpt_seconds"] = round(time.time() - ts, 1)

@@ -244,3 +244,79 @@ def test_code_embeddings_follow_the_codebook_and_corruption_spares_prefix_and_ta
     for pos, kind in ((pt, "transl"), (pp, "pet")):  # random codes of their own vocabulary
         new = c[:, pos][changed[:, pos]] - lay.offsets[kind]
         assert int(new.min()) >= 0 and int(new.max()) < lay.sizes[kind]
+
+
+def test_guidance_zero_is_the_null_condition_and_one_is_plain_sampling() -> None:
+    """``l_u + w (l_c - l_u)``: w = 1 samples exactly as without guidance; w = 0 is greedy
+    decoding of the null condition (prefix all BOS, silent audio), step by step by hand."""
+    g, _cfg = _gpt(time_gpt=True)
+    n = g.layout["tokens_per_stream"]
+    gen = torch.Generator().manual_seed(3)
+    codes = {
+        k: torch.randint(0, 32, (2, n), generator=gen) for k in ("hand_left", "hand_right", "body")
+    }
+    mel = torch.randn(2, 401, 80, generator=gen)
+    silence = torch.full_like(mel, -23.0)
+    t1, p1 = g.sample(codes, mel, top_k=1)
+    tw, pw = g.sample(codes, mel, top_k=1, guidance=1.0, null_audio=silence)
+    assert torch.equal(t1, tw) and torch.equal(p1, pw)
+    t0, p0 = g.sample(codes, mel, top_k=1, guidance=0.0, null_audio=silence)
+    lay = g.layout
+    off = lay["offsets"]
+    with torch.no_grad():
+        pre = torch.full((2, lay["prefix_len"] + 1), lay["bos"], dtype=torch.long)
+        ck, cv = g.cross_memory(g.audio(silence))
+        pk, pv = g.empty_past(2)
+        lt, lp, pk, pv = g.step(pre, pk, pv, ck, cv)
+        want_t, want_p = [], []
+        for _ in range(n):
+            c = lt[:, -1].argmax(-1)
+            want_t.append(c)
+            lt, lp, pk, pv = g.step((c + off["transl"])[:, None], pk, pv, ck, cv)
+            c = lp[:, -1].argmax(-1)
+            want_p.append(c)
+            lt, lp, pk, pv = g.step((c + off["pet"])[:, None], pk, pv, ck, cv)
+    assert torch.equal(t0, torch.stack(want_t, 1)) and torch.equal(p0, torch.stack(want_p, 1))
+    _t3, p3 = g.sample(codes, mel, top_k=1, guidance=3.0, null_audio=silence)
+    assert not torch.equal(p3, p1), "a guidance weight of 3 changes greedy decoding"
+    try:
+        g.sample(codes, mel, guidance=2.0)
+    except ValueError as e:
+        assert "null_audio" in str(e)
+    else:
+        raise AssertionError("guided sampling without the silence features must be refused")
+
+
+def test_null_prefix_replaces_only_the_human_tokens_of_flagged_windows() -> None:
+    g, _cfg = _gpt(time_gpt=True)
+    lay = g.layout
+    toks = torch.randint(0, lay["vocab"] - 1, (3, lay["seq_len"]))
+    out = g.nulled(toks, torch.tensor([False, True, False]))
+    p = lay["prefix_len"]
+    assert torch.equal(out[0], toks[0]) and torch.equal(out[2], toks[2])
+    assert bool((out[1, :p] == lay["bos"]).all()) and torch.equal(out[1, p:], toks[1, p:])
+
+
+def test_response_weights_cover_each_command_and_its_response(dataset, monkeypatch) -> None:
+    """Loss weights from the sessions' commands: ``weight`` on the tokens whose frames meet
+    [start, end + 4 s], 1 elsewhere (8 s sessions hold no command: one is given here)."""
+    from ipmg.config import ModelConfig
+    from ipmg.evaluation import reaction
+    from ipmg.train import response_token_weights
+    from ipmg.windows import load_windows
+
+    cmds = [{"word": "sit", "start": 1.0, "end": 1.5}]
+    monkeypatch.setattr(reaction, "_session_commands", lambda root: cmds)
+    cfg = tiny_config()
+    w = load_windows(dataset, "train", 120, 60, "gt")
+    lay = ModelConfig.from_dict(cfg).layout
+    d = lay.pet_downsampling
+    n_pet = 120 // d
+    tw = response_token_weights(w, dataset, 5.0, lay)
+    assert tw["token_weight"].shape == (len(w), n_pet)
+    for i, m in enumerate(w.meta):
+        a = 30 - m["start"]  # frames [30, 165) of the session: 1 s .. 1.5 s + 4 s
+        b = 165 - m["start"]
+        want = np.array([5.0 if j * d < b and (j + 1) * d > a else 1.0 for j in range(n_pet)])
+        np.testing.assert_array_equal(tw["token_weight"][i], want, err_msg=str(m))
+    assert (tw["token_weight"] == 5.0).any()

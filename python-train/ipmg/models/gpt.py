@@ -396,6 +396,8 @@ class IPMG(nn.Module):
         (B, n_pet) marks valid pet tokens; ``codes["token_mask_transl"]`` (B, n_transl) the valid
         translation tokens (default: ``token_mask``, the layouts with equal counts)."""
         tokens = self.full_tokens(codes)  # (B, L)
+        if "null_prefix" in codes:
+            tokens = self.nulled(tokens, codes["null_prefix"])  # (B, L)
         pt, pp = self.layout.generated_positions()
         tau = self.config.gpt.corrupt
         if self.training and tau > 0:
@@ -409,9 +411,14 @@ class IPMG(nn.Module):
         lp_p = lp[:, ip].reshape(-1, lp.shape[-1])  # (B * Np, Vp)
         ce_t = F.cross_entropy(lt_t, codes["transl"].reshape(-1), reduction="none")  # (B * Nt,)
         ce_p = F.cross_entropy(lp_p, codes["pet"].reshape(-1), reduction="none")  # (B * Np,)
+        # loss weights: the mask times the response weights (a weighted mean)
+        lw_p = w_p * codes["token_weight"] if "token_weight" in codes else w_p  # (B, Np)
+        lw_t = (
+            w_t * codes["token_weight_transl"] if "token_weight_transl" in codes else w_t
+        )  # (B, Nt)
+        l_t = (ce_t * lw_t.reshape(-1)).sum() / lw_t.sum().clamp_min(1.0)
+        l_p = (ce_p * lw_p.reshape(-1)).sum() / lw_p.sum().clamp_min(1.0)
         st, sp = w_t.sum().clamp_min(1.0), w_p.sum().clamp_min(1.0)
-        l_t = (ce_t * w_t.reshape(-1)).sum() / st
-        l_p = (ce_p * w_p.reshape(-1)).sum() / sp
         with torch.no_grad():
             acc_p = ((lp[:, ip].argmax(-1) == codes["pet"]).float() * w_p).sum() / sp
             acc_t = ((lt[:, it].argmax(-1) == codes["transl"]).float() * w_t).sum() / st
@@ -421,6 +428,16 @@ class IPMG(nn.Module):
             "acc_pet": acc_p,
             "acc_transl": acc_t,
         }
+
+    def nulled(self, tokens: torch.Tensor, null: torch.Tensor) -> torch.Tensor:
+        """tokens (B, L), null (B,) bool -> a copy whose prefix (human tokens) is all BOS in the
+        rows of ``null``: the null condition of classifier-free guidance."""
+        p = self.prefix_len
+        out = tokens.clone()
+        out[:, :p] = torch.where(
+            null[:, None], torch.full_like(out[:, :p], self.layout.bos), out[:, :p]
+        )
+        return out
 
     def corrupted(self, tokens: torch.Tensor, pt: list[int], pp: list[int], tau: float):
         """tokens (B, L) -> a copy with a fraction ~ U(0, tau) per window of the generated
@@ -444,24 +461,42 @@ class IPMG(nn.Module):
         top_k: int = 50,
         temperature: float = 1.0,
         generator: torch.Generator | None = None,
+        guidance: float = 1.0,
+        null_audio: torch.Tensor | None = None,
     ):
         """KV-cached sampling: returns ``transl`` (B, n_transl) and ``pet`` (B, n_pet) codes
         (local ids), in the layout's order (``generated``, repeated).
 
-        ``top_k = 1`` is greedy decoding (argmax, ties to the lowest id)."""
+        ``top_k = 1`` is greedy decoding (argmax, ties to the lowest id). ``guidance`` w != 1:
+        classifier-free guidance, each step's logits ``l_u + w (l_c - l_u)`` from the
+        conditional batch and a null-condition batch (prefix all BOS, audio ``null_audio``,
+        the silence features; a model trained with ``gpt.cond_drop`` > 0)."""
         off = self.layout.offsets
         order = self.layout.generated
         total = self.layout.n_transl * len(order)
         pre = self.prefix_tokens(codes)  # (B, P + 1)
         b = pre.shape[0]
-        past_k, past_v = self.empty_past(b, pre.device)
+        guided = guidance != 1.0
+        if guided:
+            pre = torch.cat([pre, torch.full_like(pre, self.layout.bos)])  # (2B, P + 1)
+            if self.use_audio:
+                if null_audio is None:
+                    raise ValueError("guided sampling needs null_audio (the silence features)")
+                audio_feats = torch.cat([audio_feats, null_audio])  # (2B, M, F)
+        past_k, past_v = self.empty_past(pre.shape[0], pre.device)
         ck = cv = None
         if self.use_audio:
-            ck, cv = self.cross_memory(self.audio(audio_feats))  # (L, B, H, A, dh) each
-        # logits (B, P + 1, V*), past (L, B, H, P + 1, dh)
+            ck, cv = self.cross_memory(self.audio(audio_feats))  # (L, B', H, A, dh) each
+
+        def mix(lg: torch.Tensor) -> torch.Tensor:  # (B', V) -> (B, V)
+            if not guided:
+                return lg
+            return lg[b:] + guidance * (lg[:b] - lg[b:])
+
+        # logits (B', P + 1, V*), past (L, B', H, P + 1, dh); B' = 2B when guided
         lt, lp, past_k, past_v = self.step(pre, past_k, past_v, ck, cv)
         out_t, out_p = [], []
-        logits = lt[:, -1]  # (B, Vt)
+        logits = mix(lt[:, -1])  # (B, Vt)
         for i in range(total):
             c = sample_logits(logits, top_k, temperature, generator)  # (B,)
             is_t = order[i % len(order)] == "transl"
@@ -469,9 +504,11 @@ class IPMG(nn.Module):
             tok = (c + (off["transl"] if is_t else off["pet"]))[:, None]  # (B, 1)
             if i == total - 1:
                 break
-            lt, lp, past_k, past_v = self.step(tok, past_k, past_v, ck, cv)  # (B, 1, V*)
+            if guided:
+                tok = torch.cat([tok, tok])  # (2B, 1)
+            lt, lp, past_k, past_v = self.step(tok, past_k, past_v, ck, cv)  # (B', 1, V*)
             nxt = order[(i + 1) % len(order)]
-            logits = lt[:, -1] if nxt == "transl" else lp[:, -1]
+            logits = mix(lt[:, -1] if nxt == "transl" else lp[:, -1])
         return torch.stack(out_t, 1), torch.stack(out_p, 1)  # (B, Nt), (B, Np)
 
 
