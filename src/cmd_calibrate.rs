@@ -36,7 +36,7 @@ pub struct RefineArgs {
     #[arg(long, default_value = "60,30,15,10")]
     pub thresholds: String,
     /// Robust loss scale (Cauchy) in pixels.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = crate::args::positive_f64)]
     pub loss_scale: f64,
     /// Key of the correspondences in the npz.
     #[arg(long, default_value = "p2d")]

@@ -37,16 +37,16 @@ pub struct FitArgs {
     #[arg(long)]
     pub no_vertices: bool,
     /// Weight of the temporal term (0 = off).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::args::non_negative_f64)]
     pub temporal_weight: f64,
     /// Weight of the Gaussian pose prior.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::args::non_negative_f64)]
     pub prior_weight: f64,
     /// Also fit the 2D detections of every camera (keypoints2d/ + calibration.toml).
     #[arg(long)]
     pub use_2d: bool,
     /// Frames per second when the session has no session.toml.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = crate::args::fps_f64)]
     pub fps: f64,
     /// Write the model as a SMAL/SMPL-schema npz here and exit (e.g. for the PyTorch reference).
     #[arg(long, value_name = "FILE.npz")]

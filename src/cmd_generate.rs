@@ -35,7 +35,7 @@ pub struct GenerateArgs {
     #[arg(long)]
     pub audio: Option<PathBuf>,
     /// Frame rate of a human .npz without an `fps` array.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::fps_f64)]
     pub fps: Option<f64>,
     /// Samples generated in one batch.
     #[arg(long, default_value_t = 1)]
@@ -44,8 +44,13 @@ pub struct GenerateArgs {
     #[arg(long, default_value_t = 50)]
     pub top_k: usize,
     /// Sampling temperature.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::args::positive_f32)]
     pub temperature: f32,
+    /// Classifier-free guidance weight: sample from l_u + w (l_c - l_u), amplifying what the
+    /// human and the audio change in the GPT's prediction (1 = none; costs a second batch row
+    /// per sample). Default: the bundle's (manifest `sampling.guidance`).
+    #[arg(long, value_parser = crate::args::non_negative_f32)]
+    pub guidance: Option<f32>,
     /// Seed: the same seed gives identical outputs.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -81,6 +86,15 @@ pub struct GenerateArgs {
 pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
     if a.samples == 0 {
         bail!("--samples must be at least 1");
+    }
+    // every sample is one row of the GPT's batch, with its own KV cache (2 x layers x tokens
+    // x width floats: 9 MB with the paper-size model) and dog track
+    const MAX_SAMPLES: usize = 256;
+    if a.samples > MAX_SAMPLES {
+        bail!(
+            "--samples {}: at most {MAX_SAMPLES} per run (each sample is a row of the GPT batch with its own KV cache); run several times with other --seed values",
+            a.samples
+        );
     }
     if !(a.temperature > 0.0 && a.temperature.is_finite()) {
         bail!("--temperature {} must be a positive number", a.temperature);
@@ -130,6 +144,9 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
             temperature: a.temperature,
             seed: a.seed,
             kv_cache: !a.no_kv_cache,
+            guidance: a
+                .guidance
+                .unwrap_or(man.sampling.map_or(1.0, |s| s.guidance)),
         },
     };
     let bar = crate::progress::bar(quiet, 0, "generate {bar:30} window {pos}/{len} {elapsed}");

@@ -112,13 +112,28 @@ pub struct ImportArgs {
     #[arg(long, value_enum, alias = "openpose")]
     pub keypoints: Option<KeypointsArg>,
     /// Frames per second of the recordings.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = crate::args::fps_f64)]
     pub fps: f64,
     /// OUT may exist: replace the files an import writes there (session.toml,
     /// calibration.toml, keypoints2d/<camera>.npz) and keep everything else (videos, gt/, your
     /// own files). Without it an existing non-empty OUT is refused.
     #[arg(long)]
     pub force: bool,
+    /// Which subject to import when the OpenPose files hold several people per frame: the
+    /// most persistent track (`persistent`, the default: most (frame, camera) detections), the
+    /// `largest` in 3D, `first` (people[0] of every file, no association) or a track number
+    /// as listed by the import (0 = most persistent). Detections are associated across
+    /// cameras by reprojection and over time by 3D distance (docs/FORMATS.md).
+    #[arg(long, default_value = "persistent", value_name = "RULE|N")]
+    pub instance: String,
+    /// Write every associated track as a session of its own: OUT/instance<N>/ (N as listed),
+    /// instead of one subject into OUT.
+    #[arg(long)]
+    pub all_instances: bool,
+    /// Largest reprojection cost of one subject seen from two cameras, as a fraction of its
+    /// on-screen size (bounding-box diagonal) for the association.
+    #[arg(long, default_value_t = 0.1, value_parser = crate::args::positive_f64)]
+    pub assoc_threshold: f64,
     /// Keypoint files, one per camera: CAMERA=PATH (camera names as in the calibration).
     #[arg(required = true, value_name = "CAMERA=PATH")]
     pub inputs: Vec<String>,
@@ -177,6 +192,7 @@ fn read_keypoints(
     a: &ImportArgs,
     path: &Path,
     user_map: bool,
+    associated: Option<&HashMap<PathBuf, import::Keypoints2d>>,
 ) -> Result<(import::Keypoints2d, Option<KeypointSet>, String)> {
     let flag = a.keypoints;
     let given = || "--keypoints".to_string();
@@ -251,23 +267,165 @@ fn read_keypoints(
         }
         Format::Openpose => {
             let folder = OpenPoseFolder::open(path)?;
-            let (kind, set, how) = match flag {
-                Some(KeypointsArg::HandLeft) => (OpenPoseKind::HandLeft, None, String::new()),
-                Some(KeypointsArg::HandRight) => (OpenPoseKind::HandRight, None, String::new()),
-                Some(f) => match f.set() {
-                    Some(s) => (OpenPoseKind::Pose(s), Some(s), given()),
-                    None => bail!("--keypoints {f:?} is not a body keypoint set"),
-                },
-                None => {
-                    let (s, origin) = folder.detect_set()?;
-                    (OpenPoseKind::Pose(s), Some(s), origin.to_string())
-                }
+            let (kind, set, how) = openpose_kind(flag, &folder)?;
+            let kp = match associated.and_then(|m| m.get(path)) {
+                Some(kp) => kp.clone(),
+                // people[0] of each frame (one person per frame, or `--instance first`)
+                None => folder.read(kind, InstancePick::Index(0))?,
             };
-            // people[0] of each frame, as before (multi-person association is not built yet).
-            let kp = folder.read(kind, InstancePick::Index(0))?;
             Ok((kp, set, how))
         }
     }
+}
+
+/// The OpenPose keypoint kind of a folder: `--keypoints`, else detected.
+fn openpose_kind(
+    flag: Option<KeypointsArg>,
+    folder: &OpenPoseFolder,
+) -> Result<(OpenPoseKind, Option<KeypointSet>, String)> {
+    let given = || "--keypoints".to_string();
+    Ok({
+        match flag {
+            Some(KeypointsArg::HandLeft) => (OpenPoseKind::HandLeft, None, String::new()),
+            Some(KeypointsArg::HandRight) => (OpenPoseKind::HandRight, None, String::new()),
+            Some(f) => match f.set() {
+                Some(s) => (OpenPoseKind::Pose(s), Some(s), given()),
+                None => bail!("--keypoints {f:?} is not a body keypoint set"),
+            },
+            None => {
+                let (s, origin) = folder.detect_set()?;
+                (OpenPoseKind::Pose(s), Some(s), origin.to_string())
+            }
+        }
+    })
+}
+
+/// What `--instance` asks for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum InstanceRule {
+    Persistent,
+    Largest,
+    First,
+    Track(usize),
+}
+
+fn instance_rule(v: &str) -> Result<InstanceRule> {
+    Ok(match v {
+        "persistent" => InstanceRule::Persistent,
+        "largest" => InstanceRule::Largest,
+        "first" => InstanceRule::First,
+        n => InstanceRule::Track(n.parse().map_err(|_| {
+            anyhow::anyhow!(
+                "--instance {n}: expected persistent, largest, first or a track number (0, 1, ...)"
+            )
+        })?),
+    })
+}
+
+/// The associated subjects of OpenPose inputs with several people per frame: per track (in
+/// the association's order) the keypoints of each input path, and a report. `None` when every
+/// frame of every camera has at most one person, or with `--instance first`.
+#[allow(clippy::type_complexity)]
+fn associate_openpose(
+    a: &ImportArgs,
+    calib: &Calibration,
+) -> Result<
+    Option<(
+        Vec<HashMap<PathBuf, import::Keypoints2d>>,
+        usize,
+        Vec<String>,
+    )>,
+> {
+    let rule = instance_rule(&a.instance)?;
+    if !matches!(a.format, Format::Openpose) || rule == InstanceRule::First {
+        return Ok(None);
+    }
+    let mut cams = Vec::new();
+    let mut inputs = Vec::new();
+    let mut paths = Vec::new();
+    for spec in &a.inputs {
+        let Some((cam, path)) = spec.split_once('=') else {
+            return Ok(None); // reported by the main loop
+        };
+        let Some(ci) = calib.index_of(cam) else {
+            return Ok(None);
+        };
+        let folder = OpenPoseFolder::open(Path::new(path))?;
+        let (kind, _, _) = openpose_kind(a.keypoints, &folder)?;
+        inputs.push(folder.read_all(kind)?);
+        cams.push(calib.cameras[ci].clone());
+        paths.push(PathBuf::from(path));
+    }
+    let most = inputs.iter().map(import::Instances2d::max_per_frame).max();
+    if most.unwrap_or(0) <= 1 {
+        return Ok(None);
+    }
+    if inputs.len() < 2 {
+        eprintln!(
+            "warning: the OpenPose files hold several people per frame, and one camera cannot tell them apart (association needs 2 or more): people[0] of every file is imported"
+        );
+        return Ok(None);
+    }
+    let sub = Calibration {
+        cameras: cams,
+        metadata: calib.metadata.clone(),
+    };
+    let opts = import::AssocOptions {
+        rel_threshold: a.assoc_threshold,
+        fps: a.fps,
+        ..Default::default()
+    };
+    let assoc = import::associate(&sub, &inputs, &opts)?;
+    if assoc.tracks.is_empty() {
+        bail!(
+            "the OpenPose files hold several people per frame, but no person is seen              consistently by two cameras (reprojection above --assoc-threshold {} of their              size); check the calibration and the camera names, or pass --instance first",
+            a.assoc_threshold
+        );
+    }
+    let chosen = match rule {
+        InstanceRule::Persistent | InstanceRule::First => 0,
+        InstanceRule::Largest => assoc.largest().unwrap_or(0),
+        InstanceRule::Track(n) => {
+            if n >= assoc.tracks.len() {
+                bail!(
+                    "--instance {n}: the association found {} tracks (0..{})",
+                    assoc.tracks.len(),
+                    assoc.tracks.len() - 1
+                );
+            }
+            n
+        }
+    };
+    let mut report = vec![format!(
+        "association: up to {} people per frame; {} tracks (subjects seen by >= 2 cameras)",
+        most.unwrap_or(0),
+        assoc.tracks.len()
+    )];
+    for (i, t) in assoc.tracks.iter().enumerate().take(8) {
+        report.push(format!(
+            "  track {i}: frames {}-{} ({} frames), {} detections, size {:.2}, reprojection median {:.1} px{}",
+            t.frames.first().map_or(0, |f| f.0),
+            t.frames.last().map_or(0, |f| f.0),
+            t.frames.len(),
+            t.detections(),
+            t.size(),
+            t.reproj_px(),
+            if i == chosen && !a.all_instances { "  <- imported" } else { "" }
+        ));
+    }
+    if assoc.tracks.len() > 8 {
+        report.push(format!("  ... {} more", assoc.tracks.len() - 8));
+    }
+    let per_track: Vec<HashMap<PathBuf, import::Keypoints2d>> = (0..assoc.tracks.len())
+        .map(|t| {
+            paths
+                .iter()
+                .cloned()
+                .zip(assoc.keypoints(t, &inputs))
+                .collect()
+        })
+        .collect();
+    Ok(Some((per_track, chosen, report)))
 }
 
 /// Map one camera's keypoints to the skeleton: `--joint-map`, else the keypoint set's shipped
@@ -429,6 +587,46 @@ pub fn run(mut a: ImportArgs, quiet: bool) -> Result<()> {
     } else {
         mapping(a.joint_map.as_deref())?
     };
+    let assoc = associate_openpose(&a, &calib)?;
+    if a.all_instances && assoc.is_none() {
+        bail!(
+            "--all-instances: the inputs hold at most one subject per frame (or --instance \
+             first); import them without it"
+        );
+    }
+    match assoc {
+        None => import_one(&a, &a.out, &calib, &skeleton, map.as_ref(), None, quiet),
+        Some((tracks, chosen, report)) => {
+            if !quiet {
+                for line in &report {
+                    println!("{line}");
+                }
+            }
+            if a.all_instances {
+                for (t, kp) in tracks.iter().enumerate() {
+                    let out = a.out.join(format!("instance{t}"));
+                    import_one(&a, &out, &calib, &skeleton, map.as_ref(), Some(kp), quiet)?;
+                }
+                Ok(())
+            } else {
+                let kp = &tracks[chosen];
+                import_one(&a, &a.out, &calib, &skeleton, map.as_ref(), Some(kp), quiet)
+            }
+        }
+    }
+}
+
+/// Import the inputs (or, for associated OpenPose inputs, the track `associated`) into the
+/// session folder `out`.
+fn import_one(
+    a: &ImportArgs,
+    out: &Path,
+    calib: &Calibration,
+    skeleton: &Skeleton,
+    map: Option<&HashMap<String, String>>,
+    associated: Option<&HashMap<PathBuf, import::Keypoints2d>>,
+    quiet: bool,
+) -> Result<()> {
     let mut per_cam: Vec<(usize, String, Array3<f32>)> = Vec::new();
     // (camera, set, how it was decided) of the first input with a keypoint set.
     let mut chosen: Option<(String, KeypointSet, String)> = None;
@@ -449,7 +647,7 @@ pub fn run(mut a: ImportArgs, quiet: bool) -> Result<()> {
             bail!("`{spec}`: camera `{cam}` given twice");
         }
         let path = Path::new(path);
-        let (kp, set, how) = read_keypoints(&a, path, map.is_some())?;
+        let (kp, set, how) = read_keypoints(a, path, map.is_some(), associated)?;
         if let Some(s) = set {
             match &chosen {
                 Some((first_cam, first, first_how)) if *first != s => bail!(
@@ -461,14 +659,13 @@ pub fn run(mut a: ImportArgs, quiet: bool) -> Result<()> {
                 None => chosen = Some((cam.to_string(), s, how.clone())),
             }
         }
-        let (data, note) =
-            map_to_skeleton(&a, &kp, set, &skeleton, map.as_ref()).with_context(|| {
-                format!(
-                    "{}: joints do not match skeleton `{}`",
-                    path.display(),
-                    skeleton.name
-                )
-            })?;
+        let (data, note) = map_to_skeleton(a, &kp, set, skeleton, map).with_context(|| {
+            format!(
+                "{}: joints do not match skeleton `{}`",
+                path.display(),
+                skeleton.name
+            )
+        })?;
         if map_note.is_none() {
             map_note = Some(note);
         }
@@ -487,13 +684,11 @@ pub fn run(mut a: ImportArgs, quiet: bool) -> Result<()> {
     if frames == 0 {
         bail!("no frames in any input");
     }
-    let id = a
-        .out
+    let id = out
         .file_name()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "session".into());
-    let parent = a
-        .out
+    let parent = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
@@ -537,7 +732,7 @@ pub fn run(mut a: ImportArgs, quiet: bool) -> Result<()> {
         commands: Vec::new(),
     };
     info.write(&paths.session_toml())?;
-    install(&tmp, &a.out)?;
+    install(&tmp, out)?;
     if !quiet {
         if let Some((_, set, how)) = &chosen {
             println!("keypoints: {set} ({how})");
@@ -552,11 +747,11 @@ pub fn run(mut a: ImportArgs, quiet: bool) -> Result<()> {
             frames,
             skeleton.len(),
             skeleton.name,
-            a.out.display()
+            out.display()
         );
         println!(
             "next: ipet triangulate {} --skeleton {}",
-            a.out.display(),
+            out.display(),
             a.skeleton
         );
     }

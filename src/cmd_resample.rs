@@ -14,7 +14,7 @@ pub struct ResampleArgs {
     /// Session folder with sync.toml.
     pub session: PathBuf,
     /// Target frame rate (frames/s; default: sync.toml's output_fps).
-    #[arg(long, value_name = "FPS")]
+    #[arg(long, value_name = "FPS", value_parser = crate::args::fps_f64)]
     pub fps: Option<f64>,
     /// Manifest (default: <session>/sync.toml).
     #[arg(long)]
@@ -61,11 +61,24 @@ pub fn run(a: ResampleArgs, quiet: bool) -> Result<()> {
             .join(input.file_name().unwrap_or_else(|| "keypoints2d".as_ref()))
     });
     let mut jobs = Vec::new();
+    let mut missing = Vec::new();
     for c in &m.cameras {
         let f = input.join(format!("{}.npz", c.name));
         if f.is_file() {
             jobs.push((c, f));
+        } else {
+            missing.push(c.name.as_str());
         }
+    }
+    if !jobs.is_empty() && !missing.is_empty() {
+        bail!(
+            "{}: no <camera>.npz for {} of the {} cameras in {} ({}); resample writes all cameras or none: add them, or remove them from the manifest",
+            input.display(),
+            missing.len(),
+            m.cameras.len(),
+            mpath.display(),
+            missing.join(", ")
+        );
     }
     if jobs.is_empty() {
         bail!(
@@ -84,12 +97,15 @@ pub fn run(a: ResampleArgs, quiet: bool) -> Result<()> {
         jobs.len() as u64,
         "{spinner} resample [{bar:30}] {pos}/{len} ({elapsed})",
     );
+    // every camera into a hidden sibling folder, which replaces OUT only when all are written:
+    // a failure or an interruption leaves OUT as it was
+    let tmp = ipet_core::fsutil::partial_dir(&out)?;
     let reports: Vec<_> = jobs
         .par_iter()
         .map(|(c, f)| {
             let r = resample_file(
                 f,
-                &out.join(format!("{}.npz", c.name)),
+                &tmp.join(format!("{}.npz", c.name)),
                 c,
                 target,
                 a.already_trimmed,
@@ -97,8 +113,12 @@ pub fn run(a: ResampleArgs, quiet: bool) -> Result<()> {
             bar.inc(1);
             r.map(|r| (c.name.clone(), r))
         })
-        .collect::<capture_sync::Result<_>>()?;
+        .collect::<capture_sync::Result<_>>()
+        .inspect_err(|_| {
+            let _ = std::fs::remove_dir_all(&tmp);
+        })?;
     bar.finish_and_clear();
+    ipet_core::fsutil::replace_dir(&tmp, &out)?;
     if !quiet {
         for (name, r) in &reports {
             println!(

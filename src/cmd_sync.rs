@@ -39,7 +39,7 @@ pub struct SyncArgs {
     #[arg(long)]
     pub apply: bool,
     /// Output frame rate for --apply and for `ipet resample` (frames/s); stored in sync.toml.
-    #[arg(long, value_name = "FPS")]
+    #[arg(long, value_name = "FPS", value_parser = crate::args::fps_f64)]
     pub fps: Option<f64>,
     /// Manifest to write (default: <path>/sync.toml).
     #[arg(long, short)]
@@ -49,7 +49,7 @@ pub struct SyncArgs {
     #[arg(long, num_args = 2, value_names = ["REFERENCE", "FILE"], conflicts_with_all = ["path", "apply", "ego"])]
     pub audio_align: Option<Vec<PathBuf>>,
     /// Largest offset searched by --audio-align (s; default: any).
-    #[arg(long, value_name = "SECONDS", requires = "audio_align")]
+    #[arg(long, value_name = "SECONDS", requires = "audio_align", value_parser = crate::args::positive_f64)]
     pub max_lag: Option<f64>,
 }
 
@@ -183,12 +183,18 @@ pub fn run(a: SyncArgs, quiet: bool) -> Result<()> {
                 .and_then(|i| report.probes.get(i))
                 .is_some_and(|p| p.audio.is_some())
         };
-        let res = apply::apply(m, &path, &dir, &has_audio, &|name| {
+        // all recordings into a hidden sibling folder that replaces synced/ when complete: an
+        // error or an interruption never leaves a synced/ with some of the videos
+        let tmp = ipet_core::fsutil::partial_dir(&dir)?;
+        let res = apply::apply(m, &path, &tmp, &has_audio, &|name| {
             bar.set_message(name.to_string());
             bar.inc(1);
         });
         bar.finish_and_clear();
-        let (files, warnings) = res?;
+        let (files, warnings) = res.inspect_err(|_| {
+            let _ = std::fs::remove_dir_all(&tmp);
+        })?;
+        ipet_core::fsutil::replace_dir(&tmp, &dir)?;
         for w in warnings {
             eprintln!("warning: {w}");
         }

@@ -14,10 +14,10 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 2)]
     pub sessions: usize,
     /// Seconds per session (the paper: ~60).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = crate::args::positive_f64)]
     pub seconds: f64,
     /// Frames per second.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = crate::args::fps_f64)]
     pub fps: f64,
     /// Master seed; the same seed gives identical files.
     #[arg(long, default_value_t = 0)]
@@ -26,7 +26,7 @@ pub struct SynthArgs {
     #[arg(long)]
     pub videos: bool,
     /// Audio signal-to-noise ratio in dB.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = crate::args::finite_f64)]
     pub snr_db: f64,
     /// Number of capture cameras around the area (the paper: 12).
     #[arg(long, default_value_t = 12)]
@@ -34,9 +34,7 @@ pub struct SynthArgs {
 }
 
 pub fn run(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
-    if !(a.fps > 0.0 && a.fps.is_finite()) {
-        anyhow::bail!("--fps {} must be a positive number", a.fps);
-    }
+    check_size(&a)?;
     let cfg = SynthConfig {
         out: a.out.clone(),
         sessions: a.sessions,
@@ -120,4 +118,38 @@ fn print_summary(s: &DatasetSummary, per_session: bool) {
             println!("{}: {:?}", r.id, r.cameras);
         }
     }
+}
+
+/// Bytes one session writes, measured on `ipet synth` output (60 s at 30 fps, 2 cameras:
+/// 9.4 MB): ground truth ~1.4 kB per frame, each camera's keypoints, observations and mask
+/// ~1.5 kB per frame, audio 32 kB per second (16 kHz, 16-bit).
+fn session_bytes(a: &SynthArgs) -> f64 {
+    let frames = a.seconds * a.fps;
+    frames * (1400.0 + 1500.0 * a.cameras as f64) + a.seconds * 32_000.0
+}
+
+/// Refuse sizes that cannot be written (a session is built in memory, about 3x its files):
+/// at most 8 GiB of files per session, with the estimate in the message.
+fn check_size(a: &SynthArgs) -> Result<()> {
+    const MAX: f64 = 8.0 * 1024.0 * 1024.0 * 1024.0;
+    if a.cameras < 2 || a.cameras > 64 {
+        anyhow::bail!("--cameras {} must be in 2..=64", a.cameras);
+    }
+    if a.sessions == 0 || a.sessions > 100_000 {
+        anyhow::bail!("--sessions {} must be in 1..=100000", a.sessions);
+    }
+    let b = session_bytes(a);
+    if b > MAX {
+        let per_s = b / a.seconds;
+        anyhow::bail!(
+            "--seconds {} x --fps {} x --cameras {}: about {:.1} GB per session (built in memory), more than the {:.0} GB ipet synth allows; at this frame rate and camera count at most {:.0} s per session",
+            a.seconds,
+            a.fps,
+            a.cameras,
+            b / 1e9,
+            MAX / 1e9,
+            MAX / per_s
+        );
+    }
+    Ok(())
 }

@@ -121,13 +121,13 @@ pub struct TriangulateArgs {
     #[arg(long)]
     pub no_masks: bool,
     /// Refine: weight of temporal smoothness (px^2 s^3 / m^2; default from the refine stage).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::non_negative_f64)]
     pub w_smooth: Option<f64>,
     /// Refine: weight of bone-length constancy (px^2 / m^2).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::non_negative_f64)]
     pub w_bone: Option<f64>,
     /// Refine: weight of left/right bone-length symmetry (px^2 / m^2).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::args::non_negative_f64)]
     pub w_sym: Option<f64>,
     /// Refine: Levenberg-Marquardt iterations per chunk (default from the refine stage).
     #[arg(long, value_name = "N")]

@@ -352,19 +352,19 @@ fn import_75_numbers_without_config_is_refused_and_body25_mislabels() {
 
 #[test]
 fn import_raw_pose2sim_folders_and_help() {
-    // The raw detector folders (1-2 people per frame here): people[0] of each frame.
+    // The raw detector folders (1-2 people per frame here): the associated subject.
     let tmp = tempfile::tempdir().unwrap();
     let s = tmp.path().join("raw");
     let o = import(&s, &data(&format!("{TRIAL}/pose")), &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
-        stdout(&o).contains("imported 4 cameras x 3 frames"),
+        stdout(&o).contains("imported 4 cameras x 60 frames"),
         "{}",
         stdout(&o)
     );
     let k = ipet_core::npz::NpzIn::open(&s.join("keypoints2d/cam_02.npz"))
         .unwrap()
-        .f32("body", &[Some(3), Some(24), Some(3)])
+        .f32("body", &[Some(60), Some(24), Some(3)])
         .unwrap();
     assert_eq!(k[[0, smpl::NECK, 0]], 568.23);
 
@@ -574,9 +574,152 @@ fn import_never_deletes_an_existing_folder() {
         "cam_01=x",
     ]);
     assert!(
-        !o.status.success() && stderr(&o).contains("--fps 0 must be a frame rate"),
+        !o.status.success()
+            && stderr(&o).contains(
+                "invalid value '0' for '--fps <FPS>': 0 must be a frame rate in (0, 10000]"
+            ),
         "{}",
         stderr(&o)
     );
     assert!(!z.exists());
+}
+
+/// A copy of the raw detector folders with every file's `people` reversed (the order a
+/// detector lists people in is arbitrary).
+fn reversed_copy(to: &Path) {
+    for c in 1..=4 {
+        let from = data(&format!("{TRIAL}/pose/cam0{c}_json"));
+        let dir = to.join(format!("cam0{c}_json"));
+        std::fs::create_dir_all(&dir).unwrap();
+        for e in std::fs::read_dir(&from).unwrap() {
+            let p = e.unwrap().path();
+            let mut v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+            if let Some(people) = v.get_mut("people").and_then(|p| p.as_array_mut()) {
+                people.reverse();
+            }
+            std::fs::write(dir.join(p.file_name().unwrap()), v.to_string()).unwrap();
+        }
+    }
+}
+
+/// Several people per frame in real detector output: cam01 and cam02 hold the subject and a
+/// false detection in every frame. The association picks the person that Pose2Sim's own person
+/// association kept, in every frame and camera, whatever order the files list people in;
+/// people[0] of reversed files (`--instance first`) takes the wrong one; `--all-instances`
+/// writes each track as a session.
+#[test]
+fn association_keeps_pose2sim_subject_in_any_order() {
+    let tmp = tempfile::tempdir().unwrap();
+    let assoc = tmp.path().join("associated");
+    let o = import(&assoc, &data(&format!("{TRIAL}/pose-associated")), &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rev = tmp.path().join("reversed");
+    reversed_copy(&rev);
+    let raw = tmp.path().join("raw");
+    // the copy has no Config.toml above it: name the set
+    let kp: &[&str] = &["--keypoints", "body25b"];
+    let o = import(&raw, &rev, kp);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(
+        out.contains("association: up to 3 people per frame; 2 tracks"),
+        "{out}"
+    );
+    assert!(out.contains("<- imported"), "{out}");
+    let first = tmp.path().join("first");
+    let o = import(
+        &first,
+        &rev,
+        &["--instance", "first", "--keypoints", "body25b"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    for c in 1..=4 {
+        let cam = format!("cam_0{c}");
+        let want = keypoints2d(&assoc, &cam);
+        let got = keypoints2d(&raw, &cam);
+        let naive = keypoints2d(&first, &cam);
+        let (mut same, mut compared, mut naive_same, mut fragments) = (0, 0, 0, 0);
+        for f in 0..60usize {
+            let w = want.slice(ndarray::s![f, .., ..]);
+            if w.iter().all(|v| v.is_nan() || *v == 0.0) {
+                continue; // Pose2Sim has no detection of the subject here
+            }
+            compared += 1;
+            let eq = |x: &ndarray::ArrayD<f32>| {
+                x.slice(ndarray::s![f, .., ..])
+                    .iter()
+                    .zip(w.iter())
+                    .all(|(a, b)| a == b || (a.is_nan() && b.is_nan()))
+            };
+            if !eq(&got) {
+                // OpenPose split the subject into two detections here (upper and lower body;
+                // cam01 frame 37): Pose2Sim kept one fragment, the association the other. It
+                // must still be the subject: inside the subject's box of the frames around.
+                let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+                for g in [f.saturating_sub(1), (f + 1).min(59)] {
+                    for j in 0..want.shape()[1] {
+                        for k in 0..2 {
+                            let v = want[[g, j, k]];
+                            if v.is_finite() {
+                                lo[k] = lo[k].min(v);
+                                hi[k] = hi[k].max(v);
+                            }
+                        }
+                    }
+                }
+                let inside = (0..got.shape()[1]).all(|j| {
+                    (0..2).all(|k| {
+                        let v = got[[f, j, k]];
+                        let pad = 0.2 * (hi[k] - lo[k]);
+                        !v.is_finite() || (v >= lo[k] - pad && v <= hi[k] + pad)
+                    })
+                });
+                assert!(inside, "{cam} frame {f}: another person than the subject");
+                fragments += 1;
+                continue;
+            }
+            same += usize::from(eq(&got));
+            naive_same += usize::from(eq(&naive));
+        }
+        assert!(compared >= 55, "{cam}: {compared}");
+        assert!(
+            fragments <= 1,
+            "{cam}: {fragments} frames with another fragment"
+        );
+        assert_eq!(
+            same + fragments,
+            compared,
+            "{cam}: the associated person in {same} of {compared} frames"
+        );
+        if c <= 2 {
+            assert_eq!(
+                naive_same, 0,
+                "{cam}: people[0] of reversed files is the other person"
+            );
+        }
+    }
+    let all = tmp.path().join("all");
+    let o = import(&all, &rev, &["--all-instances", "--keypoints", "body25b"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(all.join("instance0/session.toml").exists());
+    let k0 = keypoints2d(&all.join("instance0"), "cam_01");
+    let k1 = keypoints2d(&raw, "cam_01");
+    assert!(
+        k0.iter()
+            .zip(k1.iter())
+            .all(|(a, b)| a == b || (a.is_nan() && b.is_nan())),
+        "instance0 is the imported track"
+    );
+    let o = import(
+        &tmp.path().join("bad"),
+        &rev,
+        &["--instance", "7", "--keypoints", "body25b"],
+    );
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--instance 7: the association found"),
+        "{}",
+        stderr(&o)
+    );
 }

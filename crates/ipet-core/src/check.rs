@@ -161,6 +161,23 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
                     ),
                 ));
             }
+            let session_s = info.frames as f64 / info.fps;
+            // the audio must cover the session (within one video frame): the audio features of
+            // `ipet generate` and the clap alignment read it all along
+            if spec.seconds() + 1.0 / info.fps < session_s {
+                return Err(CoreError::field(
+                    &st,
+                    "audio.file",
+                    format!(
+                        "{} holds {:.2} s of audio but the session is {:.2} s ({} frames at {} fps); record or pad the audio to the session's length",
+                        ap.display(),
+                        spec.seconds(),
+                        session_s,
+                        info.frames,
+                        info.fps
+                    ),
+                ));
+            }
             Some(spec.seconds())
         }
         Some(audio) => {

@@ -57,3 +57,86 @@ pub fn write_string_atomic(path: &Path, text: &str) -> Result<()> {
 pub fn read_string(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).map_err(|e| CoreError::io(path, e))
 }
+
+/// The temporary sibling a multi-file output folder is built in: `<parent>/.<name>.partial`
+/// (hidden, so nothing mistakes it for the output). A leftover one of an interrupted run is
+/// removed first.
+pub fn partial_dir(dest: &Path) -> Result<std::path::PathBuf> {
+    let name = dest
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "output".into());
+    let parent = match dest.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => std::path::PathBuf::from("."),
+    };
+    let tmp = parent.join(format!(".{name}.partial"));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(|e| CoreError::io(&tmp, e))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(|e| CoreError::io(&tmp, e))?;
+    Ok(tmp)
+}
+
+/// Put the complete folder `tmp` in the place of `dest`: an existing `dest` is moved aside,
+/// `tmp` renamed to `dest`, the old one removed. `dest` is at every moment either the old
+/// complete folder or the new complete one (or, for an instant between two renames, absent).
+pub fn replace_dir(tmp: &Path, dest: &Path) -> Result<()> {
+    let old = dest.with_file_name(format!(
+        ".{}.old",
+        dest.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    ));
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(|e| CoreError::io(&old, e))?;
+    }
+    let had = dest.exists();
+    if had {
+        std::fs::rename(dest, &old).map_err(|e| CoreError::io(dest, e))?;
+    }
+    if let Err(e) = std::fs::rename(tmp, dest) {
+        if had {
+            let _ = std::fs::rename(&old, dest);
+        }
+        return Err(CoreError::io(dest, e));
+    }
+    if had {
+        std::fs::remove_dir_all(&old).map_err(|e| CoreError::io(&old, e))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn replace_dir_swaps_whole_folders() {
+        let d = tempfile::tempdir().unwrap();
+        let dest = d.path().join("synced");
+        std::fs::create_dir_all(&dest).unwrap();
+        std::fs::write(dest.join("cam01.mp4"), "old").unwrap();
+        std::fs::write(dest.join("cam09.mp4"), "old only").unwrap();
+        let tmp = partial_dir(&dest).unwrap();
+        assert_eq!(tmp, d.path().join(".synced.partial"));
+        std::fs::write(tmp.join("cam01.mp4"), "new").unwrap();
+        replace_dir(&tmp, &dest).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dest.join("cam01.mp4")).unwrap(),
+            "new"
+        );
+        assert!(
+            !dest.join("cam09.mp4").exists(),
+            "no file of the old run is mixed in"
+        );
+        assert!(!tmp.exists());
+        assert!(!d.path().join(".synced.old").exists());
+        // a leftover partial folder of an interrupted run is cleared
+        let t2 = partial_dir(&dest).unwrap();
+        std::fs::write(t2.join("half.mp4"), "x").unwrap();
+        let t3 = partial_dir(&dest).unwrap();
+        assert!(!t3.join("half.mp4").exists());
+    }
+}

@@ -130,13 +130,16 @@ pub fn read_mask_png(p: &Path) -> Result<MaskImage, CoreError> {
 /// frame's PNG mask in `dir`. `image_width` is the camera's image width (px) so masks at a
 /// lower resolution scale correctly. Mask frame `first + f` belongs to row `f` of `det` (`first`
 /// = the camera's `trim_in` when the masks number the frames of the untrimmed recording);
-/// other frames are ignored. Returns the number of detections dropped.
+/// other frames are ignored. Returns the number of detections dropped. A mask whose aspect
+/// differs from the camera's `image_size` (by more than a pixel at the mask's scale) is an
+/// error naming both sizes: it belongs to another camera or was cropped.
 pub fn drop_masked_png(
     det: &mut Array3<f32>,
     dir: &Path,
-    image_width: u32,
+    image_size: [u32; 2],
     first: usize,
 ) -> Result<usize, CoreError> {
+    let image_width = image_size[0];
     let joints = det.shape()[1];
     let files = masks_in_window(dir, first, det.shape()[0])?;
     // Decode in parallel, test the frame's points, and report which to drop.
@@ -146,6 +149,15 @@ pub fn drop_masked_png(
             let mask = read_mask_png(p)?;
             let (w, h) = (mask.width, mask.height);
             let s = image_width.max(1) as f32 / w as f32;
+            if (h as f32 * s - image_size[1] as f32).abs() > s.max(1.0) {
+                return Err(CoreError::Input {
+                    path: p.clone(),
+                    message: format!(
+                        "mask is {w}x{h} px but the camera image is {}x{} (another aspect); masks must cover the whole image, at the camera's resolution or scaled down evenly",
+                        image_size[0], image_size[1]
+                    ),
+                });
+            }
             let mut out = Vec::new();
             for j in 0..joints {
                 let (x, y) = (det[[*f, j, 0]], det[[*f, j, 1]]);
@@ -216,7 +228,7 @@ mod tests {
             det[[f, 1, 1]] = 500.0;
             det[[f, 1, 2]] = 0.9;
         }
-        let n = drop_masked_png(&mut det, dir.path(), 1920, 0).unwrap();
+        let n = drop_masked_png(&mut det, dir.path(), [1920, 1080], 0).unwrap();
         assert_eq!(
             n, 2,
             "frames 0 and 2 drop joint 0; frame 1 mask is empty; frame 3 has none"
@@ -226,6 +238,14 @@ mod tests {
         assert_eq!(det[[1, 0, 0]], 600.0);
         assert_eq!(det[[3, 0, 0]], 600.0);
         assert_eq!(det[[0, 1, 0]], 1000.0);
+        // the same masks for a 4:3 camera: another aspect, refused naming both sizes
+        let e = drop_masked_png(&mut det, dir.path(), [1440, 1080], 0)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("mask is 480x270 px but the camera image is 1440x1080"),
+            "{e}"
+        );
     }
 
     #[test]

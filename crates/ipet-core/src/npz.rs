@@ -169,6 +169,7 @@ impl NpzIn {
     /// Read `key` and check its shape against `shape` (`None` = any size).
     pub fn read<T: ReadableElement>(&mut self, key: &str, shape: &[Dim]) -> Result<ArrayD<T>> {
         let name = format!("{key}.npy");
+        check_member_size(&self.path, key, &name)?;
         let a: ArrayD<T> = match self.reader.by_name(&name) {
             Ok(a) => a,
             Err(ndarray_npy::ReadNpzError::Zip(_)) => {
@@ -236,6 +237,84 @@ pub fn check_shape(path: &Path, key: &str, got: &[usize], want: &[Dim]) -> Resul
 }
 
 /// Convenience: read one array from a file.
+/// A `.npy` member's header claims (shape x item size) against the bytes the member holds,
+/// before `ndarray-npy` allocates for them: a 300-byte member claiming shape (10^10, 20, 3)
+/// is refused with both numbers. A member that is missing or unreadable is left to the read.
+fn check_member_size(path: &Path, key: &str, name: &str) -> Result<()> {
+    use std::io::Read;
+    let Ok(f) = File::open(path) else {
+        return Ok(());
+    };
+    let Ok(mut z) = zip::ZipArchive::new(f) else {
+        return Ok(());
+    };
+    let Ok(mut m) = z.by_name(name) else {
+        return Ok(());
+    };
+    let size = m.size();
+    let mut head = [0u8; 12];
+    if m.read_exact(&mut head[..10]).is_err() || &head[..6] != b"\x93NUMPY" {
+        return Ok(());
+    }
+    let (hlen, pre) = if head[6] == 1 {
+        (u64::from(u16::from_le_bytes([head[8], head[9]])), 10u64)
+    } else {
+        if m.read_exact(&mut head[10..12]).is_err() {
+            return Ok(());
+        }
+        (
+            u64::from(u32::from_le_bytes([head[8], head[9], head[10], head[11]])),
+            12u64,
+        )
+    };
+    if hlen > 1 << 20 || pre + hlen > size {
+        return Err(CoreError::array(
+            path,
+            key,
+            format!("its .npy header claims {hlen} bytes of header in a member of {size} bytes; the file is damaged: write it again with numpy.savez"),
+        ));
+    }
+    let mut h = vec![0u8; hlen as usize];
+    if m.read_exact(&mut h).is_err() {
+        return Ok(());
+    }
+    let h = String::from_utf8_lossy(&h);
+    let item: u64 = h
+        .split("'descr'")
+        .nth(1)
+        .and_then(|r| r.split('\'').nth(1))
+        .and_then(|d| d.trim_start_matches(['<', '>', '|', '=']).get(1..))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(1);
+    let Some(dims) = h.split("'shape'").nth(1).and_then(|r| {
+        r.split_once('(')?
+            .1
+            .split_once(')')
+            .map(|x| x.0.to_string())
+    }) else {
+        return Ok(());
+    };
+    let mut n: u64 = 1;
+    for d in dims.split(',').map(str::trim).filter(|d| !d.is_empty()) {
+        let Ok(d) = d.parse::<u64>() else {
+            return Ok(());
+        };
+        n = n.saturating_mul(d);
+    }
+    let claimed = n.saturating_mul(item.max(1));
+    if claimed > size - pre - hlen {
+        return Err(CoreError::array(
+            path,
+            key,
+            format!(
+                "its .npy header claims shape ({dims}) = {claimed} bytes, but the member holds {} bytes of data; the file is damaged or truncated: write it again with numpy.savez",
+                size - pre - hlen
+            ),
+        ));
+    }
+    Ok(())
+}
+
 pub fn read_one<T: ReadableElement>(path: &Path, key: &str, shape: &[Dim]) -> Result<ArrayD<T>> {
     NpzIn::open(path)?.read(key, shape)
 }
@@ -244,6 +323,40 @@ pub fn read_one<T: ReadableElement>(path: &Path, key: &str, shape: &[Dim]) -> Re
 mod tests {
     use super::*;
     use ndarray::Array3;
+
+    /// A member whose header claims far more data than it holds is refused before any
+    /// allocation (a 2.4 TB claim here), naming the key and both sizes.
+    #[test]
+    fn header_claims_beyond_the_data_are_refused() {
+        use std::io::Write;
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("big.npz");
+        let mut z = zip::ZipWriter::new(File::create(&p).unwrap());
+        let opts = zip::write::SimpleFileOptions::default();
+        z.start_file("dog.npy", opts).unwrap();
+        let mut header =
+            "{'descr': '<f4', 'fortran_order': False, 'shape': (10000000000, 20, 3), }".to_string();
+        while !(10 + header.len() + 1).is_multiple_of(64) {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(header.as_bytes());
+        bytes.extend_from_slice(&[0u8; 240]);
+        z.write_all(&bytes).unwrap();
+        z.finish().unwrap();
+        let e = NpzIn::open(&p)
+            .unwrap()
+            .f32("dog", &[None, Some(20), Some(3)])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`dog`") || e.contains("dog"), "{e}");
+        assert!(
+            e.contains("claims shape (10000000000, 20, 3) = 2400000000000 bytes, but the member holds 240 bytes"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn write_read_and_shape_errors() {

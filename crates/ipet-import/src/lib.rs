@@ -31,6 +31,7 @@
 //! (line, column, key, frame, person) and what is wrong or what to do. [`map_joints`] and
 //! [`map_joints_table`] return [`ImportError::Invalid`] (they read no file).
 
+pub mod associate;
 mod deeplabcut;
 mod deeplabcut_h5;
 mod easymocap;
@@ -43,6 +44,7 @@ mod pickle;
 mod pose2sim;
 mod sleap;
 
+pub use associate::{associate, AssocOptions, Association, Instances2d, Subject, Track};
 pub use deeplabcut::{read_deeplabcut_csv, read_deeplabcut_csv_individual};
 pub use deeplabcut_h5::{read_deeplabcut, read_deeplabcut_h5, read_deeplabcut_h5_individual};
 pub use easymocap::{read_easymocap_calibration, read_easymocap_calibration_sized};

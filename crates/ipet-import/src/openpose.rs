@@ -41,10 +41,11 @@
 //! `index1`, 4, 8, 12, 16, 20 the tips), so [`super::map_joints`] with `Skeleton::hands()` needs
 //! no mapping; the face points are `face_0` ... `face_69`.
 
-use super::{input_err, one_line, read_text, InstancePick, Keypoints2d};
+use super::{input_err, one_line, read_text, InstancePick, Instances2d, Keypoints2d};
 use crate::keypoint_sets::KeypointSet;
 use crate::pose2sim::{find_pose2sim_pose_model, CONFIG_SEARCH_LEVELS};
 use crate::ImportError;
+use ndarray::Array2;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
@@ -294,6 +295,25 @@ impl OpenPoseFolder {
 
     /// Read every frame, choosing the person of each frame with `pick`.
     pub fn read(&self, kind: OpenPoseKind, pick: InstancePick) -> Result<Keypoints2d, ImportError> {
+        let all = self.read_all(kind)?;
+        let j = all.joints.len();
+        let mut kp = Keypoints2d::missing(all.joints.clone(), all.frames.len());
+        for (f, people) in all.frames.iter().enumerate() {
+            let means: Vec<f64> = people
+                .iter()
+                .map(|a| a.rows().into_iter().map(|r| f64::from(r[2])).sum::<f64>() / j as f64)
+                .collect();
+            if let Some(p) = pick.choose(&means) {
+                for (jj, r) in people[p].rows().into_iter().enumerate() {
+                    kp.set(f, jj, f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
+                }
+            }
+        }
+        Ok(kp)
+    }
+
+    /// Every person of every frame (those with a detection of `kind`), in the file's order.
+    pub fn read_all(&self, kind: OpenPoseKind) -> Result<Instances2d, ImportError> {
         let names = kind.joint_names();
         let j = names.len();
         let Some(last) = self.files.last().map(|(n, _)| *n) else {
@@ -313,29 +333,35 @@ impl OpenPoseFolder {
                     ),
                 )
             })?;
-        let mut kp = Keypoints2d::missing(names, frames);
+        let mut out = Instances2d {
+            joints: names,
+            frames: vec![Vec::new(); frames],
+        };
         for (frame, path) in &self.files {
             let f = *frame as usize;
             let root = parse_file(path)?;
             let people = people(path, &root)?;
-            let mut arrays: Vec<Option<Vec<f64>>> = Vec::with_capacity(people.len());
             for (pi, person) in people.iter().enumerate() {
-                arrays.push(person_array(path, pi, person, kind, j)?);
-            }
-            let means: Vec<f64> = arrays
-                .iter()
-                .map(|a| match a {
-                    Some(a) => a.iter().skip(2).step_by(3).sum::<f64>() / j as f64,
-                    None => f64::NEG_INFINITY,
-                })
-                .collect();
-            if let Some(Some(arr)) = pick.choose(&means).map(|p| &arrays[p]) {
-                for (jj, xyc) in arr.chunks_exact(3).enumerate() {
-                    kp.set(f, jj, xyc[0], xyc[1], xyc[2].clamp(0.0, 1.0));
+                // a person without a detection of `kind` stays in the list (all missing), so
+                // that indices are the file's
+                let mut a = Array2::from_elem((j, 3), f32::NAN);
+                a.column_mut(2).fill(0.0);
+                if let Some(arr) = person_array(path, pi, person, kind, j)? {
+                    for (jj, xyc) in arr.chunks_exact(3).enumerate() {
+                        let c = xyc[2].clamp(0.0, 1.0);
+                        if c > 0.0 && xyc[0].is_finite() && xyc[1].is_finite() {
+                            a[[jj, 0]] = xyc[0] as f32;
+                            a[[jj, 1]] = xyc[1] as f32;
+                            a[[jj, 2]] = c as f32;
+                        } else {
+                            a[[jj, 2]] = 0.0;
+                        }
+                    }
                 }
+                out.frames[f].push(a);
             }
         }
-        Ok(kp)
+        Ok(out)
     }
 }
 
@@ -887,7 +913,7 @@ mod tests {
         let kind = OpenPoseKind::Pose(KeypointSet::Body25B);
         let first = f.read(kind, InstancePick::Index(0)).unwrap();
         let second = f.read(kind, InstancePick::Index(1)).unwrap();
-        assert_eq!(first.frames(), 3);
+        assert_eq!(first.frames(), 60);
         assert_same(&at(&first, 0, 17), &[568.23, 515.636, 0.704291]);
         assert_same(&at(&second, 0, 17), &[810.224, 552.589, 0.368323]);
         // The participant also has the higher mean score (0.62 vs 0.33).

@@ -87,6 +87,7 @@ fn bench<B: Backend>(
         temperature: 1.0,
         seed: 0,
         kv_cache: kv,
+        guidance: 1.0,
     };
     let mut times = Vec::new();
     for r in 0..reps + 1 {

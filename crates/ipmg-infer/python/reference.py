@@ -30,6 +30,8 @@ def main() -> None:
     w = make_window(m, start, sysm.cfg["data"]["window"])
     arrays = {k: v[None] for k, v in w.items()}
     res = sysm.generate(arrays, samples=1, top_k=1, seed=0)
+    # classifier-free guidance (w = 3): the same math whether or not the bundle was trained for it
+    guided = sysm.generate(arrays, samples=1, top_k=1, seed=0, guidance=3.0)
     with torch.no_grad():
         t = {k: torch.from_numpy(np.ascontiguousarray(arrays[k])) for k in ("body_rot", "body_pos", "hand_rot", "hand_pos")}
         codes = {k: v.numpy() for k, v in sysm.human_codes(t).items()}
@@ -41,6 +43,8 @@ def main() -> None:
         **{k: v[0].astype(np.int64) for k, v in codes.items()},  # hand_left, hand_right (or hands), body
         pet_codes=res["pet_codes"][0, 0].astype(np.int64), transl_codes=res["transl_codes"][0, 0].astype(np.int64),
         onnx_pet_codes=onnx["pet_codes"][0].astype(np.int64), onnx_transl_codes=onnx["transl_codes"][0].astype(np.int64),
+        pet_codes_guided=guided["pet_codes"][0, 0].astype(np.int64),
+        transl_codes_guided=guided["transl_codes"][0, 0].astype(np.int64),
         dog=res["dog"][0, 0].astype(np.float32), dog_world=res["dog_world"][0, 0].astype(np.float32),
     )
 

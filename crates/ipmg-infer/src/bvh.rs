@@ -182,14 +182,31 @@ pub fn read_bvh(path: &Path) -> Result<HumanMotion> {
             }
         }
     };
-    let frames = next_num()? as usize;
+    let frames_f = next_num()?;
+    if !(frames_f.is_finite() && frames_f >= 1.0 && frames_f.fract() == 0.0) {
+        return Err(bad(format!(
+            "Frames: {frames_f} is not a frame count (1, 2, ...)"
+        )));
+    }
+    let frames = frames_f as usize;
     let dt = next_num()?;
     if dt.is_nan() || dt <= 0.0 {
         return Err(bad(format!("Frame Time {dt} is not positive")));
     }
     let nch: usize = joints.iter().map(|j| j.channels.len()).sum();
-    let mut data = Vec::with_capacity(frames * nch);
-    for _ in 0..frames * nch {
+    let values = frames
+        .checked_mul(nch)
+        .ok_or_else(|| bad(format!("Frames: {frames} x {nch} channels is too large")))?;
+    // every value takes at least two bytes of the file (a digit and a separator): a count the
+    // file cannot hold is refused before anything is allocated for it
+    if values > text.len() / 2 + 1 {
+        return Err(bad(format!(
+            "Frames: {frames} x {nch} channels = {values} numbers, but the file has {} bytes; the MOTION header claims more frames than it holds",
+            text.len()
+        )));
+    }
+    let mut data = Vec::with_capacity(values);
+    for _ in 0..values {
         data.push(next_num()?);
     }
     // name mapping

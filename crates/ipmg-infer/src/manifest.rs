@@ -212,6 +212,13 @@ pub struct Sampling {
     pub top_k: usize,
     /// Temperature.
     pub temperature: f32,
+    /// Classifier-free guidance weight (1 = none; bundles before guidance lack it).
+    #[serde(default = "unit_guidance")]
+    pub guidance: f32,
+}
+
+fn unit_guidance() -> f32 {
+    1.0
 }
 
 /// One input or output of a model.
@@ -543,6 +550,14 @@ impl Manifest {
                 "features_version {} is not supported (this ipet reads {FEATURES_VERSION}: pelvis-relative body + root, wrist-relative hands); retrain and re-export the bundle with this python-train (`make train-small` or `ipmg train` + `ipmg export`)",
                 self.features_version
             ));
+        }
+        if let Some(sm) = &self.sampling {
+            if !(sm.guidance.is_finite() && sm.guidance >= 0.0) {
+                return bad(format!(
+                    "sampling.guidance {} must be a number >= 0",
+                    sm.guidance
+                ));
+            }
         }
         if !(self.fps > 0.0 && self.fps.is_finite()) || self.window == 0 || self.downsampling == 0 {
             return bad("fps, window and downsampling must be positive".into());

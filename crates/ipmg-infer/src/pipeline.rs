@@ -7,7 +7,7 @@ use crate::error::{GenError, Result};
 use crate::features::{combine, split, window_inputs, WindowInputs};
 use crate::human::{resample, HumanMotion};
 use crate::manifest::{Manifest, Model};
-use crate::sample::{generate_window, sample_rngs, HumanTokens, SampleOptions};
+use crate::sample::{generate_window, guided, sample_rngs, HumanTokens, SampleOptions};
 use ipet_core::skeleton::dog;
 
 /// Options of one generation run.
@@ -187,12 +187,15 @@ pub fn generate<B: Backend>(
         let human_tokens = human_codes(backend, man, &win)?;
         let memory = if man.audio.enabled {
             let mel = window_mel(audio, &man.audio, man.fps, start, w);
-            let mut data = Vec::with_capacity(n * mel.data.len());
+            let rows = if guided(&opts.sample) { 2 * n } else { n };
+            let mut data = Vec::with_capacity(rows * mel.data.len());
             for _ in 0..n {
                 data.extend_from_slice(&mel.data);
             }
+            // the null condition of guidance: silence (what audio dropout trained on)
+            data.resize(rows * mel.data.len(), man.audio.silence_value as f32);
             Some(backend.audio(&ArrF {
-                shape: vec![n, mel.shape[1], mel.shape[2]],
+                shape: vec![rows, mel.shape[1], mel.shape[2]],
                 data,
             })?)
         } else {

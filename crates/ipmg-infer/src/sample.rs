@@ -18,6 +18,11 @@ pub struct SampleOptions {
     pub seed: u64,
     /// Use the KV cache (true) or recompute the whole prefix at every step (speed reference).
     pub kv_cache: bool,
+    /// Classifier-free guidance weight w: each step samples from `l_u + w (l_c - l_u)`, l_c the
+    /// logits given the human and the audio, l_u given the null condition (prefix all BOS,
+    /// silent audio); 1 = plain conditional sampling. Needs a bundle trained with
+    /// `gpt.cond_drop` > 0 (its manifest's `sampling.guidance`).
+    pub guidance: f32,
 }
 
 impl Default for SampleOptions {
@@ -27,6 +32,7 @@ impl Default for SampleOptions {
             temperature: 1.0,
             seed: 0,
             kv_cache: true,
+            guidance: 1.0,
         }
     }
 }
@@ -120,6 +126,10 @@ pub fn prefix_tokens(man: &Manifest, human: &HumanTokens) -> Result<Vec<i64>> {
 /// recomputing the whole sequence with the prefix model (`kv_cache: false`).
 /// `forced[i][slot]` (slot = [`Manifest::transl_step`] / [`Manifest::pet_step`]) replaces
 /// the sampled code when `Some` (context from the previous window). RNG of sample i: `rngs[i]`.
+///
+/// With `opts.guidance` != 1 the batch is `2 * samples` rows: the conditional sequences, then
+/// the same generated tokens after a null prefix (all BOS); `memory` must then hold the audio
+/// of the first `samples` rows and silence in the others ([`guided`] says when).
 #[allow(clippy::too_many_arguments)]
 pub fn generate_window<B: Backend>(
     backend: &mut B,
@@ -134,15 +144,20 @@ pub fn generate_window<B: Backend>(
     let prefix = prefix_tokens(man, human)?;
     let total = man.transl_tokens() + man.pet_tokens();
     let off = man.tokens.offsets;
+    let w = opts.guidance;
+    let rows = if guided(opts) { 2 * samples } else { samples };
     let mut seqs: Vec<Vec<i64>> = vec![prefix.clone(); samples];
+    // the null condition of classifier-free guidance: the same length, all BOS
+    seqs.extend(vec![vec![man.tokens.bos; prefix.len()]; rows - samples]);
     let mut out_t = vec![Vec::with_capacity(man.transl_tokens()); samples];
     let mut out_p = vec![Vec::with_capacity(man.pet_tokens()); samples];
     let l = prefix.len();
     let first = ArrI {
-        shape: vec![samples, l],
+        shape: vec![rows, l],
         data: seqs.concat(),
     };
     let (mut logits, mut cache) = backend.prefix(&first, memory)?;
+    let mut mixed: Vec<f32> = Vec::new();
     for i in 0..total {
         let is_t = man.is_transl_step(i);
         let (head, size, offset) = if is_t {
@@ -150,19 +165,30 @@ pub fn generate_window<B: Backend>(
         } else {
             (&logits.pet, man.tokens.sizes.pet, off.pet)
         };
-        if head.shape != [samples, size] {
+        if head.shape != [rows, size] {
             return Err(GenError::infer(
                 "gpt",
                 format!(
-                    "{} logits of shape {:?}, expected [{samples}, {size}]",
+                    "{} logits of shape {:?}, expected [{rows}, {size}]",
                     if is_t { "transl" } else { "pet" },
                     head.shape
                 ),
             ));
         }
-        let mut step = Vec::with_capacity(samples);
-        for (b, seq) in seqs.iter_mut().enumerate() {
-            let row = &head.data[b * size..(b + 1) * size];
+        let mut step = Vec::with_capacity(rows);
+        for b in 0..samples {
+            let row = if rows > samples {
+                // l_u + w (l_c - l_u)
+                let (c, u) = (
+                    &head.data[b * size..(b + 1) * size],
+                    &head.data[(samples + b) * size..(samples + b + 1) * size],
+                );
+                mixed.clear();
+                mixed.extend(c.iter().zip(u).map(|(c, u)| u + w * (c - u)));
+                &mixed[..]
+            } else {
+                &head.data[b * size..(b + 1) * size]
+            };
             let picked = pick(row, opts.top_k, opts.temperature, &mut rngs[b]) as i64;
             let code = forced
                 .get(b)
@@ -175,8 +201,14 @@ pub fn generate_window<B: Backend>(
             } else {
                 out_p[b].push(code);
             }
-            seq.push(code + offset as i64);
             step.push(code + offset as i64);
+        }
+        // the null-condition rows continue with the same tokens
+        for b in samples..rows {
+            step.push(step[b - samples]);
+        }
+        for (seq, t) in seqs.iter_mut().zip(&step) {
+            seq.push(*t);
         }
         if i == total - 1 {
             break;
@@ -184,7 +216,7 @@ pub fn generate_window<B: Backend>(
         let (lg, next) = if opts.kv_cache {
             backend.step(
                 &ArrI {
-                    shape: vec![samples, 1],
+                    shape: vec![rows, 1],
                     data: step,
                 },
                 &cache,
@@ -193,7 +225,7 @@ pub fn generate_window<B: Backend>(
             let len = seqs[0].len();
             backend.prefix(
                 &ArrI {
-                    shape: vec![samples, len],
+                    shape: vec![rows, len],
                     data: seqs.concat(),
                 },
                 memory,
@@ -206,6 +238,12 @@ pub fn generate_window<B: Backend>(
         translation: out_t,
         pet: out_p,
     })
+}
+
+/// True when `opts` asks for classifier-free guidance (a weight other than 1): the batch of
+/// [`generate_window`] is then twice the samples, the audio memory silent in the second half.
+pub fn guided(opts: &SampleOptions) -> bool {
+    (opts.guidance - 1.0).abs() > 1e-6
 }
 
 /// One ChaCha8 stream per sample from a master seed.

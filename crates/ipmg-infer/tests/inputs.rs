@@ -60,6 +60,7 @@ fn opts(samples: usize, seed: u64) -> GenerateOptions {
             temperature: 1.0,
             seed,
             kv_cache: true,
+            guidance: 1.0,
         },
     }
 }

@@ -112,6 +112,7 @@ fn layout_525_matches_pytorch_and_runs_overlapping_windows() {
             temperature: 1.0,
             seed: 3,
             kv_cache: true,
+            guidance: 1.0,
         },
     };
     let out = generate(&mut be, &man, &motion, None, &opts, |_, _| {}).unwrap();
@@ -185,6 +186,7 @@ fn parity_of(bundle: &Path, dir: &Path) {
         temperature: 1.0,
         seed: 0,
         kv_cache: true,
+        guidance: 1.0,
     };
     let mut rngs = sample_rngs(0, 1);
     let g = generate_window(
@@ -208,6 +210,39 @@ fn parity_of(bundle: &Path, dir: &Path) {
         ints(&mut z, "transl_codes"),
         "greedy translation tokens differ from PyTorch"
     );
+    // classifier-free guidance: a batch of the conditional row and the null row (BOS prefix,
+    // silent audio), logits l_u + 3 (l_c - l_u): the tokens of PyTorch's guided sampling
+    let mut mel2 = mel.clone();
+    mel2.shape[0] = 2;
+    mel2.data
+        .resize(2 * mel.data.len(), man.audio.silence_value as f32);
+    let memory2 = Some(be.audio(&mel2).unwrap());
+    let guided = SampleOptions {
+        guidance: 3.0,
+        ..greedy
+    };
+    let gg = generate_window(
+        &mut be,
+        &man,
+        &h,
+        memory2.as_ref(),
+        1,
+        &[],
+        &guided,
+        &mut sample_rngs(0, 1),
+    )
+    .unwrap();
+    assert_eq!(
+        gg.pet[0],
+        ints(&mut z, "pet_codes_guided"),
+        "guided pet tokens"
+    );
+    assert_eq!(
+        gg.translation[0],
+        ints(&mut z, "transl_codes_guided"),
+        "guided translation tokens"
+    );
+    assert_ne!(gg.pet[0], g.pet[0], "guidance 3 changes the greedy tokens");
     let rec = SampleOptions {
         kv_cache: false,
         ..greedy

@@ -61,6 +61,7 @@ fn opts(samples: usize, top_k: usize, seed: u64, kv_cache: bool) -> GenerateOpti
             temperature: 1.0,
             seed,
             kv_cache,
+            guidance: 1.0,
         },
     }
 }

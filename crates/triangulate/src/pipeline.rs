@@ -287,8 +287,8 @@ pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<I
             let mp = paths.mask(name);
             let png_dir = paths.mask_png_dir(name);
             if !mp.exists() && png_dir.is_dir() {
-                let width = calib.cameras[ci].size[0];
-                masked += ipet_core::mask_png::drop_masked_png(&mut a, &png_dir, width, trim)?;
+                let size = calib.cameras[ci].size;
+                masked += ipet_core::mask_png::drop_masked_png(&mut a, &png_dir, size, trim)?;
             } else if mp.exists() {
                 let mut z = NpzIn::open(&mp)?;
                 let m = z.read::<u8>("mask", &[None, None, None])?;
@@ -296,6 +296,22 @@ pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<I
                 let m = m
                     .into_dimensionality::<ndarray::Ix3>()
                     .map_err(|e| TriError::Invalid(e.to_string()))?;
+                let sc = scale[[0]];
+                let [cw, ch] = calib.cameras[ci].size;
+                let (mh, mw) = (m.shape()[1] as i64, m.shape()[2] as i64);
+                let fits = |n: i64, px: u32| {
+                    (n * i64::from(sc) - i64::from(px)).abs() < i64::from(sc).max(1)
+                };
+                if sc < 1 || !fits(mw, cw) || !fits(mh, ch) {
+                    return Err(TriError::Input {
+                        path: mp.clone(),
+                        message: format!(
+                            "mask is {mw}x{mh} cells at scale {sc} ({}x{} px) but camera `{name}` is {cw}x{ch} px; write the mask for this camera's image size (scale = image width / mask width)",
+                            mw * i64::from(sc),
+                            mh * i64::from(sc)
+                        ),
+                    });
+                }
                 let mt = frame_window(
                     sync.as_ref(),
                     &sync_path,

@@ -830,9 +830,13 @@ pub fn load_npz_layers(
     }
     if has("joints") {
         let a = z.f32("joints", &[None, Some(24), Some(3)])?;
+        if a.shape()[0] == 0 {
+            return Err(ViewerError::input(p, "array `joints` has 0 frames"));
+        }
         let mut parts = vec![PointSeq::from_array(SkelKind::Body, &a)];
         if has("hands") {
-            let h = z.f32("hands", &[None, Some(42), Some(3)])?;
+            // the same frames as `joints`
+            let h = z.f32("hands", &[Some(a.shape()[0]), Some(42), Some(3)])?;
             parts.push(PointSeq::from_array(SkelKind::Hands, &h));
         }
         return Ok(vec![layer_of(p, fps, parts)]);
@@ -844,6 +848,15 @@ pub fn load_npz_layers(
             return load_generated(p, Some(fps));
         }
         let a = z.f32("keypoints", &[None, None, Some(3)])?;
+        if a.shape()[0] == 0 || a.shape()[1] == 0 {
+            return Err(ViewerError::input(
+                p,
+                format!(
+                    "array `keypoints` has shape {:?}: no frames or no joints to draw",
+                    a.shape()
+                ),
+            ));
+        }
         let kind = kind_for(p, a.shape()[1], notes);
         return Ok(vec![layer_of(p, fps, vec![PointSeq::from_array(kind, &a)])]);
     }

@@ -356,8 +356,26 @@ pub fn render(opts: &RenderOptions, progress: &dyn Fn(usize, usize)) -> Result<R
                 layers.clone(),
             )],
         };
-        let cols = figure_frames.len() as u32;
-        let mut fig = RgbaImage::new(size[0] * cols, size[1] * rows.len() as u32);
+        let cols = figure_frames.len() as u64;
+        let (w, h) = (
+            u64::from(size[0]) * cols,
+            u64::from(size[1]) * rows.len() as u64,
+        );
+        // a figure is one RGBA image in memory: refuse what cannot be held or written as PNG
+        const MAX_BYTES: u64 = 2 << 30;
+        if w > 65_535 || h > 65_535 || w * h * 4 > MAX_BYTES {
+            return Err(ViewerError::Usage(format!(
+                "{}: a figure of {} x {} tiles of {}x{} px is {w}x{h} px ({:.1} GB in memory); at most 65535 px a side and {:.0} GB: pass fewer --frames, a smaller --size, or --video",
+                out.display(),
+                rows.len(),
+                cols,
+                size[0],
+                size[1],
+                (w * h * 4) as f64 / 1e9,
+                MAX_BYTES as f64 / 1e9
+            )));
+        }
+        let mut fig = RgbaImage::new(w as u32, h as u32);
         let total = rows.len() * figure_frames.len();
         for (r, (name, ls)) in rows.iter().enumerate() {
             for (c, &f) in figure_frames.iter().enumerate() {

@@ -1,0 +1,298 @@
+//! The bad-input corpus: every case is a command line a user could type (or a file they could
+//! have), the exit it must give, a pattern its message must contain, and the paths that must
+//! not exist afterwards (nothing half-written). Cases of issue 17's campaign that were accepted
+//! or crashed before: NaN / negative / zero numeric flags of every command, sizes that cannot
+//! be allocated, headers that claim more data than the file holds, audio shorter than the
+//! session.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn ipet(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ipet"))
+        .args(args)
+        .output()
+        .expect("run ipet")
+}
+
+/// One case: arguments, a fragment of stderr, paths that must not exist afterwards.
+struct Case {
+    args: Vec<String>,
+    message: &'static str,
+    absent: Vec<PathBuf>,
+}
+
+fn case(args: &[&str], message: &'static str, absent: &[&Path]) -> Case {
+    Case {
+        args: args.iter().map(|s| s.to_string()).collect(),
+        message,
+        absent: absent.iter().map(|p| p.to_path_buf()).collect(),
+    }
+}
+
+fn run_all(cases: &[Case]) {
+    let mut failed = Vec::new();
+    for c in cases {
+        let argv: Vec<&str> = c.args.iter().map(String::as_str).collect();
+        let o = ipet(&argv);
+        let err = String::from_utf8_lossy(&o.stderr);
+        let ok_exit = o.status.code().is_some_and(|x| x != 0);
+        let ok_msg = err.contains(c.message);
+        let no_panic = !err.contains("panicked") && !err.contains("RUST_BACKTRACE");
+        let left: Vec<&PathBuf> = c.absent.iter().filter(|p| p.exists()).collect();
+        if !(ok_exit && ok_msg && no_panic && left.is_empty()) {
+            failed.push(format!(
+                "ipet {}: exit {:?}, stderr `{}`, left behind {left:?} (wanted `{}`)",
+                c.args.join(" "),
+                o.status.code(),
+                err.trim(),
+                c.message
+            ));
+        }
+    }
+    assert!(
+        failed.is_empty(),
+        "{} of {} cases:\n{}",
+        failed.len(),
+        cases.len(),
+        failed.join("\n")
+    );
+}
+
+fn synth(dir: &Path) -> PathBuf {
+    let out = dir.join("ds");
+    let o = ipet(&[
+        "-q",
+        "synth",
+        "--out",
+        out.to_str().unwrap(),
+        "--sessions",
+        "1",
+        "--seconds",
+        "2",
+        "--cameras",
+        "2",
+        "--fps",
+        "30",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out.join("sessions/s0001")
+}
+
+#[test]
+fn numeric_flags_refuse_nan_negative_and_zero() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = synth(tmp.path());
+    let s = s.to_str().unwrap();
+    let new = tmp.path().join("new");
+    let n = new.to_str().unwrap();
+    let calib = format!("{s}/calibration.toml");
+    let cases = vec![
+        case(
+            &["synth", "--out", n, "--fps", "NaN"],
+            "invalid value 'NaN' for '--fps <FPS>'",
+            &[&new],
+        ),
+        case(
+            &["synth", "--out", n, "--fps", "1e9"],
+            "must be a frame rate in (0, 10000]",
+            &[&new],
+        ),
+        case(
+            &["synth", "--out", n, "--snr-db", "NaN"],
+            "is not a finite number",
+            &[&new],
+        ),
+        case(
+            &["synth", "--out", n, "--seconds=-1"],
+            "-1 must be > 0",
+            &[&new],
+        ),
+        case(
+            &["synth", "--out", n, "--seconds", "1e7"],
+            "GB per session (built in memory)",
+            &[&new],
+        ),
+        case(
+            &["synth", "--out", n, "--cameras", "1"],
+            "--cameras 1 must be in 2..=64",
+            &[&new],
+        ),
+        case(
+            &["fit", s, "--temporal-weight", "NaN"],
+            "invalid value 'NaN' for '--temporal-weight",
+            &[],
+        ),
+        case(&["fit", s, "--prior-weight=-1"], "-1 must be >= 0", &[]),
+        case(&["fit", s, "--fps", "0"], "0 must be a frame rate", &[]),
+        case(&["triangulate", s, "--w-bone=-2"], "-2 must be >= 0", &[]),
+        case(
+            &["triangulate", s, "--w-smooth", "inf"],
+            "is not a finite number",
+            &[],
+        ),
+        case(
+            &["triangulate", s, "--threshold", "NaN"],
+            "--threshold",
+            &[],
+        ),
+        case(
+            &[
+                "import",
+                n,
+                "--calibration",
+                &calib,
+                "--format",
+                "dlc",
+                "--fps",
+                "0",
+                "cam01=x.csv",
+            ],
+            "0 must be a frame rate",
+            &[&new],
+        ),
+        case(
+            &[
+                "import",
+                n,
+                "--calibration",
+                &calib,
+                "--format",
+                "openpose",
+                "--assoc-threshold",
+                "0",
+                "cam01=x",
+            ],
+            "0 must be > 0",
+            &[&new],
+        ),
+        case(
+            &["generate", "--human", s, "--samples", "100000"],
+            "--samples 100000: at most 256 per run",
+            &[],
+        ),
+        case(
+            &["generate", "--human", s, "--temperature", "NaN"],
+            "invalid value 'NaN' for '--temperature",
+            &[],
+        ),
+        case(
+            &["generate", "--human", s, "--guidance=-1"],
+            "-1 must be >= 0",
+            &[],
+        ),
+        case(
+            &["generate", "--human", s, "--fps", "0"],
+            "0 must be a frame rate",
+            &[],
+        ),
+        case(
+            &["resample", s, "--fps", "0"],
+            "0 must be a frame rate",
+            &[],
+        ),
+        case(
+            &["sync", s, "--fps", "NaN"],
+            "invalid value 'NaN' for '--fps <FPS>'",
+            &[],
+        ),
+        case(
+            &["calibrate", "refine", &calib, "x.npz", "--loss-scale", "0"],
+            "0 must be > 0",
+            &[],
+        ),
+    ];
+    run_all(&cases);
+}
+
+#[test]
+fn size_claims_beyond_the_data_are_refused() {
+    use std::io::Write;
+    let tmp = tempfile::tempdir().unwrap();
+    let s = synth(tmp.path());
+    // a 2D keypoint member whose .npy header claims shape (10^10, 20, 3)
+    let kp = s.join("keypoints2d/cam01.npz");
+    let mut z = zip::ZipWriter::new(std::fs::File::create(&kp).unwrap());
+    z.start_file("dog.npy", zip::write::SimpleFileOptions::default())
+        .unwrap();
+    let mut header =
+        "{'descr': '<f4', 'fortran_order': False, 'shape': (10000000000, 20, 3), }".to_string();
+    while !(10 + header.len() + 1).is_multiple_of(64) {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    bytes.extend_from_slice(&[0u8; 240]);
+    z.write_all(&bytes).unwrap();
+    z.finish().unwrap();
+    // a BVH whose MOTION header claims 4e9 frames
+    let bvh = tmp.path().join("huge.bvh");
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let real = std::fs::read_dir(root.join("tests/data"))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.extension().is_some_and(|e| e == "bvh"));
+    let text = match real {
+        Some(p) => std::fs::read_to_string(p).unwrap(),
+        None => "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n}\nMOTION\nFrames: 1\nFrame Time: 0.01\n0 0 0\n".into(),
+    };
+    let i = text.find("Frames:").unwrap();
+    let j = i + text[i..].find('\n').unwrap();
+    std::fs::write(
+        &bvh,
+        format!("{}Frames: 4000000000{}", &text[..i], &text[j..]),
+    )
+    .unwrap();
+    let fig = tmp.path().join("fig.png");
+    let tri = s.join("triangulated");
+    let cases = vec![
+        case(
+            &["triangulate", s.to_str().unwrap()],
+            "claims shape (10000000000, 20, 3) = 2400000000000 bytes, but the member holds 240 bytes",
+            &[&tri],
+        ),
+        case(
+            &["generate", "--human", bvh.to_str().unwrap()],
+            "the MOTION header claims more frames than it holds",
+            &[],
+        ),
+        case(
+            &[
+                "render",
+                s.to_str().unwrap(),
+                "--frames",
+                "0..60:1",
+                "--size",
+                "8192x8192",
+                "-o",
+                fig.to_str().unwrap(),
+            ],
+            "at most 65535 px a side",
+            &[&fig],
+        ),
+    ];
+    run_all(&cases);
+}
+
+#[test]
+fn audio_shorter_than_the_session_is_named_by_check() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = synth(tmp.path());
+    let wav = s.join("audio.wav");
+    let mut r = hound::WavReader::open(&wav).unwrap();
+    let spec = r.spec();
+    let samples: Vec<i16> = r.samples::<i16>().map(|x| x.unwrap()).collect();
+    let mut w = hound::WavWriter::create(&wav, spec).unwrap();
+    for x in &samples[..samples.len() / 2] {
+        w.write_sample(*x).unwrap();
+    }
+    w.finalize().unwrap();
+    run_all(&[case(
+        &["check", s.to_str().unwrap()],
+        "holds 1.00 s of audio but the session is 2.00 s",
+        &[],
+    )]);
+}
