@@ -33,7 +33,7 @@ pub fn run(a: CheckArgs, quiet: bool) -> Result<()> {
                 100.0 * c.cameras.iter().map(|x| x.detected[g]).sum::<f64>() / n.max(1.0)
             };
             println!(
-                "ok {}: {} frames at {} fps, {} cameras (detected dog {:.1}%, body {:.1}%, hands {:.1}%), {} commands, audio {}",
+                "ok {}: {} frames at {} fps, {} cameras (detected dog {:.1}%, body {:.1}%, hands {:.1}%), {} command{}, audio {}",
                 s.display(),
                 c.info.frames,
                 c.info.fps,
@@ -42,6 +42,7 @@ pub fn run(a: CheckArgs, quiet: bool) -> Result<()> {
                 mean(1),
                 mean(2),
                 c.info.commands.len(),
+                if c.info.commands.len() == 1 { "" } else { "s" },
                 c.audio_seconds.map(|x| format!("{x:.2} s")).unwrap_or_else(|| "none".into())
             );
         }

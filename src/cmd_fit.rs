@@ -106,11 +106,16 @@ pub fn run(a: FitArgs, quiet: bool) -> Result<()> {
         1000.0 * fit.error
     );
     if let Some(g) = &fit.gt {
+        // the ratio is undefined when the input is the ground truth itself (--input gt)
+        let ratio = if g.input > 1e-9 {
+            format!("ratio {:.2}", g.fit / g.input)
+        } else {
+            "the input is the ground truth".to_string()
+        };
         println!(
-            "  against gt/: input {:.1} mm, fitted model keypoints {:.1} mm (ratio {:.2})",
+            "  against gt/: input {:.1} mm, fitted model keypoints {:.1} mm ({ratio})",
             1000.0 * g.input,
             1000.0 * g.fit,
-            g.fit / g.input
         );
         if let Some((bone, torso)) = g.angles {
             println!("  joint angles vs gt: bone directions {bone:.1} deg, torso orientation {torso:.1} deg");

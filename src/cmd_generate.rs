@@ -238,7 +238,7 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
             "generated {} sample(s) x {} frames at {} fps ({} window(s), {} pet tokens each, audio: {}) in {:.2} s -> {}",
             g.samples,
             g.frames,
-            g.fps,
+            fmt_fps(g.fps),
             g.windows,
             g.tokens.first().map(|t| t.len()).unwrap_or(0),
             audio_path.map(|p| p.display().to_string()).unwrap_or_else(|| "none".into()),
@@ -329,4 +329,13 @@ fn write_glb(path: &std::path::Path, g: &ipmg_infer::Generation, quiet: bool) ->
         );
     }
     Ok(())
+}
+
+/// A frame rate for people: `60` for 59.999988 (a BVH's Frame Time 0.0166667), else 3 decimals.
+fn fmt_fps(f: f64) -> String {
+    if (f - f.round()).abs() < 1e-3 {
+        format!("{}", f.round())
+    } else {
+        format!("{f:.3}")
+    }
 }

@@ -212,7 +212,7 @@ pub fn validate(m: &mut HumanMotion, min_seconds: f64) -> Result<usize> {
     if f < 2 || dur < min_seconds {
         return Err(GenError::input(
             &m.source,
-            format!("{f} frames at {} fps ({dur:.2} s) is too short; the model needs at least {min_seconds:.1} s of human motion", m.fps),
+            format!("{f} frames at {:.3} fps ({dur:.2} s) is too short; the model needs at least {min_seconds:.1} s of human motion", m.fps),
         ));
     }
     let good: Vec<usize> = (0..f).filter(|i| finite_frame(m, *i)).collect();

@@ -83,7 +83,7 @@ impl LabelPainter {
                 Color32::from_white_alpha(170),
             )
         };
-        let out = self.ctx.run_ui(input, |ui| {
+        let mut out = self.ctx.run_ui(input, |ui| {
             let painter = ui.painter();
             let pad = 6.0;
             for l in labels {
@@ -140,5 +140,7 @@ impl LabelPainter {
         for id in &out.textures_delta.free {
             self.renderer.free_texture(id);
         }
+        // applied above: epaint's debug builds panic on dropping unapplied deltas
+        out.textures_delta.clear();
     }
 }

@@ -126,6 +126,11 @@ def main(argv: list[str]) -> int:
     r.add_argument("--split", default="val", choices=("val", "train", "all"))
     r.add_argument("--config", default="small", help="IPMG config giving the window length T")
     r.add_argument("--val-stride", type=int, default=50)
+    r.add_argument(
+        "--guidance",
+        type=float,
+        help="classifier-free guidance weight of --run sampling (default: the run's gpt.guidance)",
+    )
     r.add_argument("--seeds", type=int, default=3)
     r.add_argument("--threads", type=int, default=None)
     a = p.parse_args(argv)
@@ -230,7 +235,10 @@ def _reaction(a: argparse.Namespace) -> int:
 
             sysm = load_system(a.run)
             gen = np.stack(
-                [sysm.generate(w.arrays, samples=1, seed=s)["dog"][:, 0] for s in range(a.seeds)]
+                [
+                    sysm.generate(w.arrays, samples=1, seed=s, guidance=a.guidance)["dog"][:, 0]
+                    for s in range(a.seeds)
+                ]
             )
         elif a.generated:
             with np.load(a.generated) as z:
