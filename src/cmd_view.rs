@@ -38,7 +38,8 @@ pub struct ViewArgs {
 pub fn run(a: ViewArgs, quiet: bool) -> Result<()> {
     let window = match &a.window {
         Some(s) => {
-            let [w, h] = viewer::figure::parse_size(s)?;
+            let [w, h] = viewer::figure::parse_size(s)
+                .map_err(|e| anyhow::anyhow!(e.to_string().replace("--size", "--window")))?;
             Some([w as f32, h as f32])
         }
         None => None,

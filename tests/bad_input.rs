@@ -246,6 +246,20 @@ fn size_claims_beyond_the_data_are_refused() {
         format!("{}Frames: 4000000000{}", &text[..i], &text[j..]),
     )
     .unwrap();
+    // correspondences that no two cameras see: camera 0 points 0..29, camera 1 points 30..59
+    let pts = tmp.path().join("points.npz");
+    let mut p2d = ndarray::Array3::<f64>::from_elem((2, 60, 2), f64::NAN);
+    for n in 0..60 {
+        let c = n / 30;
+        p2d[[c, n, 0]] = 100.0 + n as f64;
+        p2d[[c, n, 1]] = 200.0;
+    }
+    {
+        let mut w = ndarray_npy::NpzWriter::new(std::fs::File::create(&pts).unwrap());
+        w.add_array("p2d", &p2d).unwrap();
+        w.finish().unwrap();
+    }
+    let refined = tmp.path().join("refined.toml");
     let fig = tmp.path().join("fig.png");
     let tri = s.join("triangulated");
     let cases = vec![
@@ -253,6 +267,18 @@ fn size_claims_beyond_the_data_are_refused() {
             &["triangulate", s.to_str().unwrap()],
             "claims shape (10000000000, 20, 3) = 2400000000000 bytes, but the member holds 240 bytes",
             &[&tri],
+        ),
+        case(
+            &[
+                "calibrate",
+                "refine",
+                s.join("calibration.toml").to_str().unwrap(),
+                pts.to_str().unwrap(),
+                "--out",
+                refined.to_str().unwrap(),
+            ],
+            "only 0 points are seen by at least 2 cameras",
+            &[&refined],
         ),
         case(
             &["generate", "--human", bvh.to_str().unwrap()],

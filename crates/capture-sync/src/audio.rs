@@ -54,15 +54,17 @@ pub fn decode_audio(path: &Path, rate: u32) -> Result<Vec<f32>> {
             .map(str::trim)
             .rfind(|l| !l.is_empty())
             .unwrap_or("no message");
-        let hint = if last.contains("matches no streams") {
-            "the file has no audio track; align it by timecode, or record audio"
+        // ffmpeg's own words for a missing track name its stream map (`0:a:0`), which says
+        // nothing to a user: say what it means instead
+        let message = if last.contains("matches no streams") {
+            "the file has no audio track; align it by timecode, or record audio".to_string()
         } else {
-            "the file is unreadable or truncated"
+            format!("{last}; the file is unreadable or truncated")
         };
         return Err(SyncError::Tool {
             path: path.into(),
             tool: "ffmpeg",
-            message: format!("{last}; {hint}"),
+            message,
         });
     }
     let samples: Vec<f32> = out

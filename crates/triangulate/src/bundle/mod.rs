@@ -1087,6 +1087,20 @@ pub fn bundle_adjust(
     let all = Tracks::from_array(&p2d, min_views);
     let initial = calib.cameras.clone();
     let two = Tracks::from_array(&p2d, 2);
+    let need0 = (Index::new(
+        nc,
+        camera_param_count(params.refine_focal, params.refine_k12),
+        params.fix_first_camera,
+    )
+    .m / 2)
+        .max(10);
+    if all.len() < need0 {
+        // not a calibration problem: the points themselves are not seen often enough
+        return Err(TriError::Invalid(format!(
+            "points2d: only {} points are seen by at least {min_views} cameras, need at least {need0} to constrain {nc} cameras; give correspondences that two or more cameras see",
+            all.len()
+        )));
+    }
     let before = median_of(&mut plain_errors(&initial, &two));
     let mut thresholds = params.thresholds_px.clone();
     if thresholds.is_empty() {
