@@ -23,6 +23,7 @@ pub mod mask_png;
 pub mod npz;
 pub mod session;
 pub mod skeleton;
+pub mod stats;
 pub mod sync;
 
 pub use calibration::Calibration;

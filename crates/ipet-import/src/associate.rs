@@ -522,18 +522,7 @@ fn diag3(joints: &[Option<Vector3<f64>>]) -> Option<f64> {
     (n >= 2).then(|| (hi - lo).norm())
 }
 
-fn median(v: &mut [f64]) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
-}
+use ipet_core::stats::median;
 
 #[cfg(test)]
 mod tests {

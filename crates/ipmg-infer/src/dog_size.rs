@@ -171,18 +171,7 @@ fn read_floats(z: &mut NpzIn, key: &str, shape: &[Dim]) -> Result<(Vec<usize>, V
     }
 }
 
-fn median(v: &mut [f64]) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
-}
+use ipet_core::stats::median;
 
 fn frames_of(data: &[f64]) -> Vec<DogFrame> {
     data.chunks_exact(dog::COUNT * 3)
