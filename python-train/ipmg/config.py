@@ -130,6 +130,11 @@ class AudioConfig:
     )
     pool: int = 4  # average-pool the projected features over this many feature frames
     dropout: float = 0.1  # probability of replacing a clip's audio with silence in training
+    # "linear": one linear layer per feature frame (a 53 ms slice cannot tell words apart;
+    # the bundles before 2026-12-18); "conv": plus residual temporal convolutions before and
+    # after the pooling (receptive field ~0.5 s, a spoken command word), zero-initialised so a
+    # fine-tune from a "linear" model starts from the same function
+    encoder: str = "linear"
 
     @property
     def window_rate_hz(self) -> float:
@@ -182,6 +187,15 @@ class GPTConfig:
     # [start, end + 4 s] (session.toml `commands`); 1 = every token alike. The reactions are a
     # few percent of the tokens, so the plain mean lets copying the dog's past dominate.
     response_weight: float = 1.0
+    # probability that a training window loses only its human prefix (BOS tokens) and keeps
+    # its audio: the model must read the voice when the hands and body say nothing
+    drop_human: float = 0.0
+    # weight of the auxiliary command loss (0 = off): linear heads on the final hidden states
+    # name the command word (:data:`ipmg.models.gpt.COMMAND_WORDS`, or none) being given at
+    # each human token's time and in effect at each generated pet token's time (its response
+    # window), and one on the audio memory names the word being spoken. It tells the model
+    # what in its inputs is a command; the heads are not exported.
+    command_aux: float = 0.0
 
     @property
     def head_dim(self) -> int:
@@ -638,7 +652,12 @@ def validate(cfg: dict) -> None:
         raise ConfigError("`gpt.width` must be divisible by `gpt.heads`")
     if not 0.0 <= float(cfg["gpt"]["corrupt"]) < 1.0:
         raise ConfigError(f"`gpt.corrupt` must be in [0, 1), got {cfg['gpt']['corrupt']!r}")
-    for key, lo, hi in (("cond_drop", 0.0, 1.0), ("guidance", 0.0, 20.0)):
+    for key, lo, hi in (
+        ("cond_drop", 0.0, 1.0),
+        ("guidance", 0.0, 20.0),
+        ("drop_human", 0.0, 1.0),
+        ("command_aux", 0.0, 100.0),
+    ):
         v = float(cfg["gpt"][key])
         if not (lo <= v < hi):
             raise ConfigError(f"`gpt.{key}` must be in [{lo:g}, {hi:g}), got {cfg['gpt'][key]!r}")
@@ -650,6 +669,8 @@ def validate(cfg: dict) -> None:
             f'`gpt.positions` must be "absolute" or "time", got {cfg["gpt"]["positions"]!r}'
         )
     a = cfg["audio"]
+    if a["encoder"] not in ("linear", "conv"):
+        raise ConfigError(f'`audio.encoder` must be "linear" or "conv", got {a["encoder"]!r}')
     if a["features"] not in ("logmel", "precomputed"):
         raise ConfigError(
             f"`audio.features` must be `logmel` or `precomputed`, got {a['features']!r}"

@@ -353,6 +353,49 @@ def response_token_weights(w: Windows, data: str | Path, weight: float, layout) 
     }
 
 
+def command_labels(w: Windows, data: str | Path) -> dict:
+    """Per-frame command classes of the windows for the auxiliary command loss
+    (``gpt.command_aux``; :meth:`ipmg.models.gpt.IPMG.command_loss`): class k + 1 for
+    :data:`~ipmg.models.gpt.COMMAND_WORDS` [k], 0 for none. ``cmd_now*`` over a command's
+    [start, end], ``cmd_resp*`` over [start, end + RESPONSE_S]; the ``_voice`` / ``_gesture``
+    variants hold only the commands given by voice / by hand (``modality`` voice or both /
+    gesture or both) -> six (B, T) int8 arrays."""
+    from .data import load_dataset
+    from .evaluation.reaction import FPS, RESPONSE_S, _session_commands
+    from .models.gpt import COMMAND_WORDS
+
+    ds = load_dataset(data)
+    n, t = w.arrays["mask"].shape
+    keys = [f"{k}{m}" for k in ("cmd_now", "cmd_resp") for m in ("", "_voice", "_gesture")]
+    out = {k: np.zeros((n, t), np.int8) for k in keys}  # (B, T) each
+    cache: dict[str, list[dict]] = {}
+    for i, m in enumerate(w.meta):
+        sid = m["session"]
+        if sid not in cache:
+            cache[sid] = _session_commands(ds.session(sid).root)
+        for c in cache[sid]:
+            word = str(c.get("word", ""))
+            if word not in COMMAND_WORDS:
+                continue
+            cls = COMMAND_WORDS.index(word) + 1
+            mod = str(c.get("modality", "both"))
+            a = int(np.floor(float(c["start"]) * FPS)) - int(m["start"])
+            for stem, end in (
+                ("cmd_now", float(c["end"])),
+                ("cmd_resp", float(c["end"]) + RESPONSE_S),
+            ):
+                b = int(np.ceil(end * FPS)) - int(m["start"])
+                lo, hi = max(0, a), min(t, b)
+                if lo >= hi:
+                    continue
+                out[stem][i, lo:hi] = cls
+                if mod in ("voice", "both"):
+                    out[f"{stem}_voice"][i, lo:hi] = cls
+                if mod in ("gesture", "both"):
+                    out[f"{stem}_gesture"][i, lo:hi] = cls
+    return out
+
+
 class GPTLoss(nn.Module):
     def __init__(self, gpt: nn.Module):
         super().__init__()
@@ -385,11 +428,14 @@ def _gpt_batch(
     c = {k: torch.as_tensor(v[idx], device=device) for k, v in codes.items() if k != "token_mask"}
     tm = torch.as_tensor(codes["token_mask"][idx], device=device)
     m = None
+    c["audio_off"] = torch.ones(len(idx), dtype=torch.bool, device=device)  # (B,)
     if mel is not None:
         m = torch.as_tensor(mel[idx], device=device).clone()
+        c["audio_off"] = torch.zeros(len(idx), dtype=torch.bool, device=device)
         if rng is not None and drop > 0:
             d = torch.as_tensor(rng.random(len(idx)) < drop, device=device)
             m[d] = silence
+            c["audio_off"] = d
     return c, m, tm
 
 
@@ -432,11 +478,14 @@ def train_gpt(
             c, m, tm = _gpt_batch(
                 codes, use_mel, idx, device, cfg["audio"]["dropout"], rng, silence_value(cfg)
             )
-            if g.cond_drop > 0:
-                null = torch.as_tensor(rng.random(len(idx)) < g.cond_drop, device=device)  # (B,)
-                c["null_prefix"] = null
+            if g.cond_drop > 0 or g.drop_human > 0:
+                u = rng.random(len(idx))
+                both = torch.as_tensor(u < g.cond_drop, device=device)  # (B,) human and audio
+                human = torch.as_tensor(u >= 1.0 - g.drop_human, device=device)  # (B,) human only
+                c["null_prefix"] = both | human
                 if m is not None:
-                    m[null] = silence_value(cfg)
+                    m[both] = silence_value(cfg)
+                    c["audio_off"] = c["audio_off"] | both
             with _autocast(device, cfg["train"]["amp"]):
                 loss, parts = model(c, m, tm)
             opt.zero_grad(set_to_none=True)
@@ -539,7 +588,11 @@ def train(
 
         sysm = load_system(init, device)
         old_gpt = sysm.gpt
-        same_gpt = sysm.cfg["gpt"] == cfg["gpt"] and sysm.cfg["ablation"] == cfg["ablation"]
+        same_gpt = (
+            sysm.cfg["gpt"] == cfg["gpt"]
+            and sysm.cfg["ablation"] == cfg["ablation"]
+            and sysm.cfg["audio"].get("encoder", "linear") == cfg["audio"]["encoder"]
+        )
         sysm.cfg = cfg
         if "gpt" in stages and not same_gpt:
             # another GPT config: a fresh GPT on the init's tokenizers and audio stats, or
@@ -549,7 +602,14 @@ def train(
             sysm.gpt = IPMG(sysm.config).to(device)
             if finetune:
                 try:
-                    sysm.gpt.load_state_dict(old_gpt.state_dict())
+                    # modules the new options add (the audio encoder's temporal blocks, the
+                    # command heads) start fresh; every weight the init has must fit
+                    res = sysm.gpt.load_state_dict(old_gpt.state_dict(), strict=False)
+                    new = ("audio.temporal", "command_head", "audio_command_head")
+                    bad = [k for k in res.missing_keys if not k.startswith(new)]
+                    bad += list(res.unexpected_keys)
+                    if bad:
+                        raise RuntimeError(f"weights that do not fit: {', '.join(bad[:4])}")
                 except RuntimeError as e:
                     raise ValueError(
                         f"{init}: --finetune needs the same GPT architecture as the init ({str(e).splitlines()[0]})"
@@ -592,6 +652,8 @@ def train(
                     tr, data, model_config(cfg).gpt.response_weight, sysm.config.layout
                 )
             )
+        if model_config(cfg).gpt.command_aux > 0:
+            codes_tr.update(command_labels(tr, data))
         last = train_gpt(sysm, codes_tr, tr.arrays["mel"], cfg, device, dist, log)
         metrics["gpt_train"] = last
         metrics["gpt_seconds"] = round(time.time() - ts, 1)

@@ -320,3 +320,87 @@ def test_response_weights_cover_each_command_and_its_response(dataset, monkeypat
         want = np.array([5.0 if j * d < b and (j + 1) * d > a else 1.0 for j in range(n_pet)])
         np.testing.assert_array_equal(tw["token_weight"][i], want, err_msg=str(m))
     assert (tw["token_weight"] == 5.0).any()
+
+
+def test_conv_audio_encoder_starts_as_the_linear_one_and_sees_half_a_second() -> None:
+    """``audio.encoder = "conv"``: zero-initialised residual blocks (a fine-tune from a linear
+    model starts from its function); once trained, a feature frame moves memory frames within
+    the receptive field (32 feature frames = 8 memory frames at pool 4) and none beyond."""
+    from ipmg.models.gpt import AudioProjection
+
+    torch.manual_seed(0)
+    lin = AudioProjection(80, 32, 4, 200, "linear")
+    conv = AudioProjection(80, 32, 4, 200, "conv")
+    conv.load_state_dict(lin.state_dict(), strict=False)
+    x = torch.randn(2, 400, 80)
+    with torch.no_grad():
+        np.testing.assert_allclose(conv(x).numpy(), lin(x).numpy(), atol=1e-6)
+        for blk in [*conv.temporal, conv.temporal_post]:
+            torch.nn.init.normal_(blk.c2.weight, std=0.1)
+        y = conv(x)
+        x2 = x.clone()
+        x2[:, 200] += 5.0  # feature frame 200 -> memory frame 50
+        d = (conv(x2) - y).abs().amax(dim=(0, 2))  # (A,)
+    assert float(d[50]) > 1e-3 and float(d[46:55].min()) > 0
+    assert float(d[:40].max()) == 0.0 and float(d[61:].max()) == 0.0
+
+
+def test_command_loss_labels_follow_the_conditions_and_train_the_heads(
+    dataset, monkeypatch
+) -> None:
+    """``gpt.command_aux``: per-frame labels from the sessions' commands (voice / gesture /
+    every modality, now and over the response window); the loss adds the heads' CE, left out
+    for windows with neither human nor audio; a few steps on one batch lower it."""
+    from ipmg.evaluation import reaction
+    from ipmg.models.gpt import COMMAND_WORDS
+    from ipmg.train import command_labels
+    from ipmg.windows import load_windows
+
+    cmds = [
+        {"word": "sit", "start": 1.0, "end": 1.5, "modality": "voice"},
+        {"word": "down", "start": 2.0, "end": 2.5, "modality": "gesture"},
+        {"word": "good dog", "start": 3.0, "end": 3.5, "modality": "voice"},
+    ]
+    monkeypatch.setattr(reaction, "_session_commands", lambda root: cmds)
+    w = load_windows(dataset, "train", 120, 60, "gt")
+    lab = command_labels(w, dataset)
+    i = next(k for k, m in enumerate(w.meta) if m["start"] == 0)
+    sit, down = COMMAND_WORDS.index("sit") + 1, COMMAND_WORDS.index("down") + 1
+    assert (lab["cmd_now"][i, 30:45] == sit).all() and lab["cmd_now"][i, 29] == 0
+    assert lab["cmd_now"][i, 45] == 0 and (lab["cmd_now_voice"][i, 60:75] == 0).all()
+    assert (lab["cmd_now_gesture"][i, 60:75] == down).all()
+    assert (lab["cmd_now_gesture"][i, 30:45] == 0).all()
+    assert (lab["cmd_resp"][i, 30:60] == sit).all()  # 1 s .. 1.5 s + 4 s, later commands win
+    assert (lab["cmd_resp"][i, 60:] == down).all()  # 'good dog' is no command word
+    from ipmg.config import from_dict
+
+    cfg = tiny_config()
+    cfg["gpt"]["command_aux"] = 1.0
+    cfg["audio"]["encoder"] = "conv"
+    mc = model_config(from_dict(cfg))
+    torch.manual_seed(0)
+    g = IPMG(mc)
+    assert g.command_head is not None and g.audio_command_head is not None
+    n = g.layout["tokens_per_stream"]
+    b = 4
+    codes = {
+        k: torch.randint(0, 32, (b, n))
+        for k in ("hand_left", "hand_right", "body", "transl", "pet")
+    }
+    t = 120
+    for k, v in lab.items():
+        codes[k] = torch.as_tensor(v[[i] * b, :t])
+    codes["audio_off"] = torch.tensor([False, True, False, True])
+    codes["null_prefix"] = torch.tensor([False, False, True, True])
+    mel = torch.randn(b, mc.audio_frames, 80)
+    tm = torch.ones(b, n)
+    opt = torch.optim.Adam(g.parameters(), lr=3e-3)
+    first = None
+    for _ in range(30):
+        loss, parts = g.loss(codes, mel, tm)
+        first = float(parts["ce_command"]) if first is None else first
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert {"ce_command", "ce_command_audio", "acc_command_pet"} <= set(parts)
+    assert float(parts["ce_command"]) < 0.5 * first

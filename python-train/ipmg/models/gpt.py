@@ -56,6 +56,11 @@ KINDS = ("hand", "body", "transl", "pet")
 #: frames per second of the windows (``data.window`` frames at 30 fps)
 FPS = 30.0
 
+#: the command words of the auxiliary command loss (``gpt.command_aux``): class k + 1 is
+#: ``COMMAND_WORDS[k]``, class 0 no command (the words of ``ipet synth``'s trainer; another
+#: word in a session's commands counts as none)
+COMMAND_WORDS = ("sit", "stay", "shake", "turn around", "down", "jump", "come", "fetch")
+
 
 def vocab_layout(cfg: dict) -> TokenLayout:
     """The token layout of a resolved config (:class:`ipmg.config.TokenLayout`; written to the
@@ -150,13 +155,33 @@ class Block(nn.Module):
         return x, k, v
 
 
+class TemporalBlock(nn.Module):
+    """Residual temporal convolution over a (B, C, M) sequence: ``x + W2 gelu(W1 * x)`` with
+    kernel 5, 'same' padding; W2 starts at zero (the block starts as the identity)."""
+
+    def __init__(self, width: int, kernel: int = 5):
+        super().__init__()
+        self.c1 = nn.Conv1d(width, width, kernel, padding=kernel // 2)
+        self.c2 = nn.Conv1d(width, width, kernel, padding=kernel // 2)
+        nn.init.zeros_(self.c2.weight)
+        nn.init.zeros_(self.c2.bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.c2(F.gelu(self.c1(x)))  # (B, C, M)
+
+
 class AudioProjection(nn.Module):
     """Log-mel (or MERT) features (B, M, F) -> audio memory (B, M // pool, width).
 
     Normalise per feature with the training statistics, a linear layer, average pooling over
-    ``pool`` frames (floor), plus a learned position embedding."""
+    ``pool`` frames (floor), plus a learned position embedding. ``encoder = "conv"`` adds two
+    residual temporal blocks (kernel 5) at the feature rate before the pooling and one after
+    it: at 75 Hz and pool 4 a receptive field of 2 x 2 x 4 + 4 x 4 = 32 feature frames
+    (0.43 s), about one spoken command word."""
 
-    def __init__(self, feature_dim: int, width: int, pool: int, max_len: int):
+    def __init__(
+        self, feature_dim: int, width: int, pool: int, max_len: int, encoder: str = "linear"
+    ):
         super().__init__()
         self.register_buffer("mean", torch.zeros(feature_dim))
         self.register_buffer("std", torch.ones(feature_dim))
@@ -164,12 +189,22 @@ class AudioProjection(nn.Module):
         self.pool = pool
         self.pos = nn.Parameter(torch.zeros(max_len, width))
         nn.init.normal_(self.pos, std=0.02)
+        self.temporal = None
+        self.temporal_post = None
+        if encoder == "conv":
+            self.temporal = nn.Sequential(TemporalBlock(width), TemporalBlock(width))
+            self.temporal_post = TemporalBlock(width)
 
     def forward(self, feats: torch.Tensor) -> torch.Tensor:
         x = self.linear((feats - self.mean) / self.std)  # (B, M, C)
+        x = x.transpose(1, 2)  # (B, C, M)
+        if self.temporal is not None:
+            x = self.temporal(x)  # (B, C, M)
         if self.pool > 1:
-            x = F.avg_pool1d(x.transpose(1, 2), self.pool, self.pool)  # (B, C, A), A = M // pool
-            x = x.transpose(1, 2)  # (B, A, C)
+            x = F.avg_pool1d(x, self.pool, self.pool)  # (B, C, A), A = M // pool
+        if self.temporal_post is not None:
+            x = self.temporal_post(x)  # (B, C, A)
+        x = x.transpose(1, 2)  # (B, A, C)
         return x + self.pos[: x.shape[1]]  # (B, A, C)
 
 
@@ -245,9 +280,21 @@ class IPMG(nn.Module):
         if self.use_audio:
             a = config.audio
             max_len = config.audio_frames // a.pool + 16
-            self.audio = AudioProjection(a.feature_dim, self.width, a.pool, max_len)
+            self.audio = AudioProjection(a.feature_dim, self.width, a.pool, max_len, a.encoder)
         else:
             self.audio = None
+        times, _ = self.layout.position_times(config.window)
+        self.register_buffer(
+            "aux_frames",
+            torch.tensor([min(config.window - 1, int(t)) for t in times], dtype=torch.long),
+            persistent=False,
+        )  # (L,) the frame each position's command label is read at
+        self.command_head = None
+        self.audio_command_head = None
+        if g.command_aux > 0:
+            self.command_head = nn.Linear(self.width, len(COMMAND_WORDS) + 1)
+            if self.use_audio:
+                self.audio_command_head = nn.Linear(self.width, len(COMMAND_WORDS) + 1)
         self.apply(self._init)
 
     @staticmethod
@@ -333,6 +380,13 @@ class IPMG(nn.Module):
     def step(self, tokens, past_k, past_v, cross_k=None, cross_v=None):
         """tokens (B, S) global ids; past (L, B, H, Tp, dh) -> logits_transl (B, S, Vt),
         logits_pet (B, S, Vp), present_k, present_v (L, B, H, Tp + S, dh)."""
+        x, table, ks, vs = self.trunk(tokens, past_k, past_v, cross_k, cross_v)  # (B, S, C)
+        lt, lp = self.logits(x, table)  # (B, S, Vt), (B, S, Vp)
+        return lt, lp, ks, vs
+
+    def trunk(self, tokens, past_k, past_v, cross_k=None, cross_v=None):
+        """The blocks of :meth:`step`: final (normalised) hidden states (B, S, C), the
+        embedding table (V, C), present_k, present_v (L, B, H, Tp + S, dh)."""
         s = tokens.shape[1]
         past_len = past_k.shape[3]
         bias = self.mask_bias(past_len, s, tokens.device)  # (S, T)
@@ -357,17 +411,24 @@ class IPMG(nn.Module):
             ks.append(k)
             vs.append(v)
         x = self.ln(x)  # (B, S, C)
-        lt, lp = self.logits(x, table)  # (B, S, Vt), (B, S, Vp)
-        return lt, lp, torch.stack(ks), torch.stack(vs)
+        return x, table, torch.stack(ks), torch.stack(vs)
 
     def forward(self, tokens: torch.Tensor, audio_feats: torch.Tensor | None = None):
         """Full-sequence forward for training: tokens (B, L), audio features (B, M, F)."""
-        past_k, past_v = self.empty_past(tokens.shape[0], tokens.device)
-        ck = cv = None
-        if self.use_audio:
-            ck, cv = self.cross_memory(self.audio(audio_feats))  # (L, B, H, A, dh) each
-        lt, lp, _, _ = self.step(tokens, past_k, past_v, ck, cv)  # (B, L, Vt), (B, L, Vp)
+        lt, lp, _x, _mem = self.forward_hidden(tokens, audio_feats)
         return lt, lp
+
+    def forward_hidden(self, tokens: torch.Tensor, audio_feats: torch.Tensor | None = None):
+        """:meth:`forward` plus the final hidden states (B, L, C) and the audio memory
+        (B, A, C) (None without audio)."""
+        past_k, past_v = self.empty_past(tokens.shape[0], tokens.device)
+        ck = cv = mem = None
+        if self.use_audio:
+            mem = self.audio(audio_feats)  # (B, A, C)
+            ck, cv = self.cross_memory(mem)  # (L, B, H, A, dh) each
+        x, table, _, _ = self.trunk(tokens, past_k, past_v, ck, cv)  # (B, L, C)
+        lt, lp = self.logits(x, table)  # (B, L, Vt), (B, L, Vp)
+        return lt, lp, x, mem
 
     # --- sequence assembly -------------------------------------------------------------
     def prefix_tokens(self, codes: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -402,7 +463,7 @@ class IPMG(nn.Module):
         tau = self.config.gpt.corrupt
         if self.training and tau > 0:
             tokens = self.corrupted(tokens, pt, pp, tau)  # (B, L)
-        lt, lp = self(tokens, audio_feats)  # (B, L, Vt), (B, L, Vp)
+        lt, lp, hid, mem = self.forward_hidden(tokens, audio_feats)  # (B, L, V*), (B, L, C)
         it = torch.as_tensor(pt, device=tokens.device) - 1  # (Nt,) positions predicting transl
         ip = torch.as_tensor(pp, device=tokens.device) - 1  # (Np,) positions predicting pet
         w_p = token_mask.float()  # (B, Np)
@@ -422,12 +483,70 @@ class IPMG(nn.Module):
         with torch.no_grad():
             acc_p = ((lp[:, ip].argmax(-1) == codes["pet"]).float() * w_p).sum() / sp
             acc_t = ((lt[:, it].argmax(-1) == codes["transl"]).float() * w_t).sum() / st
-        return l_t + l_p, {
+        parts = {
             "ce_transl": l_t.detach(),
             "ce_pet": l_p.detach(),
             "acc_pet": acc_p,
             "acc_transl": acc_t,
         }
+        total = l_t + l_p
+        if self.command_head is not None and "cmd_now" in codes:
+            l_c, cparts = self.command_loss(codes, hid, mem, pp)
+            total = total + self.config.gpt.command_aux * l_c
+            parts.update(cparts)
+        return total, parts
+
+    def command_loss(self, codes: dict, hid: torch.Tensor, mem, pp: list[int]):
+        """The auxiliary command loss (``gpt.command_aux``). ``codes`` holds per-frame command
+        classes (B, T): ``cmd_now`` (the word being given, every modality), ``cmd_now_voice``
+        / ``cmd_now_gesture`` (only the commands the voice / the hands give), ``cmd_resp*``
+        likewise over the response windows, and ``audio_off`` (B,) bool (the window's audio was
+        replaced by silence). A window whose audio is off is labelled with the hand commands
+        only, one without its human prefix with the voice commands only, one with neither is
+        left out. CE of ``command_head`` at the prefix positions against ``cmd_now*`` and at the
+        positions that predict a pet token against ``cmd_resp*``; CE of
+        ``audio_command_head`` at the audio memory frames against ``cmd_now_voice``."""
+        b = hid.shape[0]
+        dev = hid.device
+        null = codes.get("null_prefix", torch.zeros(b, dtype=torch.bool, device=dev))  # (B,)
+        off = codes.get("audio_off", torch.zeros(b, dtype=torch.bool, device=dev))  # (B,)
+        if not self.use_audio:
+            off = torch.ones_like(off)
+
+        def pick(stem: str) -> torch.Tensor:  # (B, T) labels under each row's conditions
+            lab = torch.where(off[:, None], codes[f"{stem}_gesture"], codes[stem])
+            return torch.where(null[:, None], codes[f"{stem}_voice"], lab).long()
+
+        keep = ~(null & off)  # (B,)
+        p = self.prefix_len
+        ip = torch.as_tensor(pp, device=dev) - 1  # (Np,) positions predicting pet
+        fr_pre = self.aux_frames[:p]  # (P,)
+        fr_pet = self.aux_frames[torch.as_tensor(pp, device=dev)]  # (Np,)
+        y_pre = pick("cmd_now")[:, fr_pre]  # (B, P)
+        y_pet = pick("cmd_resp")[:, fr_pet]  # (B, Np)
+        logits = self.command_head(torch.cat([hid[:, :p], hid[:, ip]], dim=1))  # (B, P+Np, K+1)
+        y = torch.cat([y_pre, y_pet], dim=1)  # (B, P + Np)
+        w = keep[:, None].float().expand_as(y)  # (B, P + Np)
+        ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), y.reshape(-1), reduction="none")
+        loss = (ce * w.reshape(-1)).sum() / w.sum().clamp_min(1.0)
+        out = {"ce_command": loss.detach()}
+        with torch.no_grad():
+            hit = (logits[:, p:].argmax(-1) == y_pet) & (y_pet > 0)  # (B, Np)
+            out["acc_command_pet"] = (hit.float() * w[:, p:]).sum() / (
+                ((y_pet > 0).float() * w[:, p:]).sum().clamp_min(1.0)
+            )
+        if self.audio_command_head is not None and mem is not None:
+            a = mem.shape[1]
+            t = codes["cmd_now_voice"].shape[1]
+            fr = ((torch.arange(a, device=dev) + 0.5) * t / a).long().clamp_max(t - 1)  # (A,)
+            ya = codes["cmd_now_voice"][:, fr].long()  # (B, A)
+            la = self.audio_command_head(mem)  # (B, A, K+1)
+            wa = (~off)[:, None].float().expand_as(ya)  # (B, A)
+            cea = F.cross_entropy(la.reshape(-1, la.shape[-1]), ya.reshape(-1), reduction="none")
+            la_loss = (cea * wa.reshape(-1)).sum() / wa.sum().clamp_min(1.0)
+            loss = loss + la_loss
+            out["ce_command_audio"] = la_loss.detach()
+        return loss, out
 
     def nulled(self, tokens: torch.Tensor, null: torch.Tensor) -> torch.Tensor:
         """tokens (B, L), null (B,) bool -> a copy whose prefix (human tokens) is all BOS in the
