@@ -31,6 +31,15 @@ pub struct SynthArgs {
     /// Number of capture cameras around the area (the paper: 12).
     #[arg(long, default_value_t = 12)]
     pub cameras: usize,
+    /// Also write what a person detector reports, as OpenPose BODY_25 JSON
+    /// (<session>/openpose/<camera>_json/): the trainer among --bystanders people walking
+    /// around the area and false detections, in no order; `ipet import --format openpose`
+    /// must associate them.
+    #[arg(long)]
+    pub openpose: bool,
+    /// Bystanders in the --openpose detections.
+    #[arg(long, default_value_t = 2, value_name = "N", requires = "openpose")]
+    pub bystanders: usize,
 }
 
 pub fn run(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
@@ -44,6 +53,7 @@ pub fn run(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
         videos: a.videos,
         snr_db: a.snr_db,
         cameras: a.cameras,
+        openpose: a.openpose.then_some(a.bystanders),
         ..SynthConfig::default()
     };
     let bar = crate::progress::ticking_bar(
@@ -125,13 +135,22 @@ fn print_summary(s: &DatasetSummary, per_session: bool) {
 /// ~1.5 kB per frame, audio 32 kB per second (16 kHz, 16-bit).
 fn session_bytes(a: &SynthArgs) -> f64 {
     let frames = a.seconds * a.fps;
-    frames * (1400.0 + 1500.0 * a.cameras as f64) + a.seconds * 32_000.0
+    // --openpose: one JSON per camera frame (a file-system block each, ~650 bytes a person)
+    let json = if a.openpose {
+        frames * a.cameras as f64 * (4096.0 + 650.0 * (2 + a.bystanders) as f64)
+    } else {
+        0.0
+    };
+    frames * (1400.0 + 1500.0 * a.cameras as f64) + a.seconds * 32_000.0 + json
 }
 
 /// Refuse sizes that cannot be written (a session is built in memory, about 3x its files):
 /// at most 8 GiB of files per session, with the estimate in the message.
 fn check_size(a: &SynthArgs) -> Result<()> {
     const MAX: f64 = 8.0 * 1024.0 * 1024.0 * 1024.0;
+    if a.bystanders > 20 {
+        anyhow::bail!("--bystanders {} must be at most 20", a.bystanders);
+    }
     if a.cameras < 2 || a.cameras > 64 {
         anyhow::bail!("--cameras {} must be in 2..=64", a.cameras);
     }

@@ -112,14 +112,47 @@ enum Cmd {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if matches!(cli.command, Cmd::Render(_) | Cmd::View(_)) {
+        quiet_wayland_probe();
+    }
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-            eprintln!("error: {}", chain.join(": "));
+            eprintln!("error: {}", one_line(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// libwayland, which the Vulkan and EGL drivers load while they look for displays, prints
+/// `error: XDG_RUNTIME_DIR is invalid or not set in the environment.` when the variable is
+/// missing or relative (CI machines, containers, sudo). Rendering needs no Wayland display:
+/// point the variable at the temp folder (absolute; no `wayland-0` socket there) for this
+/// process, before any thread starts.
+fn quiet_wayland_probe() {
+    let ok =
+        std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_absolute());
+    if !ok {
+        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
+}
+
+/// The error and its causes as one line: a cause that the message already quotes (errors
+/// whose text includes their source, such as `path: os error`) is not repeated.
+fn one_line(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for c in e.chain() {
+        let c = c.to_string().replace('\n', " ");
+        let c = c.trim();
+        if c.is_empty() || msg.contains(c) {
+            continue;
+        }
+        if !msg.is_empty() {
+            msg.push_str(": ");
+        }
+        msg.push_str(c);
+    }
+    msg
 }
 
 fn run(cli: Cli) -> Result<()> {

@@ -6,15 +6,10 @@
 //! session.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+use common::{ipet, stderr};
 
-fn ipet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ipet"))
-        .args(args)
-        .output()
-        .expect("run ipet")
-}
+use std::path::{Path, PathBuf};
 
 /// One case: arguments, a fragment of stderr, paths that must not exist afterwards.
 struct Case {
@@ -321,4 +316,49 @@ fn audio_shorter_than_the_session_is_named_by_check() {
         "holds 1.00 s of audio but the session is 2.00 s",
         &[],
     )]);
+}
+
+#[test]
+fn os_errors_are_said_once_and_name_the_users_path() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = synth(tmp.path());
+    let blocker = tmp.path().join("a-file");
+    std::fs::write(&blocker, b"x").unwrap();
+    let under = blocker.join("out");
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec!["synth".into(), "--out".into(), under.display().to_string()],
+            "synth",
+        ),
+        (
+            vec![
+                "render".into(),
+                s.display().to_string(),
+                "--out".into(),
+                under.join("fig.png").display().to_string(),
+            ],
+            "render",
+        ),
+        (
+            vec![
+                "triangulate".into(),
+                s.display().to_string(),
+                "--out".into(),
+                under.join("dog.npz").display().to_string(),
+            ],
+            "triangulate",
+        ),
+    ];
+    for (args, what) in cases {
+        let o = ipet(&args);
+        let e = stderr(&o);
+        assert!(!o.status.success(), "{what}: {e}");
+        let line = e
+            .lines()
+            .find(|l| l.starts_with("error:"))
+            .unwrap_or_else(|| panic!("{what}: no error line in {e}"));
+        assert!(line.contains("a-file"), "{what}: {line}");
+        assert!(line.matches("os error").count() <= 1, "{what}: {line}");
+        assert!(!line.contains(".ipet-tmp-"), "{what}: {line}");
+    }
 }

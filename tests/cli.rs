@@ -1,19 +1,11 @@
 //! The `ipet` binary: help, synth, and one-line errors on bad input.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+use common::{ipet, stderr};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn ipet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ipet"))
-        .args(args)
-        .output()
-        .expect("run ipet")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use std::process::Output;
 
 /// A fresh 2-second, 1-session dataset in a temp dir.
 fn dataset() -> (tempfile::TempDir, PathBuf) {
@@ -303,4 +295,63 @@ fn import_deeplabcut_then_triangulate() {
         "{}",
         stderr(&o)
     );
+}
+
+/// Two cameras (the smallest rig) stand a quarter turn apart and triangulate: two cameras on
+/// opposite corners, both aimed at the centre, left the middle of the area unobservable and
+/// every point was rejected.
+#[test]
+fn two_camera_sessions_triangulate() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ds");
+    let o = ipet(&[
+        "-q",
+        "synth",
+        "--out",
+        out.to_str().unwrap(),
+        "--sessions",
+        "1",
+        "--seconds",
+        "4",
+        "--cameras",
+        "2",
+        "--fps",
+        "30",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = out.join("sessions/s0001");
+    let o = ipet(&["triangulate", s.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let p = ipet_core::npz::NpzIn::open(&s.join("triangulated/dog.npz"))
+        .unwrap()
+        .f32("points", &[None, Some(20), Some(3)])
+        .unwrap();
+    let g = ipet_core::npz::NpzIn::open(&s.join("gt/dog.npz"))
+        .unwrap()
+        .f32("keypoints", &[None, Some(20), Some(3)])
+        .unwrap();
+    let mut errs: Vec<f64> = p
+        .outer_iter()
+        .zip(g.outer_iter())
+        .flat_map(|(a, b)| {
+            (0..20)
+                .map(|j| {
+                    (0..3)
+                        .map(|c| f64::from(a[[j, c]] - b[[j, c]]).powi(2))
+                        .sum::<f64>()
+                        .sqrt()
+                })
+                .collect::<Vec<_>>()
+        })
+        .filter(|d| d.is_finite())
+        .collect();
+    assert!(
+        errs.len() * 2 > p.len() / 3,
+        "coverage {} of {}",
+        errs.len(),
+        p.len() / 3
+    );
+    errs.sort_by(f64::total_cmp);
+    let median = errs[errs.len() / 2];
+    assert!(median < 0.03, "median {median:.4} m");
 }

@@ -4,24 +4,11 @@
 //! Runs the committed small bundle (ONNX Runtime from `.venv`, `make setup-python`).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+use common::{ipet, text};
+
 use ipmg_infer::human::{from_aa, read_input, HumanSource};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn ipet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ipet"))
-        .args(args)
-        .output()
-        .expect("run ipet")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 fn ok(args: &[&str]) -> String {
     let o = ipet(args);

@@ -3,23 +3,10 @@
 //! on a synthetic session (ONNX Runtime from the repository's `.venv`, `make setup-python`).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+use common::{ipet, text};
+
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn ipet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ipet"))
-        .args(args)
-        .output()
-        .expect("run ipet")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 #[test]
 fn generate_writes_an_animated_skinned_glb_close_to_the_generated_keypoints() {

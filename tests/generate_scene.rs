@@ -4,23 +4,11 @@
 //! small bundle on a synthetic session (ONNX Runtime from `.venv`, `make setup-python`).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+use common::{ipet, text};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn ipet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ipet"))
-        .args(args)
-        .output()
-        .expect("run ipet")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+use std::process::Output;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

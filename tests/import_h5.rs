@@ -4,19 +4,11 @@
 //! generated files in SLEAP's analysis layout (`tests/data/sleap/`, NOT real SLEAP output).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+use common::{ipet, stderr};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn ipet(args: &[String]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ipet"))
-        .args(args)
-        .output()
-        .expect("run ipet")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use std::process::Output;
 
 fn data(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -3,24 +3,12 @@
 //! against Pose2Sim's own triangulation of the same detections.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+use common::{ipet, stderr, stdout};
+
 use ipet_core::skeleton::{smpl, SMPL_JOINTS};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn ipet(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ipet"))
-        .args(args)
-        .output()
-        .expect("run ipet")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
+use std::process::Output;
 
 fn data(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -33,6 +33,16 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
     let paths = SessionPaths::new(dir);
     let st = paths.session_toml();
     if !st.exists() {
+        if dir.join("sessions").is_dir() {
+            // a dataset folder whose dataset.toml is missing: an interrupted `ipet synth`
+            // writes it last, so its sessions are not all there
+            return Err(CoreError::Invalid(format!(
+                "{}: not found; {} holds sessions/ but no dataset.toml, so it is not a complete dataset (an interrupted `ipet synth`? run it again); check one session with `ipet check {}/sessions/<id>`",
+                dir.join("dataset.toml").display(),
+                dir.display(),
+                dir.display()
+            )));
+        }
         return Err(CoreError::Invalid(format!(
             "{}: not found; is {} a session folder (sessions/<id>/)?",
             st.display(),

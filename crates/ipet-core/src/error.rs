@@ -77,3 +77,9 @@ impl CoreError {
 
 /// Result alias for ipet-core.
 pub type Result<T, E = CoreError> = std::result::Result<T, E>;
+
+/// Collapse a multi-line message (a parser's, with its source excerpt and caret) into one
+/// line: the error contract is one line per failure.
+pub fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}

@@ -16,6 +16,22 @@ pub fn ensure_parent(path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The OS error inside one of `tempfile`'s (which appends `at path "<random name>"`, a name
+/// the user never chose): the message names the folder instead.
+fn os_error(e: std::io::Error) -> std::io::Error {
+    let inner = e
+        .get_ref()
+        .and_then(|i| i.source())
+        .and_then(|s| s.downcast_ref::<std::io::Error>());
+    match inner {
+        Some(i) => match i.raw_os_error() {
+            Some(code) => std::io::Error::from_raw_os_error(code),
+            None => std::io::Error::new(i.kind(), i.to_string()),
+        },
+        None => e,
+    }
+}
+
 /// Write `path` atomically by calling `write` on a temporary file next to it.
 pub fn write_atomic<F>(path: &Path, write: F) -> Result<()>
 where
@@ -29,7 +45,7 @@ where
     let mut tmp = tempfile::Builder::new()
         .prefix(".ipet-tmp-")
         .tempfile_in(dir)
-        .map_err(|e| CoreError::io(dir, e))?;
+        .map_err(|e| CoreError::io(dir, os_error(e)))?;
     write(tmp.as_file_mut()).map_err(|e| CoreError::io(path, e))?;
     tmp.as_file_mut()
         .flush()

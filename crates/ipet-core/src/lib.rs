@@ -21,6 +21,7 @@ pub mod error;
 pub mod fsutil;
 pub mod mask_png;
 pub mod npz;
+pub mod rotation;
 pub mod session;
 pub mod skeleton;
 pub mod stats;

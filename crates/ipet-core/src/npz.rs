@@ -185,7 +185,8 @@ impl NpzIn {
                     &self.path,
                     key,
                     format!(
-                        "unreadable ({e}); expected dtype {} and shape {}",
+                        "unreadable ({}); expected dtype {} and shape {}",
+                        npy_error(&e.to_string()),
                         std::any::type_name::<T>(),
                         shape_text(shape)
                     ),
@@ -211,6 +212,18 @@ impl NpzIn {
     /// The path of this archive.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+}
+
+/// ndarray-npy's message in one line; a header its parser rejects is said so, without the
+/// parser's source excerpt.
+fn npy_error(e: &str) -> String {
+    match e.find("error parsing header") {
+        Some(i) => format!(
+            "{}a malformed .npy header: not what numpy.save writes",
+            crate::error::one_line(&e[..i])
+        ),
+        None => crate::error::one_line(e),
     }
 }
 
@@ -295,12 +308,15 @@ fn check_member_size(path: &Path, key: &str, name: &str) -> Result<()> {
         return Ok(());
     };
     let mut n: u64 = 1;
+    let mut parsed = Vec::new();
     for d in dims.split(',').map(str::trim).filter(|d| !d.is_empty()) {
         let Ok(d) = d.parse::<u64>() else {
             return Ok(());
         };
         n = n.saturating_mul(d);
+        parsed.push(d.to_string());
     }
+    let dims = parsed.join(", ");
     let claimed = n.saturating_mul(item.max(1));
     if claimed > size - pre - hlen {
         return Err(CoreError::array(

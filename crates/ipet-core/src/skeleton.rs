@@ -590,10 +590,7 @@ impl Skeleton {
     }
 }
 
-/// Collapse a multi-line parser message into one line.
-pub(crate) fn one_line(s: &str) -> String {
-    s.split_whitespace().collect::<Vec<_>>().join(" ")
-}
+pub(crate) use crate::error::one_line;
 
 #[cfg(test)]
 mod tests {

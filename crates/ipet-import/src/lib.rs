@@ -352,10 +352,7 @@ pub(crate) fn read_text(path: &Path) -> Result<String, ImportError> {
     Ok(text)
 }
 
-/// Collapse a multi-line parser message into one line.
-pub(crate) fn one_line(s: &str) -> String {
-    s.split_whitespace().collect::<Vec<_>>().join(" ")
-}
+pub(crate) use ipet_core::error::one_line;
 
 /// 1-based line number of a byte offset.
 pub(crate) fn line_of(text: &str, offset: usize) -> usize {

@@ -145,8 +145,9 @@ pub fn read_bvh(path: &Path) -> Result<HumanMotion> {
                 for x in v.iter_mut() {
                     *x = tok
                         .next()
-                        .and_then(|s| s.parse().ok())
-                        .ok_or_else(|| bad("OFFSET needs 3 numbers".into()))?;
+                        .and_then(|s| s.parse::<f64>().ok())
+                        .filter(|v| v.is_finite())
+                        .ok_or_else(|| bad("OFFSET needs 3 finite numbers".into()))?;
                 }
                 if !in_end {
                     if let Some(j) = last {
@@ -175,8 +176,10 @@ pub fn read_bvh(path: &Path) -> Result<HumanMotion> {
                 Some("Frames:") | Some("Frame") | Some("Time:") => continue,
                 Some(s) => {
                     return s
-                        .parse()
-                        .map_err(|_| bad(format!("`{s}` is not a number in MOTION")))
+                        .parse::<f64>()
+                        .ok()
+                        .filter(|v| v.is_finite())
+                        .ok_or_else(|| bad(format!("`{s}` is not a finite number in MOTION")))
                 }
                 None => return Err(bad("MOTION data is truncated".into())),
             }
@@ -190,7 +193,7 @@ pub fn read_bvh(path: &Path) -> Result<HumanMotion> {
     }
     let frames = frames_f as usize;
     let dt = next_num()?;
-    if dt.is_nan() || dt <= 0.0 {
+    if !(dt.is_finite() && dt > 0.0) {
         return Err(bad(format!("Frame Time {dt} is not positive")));
     }
     let nch: usize = joints.iter().map(|j| j.channels.len()).sum();

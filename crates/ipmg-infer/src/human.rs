@@ -326,9 +326,9 @@ pub fn resample(m: &HumanMotion, fps: f64) -> HumanMotion {
     out
 }
 
-/// Axis-angle of a rotation matrix.
+/// Axis-angle of a rotation matrix (NaN for a non-finite one).
 pub fn to_aa(r: &Matrix3<f64>) -> [f64; 3] {
-    let v = Rotation3::from_matrix(r).scaled_axis();
+    let v = ipet_core::rotation::log(r);
     [v.x, v.y, v.z]
 }
 

@@ -231,15 +231,20 @@ pub fn load_glb_bytes(bytes: &[u8], path: &Path) -> Result<LbsModel> {
             )
         })?;
         let r: Matrix3<f64> = b.fixed_view::<3, 3>(0, 0).into_owned();
-        if ((r.transpose() * r) - Matrix3::identity()).norm() > 1e-3 || r.determinant() < 0.0 {
+        if !(((r.transpose() * r) - Matrix3::identity()).norm() <= 1e-3 && r.determinant() > 0.0) {
             return Err(gerr(
                 path,
                 format!("joint {k}: scaled or mirrored bind matrices are not supported; apply the scale in the exporter"),
             ));
         }
         // Re-orthonormalise.
-        let q = nalgebra::UnitQuaternion::from_matrix(&r);
-        bind_rot.push(q.to_rotation_matrix().into_inner());
+        let q = ipet_core::rotation::nearest_rotation(&r).ok_or_else(|| {
+            gerr(
+                path,
+                format!("joint {k}: the bind matrix is not a rotation"),
+            )
+        })?;
+        bind_rot.push(q.into_inner());
         joints.push(Vector3::new(b[(0, 3)], b[(1, 3)], b[(2, 3)]));
     }
     let parents: Vec<Option<usize>> = order

@@ -22,8 +22,7 @@ pub fn exp(w: &Vector3<f64>) -> Matrix3<f64> {
 
 /// Axis-angle vector (radians, norm in [0, pi]) of a rotation matrix.
 pub fn log(r: &Matrix3<f64>) -> Vector3<f64> {
-    let q = UnitQuaternion::from_matrix(r);
-    q.scaled_axis()
+    ipet_core::rotation::log(r)
 }
 
 /// Right Jacobian `J_r(w)`: `exp(w + d) ~ exp(w) exp(J_r(w) d)` for small `d`.
@@ -41,8 +40,10 @@ pub fn right_jacobian(w: &Vector3<f64>) -> Matrix3<f64> {
 
 /// Unit quaternion `[x, y, z, w]` (glTF order) of a rotation matrix.
 pub fn quat_xyzw(r: &Matrix3<f64>) -> [f64; 4] {
-    let q = UnitQuaternion::from_matrix(r);
-    let q = q.into_inner();
+    let Some(q) = ipet_core::rotation::nearest_rotation(r) else {
+        return [f64::NAN; 4];
+    };
+    let q = UnitQuaternion::from_rotation_matrix(&q).into_inner();
     [q.i, q.j, q.k, q.w]
 }
 

@@ -53,6 +53,9 @@ pub struct SynthConfig {
     /// How non-rigid the dogs are (`synth::dog::soft`). Default: [`Softness::default`], real
     /// dogs' soft landmarks; [`Softness::rigid`] for a rigid tree.
     pub softness: Softness,
+    /// Also write OpenPose BODY_25 JSON with this many bystanders and false detections
+    /// (`openpose/<camera>_json/`, [`crate::crowd`]); `None`: no JSON.
+    pub openpose: Option<usize>,
 }
 
 impl Default for SynthConfig {
@@ -68,6 +71,7 @@ impl Default for SynthConfig {
             snr_db: 20.0,
             cameras: 12,
             softness: Softness::default(),
+            openpose: None,
         }
     }
 }
@@ -291,6 +295,17 @@ pub fn write_session(
             dog_occluded,
             dog_error_kind,
         } = obs;
+        if let Some(bystanders) = cfg.openpose {
+            crate::crowd::write_openpose(
+                &tmp_dir.join("openpose").join(format!("{}_json", cam.name)),
+                cam,
+                body.view(),
+                sim.human.joints.view(),
+                bystanders,
+                cfg.fps,
+                plan.seed,
+            )?;
+        }
         let mut k = NpzOut::new();
         k.add("dog", dog).add("body", body).add("hands", hands);
         k.write(&paths.keypoints2d(&cam.name))?;

@@ -3,6 +3,7 @@
 //! Deterministic from a seed. See `ARCHITECTURE.md` and `docs/FORMATS.md`.
 
 pub mod audio;
+pub mod crowd;
 pub mod dog;
 pub mod generate;
 pub mod geom;

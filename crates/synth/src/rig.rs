@@ -21,7 +21,10 @@ pub fn rig(seed: u64) -> Calibration {
 }
 
 /// Build a rig of `n` cameras evenly spaced along the square (every third one high, starting
-/// at a corner); `n = 12` is the paper's rig (high at the corners, two low per side).
+/// at a corner); `n = 12` is the paper's rig (high at the corners, two low per side). Fewer
+/// than four cameras stand a quarter turn apart (corners in order): two cameras on opposite
+/// corners, both aimed at the centre, see the middle of the area along one line, where their
+/// rays are parallel and depth is not observable.
 pub fn rig_n(seed: u64, n: usize) -> Calibration {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xCA3E);
     let mut cams = Vec::new();
@@ -29,7 +32,11 @@ pub fn rig_n(seed: u64, n: usize) -> Calibration {
     let corners = [(s, -s), (s, s), (-s, s), (-s, -s)];
     let spots: Vec<(f64, f64, bool)> = (0..n)
         .map(|k| {
-            let u = k as f64 / n as f64 * 4.0;
+            let u = if n < 4 {
+                k as f64
+            } else {
+                k as f64 / n as f64 * 4.0
+            };
             let side = (u.floor() as usize).min(3);
             let f = u - side as f64;
             let (ax, ay) = corners[side];

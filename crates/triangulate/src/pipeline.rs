@@ -460,14 +460,42 @@ pub fn run_session(
         match stage {
             Stage::Dlt | Stage::Robust => {
                 if !next.points.iter().any(|v| v.is_finite()) {
-                    return Err(TriError::Input {
-                        path: dir.join("keypoints2d"),
-                        message: format!(
+                    // which check removed everything: no two views at all, or the robust
+                    // stage's gates (a plain DLT of the same detections says which)
+                    let plain = triangulate_clip(
+                        &calib.cameras,
+                        &views,
+                        &RobustParams {
+                            reject: false,
+                            ..robust.clone()
+                        },
+                    );
+                    let seen = plain.points.iter().filter(|v| v.is_finite()).count() / 3;
+                    let message = if seen == 0 {
+                        format!(
                             "no {} joint could be triangulated in any frame (no joint is detected \
                              in two views with a score of at least {}); check the detections, the \
                              calibration and --skeleton",
                             skeleton.name, robust.min_score
-                        ),
+                        )
+                    } else {
+                        format!(
+                            "the robust stage rejected every {} point although {seen} (frame, \
+                             joint) entries are seen by two or more views: their rays are nearly \
+                             parallel (worst-direction std above {} m/px, e.g. two cameras facing \
+                             each other), their views disagree by more than the inlier threshold \
+                             ({:.1} px), or two-view points score below {:.3}; add a camera at an \
+                             angle, check the calibration, or see the unfiltered result with \
+                             --stages dlt,rts",
+                            skeleton.name,
+                            robust.max_std_per_px,
+                            robust.threshold_px,
+                            robust.two_view_min_score
+                        )
+                    };
+                    return Err(TriError::Input {
+                        path: dir.join("keypoints2d"),
+                        message,
                     });
                 }
                 measured = Some(next.source.clone());
