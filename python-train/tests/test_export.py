@@ -23,17 +23,29 @@ from ipmg.windows import load_windows
 
 @pytest.fixture(
     scope="module",
-    params=[{}, {"no_audio": True}, {"pet_dog_frame": True, "time_gpt": True}],
-    ids=["audio", "no_audio", "pet_dog_frame_size_norm_time_gpt"],
+    params=[
+        {},
+        {"no_audio": True},
+        {"pet_dog_frame": True, "time_gpt": True},
+        {"pet_dog_frame": True, "time_gpt": True, "conv_audio": True},
+    ],
+    ids=["audio", "no_audio", "pet_dog_frame_size_norm_time_gpt", "conv_audio_command_aux"],
 )
 def bundle(request, tmp_path_factory, dataset: Path) -> tuple[Path, System]:
     torch.manual_seed(0)
     ab = dict(request.param)
     dog_frame = ab.pop("pet_dog_frame", False)
+    conv = ab.pop("conv_audio", False)
     cfg = tiny_config(**ab)
     if dog_frame:  # the PetVAE of small / medium: dog heading frame, size-normalised
         cfg["petvae"]["frame"], cfg["petvae"]["size_norm"] = "dog", True
+    if conv:  # the medium bundle's GPT: temporal audio encoder, command heads (not exported)
+        cfg["audio"]["encoder"], cfg["gpt"]["command_aux"] = "conv", 1.0
     s = System(cfg).eval()
+    if conv:  # trained blocks are not the identity they start as
+        with torch.no_grad():
+            for blk in [*s.gpt.audio.temporal, s.gpt.audio.temporal_post]:
+                torch.nn.init.normal_(blk.c2.weight, std=0.05)
     set_stats(s, load_windows(dataset, None, 120, 60))
     if s.gpt.code_embeddings:
         s.gpt.set_code_vectors(
