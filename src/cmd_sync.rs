@@ -41,7 +41,8 @@ pub struct SyncArgs {
     /// Output frame rate for --apply and for `ipet resample` (frames/s); stored in sync.toml.
     #[arg(long, value_name = "FPS", value_parser = crate::args::fps_f64)]
     pub fps: Option<f64>,
-    /// Manifest to write (default: <path>/sync.toml).
+    /// Manifest to write (default: <path>/sync.toml); with --audio-align, a TOML of the offset
+    /// (written only when given).
     #[arg(long, short)]
     pub out: Option<PathBuf>,
     /// Align two recordings by their audio (GCC-PHAT over the whole tracks) and print the
@@ -67,15 +68,31 @@ pub fn run(a: SyncArgs, quiet: bool) -> Result<()> {
             }
         }
         let al = audio_align_files(ra, fb, a.max_lag)?;
+        let (sign, when) = if al.offset >= 0.0 {
+            ('+', "later")
+        } else {
+            ('-', "earlier")
+        };
         println!(
-            "{} = {} + {:.6} s  (the same sound is {:.3} ms later in {}; GCC-PHAT over the whole tracks, peak-to-sidelobe {:.1})",
+            "{} time = {} time {sign} {:.6} s  (the same sound is {:.3} ms {when} in {}; GCC-PHAT over the whole tracks, peak-to-sidelobe {:.1})",
             fb.display(),
             ra.display(),
-            al.offset,
-            al.offset * 1e3,
+            al.offset.abs(),
+            al.offset.abs() * 1e3,
             fb.display(),
             al.psr
         );
+        if let Some(out) = &a.out {
+            let text = format!(
+                "# ipet sync --audio-align: a sound at time t in `reference` is at t + offset in `file`\nreference = {:?}\nfile = {:?}\noffset = {}  # s\npeak_to_sidelobe = {:.2}\nmethod = \"gcc-phat\"\n",
+                ra.display().to_string(),
+                fb.display().to_string(),
+                al.offset,
+                al.psr
+            );
+            ipet_core::fsutil::write_string_atomic(out, &text)?;
+            println!("wrote {}", out.display());
+        }
         return Ok(());
     }
     let Some(path) = a.path.clone() else {

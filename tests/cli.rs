@@ -5,7 +5,7 @@ mod common;
 use common::{ipet, stderr};
 
 use std::path::{Path, PathBuf};
-use std::process::Output;
+use std::process::{Command, Output};
 
 /// A fresh 2-second, 1-session dataset in a temp dir.
 fn dataset() -> (tempfile::TempDir, PathBuf) {
@@ -354,4 +354,76 @@ fn two_camera_sessions_triangulate() {
     errs.sort_by(f64::total_cmp);
     let median = errs[errs.len() / 2];
     assert!(median < 0.03, "median {median:.4} m");
+}
+
+/// `sync --audio-align A B`: the offset of B against A, its sign said in words, and with
+/// --out a TOML of it. Two WAVs of the same noise, B delayed by 0.25 s.
+#[test]
+fn audio_align_prints_a_signed_offset_and_writes_it() {
+    let have_ffmpeg = Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !have_ffmpeg {
+        eprintln!("ffmpeg not found: `make test` installs it");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let rate = 16000u32;
+    let mut x: u64 = 12345;
+    let noise: Vec<i16> = (0..rate * 4)
+        .map(|_| {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((x >> 33) as i32 % 20000 - 10000) as i16
+        })
+        .collect();
+    let write = |p: &Path, delay: usize| {
+        let spec = hound::WavSpec {
+            channels: 1,
+            sample_rate: rate,
+            bits_per_sample: 16,
+            sample_format: hound::SampleFormat::Int,
+        };
+        let mut w = hound::WavWriter::create(p, spec).unwrap();
+        for i in 0..noise.len() {
+            w.write_sample(if i < delay { 0 } else { noise[i - delay] })
+                .unwrap();
+        }
+        w.finalize().unwrap();
+    };
+    let (a, b) = (dir.path().join("a.wav"), dir.path().join("b.wav"));
+    write(&a, 0);
+    write(&b, 4000);
+    let out = dir.path().join("offset.toml");
+    let o = ipet(&[
+        "sync",
+        "--audio-align",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let so = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        so.contains("time + 0.25") && so.contains("ms later in"),
+        "{so}"
+    );
+    let t: toml::Table = std::fs::read_to_string(&out).unwrap().parse().unwrap();
+    let off = t["offset"].as_float().unwrap();
+    assert!((off - 0.25).abs() < 1e-3, "{off}");
+    let o = ipet(&[
+        "sync",
+        "--audio-align",
+        b.to_str().unwrap(),
+        a.to_str().unwrap(),
+    ]);
+    let so = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        so.contains("time - 0.25") && so.contains("ms earlier in"),
+        "{so}"
+    );
+    assert!(!so.contains("+ -"), "{so}");
 }
