@@ -362,3 +362,106 @@ fn os_errors_are_said_once_and_name_the_users_path() {
         assert!(!line.contains(".ipet-tmp-"), "{what}: {line}");
     }
 }
+
+/// At least one refusal per command on files that are missing or of the wrong kind.
+#[test]
+fn every_command_names_what_is_missing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = synth(tmp.path());
+    let ss = s.to_str().unwrap();
+    let st = s.join("session.toml");
+    let o = tmp.path().join("out");
+    let png = o.join("fig.png");
+    let cal = s.join("calibration.toml");
+    let imp = tmp.path().join("imp");
+    let refined = o.join("refined.toml");
+    let gen = o.join("gen");
+    run_all(&[
+        case(
+            &["check", st.to_str().unwrap()],
+            "is a file, not a session folder",
+            &[],
+        ),
+        case(&["sync", "/nonexistent/rec"], "/nonexistent/rec", &[]),
+        case(&["resample", ss, "--fps", "30"], "run `ipet sync", &[]),
+        case(
+            &[
+                "render",
+                ss,
+                "--size",
+                "0x0",
+                "--out",
+                png.to_str().unwrap(),
+            ],
+            "--size",
+            &[&png],
+        ),
+        case(
+            &[
+                "render",
+                ss,
+                "--frames",
+                "99999",
+                "--out",
+                png.to_str().unwrap(),
+            ],
+            "past the end of the timeline",
+            &[&png],
+        ),
+        case(
+            &[
+                "render",
+                ss,
+                "--camera",
+                "capture:cam99",
+                "--out",
+                png.to_str().unwrap(),
+            ],
+            "no camera `cam99`",
+            &[&png],
+        ),
+        case(
+            &[
+                "import",
+                imp.to_str().unwrap(),
+                "--calibration",
+                "/nonexistent/calib.toml",
+                "--format",
+                "dlc",
+                "cam01=x.csv",
+            ],
+            "/nonexistent/calib.toml",
+            &[&imp],
+        ),
+        case(
+            &[
+                "calibrate",
+                "refine",
+                cal.to_str().unwrap(),
+                "/nonexistent/points.npz",
+                "--out",
+                refined.to_str().unwrap(),
+            ],
+            "/nonexistent/points.npz",
+            &[&refined],
+        ),
+        case(
+            &[
+                "generate",
+                "--human",
+                "/nonexistent",
+                "--out",
+                gen.to_str().unwrap(),
+            ],
+            "not a session folder, .npz or .bvh",
+            &[&gen],
+        ),
+        case(
+            &["fit", ss, "--input", "/nonexistent/tri.npz"],
+            "/nonexistent/tri.npz",
+            &[],
+        ),
+        case(&["view", ss, "--window", "0x0"], "--window", &[]),
+        case(&["triangulate", ss, "--stages", "bogus"], "bogus", &[]),
+    ]);
+}

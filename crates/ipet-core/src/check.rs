@@ -33,6 +33,17 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
     let paths = SessionPaths::new(dir);
     let st = paths.session_toml();
     if !st.exists() {
+        if dir.is_file() {
+            let parent = dir
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            return Err(CoreError::Invalid(format!(
+                "{}: is a file, not a session folder; pass the folder that holds session.toml (`ipet check {}`)",
+                dir.display(),
+                parent.display()
+            )));
+        }
         if dir.join("sessions").is_dir() {
             // a dataset folder whose dataset.toml is missing: an interrupted `ipet synth`
             // writes it last, so its sessions are not all there
