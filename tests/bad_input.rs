@@ -7,7 +7,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::{ipet, stderr};
+use common::{ipet, stderr, synth_session};
 
 use std::path::{Path, PathBuf};
 
@@ -56,23 +56,7 @@ fn run_all(cases: &[Case]) {
 }
 
 fn synth(dir: &Path) -> PathBuf {
-    let out = dir.join("ds");
-    let o = ipet(&[
-        "-q",
-        "synth",
-        "--out",
-        out.to_str().unwrap(),
-        "--sessions",
-        "1",
-        "--seconds",
-        "2",
-        "--cameras",
-        "2",
-        "--fps",
-        "30",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    out.join("sessions/s0001")
+    synth_session(dir, 2.0, 2, &[])
 }
 
 #[test]

@@ -2,7 +2,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::{ipet, stderr};
+use common::{ipet, stderr, synth_session};
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -303,23 +303,7 @@ fn import_deeplabcut_then_triangulate() {
 #[test]
 fn two_camera_sessions_triangulate() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("ds");
-    let o = ipet(&[
-        "-q",
-        "synth",
-        "--out",
-        out.to_str().unwrap(),
-        "--sessions",
-        "1",
-        "--seconds",
-        "4",
-        "--cameras",
-        "2",
-        "--fps",
-        "30",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let s = out.join("sessions/s0001");
+    let s = synth_session(dir.path(), 4.0, 2, &[]);
     let o = ipet(&["triangulate", s.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let p = ipet_core::npz::NpzIn::open(&s.join("triangulated/dog.npz"))

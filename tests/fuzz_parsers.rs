@@ -11,7 +11,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::{ipet, test_data};
+use common::{synth_session, test_data};
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
@@ -241,23 +241,7 @@ fn fuzz<T, E: std::fmt::Display>(
 
 /// A small synthetic session (1 s, 2 cameras) whose files seed the generated formats.
 fn session(root: &Path) -> PathBuf {
-    let out = root.join("ds");
-    let o = ipet(&[
-        "-q",
-        "synth",
-        "--out",
-        out.to_str().unwrap(),
-        "--sessions",
-        "1",
-        "--seconds",
-        "1",
-        "--cameras",
-        "2",
-        "--fps",
-        "30",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    out.join("sessions/s0001")
+    synth_session(root, 1.0, 2, &[])
 }
 
 fn read(p: &Path) -> Vec<u8> {

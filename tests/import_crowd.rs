@@ -6,32 +6,13 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::{ipet, stderr, stdout};
+use common::{ipet, stderr, stdout, synth_session};
 
 use ipet_core::npz::NpzIn;
 use std::path::{Path, PathBuf};
 
 fn synth(root: &Path) -> PathBuf {
-    let out = root.join("ds");
-    let o = ipet(&[
-        "-q",
-        "synth",
-        "--out",
-        out.to_str().unwrap(),
-        "--sessions",
-        "1",
-        "--seconds",
-        "6",
-        "--fps",
-        "30",
-        "--cameras",
-        "4",
-        "--openpose",
-        "--bystanders",
-        "2",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    out.join("sessions/s0001")
+    synth_session(root, 6.0, 4, &["--openpose", "--bystanders", "2"])
 }
 
 fn import(s: &Path, out: &Path, extra: &[&str]) -> std::process::Output {

@@ -34,3 +34,33 @@ pub fn test_data(rel: &str) -> PathBuf {
         .join("tests/data")
         .join(rel)
 }
+
+/// `ipet synth` of one session into `<root>/ds` (30 fps, `seconds`, `cameras`, then `extra`
+/// flags); returns the session folder `<root>/ds/sessions/s0001`.
+pub fn synth_session(
+    root: &std::path::Path,
+    seconds: f64,
+    cameras: usize,
+    extra: &[&str],
+) -> PathBuf {
+    let out = root.join("ds");
+    let (s, c) = (seconds.to_string(), cameras.to_string());
+    let mut args = vec![
+        "-q",
+        "synth",
+        "--out",
+        out.to_str().expect("utf-8 temp path"),
+        "--sessions",
+        "1",
+        "--seconds",
+        &s,
+        "--cameras",
+        &c,
+        "--fps",
+        "30",
+    ];
+    args.extend_from_slice(extra);
+    let o = ipet(&args);
+    assert!(o.status.success(), "synth: {}", stderr(&o));
+    out.join("sessions/s0001")
+}
