@@ -324,23 +324,32 @@ def encode_all(sysm: System, w: Windows, device: str, batch: int = 64) -> dict[s
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def response_token_weights(w: Windows, data: str | Path, weight: float, layout) -> dict:
-    """Loss weights of the generated tokens: ``weight`` for a token any of whose frames lies in
-    a command's response window [start, end + RESPONSE_S] (the session's ``session.toml``
-    commands), 1 elsewhere -> ``token_weight`` (B, Np) and ``token_weight_transl`` (B, Nt)
-    float32."""
+def _window_commands(w: Windows, data: str | Path):
+    """(window index, window meta, its session's ``session.toml`` commands) for every window;
+    each session's file is read once."""
     from .data import load_dataset
-    from .evaluation.reaction import FPS, RESPONSE_S, _session_commands
+    from .evaluation.reaction import _session_commands
 
     ds = load_dataset(data)
-    n, t = w.arrays["mask"].shape
-    frames = np.ones((n, t), np.float32)  # (B, T)
     cache: dict[str, list[dict]] = {}
     for i, m in enumerate(w.meta):
         sid = m["session"]
         if sid not in cache:
             cache[sid] = _session_commands(ds.session(sid).root)
-        for c in cache[sid]:
+        yield i, m, cache[sid]
+
+
+def response_token_weights(w: Windows, data: str | Path, weight: float, layout) -> dict:
+    """Loss weights of the generated tokens: ``weight`` for a token any of whose frames lies in
+    a command's response window [start, end + RESPONSE_S] (the session's ``session.toml``
+    commands), 1 elsewhere -> ``token_weight`` (B, Np) and ``token_weight_transl`` (B, Nt)
+    float32."""
+    from .evaluation.reaction import FPS, RESPONSE_S
+
+    n, t = w.arrays["mask"].shape
+    frames = np.ones((n, t), np.float32)  # (B, T)
+    for i, m, cmds in _window_commands(w, data):
+        for c in cmds:
             a = int(np.floor(float(c["start"]) * FPS)) - int(m["start"])
             b = int(np.ceil((float(c["end"]) + RESPONSE_S) * FPS)) - int(m["start"])
             a, b = max(0, a), min(t, b)
@@ -360,20 +369,14 @@ def command_labels(w: Windows, data: str | Path) -> dict:
     [start, end], ``cmd_resp*`` over [start, end + RESPONSE_S]; the ``_voice`` / ``_gesture``
     variants hold only the commands given by voice / by hand (``modality`` voice or both /
     gesture or both) -> six (B, T) int8 arrays."""
-    from .data import load_dataset
-    from .evaluation.reaction import FPS, RESPONSE_S, _session_commands
+    from .evaluation.reaction import FPS, RESPONSE_S
     from .models.gpt import COMMAND_WORDS
 
-    ds = load_dataset(data)
     n, t = w.arrays["mask"].shape
     keys = [f"{k}{m}" for k in ("cmd_now", "cmd_resp") for m in ("", "_voice", "_gesture")]
     out = {k: np.zeros((n, t), np.int8) for k in keys}  # (B, T) each
-    cache: dict[str, list[dict]] = {}
-    for i, m in enumerate(w.meta):
-        sid = m["session"]
-        if sid not in cache:
-            cache[sid] = _session_commands(ds.session(sid).root)
-        for c in cache[sid]:
+    for i, m, cmds in _window_commands(w, data):
+        for c in cmds:
             word = str(c.get("word", ""))
             if word not in COMMAND_WORDS:
                 continue
