@@ -3,6 +3,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use ipet_core::Skeleton;
+use smal_fit::bvh::{BvhOptions, BvhUp};
 use smal_fit::pipeline::{self, InputSpec, SessionFitParams};
 use std::path::PathBuf;
 
@@ -48,9 +49,30 @@ pub struct FitArgs {
     /// Frames per second when the session has no session.toml.
     #[arg(long, default_value_t = 60.0, value_parser = crate::args::fps_f64)]
     pub fps: f64,
+    /// Up axis of the exported BVH: z (ipet's; Blender: import with Up = Z, Forward = X) or y
+    /// (forward -z: what Blender's and MotionBuilder's BVH importers assume).
+    #[arg(long, value_enum, default_value_t = BvhUpArg::Z)]
+    pub bvh_up: BvhUpArg,
+    /// Length unit of the exported BVH: m or cm (MotionBuilder).
+    #[arg(long, value_enum, default_value_t = BvhUnitArg::M)]
+    pub bvh_units: BvhUnitArg,
     /// Write the model as a SMAL/SMPL-schema npz here and exit (e.g. for the PyTorch reference).
     #[arg(long, value_name = "FILE.npz")]
     pub export_model: Option<PathBuf>,
+}
+
+/// `--bvh-up`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BvhUpArg {
+    Z,
+    Y,
+}
+
+/// `--bvh-units`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BvhUnitArg {
+    M,
+    Cm,
 }
 
 pub fn run(a: FitArgs, quiet: bool) -> Result<()> {
@@ -80,6 +102,16 @@ pub fn run(a: FitArgs, quiet: bool) -> Result<()> {
         prior_weight: a.prior_weight,
         use_2d: a.use_2d,
         fps: a.fps,
+        bvh: BvhOptions {
+            up: match a.bvh_up {
+                BvhUpArg::Z => BvhUp::Z,
+                BvhUpArg::Y => BvhUp::Y,
+            },
+            scale: match a.bvh_units {
+                BvhUnitArg::M => 1.0,
+                BvhUnitArg::Cm => 100.0,
+            },
+        },
     };
     let bar = crate::progress::bar(
         quiet,

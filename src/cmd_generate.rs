@@ -25,8 +25,10 @@ pub enum BackendKind {
 #[derive(Args, Debug)]
 pub struct GenerateArgs {
     /// Model bundle folder (manifest.json + ONNX and TorchScript files from `ipmg export`).
-    #[arg(long, default_value = "models/ipmg-small")]
-    pub model: PathBuf,
+    /// Default: $IPET_MODEL, else `models/ipmg-small` in the current folder, else the one in
+    /// the ipet checkout this binary was built from (so it works from any folder).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// Human motion: a session folder (gt/human.npz, or without it the capture: fit/body.npz +
     /// triangulated/hands.npz; audio.wav), a human .npz or a .bvh.
     #[arg(long)]
@@ -83,6 +85,40 @@ pub struct GenerateArgs {
     pub backend: BackendKind,
 }
 
+/// The bundle `ipet generate` uses: `--model` as given, else the first bundle folder (one
+/// with a manifest.json) of [`default_models`].
+pub fn resolve_model(given: Option<&Path>) -> Result<PathBuf> {
+    if let Some(p) = given {
+        return Ok(p.to_path_buf());
+    }
+    let tried = default_models(std::env::var_os("IPET_MODEL").map(PathBuf::from));
+    if let Some(p) = tried.iter().find(|p| p.join("manifest.json").is_file()) {
+        return Ok(p.clone());
+    }
+    let list: Vec<String> = tried.iter().map(|p| p.display().to_string()).collect();
+    bail!(
+        "no model bundle found (looked in {}); pass --model <bundle folder> (ipmg export writes one) or set IPET_MODEL",
+        list.join(", ")
+    )
+}
+
+/// Where a bundle is looked for without `--model`: `$IPET_MODEL`, `./models/ipmg-small`, then
+/// `models/ipmg-small` of the checkout the binary was built in (found from the executable,
+/// `target/<profile>/ipet`, and from the build's manifest folder).
+pub fn default_models(env: Option<PathBuf>) -> Vec<PathBuf> {
+    const BUNDLE: &str = "models/ipmg-small";
+    let mut out: Vec<PathBuf> = env.into_iter().collect();
+    out.push(PathBuf::from(BUNDLE));
+    if let Ok(exe) = std::env::current_exe() {
+        if let Some(root) = exe.ancestors().nth(3) {
+            out.push(root.join(BUNDLE));
+        }
+    }
+    out.push(Path::new(env!("CARGO_MANIFEST_DIR")).join(BUNDLE));
+    out.dedup();
+    out
+}
+
 pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
     if a.samples == 0 {
         bail!("--samples must be at least 1");
@@ -102,7 +138,11 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
     if a.top_k == 0 {
         bail!("--top-k must be at least 1 (1 = greedy)");
     }
-    let man = Manifest::read(&a.model)?;
+    let model = resolve_model(a.model.as_deref())?;
+    if a.model.is_none() && !quiet {
+        println!("model: {}", model.display());
+    }
+    let man = Manifest::read(&model)?;
     let input = human::read_input(&a.human, a.fps)?;
     if !quiet {
         println!("{}", input.origin.line());
@@ -155,7 +195,7 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
     let mut g = match a.backend {
         BackendKind::Ort => {
             let mut b = OrtBackend::open(
-                &a.model,
+                &model,
                 &man,
                 OrtOptions {
                     threads,
@@ -165,7 +205,7 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
             run_on(&mut b, &man, &motion, audio.as_deref(), &opts, &bar)?
         }
         BackendKind::Tch => run_tch(
-            &a.model,
+            &model,
             &man,
             &motion,
             audio.as_deref(),

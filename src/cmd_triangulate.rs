@@ -96,6 +96,11 @@ pub struct TriangulateArgs {
     /// Output npz (default <session>/triangulated/<skeleton>.npz; CSV and report beside it).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Folder of per-camera <camera>.npz detections to use instead of <session>/keypoints2d,
+    /// e.g. `ipet resample`'s output (already cut to the overlap; its rate from the files'
+    /// `fps`). Masks are applied only when they have the same frame count.
+    #[arg(long, value_name = "DIR")]
+    pub input: Option<PathBuf>,
     /// Treat PATH as a dataset and process every session in dataset.toml.
     #[arg(long)]
     pub all: bool,
@@ -140,8 +145,12 @@ pub struct TriangulateArgs {
 pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
     let skeleton = Skeleton::builtin_or_file(&a.skeleton)?;
     let stages: Vec<Stage> = a.stages.iter().map(|&s| s.into()).collect();
+    if a.input.is_some() && a.all {
+        bail!("--input names one session's detections; it cannot be combined with --all");
+    }
     let mut params = PipelineParams {
         stages,
+        input: a.input.clone(),
         ..PipelineParams::default()
     };
     if params.stages.is_empty() {

@@ -87,7 +87,7 @@ enum Cmd {
     /// keypoints: shape from a canonical frame, per-frame Levenberg-Marquardt; writes the
     /// parameters npz, a skinned animated glTF and a BVH.
     #[command(
-        after_help = "Examples:\n  ipet fit data/sessions/s0001                         # -> s0001/fit/dog.npz, dog.glb, dog.bvh\n  ipet fit data/sessions/s0001 --skeleton body --input gt\n  ipet fit s1 --model smal.npz --keypoint-map smal_dog.toml --use-2d\n  ipet fit s1 --model Fox.glb --keypoint-map fox.toml --no-vertices\n  ipet fit s1 --export-model dog_model.npz             # the built-in dog as SMAL-schema npz"
+        after_help = "Examples:\n  ipet fit data/sessions/s0001                         # -> s0001/fit/dog.npz, dog.glb, dog.bvh\n  ipet fit data/sessions/s0001 --skeleton body --input gt\n  ipet fit data/sessions/s0001 --bvh-up y --bvh-units cm  # dog.bvh for Blender / MotionBuilder (y up, cm)\n  ipet fit s1 --model smal.npz --keypoint-map smal_dog.toml --use-2d\n  ipet fit s1 --model Fox.glb --keypoint-map fox.toml --no-vertices\n  ipet fit s1 --export-model dog_model.npz             # the built-in dog as SMAL-schema npz"
     )]
     Fit(cmd_fit::FitArgs),
     /// Generate dog motion from human motion and audio with an IPMG model bundle (ONNX

@@ -106,6 +106,19 @@ class PetVAEConfig(TokenizerConfig):
 
 
 @dataclass(frozen=True)
+class TranslConfig(TokenizerConfig):
+    """``[transl]``: the dog's floor position (withers x, y in m, canonical frame), coded as
+    ``frame = "pelvis"``: relative to the human pelvis of the same frame (the paper's relative
+    translation), or ``"window"``: in the window's canonical frame itself (origin = the human
+    pelvis at the window's first frame). With ``pelvis`` a dog that stays where it is while the
+    human walks away must generate the human's displacement with the opposite sign, token by
+    token; a small error glides the dog after the human (stay fidelity -0.11 on the fresh set).
+    With ``window`` staying is a constant code and following is the GPT's job."""
+
+    frame: str = "pelvis"  # pelvis | window
+
+
+@dataclass(frozen=True)
 class HandConfig(TokenizerConfig):
     """``[hand]``: one tokenizer shared by both hands; ``both`` = one stream with both hands
     (the 525 layout)."""
@@ -395,7 +408,7 @@ class ModelConfig:
     petvae: PetVAEConfig
     body: TokenizerConfig
     hand: HandConfig
-    transl: TokenizerConfig
+    transl: TranslConfig
     gpt: GPTConfig
     audio: AudioConfig
     ablation: AblationConfig
@@ -419,7 +432,7 @@ class ModelConfig:
         petvae = PetVAEConfig.from_dict(cfg["petvae"])
         body = TokenizerConfig.from_dict(cfg["body"])
         hand = HandConfig.from_dict(cfg["hand"])
-        transl = TokenizerConfig.from_dict(cfg["transl"])
+        transl = TranslConfig.from_dict(cfg["transl"])
         ablation = AblationConfig.from_dict(cfg["ablation"])
         return cls(
             name=cfg["name"],
@@ -465,7 +478,7 @@ DEFAULTS: dict[str, Any] = {
     "petvae": _plain(PetVAEConfig()),
     "body": _plain(TokenizerConfig()),
     "hand": _plain(HandConfig()),
-    "transl": _plain(TokenizerConfig()),
+    "transl": _plain(TranslConfig()),
     "audio": _plain(AudioConfig()),
     "gpt": _plain(GPTConfig()),
     "ablation": _plain(AblationConfig()),
@@ -683,6 +696,10 @@ def validate(cfg: dict) -> None:
         float(a["feature_rate"]) > 0 and float(a["window_rate"]) >= 0
     ):
         raise ConfigError("`audio.feature_rate` must be > 0 and `audio.window_rate` >= 0")
+    if cfg["transl"]["frame"] not in ("pelvis", "window"):
+        raise ConfigError(
+            f'`transl.frame` must be "pelvis" or "window", got {cfg["transl"]["frame"]!r}'
+        )
     if cfg["petvae"]["frame"] not in ("canonical", "dog"):
         raise ConfigError(
             f'`petvae.frame` must be "canonical" or "dog", got {cfg["petvae"]["frame"]!r}'

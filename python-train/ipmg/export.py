@@ -350,7 +350,10 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             "6D rotations of 15 finger joints, then 20x3 keypoints 1..20 minus the wrist"
             + (" (left hand, then right hand)" if lay.joint_hands else ""),
         ),
-        "transl": stats(s.transl, "withers_xy - pelvis_xy"),
+        "transl": stats(
+            s.transl,
+            "withers_xy (canonical)" if mc.transl.frame == "window" else "withers_xy - pelvis_xy",
+        ),
         "pet": stats(s.petvae, "20x3 dog pose relative to (withers_x, withers_y, 0)"),
         "applied": "inside the ONNX graphs (encoders normalise, decoders denormalise); listed for reference",
     }
@@ -459,7 +462,14 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             "keypoints": 20,
             "root": WITHERS,
             "parents": DOG_PARENTS,
-            "combine": "dog_canonical = pet + (pelvis_xy + transl, 0) per frame, pelvis = body positions[:, 0]",
+            "combine": (
+                "dog_canonical = pet + (transl, 0) per frame"
+                if mc.transl.frame == "window"
+                else "dog_canonical = pet + (pelvis_xy + transl, 0) per frame, pelvis = body positions[:, 0]"
+            ),
+            # what the translation decoder's output is: withers_xy - pelvis_xy ("pelvis") or
+            # withers_xy in the window's canonical frame ("window")
+            "transl_frame": mc.transl.frame,
             # pet_decoder output: with size_norm the pose of a dog whose bone lengths sum to
             # ref_size (m); scale it to the dog's own size (ipet generate: --dog / the session's dog)
             "pet_frame": mc.petvae.frame,

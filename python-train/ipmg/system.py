@@ -110,11 +110,31 @@ class System(nn.Module):
             "body": body,
         }
 
+    @staticmethod
+    def transl_input(a: dict, frame: str) -> dict:
+        """The translation tokenizer's input from window arrays: ``transl`` (B,T,2) =
+        withers_xy - pelvis_xy as the windows store it, plus pelvis_xy (``body_pos`` joint 0)
+        with ``frame = "window"`` (``transl.frame``, :class:`ipmg.config.TranslConfig`)."""
+        tr = a["transl"]
+        if frame == "window":
+            tr = tr + a["body_pos"][:, : tr.shape[1], 0, :2]
+        return {"transl": tr}
+
+    def transl_inputs(self, a: dict) -> dict:
+        """:meth:`transl_input` in this system's ``transl.frame``."""
+        return self.transl_input(a, self.config.transl.frame)
+
+    def transl_offset(self, transl: torch.Tensor, body_pos: torch.Tensor) -> torch.Tensor:
+        """Decoded translation (B,T,2) -> the canonical withers floor position (B,T,2)."""
+        if self.config.transl.frame == "window":
+            return transl
+        return transl + body_pos[:, : transl.shape[1], 0, :2]
+
     @torch.no_grad()
     def dog_codes(self, a: dict) -> dict[str, torch.Tensor]:
         return {
             "pet": self.petvae.encode({"pet": a["pet"]}),
-            "transl": self.transl.encode({"transl": a["transl"]}),
+            "transl": self.transl.encode(self.transl_inputs(a)),
         }
 
     @torch.no_grad()
@@ -125,8 +145,9 @@ class System(nn.Module):
         body_pos: torch.Tensor,
         size: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
-        """Codes (B, N) -> ``pet`` (B,T,20,3), ``bones`` (B,20), ``transl`` (B,T,2), ``dog``
-        (B,T,20,3) canonical (pet + (pelvis_xy + transl, 0)). ``size`` (B,): the dog's size (sum
+        """Codes (B, N) -> ``pet`` (B,T,20,3), ``bones`` (B,20), ``transl`` (B,T,2) (in the
+        tokenizer's frame, ``transl.frame``), ``dog`` (B,T,20,3) canonical (pet + (pelvis_xy +
+        transl, 0), or pet + (transl, 0) with ``transl.frame = "window"``). ``size`` (B,): the dog's size (sum
         of its bone lengths, m) that a ``petvae.size_norm`` PetVAE's reference-size pose is
         scaled to (``ipet generate`` does the same with the session dog's bone lengths)."""
         pet, bones = self.petvae.decode(pet_codes)
@@ -135,7 +156,7 @@ class System(nn.Module):
         out = self.transl.decode_norm(transl_codes)
         transl = self.transl.denorm("transl", out["transl"])
         dog = pet.clone()
-        off = transl + body_pos[:, : transl.shape[1], 0, :2]
+        off = self.transl_offset(transl, body_pos)
         dog[..., :2] = dog[..., :2] + off[:, :, None, :]
         return {"pet": pet, "bones": bones, "transl": transl, "dog": dog}
 

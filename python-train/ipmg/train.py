@@ -102,14 +102,15 @@ class TokenizerLoss(nn.Module):
 
 
 def tokenizer_inputs(
-    name: str, a: dict, joint_hands: bool = False
+    name: str, a: dict, joint_hands: bool = False, transl_frame: str = "pelvis"
 ) -> list[tuple[dict, torch.Tensor]]:
     """Window arrays (torch) -> the tokenizer's input dicts (the hand tokenizer sees both hands,
-    stacked along the batch axis, or with ``joint_hands`` (``hand.both``) both in one stream)."""
+    stacked along the batch axis, or with ``joint_hands`` (``hand.both``) both in one stream;
+    the translation in ``transl_frame``, :meth:`System.transl_input`)."""
     if name == "petvae":
         return [({"pet": a["pet"]}, a["mask"])]
     if name == "transl":
-        return [({"transl": a["transl"]}, a["mask"])]
+        return [(System.transl_input(a, transl_frame), a["mask"])]
     if name == "body":
         return [(System.body_inputs(a), a["mask"])]
     if joint_hands:
@@ -120,17 +121,25 @@ def tokenizer_inputs(
 
 
 @torch.no_grad()
-def set_stats(sysm: System, w: Windows) -> dict:
-    """Per-feature normalisation statistics from the training windows (valid frames only)."""
+def set_stats(
+    sysm: System, w: Windows, names: tuple[str, ...] = ("petvae", "body", "hand", "transl")
+) -> dict:
+    """Per-feature normalisation statistics from the training windows (valid frames only) for
+    the tokenizers ``names`` (all four: also the PetVAE's reference size, the bone scale and
+    the audio statistics)."""
     a = {k: torch.as_tensor(v) for k, v in w.arrays.items()}
     stats = {}
-    sysm.petvae.ref_size.copy_(
-        a["bones"].sum(-1).mean().clamp_min(1e-3)
-    )  # before the features: they use it
-    for name in ("petvae", "body", "hand", "transl"):
+    full = len(names) == 4
+    if full:
+        sysm.petvae.ref_size.copy_(
+            a["bones"].sum(-1).mean().clamp_min(1e-3)
+        )  # before the features: they use it
+    for name in names:
         tok = getattr(sysm, name)
         feats = []
-        for inp, m in tokenizer_inputs(name, a, sysm.config.layout.joint_hands):
+        for inp, m in tokenizer_inputs(
+            name, a, sysm.config.layout.joint_hands, sysm.config.transl.frame
+        ):
             tok.mean.zero_()
             tok.std.fill_(1.0)
             feats.append(tok.features(inp).permute(0, 2, 1)[m > 0])
@@ -138,6 +147,8 @@ def set_stats(sysm: System, w: Windows) -> dict:
         tok.mean.copy_(f.mean(0))
         tok.std.copy_(f.std(0).clamp_min(1e-3))
         stats[name] = {"mean": tok.mean.tolist(), "std": tok.std.tolist()}
+    if not full:
+        return stats
     sysm.petvae.bones.scale.copy_(a["bones"].mean(0).clamp_min(1e-3))
     if sysm.gpt.audio is not None:
         mel = a["mel"].reshape(-1, a["mel"].shape[-1])
@@ -185,7 +196,7 @@ def train_tokenizer(
             a = _to(train_w.arrays, idx, device)
             loss = torch.zeros((), device=device)
             parts: dict = {}
-            for inp, m in tokenizer_inputs(name, a, mc.layout.joint_hands):
+            for inp, m in tokenizer_inputs(name, a, mc.layout.joint_hands, mc.transl.frame):
                 with _autocast(device, cfg["train"]["amp"]):
                     l, parts = model(inp, m, beta, a.get("bones"))
                 loss = loss + l
@@ -269,9 +280,10 @@ def tokenizer_errors(sysm: System, w: Windows, device: str, batch: int = 32) -> 
             wrist = bworld[:, :, BODY_WRISTS[side]]
             hw = torch.cat([wrist[:, :, None], hl + wrist[:, :, None]], 2)
             add("hand_mpjpe_mm", (hw - hp).norm(dim=-1).mean(-1) * 1000, m)
-        tc = sysm.transl.encode({"transl": a["transl"]})
+        ti = sysm.transl_inputs(a)["transl"]
+        tc = sysm.transl.encode({"transl": ti})
         tr = sysm.transl.denorm("transl", sysm.transl.decode_norm(tc)["transl"])
-        add("transl_mm", (tr - a["transl"]).norm(dim=-1) * 1000, m)
+        add("transl_mm", (tr - ti).norm(dim=-1) * 1000, m)
         used["petvae"].update(pc.flatten().tolist())
         used["body"].update(bc.flatten().tolist())
         used["transl"].update(tc.flatten().tolist())
@@ -596,7 +608,22 @@ def train(
             and sysm.cfg["ablation"] == cfg["ablation"]
             and sysm.cfg["audio"].get("encoder", "linear") == cfg["audio"]["encoder"]
         )
+        old_transl = sysm.cfg["transl"]
         sysm.cfg = cfg
+        if "transl" in stages and old_transl != cfg["transl"]:
+            # another translation tokenizer (e.g. `transl.frame`): a fresh one with its own
+            # statistics; the init's codes would mean another quantity
+            from .models.tokenizer import transl_tokenizer
+
+            sysm.transl = transl_tokenizer(sysm.config.transl).to(device)
+            stats = set_stats(sysm, tr, ("transl",))
+            if dist.main:
+                write_json(run / "stats_transl.json", stats)
+        elif old_transl.get("frame", "pelvis") != cfg["transl"]["frame"]:
+            raise ValueError(
+                f"{init}: its translation tokenizer codes transl.frame = {old_transl.get('frame', 'pelvis')!r}; "
+                f"retrain it (--stages transl,gpt) for transl.frame = {cfg['transl']['frame']!r}"
+            )
         if "gpt" in stages and not same_gpt:
             # another GPT config: a fresh GPT on the init's tokenizers and audio stats, or
             # (finetune) the init's GPT weights under the new training / sampling options

@@ -119,3 +119,56 @@ def test_one_cycle_schedule_survives_tiny_runs() -> None:
             sched.step()
             lrs.append(opt.param_groups[0]["lr"])
         assert all(np.isfinite(lrs)) and max(lrs) <= 1e-3 + 1e-12
+
+
+def test_translation_in_the_window_frame(tmp_path: Path, dataset: Path) -> None:
+    """``transl.frame = "window"``: a dog that stays put is one constant input while the human
+    walks; decoding puts the dog back where it was; a pelvis-frame run fine-tunes into it only
+    with the translation tokenizer retrained."""
+    w = load_windows(dataset, None, 120, 60)
+    a = {k: torch.as_tensor(v[:2]) for k, v in w.arrays.items()}
+    # a dog standing at (1, 2) m while the pelvis walks 1 m/s along x
+    t = a["transl"].shape[1]
+    pelvis = torch.zeros(2, t, 2)
+    pelvis[..., 0] = torch.arange(t) / 30.0
+    a["body_pos"] = a["body_pos"].clone()
+    a["body_pos"][:, :, 0, :2] = pelvis
+    a["transl"] = torch.tensor([1.0, 2.0]) - pelvis
+    stay = System.transl_input(a, "window")["transl"]
+    assert torch.allclose(stay, torch.tensor([1.0, 2.0]).expand_as(stay), atol=1e-6)
+    assert torch.allclose(System.transl_input(a, "pelvis")["transl"], a["transl"])
+
+    base = tiny_config()
+    base["transl"]["epochs"] = 30
+    run = tmp_path / "pelvis"
+    train(base, dataset, run, quiet=True)
+    cfg = tiny_config()
+    cfg["transl"]["epochs"] = 30
+    cfg["transl"]["frame"] = "window"
+    # the init's translation codes mean withers - pelvis: the GPT alone cannot switch frames
+    try:
+        train(cfg, dataset, tmp_path / "bad", quiet=True, stages=("gpt",), init=run, finetune=True)
+    except ValueError as e:
+        assert "transl.frame" in str(e) and "--stages transl,gpt" in str(e)
+    else:
+        raise AssertionError("a pelvis-frame tokenizer accepted for transl.frame = window")
+    m = train(
+        cfg,
+        dataset,
+        tmp_path / "window",
+        quiet=True,
+        stages=("transl", "gpt"),
+        init=run,
+        finetune=True,
+    )
+    s = load_system(tmp_path / "window")
+    assert s.config.transl.frame == "window"
+    # the decoded translation is the canonical withers position, within the tokenizer's error
+    full = {k: torch.as_tensor(v) for k, v in w.arrays.items()}
+    codes = s.dog_codes(full)
+    dec = s.decode(codes["pet"], codes["transl"], full["body_pos"])
+    withers = full["transl"] + full["body_pos"][:, :, 0, :2]  # (B,T,2)
+    err = (dec["dog"][:, :, 7, :2] - withers).norm(dim=-1)
+    mask = full["mask"] > 0
+    assert float(err[mask].mean()) * 1000 < 2.0 * m["tokenizers_val"]["transl_mm"] + 60.0
+    assert m["tokenizers_val"]["transl_mm"] < 150.0, m["tokenizers_val"]

@@ -81,6 +81,16 @@ fn encode_args() -> Vec<String> {
 /// Write every camera (and the glasses, when the manifest has them and they start before the
 /// overlap) trimmed into `out_dir/<name>.mp4`. `root` resolves the manifest's relative
 /// paths; `on_file` is called after each file. Returns the written files and warnings.
+/// Frames of an output of `frames` input frames at `fps` (frames/s) re-timed to `output_fps`
+/// (None: the same rate): the overlap's duration times the output rate, rounded to the
+/// nearest frame (the `fps` filter's default rounding).
+pub fn output_frames(frames: u64, fps: f64, output_fps: Option<f64>) -> u64 {
+    match output_fps {
+        Some(out) if fps > 0.0 => (frames as f64 * out / fps).round().max(1.0) as u64,
+        _ => frames.max(1),
+    }
+}
+
 pub fn apply(
     manifest: &SyncManifest,
     root: &Path,
@@ -107,6 +117,10 @@ pub fn apply(
         if fps_filter.is_none() {
             args.extend(["-fps_mode".into(), "passthrough".into()]);
         }
+        // The fps filter fills up to the *input's* end timestamp, not the selection's: without
+        // a cap a camera that recorded on after the overlap came out 5 frames long at 30 fps.
+        let n = output_frames(c.frames, c.fps_float, manifest.output_fps);
+        args.extend(["-frames:v".into(), n.to_string()]);
         if has_audio(&c.name) {
             let t0 = c.trim_in as f64 / c.fps_float;
             let dur = c.frames as f64 / c.fps_float;
@@ -150,6 +164,11 @@ pub fn apply(
                     e.offset
                 ),
             ];
+            if let Some(out) = manifest.output_fps {
+                // the overlap's duration at the output rate (see the cameras above)
+                let n = (dur * out).round().max(1.0) as u64;
+                args.extend(["-frames:v".into(), n.to_string()]);
+            }
             args.extend(encode_args());
             let stem = Path::new(&e.file)
                 .file_stem()

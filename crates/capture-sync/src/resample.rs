@@ -131,6 +131,9 @@ pub fn resample_file(
     };
     let mut leading = Vec::new();
     for k in &keys {
+        if k == "fps" {
+            continue; // the input's rate: replaced by the output's below
+        }
         let is_time = |shape: &[usize]| !shape.is_empty() && shape[0] == expect;
         if let Some(a) = read_any::<f32>(&mut npz, k) {
             leading.push(a.shape().first().copied().unwrap_or(0));
@@ -181,6 +184,9 @@ pub fn resample_file(
             ),
         ));
     }
+    // the output's rate, so that `ipet triangulate --input` knows it (an input's own `fps`
+    // member is replaced, see the loop)
+    out.add("fps", ndarray::arr1(&[target]));
     out.write(output)?;
     Ok(report)
 }

@@ -134,6 +134,28 @@ fn synthetic_session_syncs_exactly_applies_and_resamples() {
     // not on the camera grid: within one frame).
     assert!(barcode(&out.join("glasses.mp4"), 0, 120, 160).abs() <= 1);
 
+    // --apply --fps 30: ffmpeg's fps filter fills up to each input's own end (a camera that
+    // recorded on after the overlap came out 5 frames long); every output has exactly the
+    // overlap's frames at 30 fps, the last one showing session frame F-2.
+    let mut m30 = m.clone();
+    m30.output_fps = Some(30.0);
+    m30.cameras.truncate(3);
+    let out30 = session.join("synced30");
+    apply(&m30, &session, &out30, &|n| n == "cam01", &|_| {}).unwrap();
+    for c in &m30.cameras {
+        let f = out30.join(format!("{}.mp4", c.name));
+        let p = capture_sync::probe::probe(&f).unwrap();
+        assert_eq!(p.frames, gt.session_frames / 2, "{} at 30 fps", c.name);
+        let last = barcode(&f, gt.session_frames / 2 - 1, 320, 180);
+        assert!(
+            (last - (gt.session_frames as i64 - 2)).abs() <= 1,
+            "{}: last frame shows session frame {last}",
+            c.name
+        );
+    }
+    let g = capture_sync::probe::probe(&out30.join("glasses.mp4")).unwrap();
+    assert_eq!(g.frames, gt.session_frames / 2, "glasses at 30 fps");
+
     // resample: synth keypoints are already on the session grid; 60 -> 30 keeps every
     // second frame exactly.
     let c = m.camera("cam02").unwrap();

@@ -246,7 +246,7 @@ pub fn read_bvh(path: &Path) -> Result<HumanMotion> {
     let c = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
     let parents = Skeleton::body().parents;
     let mut m = HumanMotion {
-        fps: 1.0 / dt,
+        fps: rate_of(dt),
         joints: Vec::with_capacity(frames),
         local_rotations: Vec::with_capacity(frames),
         hands: Vec::with_capacity(frames),
@@ -320,4 +320,35 @@ pub fn read_bvh(path: &Path) -> Result<HumanMotion> {
         m.hands.push(hands);
     }
     Ok(m)
+}
+
+/// Frames per second of a `Frame Time` of `dt` s. Files write the frame time rounded (CMU:
+/// `0.008333` for 120 fps, 1 / 0.008333 = 120.0048): a rate within 0.05 % of a whole number
+/// (or of the NTSC rates 24, 30, 60 x 1000/1001) is taken as that rate.
+pub fn rate_of(dt: f64) -> f64 {
+    let fps = 1.0 / dt;
+    let whole = fps.round();
+    let ntsc = (fps * 1001.0 / 1000.0).round() * 1000.0 / 1001.0;
+    if whole >= 1.0 && (fps - whole).abs() <= 5e-4 * fps {
+        whole
+    } else if ntsc >= 1.0 && (fps - ntsc).abs() <= 5e-5 * fps {
+        ntsc
+    } else {
+        fps
+    }
+}
+
+#[cfg(test)]
+mod rate_tests {
+    use super::rate_of;
+
+    #[test]
+    fn rounded_frame_times_give_the_rate_they_stand_for() {
+        assert_eq!(rate_of(0.008333), 120.0); // CMU mocap
+        assert_eq!(rate_of(0.0166667), 60.0);
+        assert_eq!(rate_of(0.0333667), 30000.0 / 1001.0); // NTSC 29.97
+        assert_eq!(rate_of(0.0125), 80.0);
+        let odd = rate_of(0.0142);
+        assert!((odd - 1.0 / 0.0142).abs() < 1e-12, "{odd}"); // 70.42 stays as it is
+    }
 }

@@ -139,7 +139,9 @@ pub fn window_inputs(m: &HumanMotion, start: usize, t: usize) -> WindowInputs {
     }
 }
 
-/// Canonical dog keypoints of one frame: `pet + (pelvis_xy + transl, 0)`.
+/// Canonical dog keypoints of one frame: `pet + (reference_xy + transl, 0)`; the reference
+/// is the frame's pelvis, or the canonical origin for bundles with `transl_frame = window`
+/// ([`crate::manifest::TranslFrame::reference`]).
 pub fn combine(pet: &[f32], transl: &[f32], pelvis: &[f64; 3]) -> [[f64; 3]; 20] {
     std::array::from_fn(|j| {
         [
@@ -151,7 +153,7 @@ pub fn combine(pet: &[f32], transl: &[f32], pelvis: &[f64; 3]) -> [[f64; 3]; 20]
 }
 
 /// Inverse of [`combine`] for one frame of canonical dog keypoints: pet pose relative to
-/// `(withers_x, withers_y, 0)` and translation `withers_xy - pelvis_xy`.
+/// `(withers_x, withers_y, 0)` and translation `withers_xy - reference_xy`.
 pub fn split(dog: &[[f64; 3]; 20], pelvis: &[f64; 3]) -> ([f32; 60], [f32; 2]) {
     let w = dog[dog::WITHERS];
     let mut pet = [0.0f32; 60];

@@ -45,6 +45,9 @@ pub struct Manifest {
     pub audio: AudioSpec,
     /// Models by name.
     pub models: BTreeMap<String, ModelSpec>,
+    /// How the generated dog is put together (absent in older bundles: the defaults).
+    #[serde(default)]
+    pub dog: DogSpec,
     /// Default sampling parameters.
     #[serde(default)]
     pub sampling: Option<Sampling>,
@@ -203,6 +206,37 @@ fn silence() -> f64 {
 }
 fn missing() -> String {
     "error".into()
+}
+
+/// `dog` of the manifest: what the translation decoder's output means.
+#[derive(Debug, Clone, Copy, Default, Deserialize)]
+pub struct DogSpec {
+    /// `transl_frame`: `pelvis` (withers_xy - pelvis_xy, the default of older bundles) or
+    /// `window` (withers_xy in the window's canonical frame).
+    #[serde(default)]
+    pub transl_frame: TranslFrame,
+}
+
+/// The frame of the translation tokens (`ipmg.config.TranslConfig`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TranslFrame {
+    /// Relative to the human pelvis of the same frame.
+    #[default]
+    Pelvis,
+    /// In the window's canonical frame (origin: the pelvis at the window's first frame).
+    Window,
+}
+
+impl TranslFrame {
+    /// The point the translation is relative to, on the floor of the canonical frame, for a
+    /// frame whose pelvis is at `pelvis_xy`.
+    pub fn reference(self, pelvis_xy: [f64; 2]) -> [f64; 3] {
+        match self {
+            TranslFrame::Pelvis => [pelvis_xy[0], pelvis_xy[1], 0.0],
+            TranslFrame::Window => [0.0; 3],
+        }
+    }
 }
 
 /// Default sampling parameters of the bundle.

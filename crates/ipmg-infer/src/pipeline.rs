@@ -216,11 +216,10 @@ pub fn generate<B: Backend>(
                         let p = [0, 1, 2].map(|k| acc[o + j * 3 + k] / wsum[g].max(1e-12));
                         c.point(&p)
                     });
-                    let pel = [
+                    let pel = man.dog.transl_frame.reference([
                         f64::from(win.body_pos.data[f * 72]),
                         f64::from(win.body_pos.data[f * 72 + 1]),
-                        0.0,
-                    ];
+                    ]);
                     let (p, t) = split(&dog, &pel);
                     pet[(i * w + f) * 60..(i * w + f + 1) * 60].copy_from_slice(&p);
                     tr[(i * w + f) * 2..(i * w + f + 1) * 2].copy_from_slice(&t);
@@ -325,11 +324,10 @@ pub fn generate<B: Backend>(
                 wt = wt.min(((w - f) as f64 - 0.5) / ov_frames as f64);
             }
             wsum[gf] += wt;
-            let pel = [
+            let pel = man.dog.transl_frame.reference([
                 f64::from(win.body_pos.data[f * 72]),
                 f64::from(win.body_pos.data[f * 72 + 1]),
-                0.0,
-            ];
+            ]);
             for i in 0..n {
                 let kp = combine(
                     &pet.data[(i * w + f) * 60..(i * w + f + 1) * 60],

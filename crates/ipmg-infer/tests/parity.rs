@@ -129,6 +129,28 @@ fn layout_525_matches_pytorch_and_runs_overlapping_windows() {
     assert!(out.keypoints.iter().all(|v| v.is_finite()));
 }
 
+/// A bundle whose translation tokens code the withers in the window's canonical frame
+/// (`transl.frame = "window"`, manifest `dog.transl_frame`): Rust puts the decoded dog where
+/// PyTorch does, not offset by the human pelvis (the synthetic session's human walks, so an
+/// offset would show as metres).
+#[test]
+fn window_frame_translation_matches_pytorch() {
+    let tmp = tempfile::tempdir().unwrap();
+    let b = tmp.path().join("bwin");
+    let st = Command::new(root().join(".venv/bin/python"))
+        .arg(root().join("crates/ipmg-infer/python/tiny_bundle.py"))
+        .args(["375", b.to_str().unwrap(), "transl.frame=\"window\""])
+        .status()
+        .unwrap();
+    assert!(st.success(), "tiny_bundle.py failed");
+    let man = Manifest::read(&b).unwrap();
+    assert_eq!(
+        man.dog.transl_frame,
+        ipmg_infer::manifest::TranslFrame::Window
+    );
+    parity_of(&b, &tmp.path().join("p"));
+}
+
 fn parity_of(bundle: &Path, dir: &Path) {
     std::fs::create_dir_all(dir).unwrap();
     let s = session(dir);

@@ -2,8 +2,10 @@
 //!
 //! ## Dog ([`dog`])
 //! 27 joints on a SMAL-like tree rooted at the withers: spine and tail (2), chest, head with
-//! eyes, nose and ears, and four legs of four joints each (upper, knee, elbow, paw), named in
-//! [`DOG_JOINT_NAMES`]. Every one of the 20 dog keypoints (paper Table 7) is a joint position
+//! eyes, nose and ears, and four legs of four joints each, named in [`DOG_JOINT_NAMES`] by
+//! anatomy: front legs shoulder, elbow (keypoint `*_F_Elbow`), wrist (carpus, keypoint
+//! `*_F_Knee`), paw; hind legs hip, knee (stifle, keypoint `*_B_Elbow` in AnimalPose's
+//! naming), hock (keypoint `*_B_Knee`), paw. Every one of the 20 dog keypoints (paper Table 7) is a joint position
 //! (map in [`DOG_KEYPOINT_JOINTS`]), so the keypoint tree of the synthetic generator is
 //! reproduced exactly: the bone from a keypoint's parent to the keypoint is turned by the
 //! joint sitting at the parent. The mesh (~3,000 vertices) is a set of smooth closed tubes and
@@ -45,22 +47,22 @@ pub const DOG_JOINT_NAMES: [&str; 27] = [
     "nose",
     "l_ear",
     "r_ear",
-    "lf_upper",
-    "lf_knee",
-    "lf_elbow",
-    "lf_paw",
-    "rf_upper",
-    "rf_knee",
-    "rf_elbow",
-    "rf_paw",
-    "lb_upper",
-    "lb_knee",
-    "lb_elbow",
-    "lb_paw",
-    "rb_upper",
-    "rb_knee",
-    "rb_elbow",
-    "rb_paw",
+    "front_left_shoulder",
+    "front_left_elbow",
+    "front_left_wrist",
+    "front_left_paw",
+    "front_right_shoulder",
+    "front_right_elbow",
+    "front_right_wrist",
+    "front_right_paw",
+    "hind_left_hip",
+    "hind_left_knee",
+    "hind_left_hock",
+    "hind_left_paw",
+    "hind_right_hip",
+    "hind_right_knee",
+    "hind_right_hock",
+    "hind_right_paw",
 ];
 
 /// Parents of [`DOG_JOINT_NAMES`].

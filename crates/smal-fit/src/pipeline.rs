@@ -240,6 +240,8 @@ pub struct SessionFitParams {
     pub use_2d: bool,
     /// Frames per second when the session has no `session.toml`.
     pub fps: f64,
+    /// Axes and units of the BVH export.
+    pub bvh: crate::bvh::BvhOptions,
 }
 
 /// Errors of a fit against the session's ground truth.
@@ -323,7 +325,15 @@ pub fn fit_session(
     let vertices = !params.no_vertices && model.num_vertices() < MAX_NPZ_VERTICES;
     crate::output::write_fit_npz(&npz, model, &res, fps, vertices)?;
     crate::gltf::write_glb(&glb, model, &res.betas, &res.poses, &res.trans, fps)?;
-    crate::bvh::write_bvh(&bvh, model, &res.betas, &res.poses, &res.trans, fps)?;
+    crate::bvh::write_bvh(
+        &bvh,
+        model,
+        &res.betas,
+        &res.poses,
+        &res.trans,
+        fps,
+        &params.bvh,
+    )?;
     let error = mean_finite(res.error.iter().copied());
     let mut report = format!(
         "frames = {f}\nfps = {fps}\nmodel = \"{}\"\ncanonical_frame = {}\nseconds = {seconds:.3}\nframes_per_second = {:.1}\nkeypoint_error_mm = {:.3}\n",

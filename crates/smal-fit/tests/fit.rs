@@ -339,3 +339,131 @@ fn procedural_human_fits_the_synthetic_smpl_joints() {
     // Noise-free joints; the residual is the proportion mismatch of the 4-beta shape space.
     assert!(mean < 0.015, "human joint error {mean} m");
 }
+
+/// Joint positions of a BVH text by forward kinematics (Rz Ry Rx, the channel order written).
+fn bvh_positions(
+    text: &str,
+    model: &smal_fit::model::LbsModel,
+) -> Vec<Vec<nalgebra::Vector3<f64>>> {
+    let nj = model.num_joints();
+    let order = bvh::dfs_order(model);
+    let offsets: Vec<nalgebra::Vector3<f64>> = text
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("OFFSET "))
+        .map(|o| {
+            let v: Vec<f64> = o.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            nalgebra::Vector3::new(v[0], v[1], v[2])
+        })
+        .collect();
+    let mut joint_offsets = vec![nalgebra::Vector3::zeros(); nj];
+    let mut it = offsets.iter();
+    for &j in &order {
+        joint_offsets[j] = *it.next().unwrap();
+        if !(0..nj).any(|k| model.parents[k] == Some(j)) {
+            it.next();
+        }
+    }
+    text.lines()
+        .skip_while(|l| !l.starts_with("Frame Time"))
+        .skip(1)
+        .map(|line| {
+            let v: Vec<f64> = line
+                .split_whitespace()
+                .map(|x| x.parse().unwrap())
+                .collect();
+            let mut rw = vec![nalgebra::Matrix3::identity(); nj];
+            let mut pos = vec![nalgebra::Vector3::zeros(); nj];
+            for (i, &j) in order.iter().enumerate() {
+                let a = &v[3 + 3 * i..6 + 3 * i];
+                let r = rot::exp(&(nalgebra::Vector3::z() * a[0].to_radians()))
+                    * rot::exp(&(nalgebra::Vector3::y() * a[1].to_radians()))
+                    * rot::exp(&(nalgebra::Vector3::x() * a[2].to_radians()));
+                match model.parents[j] {
+                    None => {
+                        rw[j] = r;
+                        pos[j] = nalgebra::Vector3::new(v[0], v[1], v[2]);
+                    }
+                    Some(p) => {
+                        rw[j] = rw[p] * r;
+                        pos[j] = pos[p] + rw[p] * joint_offsets[j];
+                    }
+                }
+            }
+            pos
+        })
+        .collect()
+}
+
+/// `--bvh-up y --bvh-units cm`: the same motion in Blender's / MotionBuilder's axes: every
+/// joint at 100 C p (C: x -> -z, y -> -x, z -> y) of the z-up metre file's p; the head above
+/// the paws along +y; end sites are not zero length; the legs say front / hind.
+#[test]
+fn bvh_for_blender_is_the_same_motion_in_y_up_centimetres() {
+    let model = builtin::dog();
+    let nj = model.num_joints();
+    let poses: Vec<Vec<nalgebra::Vector3<f64>>> = (0..3)
+        .map(|i| {
+            (0..nj)
+                .map(|j| nalgebra::Vector3::new(0.1 * ((i + 2 * j) % 5) as f64, 0.2, -0.15))
+                .collect()
+        })
+        .collect();
+    let trans = vec![nalgebra::Vector3::new(0.5, -1.0, 0.0); 3];
+    let betas = vec![0.0; model.num_betas];
+    let z = bvh::bvh_string(&model, &betas, &poses, &trans, 30.0);
+    let opts = bvh::BvhOptions {
+        up: bvh::BvhUp::Y,
+        scale: 100.0,
+    };
+    let y = bvh::bvh_string_with(&model, &betas, &poses, &trans, 30.0, &opts);
+    let c = opts.axes();
+    assert!((c.determinant() - 1.0).abs() < 1e-12);
+    let (pz, py) = (bvh_positions(&z, &model), bvh_positions(&y, &model));
+    for (fz, fy) in pz.iter().zip(&py) {
+        for j in 0..nj {
+            let want = c * fz[j] * 100.0;
+            assert!(
+                (fy[j] - want).norm() < 1e-2,
+                "joint {j}: {} vs {}",
+                fy[j],
+                want
+            );
+        }
+        // y is up: the head (joint 5) is above the front paw (joint 14) by the same height
+        assert!((fy[5].y - fy[14].y - 100.0 * (fz[5].z - fz[14].z)).abs() < 1e-2);
+        assert!(
+            fy[5].y > fy[14].y + 10.0,
+            "head not above the paw in y-up cm"
+        );
+    }
+    // end sites carry a length, and the joint names say which leg
+    let ends: Vec<&str> = y
+        .lines()
+        .collect::<Vec<_>>()
+        .windows(3)
+        .filter(|w| w[0].trim() == "End Site")
+        .map(|w| w[2].trim())
+        .collect();
+    assert!(!ends.is_empty());
+    for e in &ends {
+        let v: Vec<f64> = e
+            .strip_prefix("OFFSET ")
+            .unwrap()
+            .split_whitespace()
+            .map(|x| x.parse().unwrap())
+            .collect();
+        assert!(
+            v.iter().map(|x| x * x).sum::<f64>().sqrt() > 0.5,
+            "{e}: a zero end site"
+        );
+    }
+    for name in [
+        "front_left_elbow",
+        "hind_left_knee",
+        "hind_right_hock",
+        "front_right_wrist",
+    ] {
+        assert!(y.contains(&format!("JOINT {name}")), "{name}");
+    }
+    assert!(!y.contains("b_elbow"));
+}

@@ -56,6 +56,9 @@ pub struct PipelineParams {
     /// Replace `robust.two_view_min_score` by the clip's low score quantile
     /// ([`crate::estimate`]).
     pub auto_two_view: bool,
+    /// Read `<camera>.npz` from this folder instead of `<session>/keypoints2d` (an `ipet
+    /// resample` output: already cut to the overlap, at the rate of its `fps` member).
+    pub input: Option<std::path::PathBuf>,
 }
 
 impl Default for PipelineParams {
@@ -68,6 +71,7 @@ impl Default for PipelineParams {
             use_masks: true,
             auto_threshold: true,
             auto_two_view: true,
+            input: None,
         }
     }
 }
@@ -228,6 +232,70 @@ fn frame_window(
 /// Load a session's calibration and the 2D detections of `skeleton` (masked when asked),
 /// trimmed by `sync.toml` when the session has one (see [`frame_window`]).
 pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<Inputs, TriError> {
+    load_inputs_from(dir, skeleton, use_masks, None)
+}
+
+/// The frame count and rate of the per-camera files of an `--input` folder: every file the
+/// same number of frames; the rate from the files' `fps` member (`ipet resample` writes it),
+/// else the session's when the count is the session's.
+fn input_timing(
+    files: &[std::path::PathBuf],
+    key: &str,
+    info: &SessionInfo,
+) -> Result<(usize, f64), TriError> {
+    let mut frames: Option<(usize, &Path)> = None;
+    let mut fps: Option<f64> = None;
+    for p in files {
+        let mut z = NpzIn::open(p)?;
+        let a = z.f32(key, &[None, None, Some(3)])?;
+        let n = a.shape()[0];
+        match frames {
+            Some((m, q)) if m != n => {
+                return Err(TriError::Input {
+                    path: p.clone(),
+                    message: format!(
+                        "`{key}` has {n} frames but {} has {m}; every camera of an --input folder must cover the same frames (resample them together with ipet resample)",
+                        q.display()
+                    ),
+                })
+            }
+            None => frames = Some((n, p)),
+            _ => {}
+        }
+        if z.keys()?.iter().any(|k| k == "fps") {
+            let f = z.read::<f64>("fps", &[Some(1)])?[[0]];
+            if !(f.is_finite() && f > 0.0) {
+                return Err(TriError::Input {
+                    path: p.clone(),
+                    message: format!("`fps` is {f}, not a positive frame rate; rewrite the file with ipet resample"),
+                });
+            }
+            fps = Some(f);
+        }
+    }
+    let n = frames.map_or(0, |(n, _)| n);
+    match fps {
+        Some(f) => Ok((n, f)),
+        None if n == info.frames => Ok((n, info.fps)),
+        None => Err(TriError::Input {
+            path: files.first().cloned().unwrap_or_default(),
+            message: format!(
+                "has {n} frames, the session {} at {} fps, and no `fps` member says the rate; write the folder with ipet resample (it records fps)",
+                info.frames, info.fps
+            ),
+        }),
+    }
+}
+
+/// [`load_inputs`] reading the cameras' files from `input` (an `ipet resample` output folder:
+/// already trimmed, frames and rate from the files) instead of `<session>/keypoints2d`. Masks
+/// are applied when they cover the input's frames one to one (same count), else left out.
+pub fn load_inputs_from(
+    dir: &Path,
+    skeleton: &Skeleton,
+    use_masks: bool,
+    input: Option<&Path>,
+) -> Result<Inputs, TriError> {
     let paths = SessionPaths::new(dir);
     let st = paths.session_toml();
     if !st.exists() {
@@ -237,8 +305,33 @@ pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<I
                 .into(),
         });
     }
-    let info = SessionInfo::read(&st)?;
+    let mut info = SessionInfo::read(&st)?;
     let calib = Calibration::read(&paths.calibration())?;
+    let file_of = |name: &str| match input {
+        Some(d) => d.join(format!("{name}.npz")),
+        None => paths.keypoints2d(name),
+    };
+    let session_frames = info.frames;
+    if let Some(d) = input {
+        if !d.is_dir() {
+            return Err(TriError::Input {
+                path: d.to_path_buf(),
+                message: "--input: not a folder; pass the folder of <camera>.npz files (e.g. <session>/resampled/keypoints2d)".into(),
+            });
+        }
+        let files: Vec<_> = info.cameras.iter().map(|c| file_of(c)).collect();
+        if let Some(p) = files.iter().find(|p| !p.exists()) {
+            return Err(TriError::Input {
+                path: p.clone(),
+                message:
+                    "missing: every camera in session.toml needs its file in the --input folder"
+                        .into(),
+            });
+        }
+        let (n, fps) = input_timing(&files, &skeleton.name, &info)?;
+        info.frames = n;
+        info.fps = fps;
+    }
     // The skeleton's array in `keypoints2d/<camera>.npz` has the skeleton's name.
     let key = skeleton.name.as_str();
     let mut dets = Vec::with_capacity(info.cameras.len());
@@ -260,7 +353,7 @@ pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<I
             });
         };
         cams.push(calib.cameras[ci].clone());
-        let p = paths.keypoints2d(name);
+        let p = file_of(name);
         if !p.exists() {
             return Err(TriError::Input {
                 path: p,
@@ -271,14 +364,21 @@ pub fn load_inputs(dir: &Path, skeleton: &Skeleton, use_masks: bool) -> Result<I
         let a = a
             .into_dimensionality::<ndarray::Ix3>()
             .map_err(|e| TriError::Invalid(e.to_string()))?;
-        let trim = frame_window(
-            sync.as_ref(),
-            &sync_path,
-            name,
-            a.shape()[0],
-            info.frames,
-            &p,
-        )?;
+        // an --input folder is cut to the overlap already (ipet resample)
+        let trim = if input.is_some() {
+            0
+        } else {
+            frame_window(
+                sync.as_ref(),
+                &sync_path,
+                name,
+                a.shape()[0],
+                info.frames,
+                &p,
+            )?
+        };
+        // masks index the session's own frames: with another rate they do not line up
+        let use_masks = use_masks && info.frames == session_frames;
         let mut a = a
             .slice(ndarray::s![trim..trim + info.frames, .., ..])
             .to_owned();
@@ -375,7 +475,8 @@ pub fn run_session(
     params: &PipelineParams,
     out: Option<&Path>,
 ) -> Result<SessionResult, TriError> {
-    let (info, calib, dets, masked) = load_inputs(dir, skeleton, params.use_masks)?;
+    let (info, calib, dets, masked) =
+        load_inputs_from(dir, skeleton, params.use_masks, params.input.as_deref())?;
     let views: Vec<_> = dets.iter().map(|d| d.view()).collect();
     let mut robust = params.robust.clone();
     let estimates = (params.auto_threshold || params.auto_two_view)
@@ -391,12 +492,25 @@ pub fn run_session(
     let gt = match SessionPaths::new(dir).gt_of(&skeleton.name) {
         Some((p, key)) => {
             if p.exists() {
-                let a = NpzIn::open(&p)?
-                    .f32(key, &[Some(info.frames), Some(skeleton.len()), Some(3)])?;
-                Some(
-                    a.into_dimensionality::<ndarray::Ix3>()
-                        .map_err(|e| TriError::Invalid(e.to_string()))?,
-                )
+                let a = NpzIn::open(&p)?.f32(key, &[None, Some(skeleton.len()), Some(3)])?;
+                let a = a
+                    .into_dimensionality::<ndarray::Ix3>()
+                    .map_err(|e| TriError::Invalid(e.to_string()))?;
+                // ground truth is at the session's rate: an --input at another rate has none
+                match (a.shape()[0] == info.frames, params.input.is_some()) {
+                    (true, _) => Some(a),
+                    (false, true) => None,
+                    (false, false) => {
+                        return Err(TriError::Input {
+                            path: p,
+                            message: format!(
+                                "`{key}` has {} frames, the session {}; regenerate the session or fix session.toml",
+                                a.shape()[0],
+                                info.frames
+                            ),
+                        })
+                    }
+                }
             } else {
                 None
             }
