@@ -1,6 +1,6 @@
 //! `ipet check`: validate session folders against the layout of docs/FORMATS.md.
 
-use anyhow::Result;
+use anyhow::{bail, Result};
 use clap::Args;
 use ipet_core::session::DatasetInfo;
 use std::path::PathBuf;
@@ -25,8 +25,21 @@ pub fn run(a: CheckArgs, quiet: bool) -> Result<()> {
             sessions.push(p.clone());
         }
     }
+    // every session, every problem: a dataset with three broken cameras says so in one run
+    let mut problems: Vec<String> = Vec::new();
+    let mut bad_sessions = 0usize;
     for s in &sessions {
-        let c = ipet_core::check::check_session(s)?;
+        let c = match ipet_core::check::check_session_all(s) {
+            Ok(c) => c,
+            Err(errs) => {
+                bad_sessions += 1;
+                problems.extend(
+                    errs.iter()
+                        .map(|e| ipet_core::error::one_line(&e.to_string())),
+                );
+                continue;
+            }
+        };
         if !quiet {
             let n = c.cameras.len() as f64;
             let mean = |g: usize| {
@@ -47,5 +60,17 @@ pub fn run(a: CheckArgs, quiet: bool) -> Result<()> {
             );
         }
     }
-    Ok(())
+    match problems.len() {
+        0 => Ok(()),
+        1 => bail!("{}", problems[0]),
+        n => {
+            for p in &problems {
+                eprintln!("error: {p}");
+            }
+            bail!(
+                "{n} problems in {bad_sessions} of {} session(s) (each listed above)",
+                sessions.len()
+            )
+        }
+    }
 }

@@ -56,7 +56,8 @@ pub struct GenerateArgs {
     /// Seed: the same seed gives identical outputs.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Output npz (default <session>/generated/ipmg.npz for a session, else dog.npz beside the input).
+    /// Output npz (default <session>/generated/ipmg.npz for a session, else the input with the
+    /// extension .dog.npz beside it: take.bvh -> take.dog.npz, human.npz -> human.dog.npz).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Target dog, whose bone lengths the generated dog takes: a dog npz (`gt/dog.npz`

@@ -35,6 +35,10 @@ pub struct RenderArgs {
     /// Only the hands, framed on them (like the paper's Fig. 4).
     #[arg(long)]
     pub hands_only: bool,
+    /// What the automatic camera frames: both (the human and the dog, each as large as fits),
+    /// dog (the dog fills the tile) or human.
+    #[arg(long, default_value = "both")]
+    pub focus: String,
     /// Layers to keep, comma separated name prefixes (gt, triangulated, fit, gen).
     #[arg(long)]
     pub layers: Option<String>,
@@ -88,6 +92,7 @@ pub fn run(a: RenderArgs, quiet: bool) -> Result<()> {
         video: a.video.clone(),
         camera: CameraSpec::parse(&a.camera)?,
         hands_only: a.hands_only,
+        focus: figure::Focus::parse(&a.focus)?,
         scene: SceneOptions {
             grid: !a.no_grid,
             capsules: a.capsules,

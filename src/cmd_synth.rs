@@ -3,7 +3,7 @@
 use anyhow::Result;
 use clap::Args;
 use std::path::PathBuf;
-use synth::generate::{generate_dataset, DatasetSummary, SynthConfig};
+use synth::generate::{generate_dataset_with, session_steps, DatasetSummary, SynthConfig};
 
 #[derive(Args, Debug)]
 pub struct SynthArgs {
@@ -56,15 +56,25 @@ pub fn run(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
         openpose: a.openpose.then_some(a.bystanders),
         ..SynthConfig::default()
     };
+    // the bar moves by parts of sessions (simulation, each camera, videos): with as many
+    // sessions as cores, whole sessions all finish at the end
+    let steps = session_steps(&cfg);
     let bar = crate::progress::ticking_bar(
         quiet,
-        a.sessions as u64,
-        "{spinner} synth [{bar:30}] {pos}/{len} sessions {msg} ({elapsed}, eta {eta})",
+        a.sessions as u64 * steps,
+        "{spinner} synth [{bar:30}] {msg} ({elapsed}, eta {eta})",
     );
-    let summary = generate_dataset(&cfg, &|s| {
-        bar.set_message(s.id.clone());
-        bar.inc(1);
-    })?;
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let total = a.sessions;
+    bar.set_message(format!("0/{total} sessions"));
+    let summary = generate_dataset_with(
+        &cfg,
+        &|s| {
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            bar.set_message(format!("{n}/{total} sessions, last {}", s.id));
+        },
+        &|| bar.inc(1),
+    )?;
     bar.finish_and_clear();
     if !quiet {
         print_summary(&summary, verbose > 0);

@@ -105,7 +105,7 @@ enum Cmd {
     /// Render figures (layers x frames) and videos without a display: GPU, else Mesa
     /// lavapipe (Vulkan) or GL/EGL.
     #[command(
-        after_help = "Examples:\n  ipet render data/sessions/s0001 --frames 0,30,60 --grid layers×frames --out fig.png\n  ipet render data/sessions/s0001 --camera capture:cam03 --frames 120 --out cam03.png\n  ipet render data/sessions/s0001 --hands-only --frames 0..600:120 --out hands.png\n  ipet render data/sessions/s0001 --video s0001.mp4"
+        after_help = "Examples:\n  ipet render data/sessions/s0001 --frames 0,30,60 --grid layers×frames --out fig.png\n  ipet render data/sessions/s0001 --camera capture:cam03 --frames 120 --out cam03.png\n  ipet render data/sessions/s0001 --focus dog --frames 0,60 --out dog.png          # the dog fills the tile\n  ipet render data/sessions/s0001 --hands-only --frames 0..600:120 --out hands.png\n  ipet render data/sessions/s0001 --video s0001.mp4"
     )]
     Render(cmd_render::RenderArgs),
 }

@@ -150,3 +150,57 @@ fn generate_finds_its_bundle_from_any_folder() {
     assert!(o.status.success(), "{}", text(&o));
     assert!(stdout(&o).contains("models/ipmg-medium"), "{}", stdout(&o));
 }
+
+/// `ipet check` goes on after a problem: every broken file of every session is listed, one
+/// line each naming the file, the good sessions still say ok, and the exit status fails.
+#[test]
+fn check_lists_every_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("ds");
+    let o = ipet(&[
+        "-q",
+        "synth",
+        "--out",
+        ds.to_str().unwrap(),
+        "--sessions",
+        "2",
+        "--seconds",
+        "2",
+        "--cameras",
+        "3",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s1 = ds.join("sessions/s0001");
+    std::fs::write(s1.join("keypoints2d/cam01.npz"), b"not an npz").unwrap();
+    std::fs::remove_file(s1.join("keypoints2d/cam03.npz")).unwrap();
+    std::fs::copy(
+        s1.join("keypoints2d/cam02.npz"),
+        s1.join("keypoints2d/cam77.npz"),
+    )
+    .unwrap();
+    let o = ipet(&["check", ds.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    let lines: Vec<&str> = e.lines().collect();
+    assert_eq!(lines.len(), 4, "{e}");
+    for (want, what) in [
+        ("cam01.npz", ""),
+        ("cam03.npz", "missing"),
+        ("cam77.npz", "unknown camera `cam77`"),
+    ] {
+        assert!(
+            lines.iter().any(|l| l.contains(want) && l.contains(what)),
+            "{want}: {e}"
+        );
+    }
+    assert!(
+        lines[3].contains("3 problems in 1 of 2 session(s)"),
+        "{}",
+        lines[3]
+    );
+    assert!(
+        stdout(&o).contains("ok ") && stdout(&o).contains("s0002"),
+        "{}",
+        stdout(&o)
+    );
+}

@@ -1,7 +1,8 @@
 //! `ipet check`: validate a session folder against the layout of `docs/FORMATS.md`.
 //!
-//! Reads everything a later stage will read and fails on the first problem with an error that
-//! names the file, the field or array, and what to do.
+//! Reads everything a later stage will read. Every problem is an error that names the file,
+//! the field or array, and what to do; [`check_session_all`] goes on after a problem and
+//! returns them all (one per camera file, audio, ...), [`check_session`] the first.
 
 use crate::calibration::Calibration;
 use crate::error::{CoreError, Result};
@@ -28,8 +29,77 @@ pub struct SessionCheck {
     pub audio_seconds: Option<f64>,
 }
 
-/// Validate one session folder.
+/// Validate one session folder: the first problem of [`check_session_all`].
 pub fn check_session(dir: &Path) -> Result<SessionCheck> {
+    check_session_all(dir).map_err(|mut e| e.swap_remove(0))
+}
+
+/// Validate one session folder and return every problem found (at least one on `Err`): a
+/// missing or unreadable session.toml / calibration.toml stops the check; after that each
+/// camera's files and the audio are checked whatever the others hold.
+pub fn check_session_all(dir: &Path) -> std::result::Result<SessionCheck, Vec<CoreError>> {
+    let (info, paths, calib) = session_files(dir).map_err(|e| vec![e])?;
+    let st = paths.session_toml();
+    let mut problems = Vec::new();
+    for (i, name) in info.cameras.iter().enumerate() {
+        if calib.index_of(name).is_none() {
+            problems.push(CoreError::field(
+                &st,
+                format!("cameras[{i}]"),
+                format!(
+                    "camera `{name}` is not in calibration.toml (it has: {})",
+                    calib.names().join(", ")
+                ),
+            ));
+        }
+    }
+    let kp_dir = dir.join("keypoints2d");
+    if let Ok(rd) = std::fs::read_dir(&kp_dir) {
+        let mut names: Vec<_> = rd.flatten().map(|e| e.path()).collect();
+        names.sort();
+        for p in names {
+            if p.extension().and_then(|e| e.to_str()) != Some("npz") {
+                continue;
+            }
+            let stem = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            if !info.cameras.contains(&stem) {
+                problems.push(CoreError::Invalid(format!(
+                    "{}: unknown camera `{stem}`: session.toml lists {}; rename the file or add the camera",
+                    p.display(),
+                    info.cameras.join(", ")
+                )));
+            }
+        }
+    }
+    let mut cameras = Vec::new();
+    for name in &info.cameras {
+        match check_camera(&paths, &info, name) {
+            Ok(c) => cameras.push(c),
+            Err(e) => problems.push(e),
+        }
+    }
+    let audio_seconds = match check_audio(dir, &info, &st) {
+        Ok(a) => a,
+        Err(e) => {
+            problems.push(e);
+            None
+        }
+    };
+    if !problems.is_empty() {
+        return Err(problems);
+    }
+    Ok(SessionCheck {
+        info,
+        cameras,
+        audio_seconds,
+    })
+}
+
+/// session.toml and calibration.toml of a session folder (the errors that stop a check).
+fn session_files(dir: &Path) -> Result<(SessionInfo, SessionPaths, Calibration)> {
     let paths = SessionPaths::new(dir);
     let st = paths.session_toml();
     if !st.exists() {
@@ -62,41 +132,12 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
     }
     let info = SessionInfo::read(&st)?;
     let calib = Calibration::read(&paths.calibration())?;
-    for (i, name) in info.cameras.iter().enumerate() {
-        if calib.index_of(name).is_none() {
-            return Err(CoreError::field(
-                &st,
-                format!("cameras[{i}]"),
-                format!(
-                    "camera `{name}` is not in calibration.toml (it has: {})",
-                    calib.names().join(", ")
-                ),
-            ));
-        }
-    }
-    let kp_dir = dir.join("keypoints2d");
-    if let Ok(rd) = std::fs::read_dir(&kp_dir) {
-        let mut names: Vec<_> = rd.flatten().map(|e| e.path()).collect();
-        names.sort();
-        for p in names {
-            if p.extension().and_then(|e| e.to_str()) != Some("npz") {
-                continue;
-            }
-            let stem = p
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            if !info.cameras.contains(&stem) {
-                return Err(CoreError::Invalid(format!(
-                    "{}: unknown camera `{stem}`: session.toml lists {}; rename the file or add the camera",
-                    p.display(),
-                    info.cameras.join(", ")
-                )));
-            }
-        }
-    }
-    let mut cameras = Vec::new();
-    for name in &info.cameras {
+    Ok((info, paths, calib))
+}
+
+/// One camera's 2D keypoints (shape, finite x/y, scores in [0, 1]) and its mask.
+fn check_camera(paths: &SessionPaths, info: &SessionInfo, name: &str) -> Result<CameraCheck> {
+    {
         let p = paths.keypoints2d(name);
         if !p.exists() {
             return Err(CoreError::Invalid(format!(
@@ -160,12 +201,17 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
         } else {
             false
         };
-        cameras.push(CameraCheck {
-            name: name.clone(),
+        Ok(CameraCheck {
+            name: name.to_string(),
             detected,
             mask,
-        });
+        })
     }
+}
+
+/// The audio file: present when session.toml names one, its rate, and long enough.
+fn check_audio(dir: &Path, info: &SessionInfo, st: &Path) -> Result<Option<f64>> {
+    let st = st.to_path_buf();
     let audio_seconds = match &info.audio {
         Some(audio) if dir.join(&audio.file).exists() => {
             let ap = dir.join(&audio.file);
@@ -213,9 +259,5 @@ pub fn check_session(dir: &Path) -> Result<SessionCheck> {
         }
         None => None,
     };
-    Ok(SessionCheck {
-        info,
-        cameras,
-        audio_seconds,
-    })
+    Ok(audio_seconds)
 }

@@ -228,6 +228,23 @@ pub fn write_session(
     dog: &Dog,
     human: &Human,
 ) -> Result<SessionSummary, SynthError> {
+    write_session_with(cfg, plan, dog, human, &|| {})
+}
+
+/// Progress steps of one session ([`write_session_with`] calls `step` this many times): the
+/// simulation, each camera's detections, the videos (when asked).
+pub fn session_steps(cfg: &SynthConfig) -> u64 {
+    1 + cfg.cameras as u64 + u64::from(cfg.videos)
+}
+
+/// [`write_session`] calling `step` after each of its [`session_steps`] parts.
+pub fn write_session_with(
+    cfg: &SynthConfig,
+    plan: &PlannedSession,
+    dog: &Dog,
+    human: &Human,
+    step: &(dyn Fn() + Sync),
+) -> Result<SessionSummary, SynthError> {
     let sessions_dir = cfg.out.join("sessions");
     let final_dir = sessions_dir.join(&plan.id);
     let tmp_dir = sessions_dir.join(format!(".{}.partial", plan.id));
@@ -247,6 +264,7 @@ pub fn write_session(
         &cfg.softness,
     );
     let frames = sim.script.frames;
+    step();
 
     sim.calibration.write(&paths.calibration())?;
     audio::write_wav(&paths.audio(), &sim.audio, audio::SAMPLE_RATE)?;
@@ -320,10 +338,12 @@ pub fn write_session(
             .add("dog_occluded", dog_occluded)
             .add("dog_error_kind", dog_error_kind);
         o.write(&paths.gt(&format!("observations/{}.npz", cam.name)))?;
+        step();
     }
 
     if cfg.videos {
         write_videos(&paths, &sim, plan.seed)?;
+        step();
     }
 
     let info = SessionInfo {
@@ -598,6 +618,16 @@ pub fn generate_dataset(
     cfg: &SynthConfig,
     on_session: &(dyn Fn(&SessionSummary) + Sync),
 ) -> Result<DatasetSummary, SynthError> {
+    generate_dataset_with(cfg, on_session, &|| {})
+}
+
+/// [`generate_dataset`] also calling `step` after every part of every session
+/// ([`session_steps`] per session), for a progress bar that moves within sessions.
+pub fn generate_dataset_with(
+    cfg: &SynthConfig,
+    on_session: &(dyn Fn(&SessionSummary) + Sync),
+    step: &(dyn Fn() + Sync),
+) -> Result<DatasetSummary, SynthError> {
     if !(cfg.seconds > 0.0 && cfg.seconds.is_finite()) {
         return Err(SynthError::Invalid(format!(
             "--seconds {} must be a positive number",
@@ -626,7 +656,7 @@ pub fn generate_dataset(
     let results: Vec<Result<SessionSummary, SynthError>> = plan
         .par_iter()
         .map(|p| {
-            let r = write_session(cfg, p, &dogs[p.dog], &humans[p.human]);
+            let r = write_session_with(cfg, p, &dogs[p.dog], &humans[p.human], step);
             if let Ok(s) = &r {
                 on_session(s);
             }

@@ -5,7 +5,10 @@ use ipet_core::npz::NpzIn;
 use ipet_core::session::{Category, DatasetInfo, Modality, SessionInfo};
 use ipet_core::Skeleton;
 use synth::dog::{behaviour, FOOT_SLIDE_BOUND};
-use synth::generate::{generate_dataset, observe, simulate_session, SimulatedSession, SynthConfig};
+use synth::generate::{
+    generate_dataset, generate_dataset_with, observe, session_steps, simulate_session,
+    SimulatedSession, SynthConfig,
+};
 use synth::observe::{error_kind, DetectorModel, MASK_SCALE};
 use synth::population::{dogs, humans, plan_sessions};
 use synth::script::CommandWord;
@@ -31,7 +34,23 @@ fn layout_is_complete_and_deterministic() {
         ..SynthConfig::default()
     };
     let sa = generate_dataset(&mk(a.path()), &|_| {}).unwrap();
-    generate_dataset(&mk(b.path()), &|_| {}).unwrap();
+    // the progress steps: every part of every session, each once (the bar of ipet synth)
+    let steps = std::sync::atomic::AtomicU64::new(0);
+    let sessions_done = std::sync::atomic::AtomicU64::new(0);
+    let cfg_b = mk(b.path());
+    generate_dataset_with(
+        &cfg_b,
+        &|_| {
+            sessions_done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        },
+        &|| {
+            steps.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        },
+    )
+    .unwrap();
+    assert_eq!(session_steps(&cfg_b), 1 + cfg_b.cameras as u64);
+    assert_eq!(steps.into_inner(), 2 * session_steps(&cfg_b));
+    assert_eq!(sessions_done.into_inner(), 2);
     assert_eq!(sa.frames(), 2 * 180);
     let ds = DatasetInfo::read(&a.path().join("dataset.toml")).unwrap();
     assert_eq!(ds.dogs.len(), 13);

@@ -139,6 +139,8 @@ struct Viewer {
     view: ViewMode,
     split: bool,
     orbit: Orbit,
+    /// What `F` framed last (cycles both -> dog -> human).
+    focus: crate::figure::Focus,
     scene: SceneOptions,
     reference: usize,
     trail: Option<(SkelKind, usize)>,
@@ -208,6 +210,7 @@ pub fn run(opts: ViewOptions) -> Result<ViewReport> {
         view: ViewMode::Orbit,
         split: settings.split,
         orbit,
+        focus: crate::figure::Focus::Both,
         scene: SceneOptions {
             grid: settings.grid,
             hands: settings.hands,
@@ -312,11 +315,29 @@ impl Viewer {
         }
     }
 
+    /// Frame the current frame's points of [`Self::focus`] from the current angles (key F).
+    fn frame_focus(&mut self) {
+        let f = self.frame;
+        let pts: Vec<glam::Vec3> = self
+            .pr
+            .layers
+            .iter()
+            .filter_map(|l| self.pr.layer_frame(l, f).map(|lf| (l, lf)))
+            .flat_map(|(l, lf)| {
+                l.parts
+                    .iter()
+                    .filter(|p| self.focus.frames(p.kind))
+                    .flat_map(move |p| p.frame(lf).iter().map(|q| glam::Vec3::from(*q)))
+            })
+            .collect();
+        self.orbit.frame_points(&pts, 16.0 / 9.0);
+    }
+
     fn keyboard(&mut self, ctx: &egui::Context) {
         if ctx.egui_wants_keyboard_input() {
             return;
         }
-        let (space, left, right, home, end, shift) = ctx.input(|i| {
+        let (space, left, right, home, end, shift, f) = ctx.input(|i| {
             (
                 i.key_pressed(Key::Space),
                 i.key_pressed(Key::ArrowLeft),
@@ -324,8 +345,18 @@ impl Viewer {
                 i.key_pressed(Key::Home),
                 i.key_pressed(Key::End),
                 i.modifiers.shift,
+                i.key_pressed(Key::F),
             )
         });
+        if f {
+            use crate::figure::Focus;
+            self.focus = match self.focus {
+                Focus::Both => Focus::Dog,
+                Focus::Dog => Focus::Human,
+                Focus::Human => Focus::Both,
+            };
+            self.frame_focus();
+        }
         let n = if shift { 10 } else { 1 };
         if space {
             self.playing = !self.playing;
@@ -484,8 +515,22 @@ impl Viewer {
             if resp.hovered() {
                 let scroll = ui.input(|i| i.smooth_scroll_delta.y);
                 if scroll != 0.0 {
-                    self.orbit.distance =
-                        (self.orbit.distance * (1.0 - scroll * 0.002)).clamp(0.2, 200.0);
+                    // zoom towards the point under the cursor (on the plane through the
+                    // target facing the camera): it stays under the cursor
+                    let d0 = self.orbit.distance;
+                    let d1 = (d0 * (1.0 - scroll * 0.002)).clamp(0.2, 200.0);
+                    if let Some(pos) = resp.hover_pos() {
+                        let size = [rect.width().max(1.0) as u32, rect.height().max(1.0) as u32];
+                        let c = self.orbit.camera(size);
+                        let (u, v) = (pos.x - rect.min.x, pos.y - rect.min.y);
+                        let ray = glam::Vec3::from(c.rot[0]) * ((u - c.cx) / c.fx)
+                            + glam::Vec3::from(c.rot[1]) * ((v - c.cy) / c.fy)
+                            + glam::Vec3::from(c.rot[2]);
+                        let under = self.orbit.eye() + ray * d0;
+                        let t = glam::Vec3::from(self.orbit.target);
+                        self.orbit.target = (t + (under - t) * (1.0 - d1 / d0)).to_array();
+                    }
+                    self.orbit.distance = d1;
                 }
             }
         }
@@ -698,7 +743,7 @@ impl Viewer {
             ui.radio_value(
                 &mut self.view,
                 ViewMode::Orbit,
-                "3D (drag: orbit, right-drag: pan, wheel: zoom)",
+                "3D (drag: orbit, right-drag: pan, wheel: zoom to the cursor, F: frame both / dog / human)",
             );
             if !names.is_empty() {
                 let mut ci = match self.view {

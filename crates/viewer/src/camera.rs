@@ -29,6 +29,10 @@ pub struct ViewCamera {
     pub far: f32,
 }
 
+/// [`Orbit::frame_points`] backs off this factor beyond the tightest fit, leaving room for
+/// the tile's labels and the joints' discs.
+pub const FRAME_MARGIN: f32 = 1.15;
+
 /// Orbit parameters: azimuth and elevation in degrees, distance in metres, target point.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Orbit {
@@ -89,6 +93,47 @@ impl Orbit {
             near: (self.distance * 0.01).clamp(0.01, 0.1),
             far,
         }
+    }
+
+    /// Move the target and distance so that every point of `points` is in view, as large as
+    /// the view allows, from the current azimuth and elevation (`aspect` = width / height).
+    ///
+    /// Exact for the pinhole: with the view axes right `x`, up `y`, forward `z` and the
+    /// target at the centre of the points' extents along `x` and `y`, a point at `(x, y, z)`
+    /// relative to the target is inside when `|x| <= (D + z) tan(h_x)` and `|y| <= (D + z)
+    /// tan(h_y)`; `D` is the smallest distance meeting that for every point, times
+    /// [`FRAME_MARGIN`].
+    /// Unlike [`Orbit::frame_sphere`] a tall human beside a small dog does not leave the
+    /// frame's corners empty. Returns false (nothing moved) without finite points.
+    pub fn frame_points(&mut self, points: &[Vec3], aspect: f32) -> bool {
+        let pts: Vec<Vec3> = points.iter().copied().filter(|p| p.is_finite()).collect();
+        if pts.is_empty() {
+            return false;
+        }
+        let (az, el) = (self.azimuth.to_radians(), self.elevation.to_radians());
+        let back = Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+        let fwd = -back;
+        let right = fwd.cross(Vec3::Z).normalize_or(Vec3::Y);
+        let up = right.cross(fwd);
+        let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+        for p in &pts {
+            let q = Vec3::new(p.dot(right), p.dot(up), p.dot(fwd));
+            lo = lo.min(q);
+            hi = hi.max(q);
+        }
+        let mid = (lo + hi) * 0.5;
+        let target = right * mid.x + up * mid.y + fwd * mid.z;
+        let ty = (self.fov_y.to_radians() * 0.5).tan();
+        let tx = ty * aspect;
+        let mut d = 0.05f32;
+        for p in &pts {
+            let r = *p - target;
+            let (x, y, z) = (r.dot(right), r.dot(up), r.dot(fwd));
+            d = d.max(x.abs() / tx - z).max(y.abs() / ty - z);
+        }
+        self.target = target.to_array();
+        self.distance = d * FRAME_MARGIN;
+        true
     }
 
     /// Move the target and distance so the sphere (`center`, `radius`) fills the view.

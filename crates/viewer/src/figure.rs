@@ -100,6 +100,8 @@ pub struct RenderOptions {
     pub camera: CameraSpec,
     /// Only the hands, framed on them (like the paper's Fig. 4).
     pub hands_only: bool,
+    /// What the automatic framing fits (not capture cameras or a given orbit distance).
+    pub focus: Focus,
     pub scene: SceneOptions,
     /// Draw labels (layer, frame, time) on tiles.
     pub labels: bool,
@@ -123,6 +125,49 @@ pub struct RenderSummary {
     pub tiles: usize,
 }
 
+/// Automatic framing of a human and a dog: the camera looks along the dog -> human line
+/// turned by this much (deg), from this elevation (deg). A pair seen from the side spreads
+/// across a wide tile and the dog, a little nearer, is drawn larger: on the viewer's test
+/// session (dog 0.9 m from the human, 640x360) the dog's box covers 3.1 % of the tile, 0.4 %
+/// from the old fixed azimuth with sphere framing; 35 deg: 2.0 %, 90 deg: 2.5 %.
+pub const PAIR_OFFSET_DEG: f32 = 60.0;
+pub const PAIR_ELEVATION_DEG: f32 = 18.0;
+
+/// What automatic framing fits (`ipet render --focus`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Focus {
+    /// Everything drawn: the human and the dog, both as large as fits.
+    #[default]
+    Both,
+    /// The dog's keypoints only (the human may leave the frame).
+    Dog,
+    /// The human's body and hands only.
+    Human,
+}
+
+impl Focus {
+    /// Parse `both`, `dog` or `human`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "both" => Ok(Focus::Both),
+            "dog" => Ok(Focus::Dog),
+            "human" => Ok(Focus::Human),
+            _ => Err(ViewerError::Usage(format!(
+                "--focus `{s}`: expected both, dog or human"
+            ))),
+        }
+    }
+
+    /// Whether points of a skeleton `kind` count for the framing.
+    pub fn frames(self, kind: SkelKind) -> bool {
+        match self {
+            Focus::Both => true,
+            Focus::Dog => matches!(kind, SkelKind::Dog | SkelKind::Points),
+            Focus::Human => matches!(kind, SkelKind::Body | SkelKind::Hands),
+        }
+    }
+}
+
 /// The camera for a tile: capture camera, orbit or automatic framing of `frames`.
 pub fn choose_camera(
     pr: &Project,
@@ -131,6 +176,20 @@ pub fn choose_camera(
     spec: &CameraSpec,
     size: [u32; 2],
     opts: &SceneOptions,
+) -> Result<(ViewCamera, Option<String>)> {
+    choose_camera_focus(pr, layers, frames, spec, size, opts, Focus::Both)
+}
+
+/// [`choose_camera`] framing what `focus` names (falls back to everything drawn when the
+/// focus has no finite point in these frames, e.g. `dog` on a human-only file).
+pub fn choose_camera_focus(
+    pr: &Project,
+    layers: &[usize],
+    frames: &[usize],
+    spec: &CameraSpec,
+    size: [u32; 2],
+    opts: &SceneOptions,
+    focus: Focus,
 ) -> Result<(ViewCamera, Option<String>)> {
     if let CameraSpec::Capture(name) = spec {
         let calib = pr
@@ -171,33 +230,50 @@ pub fn choose_camera(
     orbit.azimuth = az;
     orbit.elevation = el;
     if dist.is_none() || target.is_none() {
-        let mut pts: Vec<[f32; 3]> = Vec::new();
-        for &li in layers {
-            let l = &pr.layers[li];
-            for &f in frames {
-                let Some(lf) = pr.layer_frame(l, f) else {
-                    continue;
-                };
-                for p in &l.parts {
-                    let on = match p.kind {
-                        SkelKind::Dog | SkelKind::Points => opts.dog,
-                        SkelKind::Body => opts.body,
-                        SkelKind::Hands => opts.hands,
+        let collect = |focus: Focus| {
+            let mut pts: Vec<[f32; 3]> = Vec::new();
+            for &li in layers {
+                let l = &pr.layers[li];
+                for &f in frames {
+                    let Some(lf) = pr.layer_frame(l, f) else {
+                        continue;
                     };
-                    if on {
-                        pts.extend_from_slice(p.frame(lf));
+                    for p in &l.parts {
+                        let on = match p.kind {
+                            SkelKind::Dog | SkelKind::Points => opts.dog,
+                            SkelKind::Body => opts.body,
+                            SkelKind::Hands => opts.hands,
+                        };
+                        if on && focus.frames(p.kind) {
+                            pts.extend_from_slice(p.frame(lf));
+                        }
                     }
-                }
-                if opts.mesh {
-                    if let Some(m) = &l.mesh {
-                        pts.extend(m.frame(lf).iter().step_by(7));
+                    if opts.mesh && focus == Focus::Both {
+                        if let Some(m) = &l.mesh {
+                            pts.extend(m.frame(lf).iter().step_by(7));
+                        }
                     }
                 }
             }
+            pts
+        };
+        let mut pts = collect(focus);
+        if bounding_sphere(pts.iter()).is_none() {
+            pts = collect(Focus::Both);
         }
-        if let Some((c, r)) = bounding_sphere(pts.iter()) {
-            orbit.frame_sphere(c, r, size[0] as f32 / size[1] as f32);
+        if focus == Focus::Both && matches!(spec, CameraSpec::Auto) {
+            // see the pair from the side, the dog a little nearer (PAIR_OFFSET_DEG)
+            let centre = |k: Focus| bounding_sphere(collect(k).iter()).map(|(c, _)| c);
+            if let (Some(d), Some(h)) = (centre(Focus::Dog), centre(Focus::Human)) {
+                let v = d - h;
+                if v.truncate().length() > 0.2 {
+                    orbit.azimuth = v.y.atan2(v.x).to_degrees() + PAIR_OFFSET_DEG;
+                    orbit.elevation = PAIR_ELEVATION_DEG;
+                }
+            }
         }
+        let v: Vec<glam::Vec3> = pts.iter().map(|p| glam::Vec3::from(*p)).collect();
+        orbit.frame_points(&v, size[0] as f32 / size[1] as f32);
     }
     if let Some(d) = dist {
         orbit.distance = d;
@@ -319,7 +395,15 @@ pub fn render(opts: &RenderOptions, progress: &dyn Fn(usize, usize)) -> Result<R
     let mut outputs = Vec::new();
     let mut times = Vec::new();
     let size = opts.size;
-    let (cam, capture) = choose_camera(&pr, &layers, &figure_frames, &opts.camera, size, &sopts)?;
+    let (cam, capture) = choose_camera_focus(
+        &pr,
+        &layers,
+        &figure_frames,
+        &opts.camera,
+        size,
+        &sopts,
+        opts.focus,
+    )?;
     if let Some(c) = &capture {
         let cs = pr
             .session
@@ -421,7 +505,15 @@ pub fn render(opts: &RenderOptions, progress: &dyn Fn(usize, usize)) -> Result<R
         } else {
             opts.frames.clone()
         };
-        let (vcam, vcap) = choose_camera(&pr, &layers, &frames, &opts.camera, size, &sopts)?;
+        let (vcam, vcap) = choose_camera_focus(
+            &pr,
+            &layers,
+            &frames,
+            &opts.camera,
+            size,
+            &sopts,
+            opts.focus,
+        )?;
         let written = write_video(
             &mut hl,
             lp.as_mut(),

@@ -303,6 +303,7 @@ fn base_opts(inputs: Vec<PathBuf>, out: &Path) -> RenderOptions {
         video: None,
         camera: CameraSpec::parse("orbit:-60,25,5,0,0,0.5").unwrap(),
         hands_only: false,
+        focus: figure::Focus::Both,
         scene: SceneOptions::default(),
         labels: true,
         bench_frames: 0,
