@@ -6,6 +6,7 @@ use crate::error::{Result, ViewerError};
 use crate::overlay::{Label, LabelPainter};
 use crate::render::Headless;
 use crate::scene::{self, SceneOptions};
+use crate::style;
 use image::RgbaImage;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -319,6 +320,51 @@ pub fn save_png(path: &Path, img: &RgbaImage) -> Result<()> {
     })
 }
 
+/// The legend of a tile: per drawn layer a swatch of what is drawn (the dog in the layer's
+/// colour, the human in its paler shade; left joints lighter, right darker), and the
+/// detection colours in a capture view.
+pub fn legend(
+    pr: &Project,
+    layers: &[usize],
+    opts: &SceneOptions,
+    capture: Option<&str>,
+) -> Vec<Label> {
+    let mut out = Vec::new();
+    for &li in layers {
+        let Some(l) = pr.layers.get(li) else {
+            continue;
+        };
+        let has = |k: SkelKind| l.parts.iter().any(|p| p.kind == k);
+        if opts.dog && (has(SkelKind::Dog) || has(SkelKind::Points)) {
+            out.push(Label::legend(
+                style::part_color(l.color, SkelKind::Dog),
+                &format!("{} dog", l.name),
+            ));
+        }
+        if (opts.body && has(SkelKind::Body)) || (opts.hands && has(SkelKind::Hands)) {
+            out.push(Label::legend(
+                style::part_color(l.color, SkelKind::Body),
+                &format!("{} human", l.name),
+            ));
+        }
+        if opts.mesh && l.mesh.is_some() && !has(SkelKind::Dog) && !has(SkelKind::Body) {
+            out.push(Label::legend(l.color, &format!("{} mesh", l.name)));
+        }
+    }
+    if !out.is_empty() {
+        out.push(Label {
+            text: "left light / right dark".into(),
+            anchor: egui::Align2::RIGHT_TOP,
+            swatch: None,
+        });
+    }
+    if opts.detections && capture.is_some() {
+        out.push(Label::legend(style::DETECTION_DOG, "2D dog"));
+        out.push(Label::legend(style::DETECTION_BODY, "2D human"));
+    }
+    out
+}
+
 /// Render one tile: layers `layers` at timeline frame `f` with a label.
 #[allow(clippy::too_many_arguments)]
 pub fn render_tile(
@@ -335,10 +381,16 @@ pub fn render_tile(
     let list = scene::build(pr, layers, f, cam, capture, opts);
     match labels {
         Some(lp) => {
-            let text = vec![
-                Label::top_left(title),
+            // a capture view says which camera it is (the layers are in the legend too)
+            let title = match capture {
+                Some(c) => format!("{title} | camera {c}"),
+                None => title.to_string(),
+            };
+            let mut text = vec![
+                Label::top_left(&title),
                 Label::bottom_left(&format!("frame {f}  t = {:.2} s", pr.time(f))),
             ];
+            text.extend(legend(pr, layers, opts, capture));
             hl.render_with(cam, &list, |gpu, enc, view, size| {
                 lp.paint(gpu, enc, view, size, &text, opts.dark)
             })

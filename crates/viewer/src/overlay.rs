@@ -9,6 +9,8 @@ use egui::{Align2, Color32, FontId, Pos2, Rect, Vec2};
 pub struct Label {
     pub text: String,
     pub anchor: Align2,
+    /// A colour square drawn before the text (legend entries).
+    pub swatch: Option<[u8; 3]>,
 }
 
 impl Label {
@@ -17,6 +19,7 @@ impl Label {
         Self {
             text: text.to_string(),
             anchor: Align2::LEFT_TOP,
+            swatch: None,
         }
     }
     /// A label in the bottom-left corner.
@@ -24,6 +27,16 @@ impl Label {
         Self {
             text: text.to_string(),
             anchor: Align2::LEFT_BOTTOM,
+            swatch: None,
+        }
+    }
+    /// A legend entry in the top-right corner: a square of `color` (sRGB) and `text`;
+    /// successive entries stack downwards.
+    pub fn legend(color: [u8; 3], text: &str) -> Self {
+        Self {
+            text: text.to_string(),
+            anchor: Align2::RIGHT_TOP,
+            swatch: Some(color),
         }
     }
 }
@@ -86,17 +99,34 @@ impl LabelPainter {
         let mut out = self.ctx.run_ui(input, |ui| {
             let painter = ui.painter();
             let pad = 6.0;
+            let mut right_top = 0.0f32; // height used by stacked top-right entries
             for l in labels {
-                let pos = match l.anchor {
+                let mut pos = match l.anchor {
                     Align2::LEFT_BOTTOM => Pos2::new(pad, screen.height() - pad),
                     Align2::RIGHT_TOP => Pos2::new(screen.width() - pad, pad),
                     Align2::RIGHT_BOTTOM => Pos2::new(screen.width() - pad, screen.height() - pad),
                     _ => Pos2::new(pad, pad),
                 };
+                if l.anchor == Align2::RIGHT_TOP {
+                    pos.y += right_top;
+                }
                 let galley = painter.layout_no_wrap(l.text.clone(), font.clone(), fg);
-                let rect = l.anchor.anchor_size(pos, galley.size());
+                let h = galley.size().y;
+                let sw = if l.swatch.is_some() { h + 4.0 } else { 0.0 };
+                let size = galley.size() + Vec2::new(sw, 0.0);
+                let rect = l.anchor.anchor_size(pos, size);
                 painter.rect_filled(rect.expand(3.0), 3.0, bg);
-                painter.galley(rect.min, galley, fg);
+                if let Some(c) = l.swatch {
+                    let sq = Rect::from_min_size(
+                        rect.min + Vec2::new(0.0, h * 0.15),
+                        Vec2::splat(h * 0.7),
+                    );
+                    painter.rect_filled(sq, 1.0, Color32::from_rgb(c[0], c[1], c[2]));
+                }
+                painter.galley(rect.min + Vec2::new(sw, 0.0), galley, fg);
+                if l.anchor == Align2::RIGHT_TOP {
+                    right_top += h + 8.0;
+                }
             }
         });
         let ppp = out.pixels_per_point;

@@ -356,8 +356,12 @@ pub fn add_capture_overlays(
                     if !(kp[0].is_finite() && kp[1].is_finite()) || kp[2] <= 0.0 {
                         continue;
                     }
-                    // Detections: hollow-looking yellow rings (a disc with dark rim), alpha by score.
-                    let col = style::linear([255, 235, 60], 0.35 + 0.65 * kp[2].clamp(0.0, 1.0));
+                    // Detections: rings in the skeleton's colour (dog warm, human cool), alpha
+                    // by score.
+                    let col = style::linear(
+                        style::detection_color(*kind),
+                        0.35 + 0.65 * kp[2].clamp(0.0, 1.0),
+                    );
                     let p = to_out(kp[0], kp[1]);
                     list.lines.push(LineInst {
                         a: [p[0], p[1], 0.0, r],

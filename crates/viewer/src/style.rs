@@ -15,10 +15,19 @@ pub const PALETTE: [[u8; 3]; 6] = [
 /// Colour of the ground truth layer.
 pub const GT_COLOR: [u8; 3] = [235, 235, 235];
 
-/// Tint of left-side joints and bones.
-pub const LEFT_TINT: [u8; 3] = [255, 60, 40];
-/// Tint of right-side joints and bones.
-pub const RIGHT_TINT: [u8; 3] = [40, 110, 255];
+/// How far left joints go towards white and right joints towards black (a layer keeps one
+/// hue: left light, right dark, centre the layer colour itself, the swatch).
+pub const SIDE_SHADE: f32 = 0.4;
+/// The human of a layer is its colour this much towards [`HUMAN_GREY`]: the dog carries the
+/// layer's full colour, the human a paler one of the same hue.
+pub const HUMAN_FADE: f32 = 0.45;
+pub const HUMAN_GREY: [u8; 3] = [150, 150, 150];
+
+/// 2D detections of a capture camera, per skeleton (the dog's red, the human's deep blue:
+/// hues no layer of [`PALETTE`] uses).
+pub const DETECTION_DOG: [u8; 3] = [255, 60, 60];
+pub const DETECTION_BODY: [u8; 3] = [60, 100, 255];
+pub const DETECTION_HANDS: [u8; 3] = [120, 140, 255];
 
 /// Base colour of layer `i` named `name`.
 pub fn layer_color(i: usize, name: &str) -> [u8; 3] {
@@ -63,13 +72,32 @@ pub fn mix(a: [u8; 3], b: [u8; 3], t: f32) -> [u8; 3] {
     [f(a[0], b[0]), f(a[1], b[1]), f(a[2], b[2])]
 }
 
-/// Colour of joint `j` of a `kind` skeleton in a layer of colour `base`: left joints are
-/// tinted red, right joints blue, centre joints keep the layer colour.
+/// The colour a `kind` skeleton of a layer of colour `base` is drawn in (its centre joints):
+/// the layer colour for the dog, the paler [`HUMAN_FADE`] of it for the human.
+pub fn part_color(base: [u8; 3], kind: SkelKind) -> [u8; 3] {
+    match kind {
+        SkelKind::Body | SkelKind::Hands => mix(base, HUMAN_GREY, HUMAN_FADE),
+        SkelKind::Dog | SkelKind::Points => base,
+    }
+}
+
+/// Colour of joint `j` of a `kind` skeleton in a layer of colour `base`: [`part_color`],
+/// lighter for left joints and darker for right ones ([`SIDE_SHADE`]); one hue per layer.
 pub fn joint_color(base: [u8; 3], kind: SkelKind, j: usize) -> [u8; 3] {
+    let c = part_color(base, kind);
     match side(kind, j) {
-        -1 => mix(base, LEFT_TINT, 0.55),
-        1 => mix(base, RIGHT_TINT, 0.55),
-        _ => base,
+        -1 => mix(c, [255, 255, 255], SIDE_SHADE),
+        1 => mix(c, [0, 0, 0], SIDE_SHADE),
+        _ => c,
+    }
+}
+
+/// Colour of the 2D detections of a `kind` skeleton in a capture camera view.
+pub fn detection_color(kind: SkelKind) -> [u8; 3] {
+    match kind {
+        SkelKind::Dog | SkelKind::Points => DETECTION_DOG,
+        SkelKind::Body => DETECTION_BODY,
+        SkelKind::Hands => DETECTION_HANDS,
     }
 }
 
@@ -140,5 +168,75 @@ mod tests {
             };
             assert_eq!((back * 255.0).round() as u8, c);
         }
+    }
+}
+
+#[cfg(test)]
+mod identity_tests {
+    use super::*;
+
+    /// Hue (deg) and saturation of an sRGB colour.
+    fn hue_sat(c: [u8; 3]) -> (f32, f32) {
+        let [r, g, b] = c.map(|x| x as f32 / 255.0);
+        let (mx, mn) = (r.max(g).max(b), r.min(g).min(b));
+        let d = mx - mn;
+        if d < 1e-6 {
+            return (0.0, 0.0);
+        }
+        let h = if mx == r {
+            60.0 * (((g - b) / d).rem_euclid(6.0))
+        } else if mx == g {
+            60.0 * ((b - r) / d + 2.0)
+        } else {
+            60.0 * ((r - g) / d + 4.0)
+        };
+        (h, d / mx)
+    }
+
+    fn hue_gap(a: f32, b: f32) -> f32 {
+        let d = (a - b).abs() % 360.0;
+        d.min(360.0 - d)
+    }
+
+    /// Every joint of a layer, left, right or centre, dog or human, has the layer's hue; the
+    /// human is paler than the dog; the palette's layers are hues apart (issue 18: layers told
+    /// apart, the swatch is what is drawn).
+    #[test]
+    fn one_hue_per_layer_and_the_human_paler_than_the_dog() {
+        for (i, base) in PALETTE.iter().enumerate() {
+            let (h0, s0) = hue_sat(*base);
+            for kind in [SkelKind::Dog, SkelKind::Body] {
+                let joints = if kind == SkelKind::Dog { 20 } else { 24 };
+                for j in 0..joints {
+                    let (h, _) = hue_sat(joint_color(*base, kind, j));
+                    assert!(
+                        hue_gap(h, h0) < 4.0,
+                        "layer {i} {kind:?} joint {j}: hue {h} vs {h0}"
+                    );
+                }
+            }
+            assert_eq!(joint_color(*base, SkelKind::Dog, 7), *base); // withers = the swatch
+            let (_, sh) = hue_sat(part_color(*base, SkelKind::Body));
+            assert!(
+                sh < 0.8 * s0,
+                "layer {i}: human saturation {sh} vs dog {s0}"
+            );
+            let l = joint_color(*base, SkelKind::Dog, 0);
+            let r = joint_color(*base, SkelKind::Dog, 1);
+            let lum = |c: [u8; 3]| c.iter().map(|&x| u32::from(x)).sum::<u32>();
+            assert!(
+                lum(l) > lum(*base) && lum(r) < lum(*base),
+                "layer {i}: left light, right dark"
+            );
+            for (k, other) in PALETTE.iter().enumerate().skip(i + 1) {
+                let gap = hue_gap(h0, hue_sat(*other).0);
+                assert!(gap > 12.0, "layers {i} and {k}: hues {gap} deg apart");
+            }
+        }
+        // detections: the dog's and the human's differ
+        assert_ne!(
+            detection_color(SkelKind::Dog),
+            detection_color(SkelKind::Body)
+        );
     }
 }

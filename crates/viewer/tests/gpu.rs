@@ -463,12 +463,15 @@ fn glb_and_hands_only_render_non_blank() {
     h.hands_only = true;
     h.camera = CameraSpec::Auto;
     h.layers_only_gt();
+    h.labels = false;
+    h.scene.grid = false;
     let img = render_to_image(&h);
-    let coloured = img
+    // the gt hands: white, left lighter and right darker (one hue per layer)
+    let lit = img
         .pixels()
-        .filter(|p| (p[0] as i32 - p[2] as i32).abs() > 60)
+        .filter(|p| p[0] as u32 + p[1] as u32 + p[2] as u32 > 240)
         .count();
-    assert!(coloured > 200, "hand pixels {coloured}");
+    assert!(lit > 200, "hand pixels {lit}");
 }
 
 trait OnlyGt {
