@@ -351,6 +351,18 @@ pub fn legend(
             out.push(Label::legend(l.color, &format!("{} mesh", l.name)));
         }
     }
+    if let Some(l) = opts
+        .context_human
+        .filter(|h| !layers.contains(h))
+        .and_then(|h| pr.layers.get(h))
+    {
+        if opts.body || opts.hands {
+            out.push(Label::legend(
+                style::part_color(l.color, SkelKind::Body),
+                &format!("{} human", l.name),
+            ));
+        }
+    }
     if !out.is_empty() {
         out.push(Label {
             text: "left light / right dark".into(),
@@ -513,7 +525,24 @@ pub fn render(opts: &RenderOptions, progress: &dyn Fn(usize, usize)) -> Result<R
         }
         let mut fig = RgbaImage::new(w as u32, h as u32);
         let total = rows.len() * figure_frames.len();
+        // rows without a human (generated dogs) draw the first layer's human that has one:
+        // the interaction is judged with the human it answers
+        let human_layer = pr.layers.iter().position(|l| {
+            l.parts
+                .iter()
+                .any(|p| matches!(p.kind, SkelKind::Body | SkelKind::Hands))
+        });
         for (r, (name, ls)) in rows.iter().enumerate() {
+            let has_human = ls.iter().any(|&i| {
+                pr.layers[i]
+                    .parts
+                    .iter()
+                    .any(|p| matches!(p.kind, SkelKind::Body | SkelKind::Hands))
+            });
+            let row_opts = SceneOptions {
+                context_human: if has_human { None } else { human_layer },
+                ..sopts.clone()
+            };
             for (c, &f) in figure_frames.iter().enumerate() {
                 let t = Instant::now();
                 let tile = render_tile(
@@ -524,7 +553,7 @@ pub fn render(opts: &RenderOptions, progress: &dyn Fn(usize, usize)) -> Result<R
                     f,
                     &cam,
                     capture.as_deref(),
-                    &sopts,
+                    &row_opts,
                     name,
                 )?;
                 times.push(t.elapsed().as_secs_f64() * 1e3);

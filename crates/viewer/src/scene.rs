@@ -87,6 +87,9 @@ pub struct SceneOptions {
     pub mask: bool,
     /// Dark background (else light).
     pub dark: bool,
+    /// A layer whose human (body and hands only) is drawn in every tile that does not hold
+    /// it: the session's human beside a generated dog (figure rows of `gen` layers).
+    pub context_human: Option<usize>,
 }
 
 impl Default for SceneOptions {
@@ -106,6 +109,7 @@ impl Default for SceneOptions {
             detections: true,
             mask: true,
             dark: true,
+            context_human: None,
         }
     }
 }
@@ -403,6 +407,15 @@ pub fn build(
     }
     for &li in layers {
         add_layer(&mut list, pr, li, f, cam, opts);
+    }
+    if let Some(h) = opts.context_human.filter(|h| !layers.contains(h)) {
+        let human = SceneOptions {
+            dog: false,
+            mesh: false,
+            trail: None,
+            ..opts.clone()
+        };
+        add_layer(&mut list, pr, h, f, cam, &human);
     }
     if let Some(name) = capture {
         let cam_size = pr
