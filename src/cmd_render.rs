@@ -45,6 +45,9 @@ pub struct RenderArgs {
     /// Session of a dataset folder (default: the first).
     #[arg(long)]
     pub session: Option<String>,
+    /// Animation of a glTF input to play, by name (default: its first; e.g. Fox.glb's Walk).
+    #[arg(long)]
+    pub animation: Option<String>,
     /// Colour joints by reprojection error (triangulated layers).
     #[arg(long)]
     pub color_by_error: bool,
@@ -84,6 +87,7 @@ pub fn run(a: RenderArgs, quiet: bool) -> Result<()> {
                 })
                 .unwrap_or_default(),
             session: a.session.clone(),
+            animation: a.animation.clone(),
         },
         frames,
         grid: GridMode::parse(&a.grid)?,

@@ -33,6 +33,9 @@ pub struct ViewArgs {
     /// Window size in logical pixels (WIDTHxHEIGHT); default: the last one used.
     #[arg(long)]
     pub window: Option<String>,
+    /// Animation of a glTF input to play, by name (default: its first; e.g. Fox.glb's Walk).
+    #[arg(long)]
+    pub animation: Option<String>,
 }
 
 pub fn run(a: ViewArgs, quiet: bool) -> Result<()> {
@@ -62,6 +65,7 @@ pub fn run(a: ViewArgs, quiet: bool) -> Result<()> {
                 })
                 .unwrap_or_default(),
             session: a.session,
+            animation: a.animation,
         },
         play: a.play,
         screenshot_after: a.screenshot_after,

@@ -7,7 +7,7 @@
 //! at timeline time `t` is `round(t * layer.fps)`.
 
 use crate::error::{Result, ViewerError};
-use crate::mesh::{self, MeshSeq};
+use crate::mesh::MeshSeq;
 use crate::style;
 use ipet_core::calibration::Calibration;
 use ipet_core::npz::NpzIn;
@@ -300,6 +300,8 @@ pub struct LoadOptions {
     pub layers: Vec<String>,
     /// Session of a dataset to open (default: the first listed).
     pub session: Option<String>,
+    /// Animation of a glTF file to play, by name (default: its first).
+    pub animation: Option<String>,
 }
 
 impl Project {
@@ -445,7 +447,11 @@ pub fn load(paths: &[PathBuf], opts: &LoadOptions) -> Result<Project> {
             let fps = session_fps_near(p);
             match ext.as_str() {
                 "npz" => layers.extend(load_npz_layers(p, fps, &mut notes)?),
-                "glb" | "gltf" => layers.push(load_glb_layer(p, fps.unwrap_or(60.0))?),
+                "glb" | "gltf" => layers.push(load_glb_layer(
+                    p,
+                    fps.unwrap_or(60.0),
+                    opts.animation.as_deref(),
+                )?),
                 _ => {
                     return Err(ViewerError::input(
                         p,
@@ -881,8 +887,8 @@ fn layer_of(p: &Path, fps: f64, parts: Vec<PointSeq>) -> Layer {
     }
 }
 
-fn load_glb_layer(p: &Path, fps: f64) -> Result<Layer> {
-    let m = mesh::load_gltf(p)?;
+fn load_glb_layer(p: &Path, fps: f64, animation: Option<&str>) -> Result<Layer> {
+    let m = crate::gltf_play::load(p, fps, animation)?;
     Ok(Layer {
         name: stem(p),
         color: [0; 3],

@@ -16,6 +16,7 @@ pub mod camera;
 pub mod data;
 pub mod error;
 pub mod figure;
+pub mod gltf_play;
 pub mod mesh;
 pub mod overlay;
 pub mod render;

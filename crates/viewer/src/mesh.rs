@@ -1,7 +1,7 @@
 //! Meshes: animated vertex sequences (fit), glTF loading, vertex normals, capsule bodies.
 
-use crate::error::{Result, ViewerError};
-use glam::{Mat4, Vec3};
+use crate::error::Result;
+use glam::Vec3;
 use rayon::prelude::*;
 use std::path::Path;
 
@@ -51,64 +51,10 @@ pub fn vertex_normals(pos: &[[f32; 3]], faces: &[[u32; 3]]) -> Vec<[f32; 3]> {
         .collect()
 }
 
-/// Load the meshes of a glTF/GLB file in their bind pose, with node transforms applied,
-/// as a static one-frame [`MeshSeq`] (animations are not played; `fit/dog.npz` carries the
-/// animated vertices).
+/// Load a glTF/GLB file: its skinned mesh played through its first animation at 60 fps in
+/// ipet's z-up axes, or its static meshes (see [`crate::gltf_play`]).
 pub fn load_gltf(p: &Path) -> Result<MeshSeq> {
-    let (doc, buffers, _images) = gltf::import(p)
-        .map_err(|e| ViewerError::input(p, format!("not a readable glTF file ({e})")))?;
-    let mut positions: Vec<[f32; 3]> = Vec::new();
-    let mut faces: Vec<[u32; 3]> = Vec::new();
-    let scene = doc
-        .default_scene()
-        .or_else(|| doc.scenes().next())
-        .ok_or_else(|| ViewerError::input(p, "glTF file has no scene"))?;
-    let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
-    while let Some((node, parent)) = stack.pop() {
-        let m = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
-        if let Some(mesh) = node.mesh() {
-            for prim in mesh.primitives() {
-                if prim.mode() != gltf::mesh::Mode::Triangles {
-                    continue;
-                }
-                let r = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
-                let Some(pos) = r.read_positions() else {
-                    continue;
-                };
-                let base = positions.len() as u32;
-                let pts: Vec<[f32; 3]> = pos
-                    .map(|q| m.transform_point3(Vec3::from(q)).to_array())
-                    .collect();
-                let n = pts.len() as u32;
-                positions.extend(pts);
-                match r.read_indices() {
-                    Some(ix) => {
-                        let ix: Vec<u32> = ix.into_u32().collect();
-                        for c in ix.chunks_exact(3) {
-                            faces.push([base + c[0], base + c[1], base + c[2]]);
-                        }
-                    }
-                    None => {
-                        for i in (0..n.saturating_sub(2)).step_by(3) {
-                            faces.push([base + i, base + i + 1, base + i + 2]);
-                        }
-                    }
-                }
-            }
-        }
-        for c in node.children() {
-            stack.push((c, m));
-        }
-    }
-    if faces.is_empty() {
-        return Err(ViewerError::input(p, "glTF file has no triangle mesh"));
-    }
-    Ok(MeshSeq {
-        frames: 1,
-        verts: positions.len(),
-        positions,
-        faces,
-    })
+    crate::gltf_play::load(p, 60.0, None)
 }
 
 /// Positions and faces of one triangle mesh.

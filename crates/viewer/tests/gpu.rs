@@ -114,6 +114,7 @@ fn joints_land_on_their_cpu_projection_through_a_distorted_synthetic_camera() {
         &LoadOptions {
             layers: vec!["gt".into()],
             session: None,
+            animation: None,
         },
     )
     .unwrap();
@@ -187,6 +188,7 @@ fn joints_land_on_their_cpu_projection_through_a_real_anipose_rig() {
         &LoadOptions {
             layers: vec!["gt".into()],
             session: None,
+            animation: None,
         },
     )
     .unwrap();

@@ -137,6 +137,7 @@ fn generated_samples_become_layers_aligned_by_time() {
     let lo = LoadOptions {
         layers: vec!["gen".into()],
         session: None,
+        animation: None,
     };
     let g = tmp.path().join("generated/ipmg.npz");
     let only = data::load(&[fixture(), g], &lo).unwrap();
@@ -144,7 +145,7 @@ fn generated_samples_become_layers_aligned_by_time() {
 }
 
 #[test]
-fn fit_npz_loads_as_a_mesh_layer_and_glb_as_a_static_mesh() {
+fn fit_npz_loads_as_a_mesh_layer_and_glb_as_its_animation() {
     let tmp = tempfile::tempdir().unwrap();
     let dog = gt_dog();
     let frames: Vec<Vec<[f32; 3]>> = (0..dog.shape()[0])
@@ -189,11 +190,37 @@ fn fit_npz_loads_as_a_mesh_layer_and_glb_as_a_static_mesh() {
         pr.notes
     );
 
+    // Fox.glb (skinned, 3 animations): its first animation ("Survey", 3.4 s) played at the
+    // layer's 60 fps, upright in z-up (its legs below its back), moving
     let fox = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/Fox.glb");
     let pr = data::load(&[fox], &LoadOptions::default()).unwrap();
     let mesh = pr.layers[0].mesh.as_ref().unwrap();
-    assert_eq!((mesh.frames, mesh.verts), (1, 1728));
+    assert_eq!(mesh.verts, 1728);
     assert_eq!(mesh.faces.len(), 576);
+    assert!((200..=215).contains(&mesh.frames), "{} frames", mesh.frames);
+    let (a, b) = (mesh.frame(0), mesh.frame(mesh.frames / 2));
+    let moved = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| (0..3).map(|i| (p[i] - q[i]).powi(2)).sum::<f32>().sqrt())
+        .fold(0.0f32, f32::max);
+    assert!(moved > 1.0, "the fox does not move ({moved})");
+    let ext = |k: usize| {
+        let (lo, hi) = a
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(l, h), p| (l.min(p[k]), h.max(p[k])));
+        (lo, hi)
+    };
+    let (zlo, zhi) = ext(2);
+    let (ylo, yhi) = ext(1);
+    assert!(
+        zlo > -1.0 && zhi > 40.0,
+        "z {zlo}..{zhi}: not standing on the floor"
+    );
+    assert!(
+        zhi - zlo < 1.5 * (yhi - ylo).max(ext(0).1 - ext(0).0),
+        "taller than long"
+    );
 }
 
 #[test]
