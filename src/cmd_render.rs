@@ -60,6 +60,10 @@ pub struct RenderArgs {
     /// No ground grid.
     #[arg(long)]
     pub no_grid: bool,
+    /// In a capture camera view, do not show the recorded frame behind it (the session's
+    /// synced/<camera>.mp4, else videos/<camera>.* with sync.toml's trim).
+    #[arg(long)]
+    pub no_video: bool,
     /// No text labels on tiles.
     #[arg(long)]
     pub no_labels: bool,
@@ -99,6 +103,7 @@ pub fn run(a: RenderArgs, quiet: bool) -> Result<()> {
         focus: figure::Focus::parse(&a.focus)?,
         scene: SceneOptions {
             grid: !a.no_grid,
+            video: !a.no_video,
             capsules: a.capsules,
             dark: !a.light,
             color_by: if a.color_by_error {

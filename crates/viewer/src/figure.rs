@@ -327,7 +327,7 @@ pub fn legend(
     pr: &Project,
     layers: &[usize],
     opts: &SceneOptions,
-    capture: Option<&str>,
+    detected: &[SkelKind],
 ) -> Vec<Label> {
     let mut out = Vec::new();
     for &li in layers {
@@ -370,9 +370,20 @@ pub fn legend(
             swatch: None,
         });
     }
-    if opts.detections && capture.is_some() {
-        out.push(Label::legend(style::DETECTION_DOG, "2D dog"));
-        out.push(Label::legend(style::DETECTION_BODY, "2D human"));
+    if opts.detections {
+        if detected
+            .iter()
+            .any(|k| matches!(k, SkelKind::Dog | SkelKind::Points))
+            && opts.dog
+        {
+            out.push(Label::legend(style::DETECTION_DOG, "2D dog"));
+        }
+        if detected.contains(&SkelKind::Body) && opts.body {
+            out.push(Label::legend(style::DETECTION_BODY, "2D human"));
+        }
+        if detected.contains(&SkelKind::Hands) && opts.hands {
+            out.push(Label::legend(style::DETECTION_HANDS, "2D hands"));
+        }
     }
     out
 }
@@ -391,6 +402,52 @@ pub fn render_tile(
     title: &str,
 ) -> Result<RgbaImage> {
     let list = scene::build(pr, layers, f, cam, capture, opts);
+    // the skeletons the capture camera has detections of (for the legend)
+    let detected: Vec<SkelKind> = match (capture, pr.session.as_mut()) {
+        (Some(name), Some(s)) => s
+            .detections(name)
+            .map(|d| d.parts.iter().map(|p| p.0).collect())
+            .unwrap_or_default(),
+        _ => Vec::new(),
+    };
+    let mut img = render_tile_list(
+        hl, labels, pr, layers, f, cam, capture, opts, title, &list, &detected,
+    )?;
+    // the recorded frame behind a capture camera's view
+    if let (Some(name), true) = (capture, opts.video) {
+        if let Some((file, t0)) = pr
+            .session
+            .as_ref()
+            .and_then(|s| crate::backdrop::find(&s.root, name))
+        {
+            let fps = crate::backdrop::video_fps(&file).unwrap_or(30.0);
+            if let Some(v) = crate::backdrop::frame_at(&file, t0 + pr.time(f), fps, cam.size) {
+                let c = if opts.dark {
+                    [24, 26, 32]
+                } else {
+                    [250, 250, 250]
+                };
+                crate::backdrop::composite(&mut img, &v, c);
+            }
+        }
+    }
+    Ok(img)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn render_tile_list(
+    hl: &mut Headless,
+    labels: Option<&mut LabelPainter>,
+    pr: &Project,
+    layers: &[usize],
+    f: usize,
+    cam: &ViewCamera,
+    capture: Option<&str>,
+    opts: &SceneOptions,
+    title: &str,
+    list: &scene::DrawList,
+    detected: &[SkelKind],
+) -> Result<RgbaImage> {
     match labels {
         Some(lp) => {
             // a capture view says which camera it is (the layers are in the legend too)
@@ -402,12 +459,12 @@ pub fn render_tile(
                 Label::top_left(&title),
                 Label::bottom_left(&format!("frame {f}  t = {:.2} s", pr.time(f))),
             ];
-            text.extend(legend(pr, layers, opts, capture));
-            hl.render_with(cam, &list, |gpu, enc, view, size| {
+            text.extend(legend(pr, layers, opts, detected));
+            hl.render_with(cam, list, |gpu, enc, view, size| {
                 lp.paint(gpu, enc, view, size, &text, opts.dark)
             })
         }
-        None => hl.render(cam, &list),
+        None => hl.render(cam, list),
     }
 }
 

@@ -12,6 +12,7 @@
 //! - [`app`]: `ipet view`: the interactive eframe application.
 
 pub mod app;
+pub mod backdrop;
 pub mod camera;
 pub mod data;
 pub mod error;

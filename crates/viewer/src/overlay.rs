@@ -99,7 +99,17 @@ impl LabelPainter {
         let mut out = self.ctx.run_ui(input, |ui| {
             let painter = ui.painter();
             let pad = 6.0;
-            let mut right_top = 0.0f32; // height used by stacked top-right entries
+            // height used by stacked top-right entries; a narrow tile starts them below the
+            // title row so that the two do not overlap
+            let mut right_top = if size[0] < 720 {
+                painter
+                    .layout_no_wrap("Ag".into(), font.clone(), fg)
+                    .size()
+                    .y
+                    + 10.0
+            } else {
+                0.0
+            };
             for l in labels {
                 let mut pos = match l.anchor {
                     Align2::LEFT_BOTTOM => Pos2::new(pad, screen.height() - pad),

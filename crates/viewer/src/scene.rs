@@ -90,6 +90,9 @@ pub struct SceneOptions {
     /// A layer whose human (body and hands only) is drawn in every tile that does not hold
     /// it: the session's human beside a generated dog (figure rows of `gen` layers).
     pub context_human: Option<usize>,
+    /// In a capture camera view: the recorded video frame behind it when the session has
+    /// the camera's video (`crate::backdrop`).
+    pub video: bool,
 }
 
 impl Default for SceneOptions {
@@ -110,6 +113,7 @@ impl Default for SceneOptions {
             mask: true,
             dark: true,
             context_human: None,
+            video: true,
         }
     }
 }

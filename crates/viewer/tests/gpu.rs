@@ -485,3 +485,128 @@ impl OnlyGt for RenderOptions {
         self.load.layers = vec!["gt".into()];
     }
 }
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let p = e.path();
+        let q = to.join(e.file_name());
+        if p.is_dir() {
+            copy_dir(&p, &q);
+        } else {
+            std::fs::copy(&p, &q).unwrap();
+        }
+    }
+}
+
+/// The recorded frame behind a capture view (issue 18 part 5): a video of cam01 whose frame
+/// i shows a disc at the projection of the gt withers of frame i (green at frame 10, red
+/// elsewhere), at a quarter of the camera's resolution. Rendered at frame 10 through
+/// capture:cam01 at a third of it, the green disc's centre is the withers' projected pixel
+/// within 2 px: the right frame, placed and scaled like the overlay.
+#[test]
+fn video_frame_lies_under_its_capture_view() {
+    if gpu().is_none() {
+        return;
+    }
+    if std::process::Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_err()
+    {
+        panic!("ffmpeg missing: make setup-system installs it");
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let s = tmp.path().join("s");
+    copy_dir(&fixture(), &s);
+    let calib = Calibration::read(&s.join("calibration.toml")).unwrap();
+    let cam = calib.cameras.iter().find(|c| c.name == "cam01").unwrap();
+    assert_eq!(cam.size, [1920, 1080]);
+    let dog = ipet_core::npz::NpzIn::open(&s.join("gt/dog.npz"))
+        .unwrap()
+        .f32("keypoints", &[None, Some(20), Some(3)])
+        .unwrap();
+    let px = |f: usize| {
+        let w = |c: usize| f64::from(dog[[f, 7, c]]);
+        let q = cam.project(&Vector3::new(w(0), w(1), w(2))).unwrap();
+        [q.x, q.y]
+    };
+    let (vw, vh) = (480usize, 270usize);
+    let mut raw = Vec::with_capacity(20 * vw * vh * 3);
+    for f in 0..20 {
+        let [u, v] = px(f);
+        let (cu, cv) = ((u + 0.5) / 4.0 - 0.5, (v + 0.5) / 4.0 - 0.5);
+        let col = if f == 10 {
+            [40u8, 230, 40]
+        } else {
+            [230, 40, 40]
+        };
+        for y in 0..vh {
+            for x in 0..vw {
+                let d = ((x as f64 - cu).powi(2) + (y as f64 - cv).powi(2)).sqrt();
+                raw.extend_from_slice(if d <= 5.0 { &col } else { &[0, 0, 0] });
+            }
+        }
+    }
+    std::fs::create_dir_all(s.join("videos")).unwrap();
+    let mut child = std::process::Command::new("ffmpeg")
+        .args([
+            "-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", "480x270",
+        ])
+        .args([
+            "-r", "20", "-i", "-", "-c:v", "libx264", "-pix_fmt", "yuv444p", "-crf", "8",
+        ])
+        .arg(s.join("videos/cam01.mp4"))
+        .stdin(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    use std::io::Write as _;
+    child.stdin.take().unwrap().write_all(&raw).unwrap();
+    assert!(child.wait().unwrap().success());
+
+    let mut o = base_opts(vec![s.clone()], &tmp.path().join("v.png"));
+    o.camera = CameraSpec::Capture("cam01".into());
+    o.size = [640, 360];
+    o.frames = vec![10];
+    o.grid = GridMode::Frames;
+    o.labels = false;
+    o.scene = SceneOptions {
+        grid: false,
+        dog: false,
+        body: false,
+        hands: false,
+        mesh: false,
+        detections: false,
+        mask: false,
+        ..SceneOptions::default()
+    };
+    let img = render_to_image(&o);
+    let (mut n, mut sx, mut sy, mut red) = (0.0, 0.0, 0.0, 0usize);
+    for (x, y, p) in img.enumerate_pixels() {
+        if p[1] > 150 && p[0] < 110 && p[2] < 110 {
+            n += 1.0;
+            sx += x as f64;
+            sy += y as f64;
+        }
+        if p[0] > 150 && p[1] < 110 {
+            red += 1;
+        }
+    }
+    assert!(
+        n > 20.0,
+        "no green disc behind the view ({n} px, {red} red: another frame?)"
+    );
+    assert_eq!(red, 0, "a red disc: the frame shown is not frame 10");
+    let [u, v] = px(10);
+    let want = ((u + 0.5) / 3.0 - 0.5, (v + 0.5) / 3.0 - 0.5);
+    let got = (sx / n, sy / n);
+    let err = ((got.0 - want.0).powi(2) + (got.1 - want.1).powi(2)).sqrt();
+    assert!(
+        err < 2.0,
+        "disc at {got:?}, withers projects to {want:?} ({err:.2} px)"
+    );
+    // without the video the tile is the plain background
+    o.scene.video = false;
+    let plain = render_to_image(&o);
+    assert!(plain.pixels().all(|p| p[1] < 150));
+}
