@@ -451,10 +451,14 @@ impl SceneRenderer {
             contents: bytemuck::cast_slice(&[0.0f32; 8]),
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         });
+        // bilinear: the shader's 0.5 threshold then draws the mask's contour between cell
+        // centres (a smooth outline at the output's resolution, not 8-px blocks)
         let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
             label: Some("overlay"),
-            mag_filter: wgpu::FilterMode::Nearest,
-            min_filter: wgpu::FilterMode::Nearest,
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            address_mode_u: wgpu::AddressMode::ClampToEdge,
+            address_mode_v: wgpu::AddressMode::ClampToEdge,
             ..Default::default()
         });
         Self {
