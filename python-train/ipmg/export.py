@@ -35,6 +35,7 @@ from .features import (
     WITHERS,
     mel_frames,
 )
+from .runutil import strict_json
 from .system import SILENCE, System, body_features, hand_features, load_system, save_system
 
 BUNDLE_FORMAT = "ipmg-bundle"
@@ -579,7 +580,9 @@ def export_bundle(
 
             card = render(card_from, man)
         man["files"] = {p.name: _sha256(p) for p in sorted(tmp.iterdir()) if p.is_file()}
-        (tmp / "manifest.json").write_text(json.dumps(man, indent=1) + "\n")
+        (tmp / "manifest.json").write_text(
+            json.dumps(strict_json(man), indent=1, allow_nan=False) + "\n"
+        )
         if card is not None:
             (tmp / "MODEL_CARD.md").write_text(card)
             if (card_from / "log.jsonl").exists():

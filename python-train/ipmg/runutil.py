@@ -10,6 +10,7 @@ import cycle.
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
 import subprocess
@@ -97,6 +98,19 @@ def write_text(path: str | Path, text: str) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def strict_json(obj: Any) -> Any:
+    """``obj`` with every non-finite float (NaN, inf) replaced by None: strict JSON (RFC 8259
+    has no NaN), which serde_json and browsers read; e.g. a command word's fidelity when the
+    ground-truth dog never carried it out is undefined, not a number."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    return obj
 
 
 def write_json(path: str | Path, obj: Any) -> None:

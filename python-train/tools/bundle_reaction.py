@@ -21,6 +21,7 @@ from pathlib import Path
 
 import torch
 
+from ipmg.runutil import strict_json
 from ipmg.system import load_system
 from ipmg.train import reaction_metrics
 from ipmg.windows import load_windows
@@ -45,19 +46,19 @@ def main(argv: list[str]) -> int:
             print(f"{a.data}: reaction not scored: {rx['skipped']}", file=sys.stderr)
             return 2
         md = (Path(tmp) / "reaction.md").read_text()
-    rx["data"] = f"{a.data.name}: val split of `ipet synth` sessions"
+    rx["data"] = f"{a.data}: val split"
     man.setdefault("metrics", {})["reaction"] = rx
-    man_path.write_text(json.dumps(man, indent=1) + "\n")
+    man_path.write_text(json.dumps(strict_json(man), indent=1, allow_nan=False) + "\n")
     (a.bundle / "reaction.md").write_text(md)
     card = a.bundle / "MODEL_CARD.md"
     text = card.read_text() if card.exists() else ""
     section = (
         "## Reaction to commands (validation sessions)\n\n"
-        f"Recorded after export with `python tools/bundle_reaction.py` on {a.data.name} "
-        f"(the bundle's own training data recipe; classifier fit on its train split).\n\n"
+        f"Recorded after export with `python tools/bundle_reaction.py` on `{a.data}` "
+        f"(its val split; the behaviour classifier fit on its train split).\n\n"
         + md.split("\n", 2)[2].lstrip()
     )
-    text = re.sub(r"## Reaction to commands.*?(?=\n## |\Z)", "", text, flags=re.S).rstrip()
+    text = re.sub(r"## Reaction to commands.*?(?=\n## |\Z)", "", text, flags=re.DOTALL).rstrip()
     card.write_text(text + "\n\n" + section.rstrip() + "\n")
     print(
         f"{a.bundle}: fidelity {rx['fidelity']:.2f} ± {rx['fidelity_ci95']:.2f} "
