@@ -228,3 +228,15 @@ def test_reaction_table_rows_and_ordering():
         }
     )
     assert "reaction table skipped: no scorable command events" in md
+
+
+def test_reports_are_strict_json() -> None:
+    """A word the ground-truth dog never carried out has an undefined fidelity (NaN): the
+    bundle manifest must still be JSON that serde_json reads (null, not NaN)."""
+    import json
+
+    from ipmg.runutil import strict_json
+
+    rep = {"per_word": {"shake": {"n": 1, "fidelity": float("nan")}}, "ci": [0.1, float("inf")]}
+    out = json.loads(json.dumps(strict_json(rep), allow_nan=False))
+    assert out == {"per_word": {"shake": {"n": 1, "fidelity": None}}, "ci": [0.1, None]}
