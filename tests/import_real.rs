@@ -642,8 +642,9 @@ fn association_keeps_pose2sim_subject_in_any_order() {
             };
             if !eq(&got) {
                 // OpenPose split the subject into two detections here (upper and lower body;
-                // cam01 frame 37): Pose2Sim kept one fragment, the association the other. It
-                // must still be the subject: inside the subject's box of the frames around.
+                // cam01 frame 37): Pose2Sim kept one fragment; the association merges both
+                // (Subject::fragments). It must be the subject: inside the subject's box of
+                // the frames around, holding Pose2Sim's fragment and the other piece.
                 let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
                 for g in [f.saturating_sub(1), (f + 1).min(59)] {
                     for j in 0..want.shape()[1] {
@@ -664,6 +665,25 @@ fn association_keeps_pose2sim_subject_in_any_order() {
                     })
                 });
                 assert!(inside, "{cam} frame {f}: another person than the subject");
+                // both pieces are merged: every joint Pose2Sim's fragment has, and more
+                let valid = |x: &[f32]| x[2] > 0.0 && x[0].is_finite();
+                // (joints both pieces have, at most 2, take the main piece's values)
+                let (mut lost, mut differ, mut have, mut more) = (0, 0, 0, 0);
+                for j in 0..want.shape()[1] {
+                    let wj = [want[[f, j, 0]], want[[f, j, 1]], want[[f, j, 2]]];
+                    let gj = [got[[f, j, 0]], got[[f, j, 1]], got[[f, j, 2]]];
+                    if valid(&wj) {
+                        have += 1;
+                        lost += usize::from(!valid(&gj));
+                        differ += usize::from(valid(&gj) && wj != gj);
+                    } else if valid(&gj) {
+                        more += 1;
+                    }
+                }
+                assert!(
+                    lost == 0 && differ <= 2 && have > 0 && more >= 3,
+                    "{cam} frame {f}: the split detection is not merged (of Pose2Sim's piece's {have} joints {lost} lost, {differ} differ; {more} more)"
+                );
                 fragments += 1;
                 continue;
             }

@@ -18,6 +18,13 @@
 //! again from all its views. Groups are ranked by number of views, then cost, and taken
 //! greedily so that each detection belongs to at most one subject of the frame.
 //!
+//! **Split detections.** A detector sometimes reports one person as two (upper and lower
+//! body). A detection no subject took that shares at most two joints with the subject's
+//! detection in that camera and reprojects onto the subject's 3D joints within the same
+//! fraction of its size is a fragment of it ([`Subject::fragments`]); its joints fill the
+//! ones the main detection lacks. On Pose2Sim's BalancingTrial (cam01 frame 37) the subject
+//! comes back whole (7 + 10 joints) instead of as one of its pieces.
+//!
 //! **Over time.** Each frame's subjects (3D joints) extend the tracks: the cost between a
 //! track and a subject is the median 3D distance of the joints both have (metres, the
 //! calibration's unit); the pairs are linked cheapest first when the cost is below
@@ -100,6 +107,10 @@ pub struct Subject {
     pub joints: Vec<Option<Vector3<f64>>>,
     /// Median reprojection distance over the views and joints, pixels.
     pub reproj_px: f64,
+    /// Per camera, further detections of the same frame that are pieces of this subject (a
+    /// detector that split one person into an upper and a lower body): their joints fill the
+    /// ones the main detection (`views`) lacks.
+    pub fragments: Vec<Vec<usize>>,
 }
 
 impl Subject {
@@ -178,6 +189,18 @@ impl Association {
                 };
                 for (j, r) in inst.rows().into_iter().enumerate() {
                     out[c].set(*f, j, f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
+                }
+                // split detections: a fragment's joints where the main detection has none
+                for &k2 in s.fragments.get(c).into_iter().flatten() {
+                    let Some(frag) = inputs.get(c).and_then(|i| i.frames.get(*f)?.get(k2)) else {
+                        continue;
+                    };
+                    for (j, r) in frag.rows().into_iter().enumerate() {
+                        let main_missing = inst.get((j, 2)).is_none_or(|&sc| !(sc > 0.0));
+                        if main_missing && r[2] > 0.0 {
+                            out[c].set(*f, j, f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
+                        }
+                    }
                 }
             }
         }
@@ -438,10 +461,48 @@ fn frame_subjects(views: &Views, raw: &[&[Array2<f32>]], j: usize, rel: f64) -> 
             views: v,
             joints,
             reproj_px: cost,
+            fragments: vec![Vec::new(); nc],
         });
+    }
+    // Split detections: a detection no subject took whose joints are (nearly) all ones the
+    // subject's detection in that camera lacks, and which reprojects onto the subject's 3D
+    // joints like a view of it, is a piece of the subject.
+    for sub in &mut out {
+        for c in 0..nc {
+            let Some(k) = sub.views[c] else { continue };
+            let Some(main) = dets[c].get(k).and_then(Option::as_ref) else {
+                continue;
+            };
+            for (k2, d2) in dets[c].iter().enumerate() {
+                let Some(d2) = d2 else { continue };
+                if used[c][k2] {
+                    continue;
+                }
+                let overlap = main
+                    .px
+                    .iter()
+                    .zip(&d2.px)
+                    .filter(|(a, b)| a.is_some() && b.is_some())
+                    .count();
+                if overlap > MAX_FRAGMENT_OVERLAP {
+                    continue;
+                }
+                let Some(e) = distance(&views.cams[c], d2, &sub.joints) else {
+                    continue;
+                };
+                if e < rel * main.diag.max(d2.diag) {
+                    used[c][k2] = true;
+                    sub.fragments[c].push(k2);
+                }
+            }
+        }
     }
     out
 }
+
+/// Joints a fragment may share with the detection it completes (the neck or hips of an
+/// upper / lower body split).
+const MAX_FRAGMENT_OVERLAP: usize = 2;
 
 /// Link the frames' subjects into tracks (greedy, cheapest first, gated by speed).
 fn track(per_frame: Vec<Vec<Subject>>, o: &AssocOptions) -> Vec<Track> {
