@@ -116,6 +116,11 @@ class TranslConfig(TokenizerConfig):
     With ``window`` staying is a constant code and following is the GPT's job."""
 
     frame: str = "pelvis"  # pelvis | window
+    # Gaussian smoothing of the decoded translation over time, sigma in frames (0 = off): the
+    # VQ decoder's output carries quantisation noise at the token rate (decoded withers
+    # acceleration 6 m/s^2 against 0.4 in the data); sigma 2 (67 ms at 30 fps) halves the
+    # speed error and leaves the position error as it is. Inside the exported decoder graph.
+    smooth_frames: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -73,10 +73,10 @@ class TranslEncoder(nn.Module):
 class TranslDecoder(nn.Module):
     def __init__(self, s: System):
         super().__init__()
-        self.tok = s.transl
+        self.s = s
 
     def forward(self, codes):
-        return self.tok.denorm("transl", self.tok.decode_norm(codes)["transl"])
+        return self.s.decode_transl(codes)  # (B,T,2), with transl.smooth_frames
 
 
 class PetEncoder(nn.Module):
@@ -471,6 +471,8 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             # what the translation decoder's output is: withers_xy - pelvis_xy ("pelvis") or
             # withers_xy in the window's canonical frame ("window")
             "transl_frame": mc.transl.frame,
+            # sigma (frames) of the Gaussian smoothing inside transl_decoder (0 = none)
+            "transl_smooth_frames": float(mc.transl.smooth_frames),
             # pet_decoder output: with size_norm the pose of a dog whose bone lengths sum to
             # ref_size (m); scale it to the dog's own size (ipet generate: --dog / the session's dog)
             "pet_frame": mc.petvae.frame,

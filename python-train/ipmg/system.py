@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from .config import ModelConfig, from_dict
@@ -59,6 +60,22 @@ def body_world(pos_local: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
 
 def _t(a, device, dtype=torch.float32) -> torch.Tensor:
     return torch.as_tensor(np.asarray(a), dtype=dtype, device=device)
+
+
+def gaussian_smooth(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    """(B, T, C) -> the same, each channel convolved over time with a normalised Gaussian of
+    ``sigma`` frames (taps to +-3 sigma, edges replicated); ``sigma <= 0`` returns ``x``."""
+    if sigma <= 0:
+        return x
+    r = max(1, int(round(3 * sigma)))
+    t = torch.arange(-r, r + 1, dtype=x.dtype, device=x.device)
+    k = torch.exp(-0.5 * (t / sigma) ** 2)
+    k = (k / k.sum()).view(1, 1, -1)  # (1,1,2r+1)
+    b, n, c = x.shape
+    y = x.permute(0, 2, 1).reshape(b * c, 1, n)  # (B*C,1,T)
+    y = F.pad(y, (r, r), mode="replicate")
+    y = F.conv1d(y, k)  # (B*C,1,T)
+    return y.reshape(b, c, n).permute(0, 2, 1)
 
 
 class System(nn.Module):
@@ -124,6 +141,13 @@ class System(nn.Module):
         """:meth:`transl_input` in this system's ``transl.frame``."""
         return self.transl_input(a, self.config.transl.frame)
 
+    def decode_transl(self, codes: torch.Tensor) -> torch.Tensor:
+        """Translation codes (B, N) -> translation (B, T, 2) m in the tokenizer's frame,
+        smoothed by ``transl.smooth_frames`` (:func:`gaussian_smooth`); the exported
+        ``transl_decoder`` graph is this function."""
+        tr = self.transl.denorm("transl", self.transl.decode_norm(codes)["transl"])
+        return gaussian_smooth(tr, float(self.config.transl.smooth_frames))
+
     def transl_offset(self, transl: torch.Tensor, body_pos: torch.Tensor) -> torch.Tensor:
         """Decoded translation (B,T,2) -> the canonical withers floor position (B,T,2)."""
         if self.config.transl.frame == "window":
@@ -153,8 +177,7 @@ class System(nn.Module):
         pet, bones = self.petvae.decode(pet_codes)
         pet = self.petvae.rescale(pet, size)
         bones = self.petvae.rescale(bones[:, None, :, None], size)[:, 0, :, 0]
-        out = self.transl.decode_norm(transl_codes)
-        transl = self.transl.denorm("transl", out["transl"])
+        transl = self.decode_transl(transl_codes)
         dog = pet.clone()
         off = self.transl_offset(transl, body_pos)
         dog[..., :2] = dog[..., :2] + off[:, :, None, :]

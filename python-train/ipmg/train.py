@@ -282,7 +282,7 @@ def tokenizer_errors(sysm: System, w: Windows, device: str, batch: int = 32) -> 
             add("hand_mpjpe_mm", (hw - hp).norm(dim=-1).mean(-1) * 1000, m)
         ti = sysm.transl_inputs(a)["transl"]
         tc = sysm.transl.encode({"transl": ti})
-        tr = sysm.transl.denorm("transl", sysm.transl.decode_norm(tc)["transl"])
+        tr = sysm.decode_transl(tc)
         add("transl_mm", (tr - ti).norm(dim=-1) * 1000, m)
         used["petvae"].update(pc.flatten().tolist())
         used["body"].update(bc.flatten().tolist())
@@ -610,7 +610,11 @@ def train(
         )
         old_transl = sysm.cfg["transl"]
         sysm.cfg = cfg
-        if "transl" in stages and old_transl != cfg["transl"]:
+        # smooth_frames is a decoding option: changing it keeps the tokenizer
+        def tok_cfg(c: dict) -> dict:
+            return {k: v for k, v in c.items() if k != "smooth_frames"}
+
+        if "transl" in stages and tok_cfg(old_transl) != tok_cfg(cfg["transl"]):
             # another translation tokenizer (e.g. `transl.frame`): a fresh one with its own
             # statistics; the init's codes would mean another quantity
             from .models.tokenizer import transl_tokenizer

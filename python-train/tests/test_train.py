@@ -172,3 +172,27 @@ def test_translation_in_the_window_frame(tmp_path: Path, dataset: Path) -> None:
     mask = full["mask"] > 0
     assert float(err[mask].mean()) * 1000 < 2.0 * m["tokenizers_val"]["transl_mm"] + 60.0
     assert m["tokenizers_val"]["transl_mm"] < 150.0, m["tokenizers_val"]
+
+
+def test_translation_smoothing_is_inside_the_decoder() -> None:
+    """``transl.smooth_frames``: the decoded translation is the raw decoder output convolved
+    with a normalised Gaussian (a constant stays constant, a step is spread over +-3 sigma,
+    the mean is kept), and the exported decoder module is the same function."""
+    from ipmg.export import TranslDecoder
+    from ipmg.system import gaussian_smooth
+
+    x = torch.zeros(1, 40, 2)
+    x[:, 20:] = 1.0  # a 1 m step at frame 20
+    y = gaussian_smooth(x, 2.0)
+    assert torch.allclose(gaussian_smooth(torch.ones(1, 40, 2), 2.0), torch.ones(1, 40, 2))
+    assert abs(float(y[0, 19, 0]) - 0.4) < 0.1 and abs(float(y[0, 20, 0]) - 0.6) < 0.1
+    assert float(y[0, 13, 0]) < 1e-3 and float(y[0, 26, 0]) > 1 - 1e-3
+    assert torch.equal(gaussian_smooth(x, 0.0), x)
+    cfg = tiny_config()
+    cfg["transl"]["smooth_frames"] = 2.0
+    s = System(cfg).eval()
+    codes = torch.randint(0, 32, (2, 30))
+    raw = s.transl.denorm("transl", s.transl.decode_norm(codes)["transl"])
+    with torch.no_grad():
+        assert torch.allclose(s.decode_transl(codes), gaussian_smooth(raw, 2.0))
+        assert torch.allclose(TranslDecoder(s)(codes), gaussian_smooth(raw, 2.0))

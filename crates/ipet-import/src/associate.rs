@@ -196,7 +196,8 @@ impl Association {
                         continue;
                     };
                     for (j, r) in frag.rows().into_iter().enumerate() {
-                        let main_missing = inst.get((j, 2)).is_none_or(|&sc| sc.is_nan() || sc <= 0.0);
+                        let main_missing =
+                            inst.get((j, 2)).is_none_or(|&sc| sc.is_nan() || sc <= 0.0);
                         if main_missing && r[2] > 0.0 {
                             out[c].set(*f, j, f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
                         }

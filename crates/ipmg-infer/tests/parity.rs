@@ -130,16 +130,22 @@ fn layout_525_matches_pytorch_and_runs_overlapping_windows() {
 }
 
 /// A bundle whose translation tokens code the withers in the window's canonical frame
-/// (`transl.frame = "window"`, manifest `dog.transl_frame`): Rust puts the decoded dog where
-/// PyTorch does, not offset by the human pelvis (the synthetic session's human walks, so an
-/// offset would show as metres).
+/// (`transl.frame = "window"`, manifest `dog.transl_frame`), smoothed inside the decoder
+/// graph (`transl.smooth_frames = 2`): Rust puts the decoded dog where PyTorch does, not
+/// offset by the human pelvis (the synthetic session's human walks, so an offset would show
+/// as metres).
 #[test]
 fn window_frame_translation_matches_pytorch() {
     let tmp = tempfile::tempdir().unwrap();
     let b = tmp.path().join("bwin");
     let st = Command::new(root().join(".venv/bin/python"))
         .arg(root().join("crates/ipmg-infer/python/tiny_bundle.py"))
-        .args(["375", b.to_str().unwrap(), "transl.frame=\"window\""])
+        .args([
+            "375",
+            b.to_str().unwrap(),
+            "transl.frame=\"window\"",
+            "transl.smooth_frames=2.0",
+        ])
         .status()
         .unwrap();
     assert!(st.success(), "tiny_bundle.py failed");
