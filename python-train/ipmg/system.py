@@ -67,7 +67,7 @@ def gaussian_smooth(x: torch.Tensor, sigma: float) -> torch.Tensor:
     ``sigma`` frames (taps to +-3 sigma, edges replicated); ``sigma <= 0`` returns ``x``."""
     if sigma <= 0:
         return x
-    r = max(1, int(round(3 * sigma)))
+    r = max(1, round(3 * sigma))
     t = torch.arange(-r, r + 1, dtype=x.dtype, device=x.device)
     k = torch.exp(-0.5 * (t / sigma) ** 2)
     k = (k / k.sum()).view(1, 1, -1)  # (1,1,2r+1)

@@ -610,6 +610,7 @@ def train(
         )
         old_transl = sysm.cfg["transl"]
         sysm.cfg = cfg
+
         # smooth_frames is a decoding option: changing it keeps the tokenizer
         def tok_cfg(c: dict) -> dict:
             return {k: v for k, v in c.items() if k != "smooth_frames"}
