@@ -95,6 +95,7 @@ demo: setup build
 	$(IPET) fit $(DEMO_OUT)/dataset/sessions/s0001
 	@echo
 	$(IPET) render $(DEMO_OUT)/dataset/sessions/s0001 --layers gt,triangulated --frames 0,30,60 --out $(DEMO_OUT)/fig.png
+	$(IPET) render $(DEMO_OUT)/dataset/sessions/s0001 --layers triangulated --focus dog --frames 0,30,60 --out $(DEMO_OUT)/dog.png
 	@echo
 	$(IPET) generate --model models/ipmg-small --human $(DEMO_OUT)/dataset/sessions/s0001 --samples 2 --seed 1
 	@echo
@@ -107,6 +108,7 @@ demo: setup build
 	@echo "  triangulation  $(DEMO_OUT)/dataset/sessions/s0001/triangulated/dog.npz, dog.csv, dog_report.toml"
 	@echo "  fit            $(DEMO_OUT)/dataset/sessions/s0001/fit/dog.npz, dog.glb (skinned, animated; Blender/three.js), dog.bvh, dog_report.toml"
 	@echo "  figure         $(DEMO_OUT)/fig.png (ipet render: gt + triangulated at frames 0, 30, 60)"
+	@echo "  dog figure     $(DEMO_OUT)/dog.png (ipet render --focus dog: the triangulated dog filling its tiles)"
 	@echo "  generated      $(DEMO_OUT)/dataset/sessions/s0001/generated/ipmg.npz (ipet generate: 2 dog-motion samples from the human motion + audio, models/ipmg-small)"
 	@echo "  sync           $(DEMO_OUT)/videos/sessions/s0001/sync.toml (ipet sync: 12 cameras by timecode + glasses by clap; truth in gt/sync.toml)"
 
