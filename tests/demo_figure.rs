@@ -4,26 +4,14 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::{ipet, stderr, text};
+use common::{ipet, synth, text};
 
 #[test]
 fn demo_dog_figure_shows_the_dog_large() {
     let dir = tempfile::tempdir().unwrap();
     let ds = dir.path().join("dataset");
     // the demo's own data (Makefile `demo`): 2 sessions x 10 s, seed 1
-    let o = ipet(&[
-        "-q",
-        "synth",
-        "--out",
-        ds.to_str().unwrap(),
-        "--sessions",
-        "2",
-        "--seconds",
-        "10",
-        "--seed",
-        "1",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    synth(&ds, &["--sessions", "2", "--seconds", "10", "--seed", "1"]);
     let s = ds.join("sessions/s0001");
     let o = ipet(&["-q", "triangulate", s.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o));

@@ -4,28 +4,26 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::{ipet, stderr, text};
+use common::{ipet, synth, text};
 use ipet_core::npz::NpzIn;
 
 #[test]
 fn fit_glb_plays_back_as_the_fit_npz() {
     let dir = tempfile::tempdir().unwrap();
     let ds = dir.path().join("ds");
-    let o = ipet(&[
-        "-q",
-        "synth",
-        "--out",
-        ds.to_str().unwrap(),
-        "--sessions",
-        "1",
-        "--seconds",
-        "2",
-        "--cameras",
-        "2",
-        "--fps",
-        "30",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    synth(
+        &ds,
+        &[
+            "--sessions",
+            "1",
+            "--seconds",
+            "2",
+            "--cameras",
+            "2",
+            "--fps",
+            "30",
+        ],
+    );
     let s = ds.join("sessions/s0001");
     let o = ipet(&["-q", "fit", s.to_str().unwrap(), "--input", "gt"]);
     assert!(o.status.success(), "{}", text(&o));

@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
-use common::{ipet, stderr, stdout, synth_session, text};
+use common::{ipet, stderr, stdout, synth, synth_session, text};
 use ipet_core::npz::NpzIn;
 use std::process::Command;
 
@@ -15,20 +15,18 @@ use std::process::Command;
 fn resampled_detections_triangulate_at_their_rate() {
     let dir = tempfile::tempdir().unwrap();
     let ds = dir.path().join("ds");
-    let o = ipet(&[
-        "-q",
-        "synth",
-        "--out",
-        ds.to_str().unwrap(),
-        "--sessions",
-        "1",
-        "--seconds",
-        "6",
-        "--cameras",
-        "4",
-        "--videos",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    synth(
+        &ds,
+        &[
+            "--sessions",
+            "1",
+            "--seconds",
+            "6",
+            "--cameras",
+            "4",
+            "--videos",
+        ],
+    );
     let s = ds.join("sessions/s0001");
     let st = s.to_str().unwrap();
     for args in [
@@ -157,19 +155,10 @@ fn generate_finds_its_bundle_from_any_folder() {
 fn check_lists_every_problem() {
     let dir = tempfile::tempdir().unwrap();
     let ds = dir.path().join("ds");
-    let o = ipet(&[
-        "-q",
-        "synth",
-        "--out",
-        ds.to_str().unwrap(),
-        "--sessions",
-        "2",
-        "--seconds",
-        "2",
-        "--cameras",
-        "3",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    synth(
+        &ds,
+        &["--sessions", "2", "--seconds", "2", "--cameras", "3"],
+    );
     let s1 = ds.join("sessions/s0001");
     std::fs::write(s1.join("keypoints2d/cam01.npz"), b"not an npz").unwrap();
     std::fs::remove_file(s1.join("keypoints2d/cam03.npz")).unwrap();

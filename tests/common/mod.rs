@@ -64,3 +64,16 @@ pub fn synth_session(
     assert!(o.status.success(), "synth: {}", stderr(&o));
     out.join("sessions/s0001")
 }
+
+/// `ipet -q synth --out <out>` with `flags`; panics with synth's stderr when it fails.
+pub fn synth(out: &std::path::Path, flags: &[&str]) {
+    let mut args = vec![
+        "-q",
+        "synth",
+        "--out",
+        out.to_str().expect("utf-8 temp path"),
+    ];
+    args.extend_from_slice(flags);
+    let o = ipet(&args);
+    assert!(o.status.success(), "synth: {}", stderr(&o));
+}

@@ -215,54 +215,9 @@ fn bvh_reproduces_the_joint_positions() {
     let betas = vec![0.3; model.num_betas];
     let text = bvh::bvh_string(&model, &betas, &poses, &trans, 60.0);
     assert!(text.contains("Frame Time: 0.01666667"));
-    // Parse: offsets in hierarchy order, then motion lines; FK with Rz Ry Rx.
-    let offsets: Vec<nalgebra::Vector3<f64>> = text
-        .lines()
-        .filter_map(|l| l.trim().strip_prefix("OFFSET "))
-        .map(|o| {
-            let v: Vec<f64> = o.split_whitespace().map(|x| x.parse().unwrap()).collect();
-            nalgebra::Vector3::new(v[0], v[1], v[2])
-        })
-        .collect();
-    let order = bvh::dfs_order(&model);
-    // End sites add offsets after leaves; keep the joint ones in hierarchy order.
-    let mut joint_offsets = vec![nalgebra::Vector3::zeros(); nj];
-    let mut it = offsets.iter();
-    for &j in &order {
-        joint_offsets[j] = *it.next().unwrap();
-        if !(0..nj).any(|k| model.parents[k] == Some(j)) {
-            it.next();
-        }
-    }
-    let motion: Vec<&str> = text
-        .lines()
-        .skip_while(|l| !l.starts_with("Frame Time"))
-        .skip(1)
-        .collect();
+    // Parse the offsets and motion lines back and run FK with Rz Ry Rx.
     let s = model.shaped(&betas);
-    for (fi, line) in motion.iter().enumerate() {
-        let v: Vec<f64> = line
-            .split_whitespace()
-            .map(|x| x.parse().unwrap())
-            .collect();
-        let mut rw = vec![nalgebra::Matrix3::identity(); nj];
-        let mut pos = vec![nalgebra::Vector3::zeros(); nj];
-        for (i, &j) in order.iter().enumerate() {
-            let a = &v[3 + 3 * i..6 + 3 * i];
-            let r = rot::exp(&(nalgebra::Vector3::z() * a[0].to_radians()))
-                * rot::exp(&(nalgebra::Vector3::y() * a[1].to_radians()))
-                * rot::exp(&(nalgebra::Vector3::x() * a[2].to_radians()));
-            match model.parents[j] {
-                None => {
-                    rw[j] = r;
-                    pos[j] = nalgebra::Vector3::new(v[0], v[1], v[2]);
-                }
-                Some(p) => {
-                    rw[j] = rw[p] * r;
-                    pos[j] = pos[p] + rw[p] * joint_offsets[j];
-                }
-            }
-        }
+    for (fi, pos) in bvh_positions(&text, &model).iter().enumerate() {
         let posed = model.pose(&s, &poses[fi], &trans[fi]);
         for j in 0..nj {
             assert!((pos[j] - posed.o[j]).norm() < 1e-4, "frame {fi} joint {j}");
