@@ -121,6 +121,13 @@ class TranslConfig(TokenizerConfig):
     # acceleration 6 m/s^2 against 0.4 in the data); sigma 2 (67 ms at 30 fps) halves the
     # speed error and leaves the position error as it is. Inside the exported decoder graph.
     smooth_frames: float = 0.0
+    # The dog moves along its heading: the decoded withers floor velocity is projected onto the
+    # decoded pose's heading (TailBase -> Withers) and integrated from the window's first frame.
+    # The two streams are sampled apart, so without it a generated dog slides sideways (lateral
+    # withers speed 0.71 body lengths/s on the fresh set; 0.00 in the ground truth, where a
+    # quadruped's body travels along its spine) and the behaviour classifier calls the slide a
+    # jump or a walk. Applied after decoding, in python and in `ipet generate` alike.
+    along_heading: bool = False
 
 
 @dataclass(frozen=True)

@@ -473,6 +473,9 @@ def manifest(s: System, specs: dict, extra: dict | None = None) -> dict:
             "transl_frame": mc.transl.frame,
             # sigma (frames) of the Gaussian smoothing inside transl_decoder (0 = none)
             "transl_smooth_frames": float(mc.transl.smooth_frames),
+            # the decoded withers step is projected onto the pose's heading, summed from the
+            # window's first frame (ipmg.system.along_heading; ipet generate does the same)
+            "transl_along_heading": bool(mc.transl.along_heading),
             # pet_decoder output: with size_norm the pose of a dog whose bone lengths sum to
             # ref_size (m); scale it to the dog's own size (ipet generate: --dog / the session's dog)
             "pet_frame": mc.petvae.frame,

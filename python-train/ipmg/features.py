@@ -46,6 +46,8 @@ HAND_WRIST = 0
 BODY_WRISTS = (20, 21)
 #: AnimalPose (Table 7) index of the withers, the dog's root.
 WITHERS = 7
+#: AnimalPose index of the tail base: TailBase -> Withers on the floor is the dog's heading.
+TAIL = 6
 #: parents of the 20 dog keypoints (docs/FORMATS.md "Skeletons", re-rooted at Withers).
 DOG_PARENTS = [5, 0, 0, 1, 2, 7, 7, -1, 5, 5, 6, 6, 8, 9, 10, 11, 12, 13, 14, 15]
 

@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .config import ModelConfig, from_dict
-from .features import HAND_WRIST, MEL, PELVIS
+from .features import HAND_WRIST, MEL, PELVIS, TAIL, WITHERS
 from .models.gpt import IPMG
 from .models.tokenizer import PetVAE, body_tokenizer, hand_tokenizer, transl_tokenizer
 
@@ -76,6 +76,21 @@ def gaussian_smooth(x: torch.Tensor, sigma: float) -> torch.Tensor:
     y = F.pad(y, (r, r), mode="replicate")
     y = F.conv1d(y, k)  # (B*C,1,T)
     return y.reshape(b, c, n).permute(0, 2, 1)
+
+
+def along_heading(off: torch.Tensor, pet: torch.Tensor) -> torch.Tensor:
+    """Withers floor positions ``off`` (B,T,2) m (world / canonical, not pose-relative) and the pose ``pet`` (B,T,20,3) -> positions
+    (B,T,2) whose frame-to-frame step is the step of ``off`` projected onto the heading
+    ``h = (Withers - TailBase)_xy / |.|`` averaged over the two frames, summed from ``off[:, 0]``:
+    ``p_0 = o_0``, ``p_{t+1} = p_t + ((o_{t+1} - o_t) . h) h``. A frame pair without a heading
+    (the two directions cancel, or zero length) does not move."""
+    h = pet[..., WITHERS, :2] - pet[..., TAIL, :2]  # (B,T,2)
+    h = h / h.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    hm = h[:, 1:] + h[:, :-1]  # (B,T-1,2)
+    hm = hm / hm.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    step = off[:, 1:] - off[:, :-1]  # (B,T-1,2)
+    step = (step * hm).sum(-1, keepdim=True) * hm  # (B,T-1,2) along the heading
+    return torch.cat([off[:, :1], off[:, :1] + step.cumsum(1)], 1)  # (B,T,2)
 
 
 class System(nn.Module):
@@ -179,7 +194,12 @@ class System(nn.Module):
         bones = self.petvae.rescale(bones[:, None, :, None], size)[:, 0, :, 0]
         transl = self.decode_transl(transl_codes)
         dog = pet.clone()
-        off = self.transl_offset(transl, body_pos)
+        off = self.transl_offset(transl, body_pos)  # (B,T,2) withers floor position
+        if self.config.transl.along_heading:
+            w = off + pet[..., WITHERS, :2]  # (B,T,2) the withers itself (the pose's own xy too)
+            moved = along_heading(w, pet) - w  # (B,T,2) the correction
+            transl = transl + moved
+            off = off + moved
         dog[..., :2] = dog[..., :2] + off[:, :, None, :]
         return {"pet": pet, "bones": bones, "transl": transl, "dog": dog}
 

@@ -196,3 +196,43 @@ def test_translation_smoothing_is_inside_the_decoder() -> None:
     with torch.no_grad():
         assert torch.allclose(s.decode_transl(codes), gaussian_smooth(raw, 2.0))
         assert torch.allclose(TranslDecoder(s)(codes), gaussian_smooth(raw, 2.0))
+
+
+def test_along_heading_keeps_travel_along_the_spine_and_drops_the_slide() -> None:
+    """``transl.along_heading``: a dog facing +x that the decoder moves 1 cm/frame along x and
+    1 cm/frame along y ends 10 cm along x (the sideways slide gone); a dog moving straight
+    ahead is left exactly where the decoder put it; the system's decode applies it."""
+    from ipmg.system import along_heading
+
+    t = 11
+    pet = torch.zeros(1, t, 20, 3)
+    pet[..., 6, 0] = -0.3  # TailBase 0.3 m behind the withers: heading +x
+    off = torch.zeros(1, t, 2)
+    off[0, :, 0] = torch.arange(t) * 0.01
+    straight = along_heading(off, pet)
+    assert torch.allclose(straight, off, atol=1e-7)
+    off[0, :, 1] = torch.arange(t) * 0.01
+    moved = along_heading(off, pet)
+    assert abs(float(moved[0, -1, 0]) - 0.10) < 1e-6 and abs(float(moved[0, -1, 1])) < 1e-7
+    # the heading turns to +y at frame 6: 5 steps keep x, the 5 -> 6 step (heading (1, 1)/sqrt 2)
+    # is kept whole, the last 4 keep y
+    pet[0, 6:, 6, :2] = torch.tensor([0.0, -0.3])
+    turned = along_heading(off, pet)
+    assert abs(float(turned[0, -1, 0]) - 0.06) < 1e-6
+    assert abs(float(turned[0, -1, 1]) - 0.05) < 1e-6
+    cfg = tiny_config()
+    cfg["transl"]["frame"] = "window"
+    cfg["transl"]["along_heading"] = True
+    s = System(cfg).eval()
+    codes = (torch.randint(0, 32, (2, 30)), torch.randint(0, 32, (2, 30)))
+    dec = s.decode(*codes, torch.zeros(2, 300, 24, 3))
+    w = dec["dog"][:, :, 7, :2]  # (2,T,2) withers floor position
+    h = torch.nn.functional.normalize(dec["pet"][:, :, 7, :2] - dec["pet"][:, :, 6, :2], dim=-1)
+    hm = torch.nn.functional.normalize(h[:, 1:] + h[:, :-1], dim=-1)
+    step = w[:, 1:] - w[:, :-1]
+    lateral = step[..., 0] * hm[..., 1] - step[..., 1] * hm[..., 0]
+    assert float(lateral.abs().max()) < 1e-5
+    # the combine contract still holds (window frame: dog = pet + (transl, 0))
+    assert torch.allclose(
+        dec["dog"][..., :2], dec["pet"][..., :2] + dec["transl"][:, :, None], atol=1e-6
+    )

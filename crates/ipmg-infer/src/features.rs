@@ -152,6 +152,50 @@ pub fn combine(pet: &[f32], transl: &[f32], pelvis: &[f64; 3]) -> [[f64; 3]; 20]
     })
 }
 
+/// The dog moves along its heading (python-train `ipmg.system.along_heading`, manifest
+/// `dog.transl_along_heading`). For one window of one sample: `pet` (T, 20, 3) the decoded pose,
+/// `transl` (T, 2) the decoded translation, `refs` (T) the floor point each frame's translation
+/// is relative to ([`crate::manifest::TranslFrame::reference`]). With the withers
+/// `w_t = ref_t + transl_t + pet_t[Withers]_xy` and the heading `h_t = (Withers - TailBase)_xy`
+/// normalised, `p_0 = w_0`, `p_{t+1} = p_t + ((w_{t+1} - w_t) . m) m` with
+/// `m = normalise(h_t + h_{t+1})`; `transl` becomes `transl + p - w`. A frame pair without a
+/// heading does not move.
+pub fn along_heading(pet: &[f32], transl: &mut [f32], refs: &[[f64; 2]]) {
+    let t = refs.len().min(transl.len() / 2).min(pet.len() / 60);
+    if t < 2 {
+        return;
+    }
+    let unit = |v: [f64; 2]| {
+        let n = v[0].hypot(v[1]).max(1e-9);
+        [v[0] / n, v[1] / n]
+    };
+    let head = |f: usize| {
+        let (w, b) = ((f * 20 + dog::WITHERS) * 3, (f * 20 + dog::TAIL_BASE) * 3);
+        unit([
+            f64::from(pet[w]) - f64::from(pet[b]),
+            f64::from(pet[w + 1]) - f64::from(pet[b + 1]),
+        ])
+    };
+    let withers = |f: usize, tr: &[f32]| {
+        let w = (f * 20 + dog::WITHERS) * 3;
+        [0, 1].map(|k| refs[f][k] + f64::from(tr[f * 2 + k]) + f64::from(pet[w + k]))
+    };
+    let orig: Vec<[f64; 2]> = (0..t).map(|f| withers(f, transl)).collect();
+    let mut p = orig[0];
+    let mut h0 = head(0);
+    for f in 1..t {
+        let h1 = head(f);
+        let m = unit([h0[0] + h1[0], h0[1] + h1[1]]);
+        let s = [orig[f][0] - orig[f - 1][0], orig[f][1] - orig[f - 1][1]];
+        let d = s[0] * m[0] + s[1] * m[1];
+        p = [p[0] + d * m[0], p[1] + d * m[1]];
+        for k in 0..2 {
+            transl[f * 2 + k] += (p[k] - orig[f][k]) as f32;
+        }
+        h0 = h1;
+    }
+}
+
 /// Inverse of [`combine`] for one frame of canonical dog keypoints: pet pose relative to
 /// `(withers_x, withers_y, 0)` and translation `withers_xy - reference_xy`.
 pub fn split(dog: &[[f64; 3]; 20], pelvis: &[f64; 3]) -> ([f32; 60], [f32; 2]) {
@@ -169,6 +213,33 @@ pub fn split(dog: &[[f64; 3]; 20], pelvis: &[f64; 3]) -> ([f32; 60], [f32; 2]) {
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
+
+    #[test]
+    fn along_heading_drops_the_sideways_slide() {
+        // a dog facing +x (TailBase 0.3 m behind), decoded 1 cm/frame along x and y
+        let t = 11;
+        let mut pet = vec![0.0f32; t * 60];
+        for f in 0..t {
+            pet[(f * 20 + dog::TAIL_BASE) * 3] = -0.3;
+        }
+        let refs = vec![[0.5, -0.2]; t];
+        let mut tr: Vec<f32> = (0..t).flat_map(|f| [f as f32 * 0.01, 0.0]).collect();
+        let straight = tr.clone();
+        along_heading(&pet, &mut tr, &refs);
+        assert_eq!(tr, straight, "straight ahead is kept");
+        let mut tr: Vec<f32> = (0..t).flat_map(|f| [f as f32 * 0.01; 2]).collect();
+        along_heading(&pet, &mut tr, &refs);
+        assert!((tr[(t - 1) * 2] - 0.10).abs() < 1e-6 && tr[(t - 1) * 2 + 1].abs() < 1e-6);
+        // the heading turns to +y at frame 6 (python-train's test, the same numbers)
+        for f in 6..t {
+            pet[(f * 20 + dog::TAIL_BASE) * 3] = 0.0;
+            pet[(f * 20 + dog::TAIL_BASE) * 3 + 1] = -0.3;
+        }
+        let mut tr: Vec<f32> = (0..t).flat_map(|f| [f as f32 * 0.01; 2]).collect();
+        along_heading(&pet, &mut tr, &refs);
+        assert!((tr[(t - 1) * 2] - 0.06).abs() < 1e-6, "{}", tr[(t - 1) * 2]);
+        assert!((tr[(t - 1) * 2 + 1] - 0.05).abs() < 1e-6);
+    }
     use std::path::PathBuf;
 
     #[test]

@@ -215,6 +215,11 @@ pub struct DogSpec {
     /// `window` (withers_xy in the window's canonical frame).
     #[serde(default)]
     pub transl_frame: TranslFrame,
+    /// `transl_along_heading`: the decoded withers step is projected onto the pose's heading
+    /// and summed from the window's first frame ([`crate::features::along_heading`]); absent
+    /// in bundles written before it (false).
+    #[serde(default)]
+    pub transl_along_heading: bool,
 }
 
 /// The frame of the translation tokens (`ipmg.config.TranslConfig`).

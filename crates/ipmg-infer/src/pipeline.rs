@@ -4,7 +4,7 @@
 use crate::audio::window_mel;
 use crate::backend::{ArrF, ArrI, Backend};
 use crate::error::{GenError, Result};
-use crate::features::{combine, split, window_inputs, WindowInputs};
+use crate::features::{along_heading, combine, split, window_inputs, WindowInputs};
 use crate::human::{resample, HumanMotion};
 use crate::manifest::{Manifest, Model};
 use crate::sample::{generate_window, guided, sample_rngs, HumanTokens, SampleOptions};
@@ -312,6 +312,25 @@ pub fn generate<B: Backend>(
                     tr.shape, pet.shape
                 ),
             ));
+        }
+        let mut tr = tr;
+        if man.dog.transl_along_heading {
+            let refs: Vec<[f64; 2]> = (0..w)
+                .map(|f| {
+                    let r = man.dog.transl_frame.reference([
+                        f64::from(win.body_pos.data[f * 72]),
+                        f64::from(win.body_pos.data[f * 72 + 1]),
+                    ]);
+                    [r[0], r[1]]
+                })
+                .collect();
+            for i in 0..n {
+                along_heading(
+                    &pet.data[i * w * 60..(i + 1) * w * 60],
+                    &mut tr.data[i * w * 2..(i + 1) * w * 2],
+                    &refs,
+                );
+            }
         }
         let has_next = wi + 1 < plan.starts.len();
         for f in 0..win.valid {

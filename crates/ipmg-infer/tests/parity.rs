@@ -145,6 +145,7 @@ fn window_frame_translation_matches_pytorch() {
             b.to_str().unwrap(),
             "transl.frame=\"window\"",
             "transl.smooth_frames=2.0",
+            "transl.along_heading=true",
         ])
         .status()
         .unwrap();
@@ -154,6 +155,7 @@ fn window_frame_translation_matches_pytorch() {
         man.dog.transl_frame,
         ipmg_infer::manifest::TranslFrame::Window
     );
+    assert!(man.dog.transl_along_heading);
     parity_of(&b, &tmp.path().join("p"));
 }
 
