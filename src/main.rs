@@ -14,6 +14,7 @@ mod cmd_generate;
 mod cmd_import;
 mod cmd_render;
 mod cmd_resample;
+mod cmd_stats;
 mod cmd_sync;
 mod cmd_synth;
 mod cmd_triangulate;
@@ -49,6 +50,13 @@ enum Cmd {
         after_help = "Examples:\n  ipet synth --out data/synth                      # 2 sessions x 10 s (seconds)\n  ipet synth --out data/synth --sessions 4 --seconds 20 --videos\n  ipet synth --out data/paper --sessions 161 --seconds 60   # the paper's scale"
     )]
     Synth(cmd_synth::SynthArgs),
+    /// Dataset statistics (paper Appendix D: bone lengths by breed, their PCA by dog, dog
+    /// separation) and capture statistics (detection rates, masked fraction, coverage,
+    /// reprojection error) as PNGs, stats.json and stats.md.
+    #[command(
+        after_help = "Examples:\n  ipet stats data/synth                      # -> data/synth/stats/*.png, stats.json, stats.md\n  ipet stats data/synth --source gt --out figs\n  ipet stats data/sessions/s0001             # one session: its capture statistics"
+    )]
+    Stats(cmd_stats::StatsArgs),
     /// Validate session folders (or a whole dataset) against the layout in docs/FORMATS.md.
     #[command(
         after_help = "Examples:\n  ipet check data/sessions/s0001\n  ipet check data            # every session listed in data/dataset.toml"
@@ -165,6 +173,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Cmd::Synth(a) => cmd_synth::run(a, cli.quiet, cli.verbose),
         Cmd::Check(a) => cmd_check::run(a, cli.quiet),
+        Cmd::Stats(a) => cmd_stats::run(a, cli.quiet),
         Cmd::Sync(a) => cmd_sync::run(a, cli.quiet),
         Cmd::Resample(a) => cmd_resample::run(a, cli.quiet),
         Cmd::Triangulate(a) => cmd_triangulate::run(a, cli.quiet),

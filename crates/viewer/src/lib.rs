@@ -22,6 +22,7 @@ pub mod mesh;
 pub mod overlay;
 pub mod render;
 pub mod scene;
+pub mod stats;
 pub mod style;
 
 pub use error::{Result, ViewerError};

@@ -6,11 +6,13 @@
 //! image and a diff image are written to `target/snapshot-diffs/`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod snapshot;
 use image::{Rgba, RgbaImage};
 use ipet_core::npz::NpzOut;
 use ipet_core::Calibration;
 use nalgebra::Vector3;
 use ndarray::{Array1, Array2, Array3, Array4};
+use snapshot::snapshot;
 use std::path::{Path, PathBuf};
 use viewer::camera::{CameraSpec, ViewCamera};
 use viewer::data::{self, LoadOptions, SkelKind};
@@ -240,55 +242,6 @@ fn joints_land_on_their_cpu_projection_through_a_real_anipose_rig() {
 
 /// Compare with `tests/snapshots/<name>.png`: a pixel differs when a channel is off by more
 /// than 24; at most `max_frac` of the pixels may differ.
-fn snapshot(name: &str, img: &RgbaImage, max_frac: f64) {
-    let path = manifest()
-        .join("tests/snapshots")
-        .join(format!("{name}.png"));
-    if std::env::var("IPET_UPDATE_SNAPSHOTS").as_deref() == Ok("1") {
-        figure::save_png(&path, img).unwrap();
-        eprintln!("updated {}", path.display());
-        return;
-    }
-    let want = image::open(&path)
-        .unwrap_or_else(|e| {
-            panic!(
-                "{}: {e}; create it with IPET_UPDATE_SNAPSHOTS=1",
-                path.display()
-            )
-        })
-        .to_rgba8();
-    assert_eq!(want.dimensions(), img.dimensions(), "{name}: size changed");
-    let mut diff = RgbaImage::new(img.width(), img.height());
-    let mut bad = 0usize;
-    for (x, y, p) in img.enumerate_pixels() {
-        let q = want.get_pixel(x, y);
-        let d = (0..3)
-            .map(|i| (p[i] as i32 - q[i] as i32).abs())
-            .max()
-            .unwrap_or(0);
-        if d > 24 {
-            bad += 1;
-            diff.put_pixel(x, y, Rgba([255, 0, 0, 255]));
-        } else {
-            let g = (p[0] as u32 + p[1] as u32 + p[2] as u32) / 12;
-            diff.put_pixel(x, y, Rgba([g as u8, g as u8, g as u8, 255]));
-        }
-    }
-    let frac = bad as f64 / (img.width() * img.height()) as f64;
-    if frac > max_frac {
-        let out = manifest().join("../../target/snapshot-diffs");
-        std::fs::create_dir_all(&out).unwrap();
-        figure::save_png(&out.join(format!("{name}.new.png")), img).unwrap();
-        figure::save_png(&out.join(format!("{name}.diff.png")), &diff).unwrap();
-        panic!(
-            "{name}: {:.3}% of pixels differ (allowed {:.3}%); see {}/{name}.diff.png; if the change is intended, rerun with IPET_UPDATE_SNAPSHOTS=1",
-            frac * 100.0,
-            max_frac * 100.0,
-            out.display()
-        );
-    }
-}
-
 fn render_to_image(opts: &RenderOptions) -> RgbaImage {
     let s = figure::render(opts, &|_, _| {}).unwrap();
     image::open(&s.outputs[0]).unwrap().to_rgba8()
