@@ -50,13 +50,6 @@ enum Cmd {
         after_help = "Examples:\n  ipet synth --out data/synth                      # 2 sessions x 10 s (seconds)\n  ipet synth --out data/synth --sessions 4 --seconds 20 --videos\n  ipet synth --out data/paper --sessions 161 --seconds 60   # the paper's scale"
     )]
     Synth(cmd_synth::SynthArgs),
-    /// Dataset statistics (paper Appendix D: bone lengths by breed, their PCA by dog, dog
-    /// separation) and capture statistics (detection rates, masked fraction, coverage,
-    /// reprojection error) as PNGs, stats.json and stats.md.
-    #[command(
-        after_help = "Examples:\n  ipet stats data/synth                      # -> data/synth/stats/*.png, stats.json, stats.md\n  ipet stats data/synth --source gt --out figs\n  ipet stats data/sessions/s0001             # one session: its capture statistics"
-    )]
-    Stats(cmd_stats::StatsArgs),
     /// Validate session folders (or a whole dataset) against the layout in docs/FORMATS.md.
     #[command(
         after_help = "Examples:\n  ipet check data/sessions/s0001\n  ipet check data            # every session listed in data/dataset.toml"
@@ -116,6 +109,13 @@ enum Cmd {
         after_help = "Examples:\n  ipet render data/sessions/s0001 --frames 0,30,60 --grid layers×frames --out fig.png\n  ipet render data/sessions/s0001 --camera capture:cam03 --frames 120 --out cam03.png\n  ipet render data/sessions/s0001 --focus dog --frames 0,60 --out dog.png          # the dog fills the tile\n  ipet render data/sessions/s0001 --hands-only --frames 0..600:120 --out hands.png\n  ipet render data/sessions/s0001 --video s0001.mp4"
     )]
     Render(cmd_render::RenderArgs),
+    /// Dataset statistics (paper Appendix D: bone lengths by breed, their PCA by dog, dog
+    /// separation) and capture statistics (detection rates, masked fraction, coverage,
+    /// reprojection error) as PNGs, stats.json and stats.md.
+    #[command(
+        after_help = "Examples:\n  ipet stats data/synth                      # -> data/synth/stats/*.png, stats.json, stats.md\n  ipet stats data/synth --source gt --out figs\n  ipet stats data/sessions/s0001             # one session: its capture statistics"
+    )]
+    Stats(cmd_stats::StatsArgs),
 }
 
 fn main() -> ExitCode {

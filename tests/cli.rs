@@ -69,6 +69,7 @@ fn help_lists_only_working_commands_with_examples() {
             "generate",
             "view",
             "render",
+            "stats",
             "help"
         ],
         "{h}"
@@ -84,6 +85,7 @@ fn help_lists_only_working_commands_with_examples() {
         "generate",
         "view",
         "render",
+        "stats",
     ] {
         let o = ipet(&[c, "--help"]);
         assert!(o.status.success());

@@ -14,7 +14,10 @@
 //!    - a temporal term to the previous frame's solution (σ in rad/s and m/s, scaled by fps);
 //!    - optionally a robust reprojection term on the 2D detections of every camera.
 //!
-//!    Each frame is warm-started from the previous one; the sequence is cut into chunks solved
+//!    Each frame is warm-started from the previous one; a cold start (a chunk's first frame,
+//!    the canonical frame) solves the Cauchy loss at 8, 4, 2 and 1 times its scale in turn
+//!    (graduated non-convexity), so a keypoint far from the rest-pose guess is not ignored.
+//!    The sequence is cut into chunks solved
 //!    in parallel (rayon), each chunk starting `overlap` frames early so that its first kept
 //!    frame is already warm. Joints that move no keypoint stay at the prior mean.
 
@@ -244,6 +247,7 @@ impl<'a> Ctx<'a> {
         shape: bool,
         normal: Option<(&mut DMatrix<f64>, &mut DVector<f64>)>,
         jac: &mut Vec<f64>,
+        rmult: f64,
     ) -> f64 {
         let m = self.model;
         let o = self.opts;
@@ -260,7 +264,7 @@ impl<'a> Ctx<'a> {
         let mut cost = 0.0;
         let mut h = DMatrix::<f64>::zeros(if want { na } else { 0 }, if want { na } else { 0 });
         let mut g = DVector::<f64>::zeros(if want { na } else { 0 });
-        let s2 = o.robust_scale * o.robust_scale;
+        let s2 = (rmult * o.robust_scale).powi(2);
         let inv_sig2 = 1.0 / (o.kp_sigma * o.kp_sigma);
         let mut rows: Vec<f64> = vec![0.0; 3 * na];
         for k in 0..kp.len() {
@@ -416,6 +420,42 @@ impl<'a> Ctx<'a> {
         shape: bool,
         iters: usize,
     ) -> usize {
+        self.solve_scaled(shaped_in, st, fr, prev, cols, shape, iters, 1.0)
+    }
+
+    /// A cold start (no previous frame): graduated non-convexity. The Cauchy loss ignores a
+    /// keypoint far from the rest-pose guess (a sitting dog's tail base 15 cm off a standing
+    /// model), so LM from the rigid initialisation could settle with it ignored; the loss is
+    /// solved with its scale at 8, 4, 2 and 1 times `robust_scale` in turn (nearly quadratic
+    /// first, every keypoint pulling), each stage warm from the one before.
+    #[allow(clippy::too_many_arguments)]
+    fn solve_cold(
+        &self,
+        shaped_in: &Shaped,
+        st: &mut State,
+        fr: &Frame,
+        cols: &[usize],
+        shape: bool,
+        iters: usize,
+    ) -> usize {
+        [8.0, 4.0, 2.0, 1.0]
+            .iter()
+            .map(|&m| self.solve_scaled(shaped_in, st, fr, None, cols, shape, iters, m))
+            .sum()
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn solve_scaled(
+        &self,
+        shaped_in: &Shaped,
+        st: &mut State,
+        fr: &Frame,
+        prev: Option<&Prev>,
+        cols: &[usize],
+        shape: bool,
+        iters: usize,
+        rmult: f64,
+    ) -> usize {
         let m = self.model;
         let nj = m.num_joints();
         let mut shaped = if shape {
@@ -439,6 +479,7 @@ impl<'a> Ctx<'a> {
                 shape,
                 Some((&mut h, &mut g)),
                 &mut jac,
+                rmult,
             );
             let mut accepted = false;
             let mut new_cost = cost0;
@@ -467,8 +508,17 @@ impl<'a> Ctx<'a> {
                 } else {
                     shaped.clone()
                 };
-                let c1 =
-                    self.evaluate(&trial_shaped, &trial, fr, prev, cols, shape, None, &mut jac);
+                let c1 = self.evaluate(
+                    &trial_shaped,
+                    &trial,
+                    fr,
+                    prev,
+                    cols,
+                    shape,
+                    None,
+                    &mut jac,
+                    rmult,
+                );
                 if c1.is_finite() && c1 <= cost0 {
                     *st = trial;
                     shaped = trial_shaped;
@@ -835,15 +885,8 @@ pub fn fit_keypoints_with_progress(
             }
             let zero = vec![0.0; nb];
             let mut st = ctx.rigid_init(&shaped0, &fr, &zero);
-            iterations += ctx.solve(
-                &shaped0,
-                &mut st,
-                &fr,
-                None,
-                &pose_cols,
-                false,
-                opts.cold_iters,
-            );
+            iterations +=
+                ctx.solve_cold(&shaped0, &mut st, &fr, &pose_cols, false, opts.cold_iters);
             iterations += ctx.solve(
                 &shaped0,
                 &mut st,
@@ -883,11 +926,10 @@ pub fn fit_keypoints_with_progress(
                     match &prev {
                         None => {
                             let mut st = ctx.rigid_init(&shaped, &fr, &betas);
-                            its += ctx.solve(
+                            its += ctx.solve_cold(
                                 &shaped,
                                 &mut st,
                                 &fr,
-                                None,
                                 cols,
                                 opts.fit_shape_per_frame,
                                 opts.cold_iters,

@@ -422,3 +422,61 @@ fn bvh_for_blender_is_the_same_motion_in_y_up_centimetres() {
     }
     assert!(!y.contains("b_elbow"));
 }
+
+/// A sequence that starts with the dog sitting: the first frame is a cold start from the
+/// standing rest pose. With the Cauchy loss at its working scale alone the tail base (15 cm
+/// from the standing guess) was ignored and the fit stayed wrong for the whole sit (seed 3,
+/// session 2, frames 200-400: TailBase 185 mm off, fit/input ratio 2.31 on the session);
+/// graduated non-convexity on cold starts brings every keypoint in.
+#[test]
+fn a_cold_start_in_a_sitting_pose_finds_the_tail() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = synth::generate::SynthConfig {
+        out: dir.path().to_path_buf(),
+        sessions: 2,
+        seconds: 10.0,
+        seed: 3,
+        cameras: 2,
+        ..Default::default()
+    };
+    synth::generate::generate_dataset(&cfg, &|_| {}).unwrap();
+    let mut z = NpzIn::open(&dir.path().join("sessions/s0002/gt/dog.npz")).unwrap();
+    let kp = z
+        .f32("keypoints", &[None, Some(20), Some(3)])
+        .unwrap()
+        .into_dimensionality::<Ix3>()
+        .unwrap();
+    let beh = z.read::<u8>("behaviour", &[None]).unwrap();
+    // the sit / shake span of this session (labels 4 = sit, 6 = shake)
+    let (a, b) = (210usize, 390usize);
+    assert!(
+        (a..b).all(|f| matches!(beh[[f]], 4 | 6)),
+        "the span is a sit"
+    );
+    let model = builtin::dog();
+    // the dog's shape from the whole session (its canonical frame: a standing one)
+    let all_w = Array2::<f32>::from_elem((kp.shape()[0], 20), 0.9);
+    let whole = fit_keypoints(&model, kp.view(), all_w.view(), &FitOptions::default()).unwrap();
+    let y = kp.slice(ndarray::s![a..b, .., ..]).to_owned();
+    let w = Array2::<f32>::from_elem((b - a, 20), 0.9);
+    let opts = FitOptions {
+        chunk: 1000, // one chunk: frame 0 is the only cold start
+        betas: Some(whole.betas.clone()),
+        ..FitOptions::default()
+    };
+    let res = fit_keypoints(&model, y.view(), w.view(), &opts).unwrap();
+    let tail = ipet_core::skeleton::dog::TAIL_BASE;
+    let err: Vec<f64> = (0..b - a)
+        .map(|f| {
+            let g = nalgebra::Vector3::from_fn(|c, _| f64::from(y[[f, tail, c]]));
+            (res.keypoints[f][tail] - g).norm()
+        })
+        .collect();
+    let mean = err.iter().sum::<f64>() / err.len() as f64;
+    assert!(
+        err[0] < 0.03,
+        "cold start: TailBase {:.0} mm off",
+        err[0] * 1e3
+    );
+    assert!(mean < 0.02, "TailBase {:.0} mm off on average", mean * 1e3);
+}
