@@ -43,6 +43,10 @@ pub struct FitArgs {
     /// Weight of the Gaussian pose prior.
     #[arg(long, default_value_t = 1.0, value_parser = crate::args::non_negative_f64)]
     pub prior_weight: f64,
+    /// Keep the model's keypoints where they are: no per-clip landmark offsets (by default
+    /// each keypoint gets a constant offset on its joint, the median of its residual).
+    #[arg(long)]
+    pub no_landmark_offsets: bool,
     /// Also fit the 2D detections of every camera (keypoints2d/ + calibration.toml).
     #[arg(long)]
     pub use_2d: bool,
@@ -101,6 +105,7 @@ pub fn run(a: FitArgs, quiet: bool) -> Result<()> {
         temporal_weight: a.temporal_weight,
         prior_weight: a.prior_weight,
         use_2d: a.use_2d,
+        landmark_offsets: !a.no_landmark_offsets,
         fps: a.fps,
         bvh: BvhOptions {
             up: match a.bvh_up {

@@ -150,6 +150,10 @@ pub struct FitOptions {
     pub pixel_sigma: f64,
     /// Per-frame quality for the canonical-frame choice (e.g. mean reprojection error px).
     pub frame_error: Option<Vec<f64>>,
+    /// Fit a constant offset per keypoint on its joint ([`LandmarkOffsets`]).
+    pub landmark_offsets: bool,
+    /// Fewest frames a keypoint needs for its offset (with at least a tenth of the clip).
+    pub landmark_min_frames: usize,
 }
 
 impl Default for FitOptions {
@@ -176,6 +180,8 @@ impl Default for FitOptions {
             view_weight: 1.0,
             pixel_sigma: 3.0,
             frame_error: None,
+            landmark_offsets: true,
+            landmark_min_frames: 30,
         }
     }
 }
@@ -197,6 +203,26 @@ pub struct FitResult {
     pub canonical_frame: usize,
     /// Total LM iterations.
     pub iterations: usize,
+    /// The per-clip landmark offsets the keypoints were fitted with.
+    pub landmarks: LandmarkOffsets,
+}
+
+/// Per-clip landmark offsets: a detector's landmark sits where its annotators put it, not
+/// where the model's keypoint is (a real dog's throat landmark moves with the neck's skin; the
+/// ear bases and eyes of another breed sit elsewhere on the head). After the pose pass, every
+/// keypoint's residual `y - kp` is expressed in the axes of the joint that carries it
+/// (`R_s[j]^T (y - kp)`, bind-world axes) and its per-component median over the frames that
+/// measured it becomes a constant offset `δ` of that keypoint on that joint
+/// (`kp += R_s[j] δ`); every frame is then refined once with it. Keypoints measured in fewer
+/// than `max(F / 10, landmark_min_frames)` frames keep `δ = 0`.
+#[derive(Debug, Clone)]
+pub struct LandmarkOffsets {
+    /// Joint carrying each keypoint (K).
+    pub joint: Vec<usize>,
+    /// Offset per keypoint (K), metres in the joint's bind-world axes.
+    pub offset: Vec<Vector3<f64>>,
+    /// Frames that measured each keypoint (K).
+    pub frames: Vec<usize>,
 }
 
 /// One frame's parameters.
@@ -899,7 +925,7 @@ pub fn fit_keypoints_with_progress(
             st.betas
         }
     };
-    let shaped = model.shaped(&betas);
+    let mut shaped = model.shaped(&betas);
     let cols = if opts.fit_shape_per_frame {
         &shape_cols
     } else {
@@ -977,6 +1003,82 @@ pub fn fit_keypoints_with_progress(
         states.extend(c);
         iterations += its;
     }
+    // 3. Per-clip landmark offsets, then every frame refined once with them.
+    let mut landmark = LandmarkOffsets {
+        joint: (0..k).map(|ki| dominant_joint(&shaped, ki)).collect(),
+        offset: vec![Vector3::zeros(); k],
+        frames: vec![0; k],
+    };
+    if opts.landmark_offsets && !opts.fit_shape_per_frame {
+        let min_frames = (f / 10).max(opts.landmark_min_frames);
+        // residuals in the carrying joint's axes: per keypoint, per component
+        let mut r: Vec<[Vec<f64>; 3]> = (0..k)
+            .map(|_| [Vec::new(), Vec::new(), Vec::new()])
+            .collect();
+        for (fi, st) in states.iter().enumerate() {
+            let Some(st) = st else { continue };
+            let fr = frame(fi);
+            let posed = model.pose(&shaped, &st.poses, &st.trans);
+            let kp = model.keypoints_posed(&shaped, &posed);
+            for ki in (0..k).filter(|&ki| fr.c[ki] > 0.0) {
+                let d = posed.rs[landmark.joint[ki]].transpose() * (fr.y[ki] - kp[ki]);
+                for c in 0..3 {
+                    r[ki][c].push(d[c]);
+                }
+            }
+        }
+        for (ki, rk) in r.iter_mut().enumerate() {
+            landmark.frames[ki] = rk[0].len();
+            if rk[0].len() >= min_frames {
+                for c in 0..3 {
+                    landmark.offset[ki][c] = ipet_core::stats::median(&mut rk[c]).unwrap_or(0.0);
+                }
+            }
+        }
+        let nb = model.num_betas;
+        for ki in 0..k {
+            if landmark.offset[ki].norm() > 0.0 {
+                shaped.anchors[ki].push(crate::model::Anchor {
+                    joint: landmark.joint[ki],
+                    p: landmark.offset[ki],
+                    w: 0.0,
+                });
+                shaped.anchor_dirs[ki].push(vec![0.0; 3 * nb]);
+            }
+        }
+        let first = states.clone();
+        let refined: Vec<(Option<State>, usize)> = (0..f)
+            .into_par_iter()
+            .map(|fi| {
+                let fr = frame(fi);
+                let Some(s0) = first[fi].clone() else {
+                    return (None, 0);
+                };
+                if !usable(&fr) {
+                    return (Some(s0), 0);
+                }
+                let mut st = s0;
+                let prev = if fi > 0 { first[fi - 1].as_ref() } else { None };
+                let pv = prev.map(|p| Prev {
+                    s: p,
+                    w_rot,
+                    w_trans,
+                });
+                let pv = if opts.temporal_weight > 0.0 {
+                    pv.as_ref()
+                } else {
+                    None
+                };
+                let its = ctx.solve(&shaped, &mut st, &fr, pv, cols, false, opts.max_iters);
+                (Some(st), its)
+            })
+            .collect();
+        states = Vec::with_capacity(f);
+        for (st, its) in refined {
+            states.push(st);
+            iterations += its;
+        }
+    }
     // Frames before the first usable one take its solution.
     let first = states
         .iter()
@@ -1018,7 +1120,16 @@ pub fn fit_keypoints_with_progress(
         keypoints: kps,
         canonical_frame: canonical,
         iterations,
+        landmarks: landmark,
     })
+}
+
+/// The joint that carries most of keypoint `ki` (its largest anchor weight).
+fn dominant_joint(shaped: &Shaped, ki: usize) -> usize {
+    shaped.anchors[ki]
+        .iter()
+        .max_by(|a, b| a.w.abs().total_cmp(&b.w.abs()))
+        .map_or(0, |a| a.joint)
 }
 
 /// Angle errors of a dog fit against the synthetic ground truth (`gt/dog.npz`), in degrees:

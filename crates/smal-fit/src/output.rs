@@ -63,6 +63,9 @@ pub fn write_fit_npz(
             .map(|p| p.map(|x| x as i32).unwrap_or(-1)),
     );
     let fpsa = Array1::from_elem(1, fps);
+    let lm = &res.landmarks;
+    let offsets = Array2::from_shape_fn((lm.offset.len(), 3), |(k, c)| lm.offset[k][c]);
+    let offset_joints = Array1::from_iter(lm.joint.iter().map(|&j| j as i32));
     let verts = if vertices {
         Some(posed_vertices(model, res)?)
     } else {
@@ -83,6 +86,8 @@ pub fn write_fit_npz(
         w.add_array("keypoints", &kps).map_err(e)?;
         w.add_array("parents", &parents).map_err(e)?;
         w.add_array("fps", &fpsa).map_err(e)?;
+        w.add_array("landmark_offsets", &offsets).map_err(e)?;
+        w.add_array("landmark_joints", &offset_joints).map_err(e)?;
         if let Some(v) = &verts {
             w.add_array("vertices", v).map_err(e)?;
             w.add_array("faces", &faces).map_err(e)?;

@@ -242,6 +242,8 @@ pub struct SessionFitParams {
     pub fps: f64,
     /// Axes and units of the BVH export.
     pub bvh: crate::bvh::BvhOptions,
+    /// Fit per-clip landmark offsets ([`crate::fit::LandmarkOffsets`]).
+    pub landmark_offsets: bool,
 }
 
 /// Errors of a fit against the session's ground truth.
@@ -302,6 +304,7 @@ pub fn fit_session(
         temporal_weight: params.temporal_weight,
         prior_weight: params.prior_weight,
         frame_error: input.frame_error.clone(),
+        landmark_offsets: params.landmark_offsets,
         ..FitOptions::default()
     };
     if params.use_2d {
@@ -358,6 +361,17 @@ pub fn fit_session(
         if let Some((bone, torso)) = g.angles {
             report.push_str(&format!(
                 "bone_direction_error_deg = {bone:.3}\ntorso_orientation_error_deg = {torso:.3}\n"
+            ));
+        }
+    }
+    // a table: after every top-level key
+    if params.landmark_offsets && !params.fit_shape_per_frame {
+        report.push_str("\n[landmark_offset_mm]\n");
+        for (k, o) in res.landmarks.offset.iter().enumerate() {
+            report.push_str(&format!(
+                "{} = {:.1}\n",
+                model.keypoint_names.get(k).map_or("?", String::as_str),
+                1000.0 * o.norm()
             ));
         }
     }

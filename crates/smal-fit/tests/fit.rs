@@ -480,3 +480,72 @@ fn a_cold_start_in_a_sitting_pose_finds_the_tail() {
     );
     assert!(mean < 0.02, "TailBase {:.0} mm off on average", mean * 1e3);
 }
+
+/// Landmarks that sit elsewhere on the head than the model's keypoints (another annotation
+/// convention, another breed's skull): eyes, ear bases and throat displaced by a constant
+/// 2-4 cm in the head's own frame. The per-clip landmark offsets absorb it; without them the
+/// fit spreads the misplacement over the head and neck pose.
+#[test]
+fn landmark_offsets_absorb_displaced_head_landmarks() {
+    let (gt, _) = gt();
+    let f = gt.shape()[0];
+    let mut y = gt.clone();
+    let v = |fi: usize, k: usize| nalgebra::Vector3::from_fn(|c, _| f64::from(gt[[fi, k, c]]));
+    let moved = [
+        (0usize, [0.02, 0.0, 0.02]),
+        (1, [0.02, 0.0, 0.02]),
+        (2, [-0.02, 0.01, 0.03]),
+        (3, [-0.02, -0.01, 0.03]),
+        (5, [0.04, 0.0, -0.02]),
+    ];
+    for fi in 0..f {
+        // head frame: x from the ear bases' midpoint to the nose, y from the right to the left ear
+        let mid = 0.5 * (v(fi, 2) + v(fi, 3));
+        let x = (v(fi, 4) - mid).normalize();
+        let yy = (v(fi, 2) - v(fi, 3)).normalize();
+        let z = x.cross(&yy).normalize();
+        let yy = z.cross(&x);
+        for &(k, d) in &moved {
+            let off = d[0] * x + d[1] * yy + d[2] * z;
+            for c in 0..3 {
+                y[[fi, k, c]] += off[c] as f32;
+            }
+        }
+    }
+    let w = Array2::<f32>::from_elem((f, 20), 0.9);
+    let model = builtin::dog();
+    let err = |o: &FitOptions| {
+        let r = fit_keypoints(&model, y.view(), w.view(), o).unwrap();
+        let mut e = 0.0;
+        for fi in 0..f {
+            for &(k, _) in &moved {
+                let p = nalgebra::Vector3::from_fn(|c, _| f64::from(y[[fi, k, c]]));
+                e += (r.keypoints[fi][k] - p).norm();
+            }
+        }
+        (e / (f * moved.len()) as f64, r)
+    };
+    let (without, _) = err(&FitOptions {
+        landmark_offsets: false,
+        ..FitOptions::default()
+    });
+    let (with, r) = err(&FitOptions::default());
+    assert!(
+        with < 0.4 * without,
+        "moved landmarks: {:.1} mm with offsets, {:.1} mm without",
+        with * 1e3,
+        without * 1e3
+    );
+    assert!(with < 0.006, "{:.1} mm", with * 1e3);
+    // the throat's offset is about the 4.5 cm it was moved; an untouched paw's stays small
+    assert!(
+        (r.landmarks.offset[5].norm() - 0.045).abs() < 0.015,
+        "{:?}",
+        r.landmarks.offset[5]
+    );
+    assert!(
+        r.landmarks.offset[16].norm() < 0.01,
+        "{:?}",
+        r.landmarks.offset[16]
+    );
+}
