@@ -1048,6 +1048,27 @@ pub fn mpjpe(a: &[[f32; 3]], b: &[[f32; 3]]) -> Option<f64> {
     (n > 0).then(|| s / n as f64)
 }
 
+/// Mean over the timeline of `layer`'s per-frame MPJPE (m) against `reference` for the
+/// skeleton `kind` (frames where either lacks it are skipped); `None` when never shared.
+pub fn clip_mpjpe(pr: &Project, layer: usize, reference: usize, kind: SkelKind) -> Option<f64> {
+    let (mut s, mut n) = (0.0, 0usize);
+    for f in 0..pr.frames {
+        if let Some((_, e)) = layer_mpjpe(pr, layer, reference, f)
+            .into_iter()
+            .find(|(k, _)| *k == kind)
+        {
+            s += e;
+            n += 1;
+        }
+    }
+    (n > 0).then(|| s / n as f64)
+}
+
+/// The ground-truth layer of a project (named `gt`), if loaded.
+pub fn gt_layer(pr: &Project) -> Option<usize> {
+    pr.layers.iter().position(|l| l.name == "gt")
+}
+
 /// MPJPE (m) of `layer` against `reference` at timeline frame `f`, per shared skeleton kind.
 pub fn layer_mpjpe(pr: &Project, layer: usize, reference: usize, f: usize) -> Vec<(SkelKind, f64)> {
     let (Some(l), Some(r)) = (pr.layers.get(layer), pr.layers.get(reference)) else {

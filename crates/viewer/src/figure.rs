@@ -434,6 +434,30 @@ pub fn render_tile(
     Ok(img)
 }
 
+/// For a tile of one generated layer beside a loaded ground truth: its dog's MPJPE against
+/// the ground truth at this frame and over the clip, e.g. `  dog MPJPE vs gt 412 mm (clip 380)`.
+fn mpjpe_note(pr: &Project, layers: &[usize], f: usize) -> String {
+    let (Some(gt), [l]) = (crate::data::gt_layer(pr), layers) else {
+        return String::new();
+    };
+    if *l == gt || !pr.layers[*l].name.starts_with("gen") {
+        return String::new();
+    }
+    let now = crate::data::layer_mpjpe(pr, *l, gt, f)
+        .into_iter()
+        .find(|(k, _)| *k == SkelKind::Dog)
+        .map(|(_, e)| e);
+    match (now, crate::data::clip_mpjpe(pr, *l, gt, SkelKind::Dog)) {
+        (Some(e), Some(c)) => format!(
+            "   dog MPJPE vs gt {:.0} mm (clip {:.0})",
+            1000.0 * e,
+            1000.0 * c
+        ),
+        (None, Some(c)) => format!("   dog MPJPE vs gt: clip {:.0} mm", 1000.0 * c),
+        _ => String::new(),
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn render_tile_list(
     hl: &mut Headless,
@@ -455,10 +479,9 @@ fn render_tile_list(
                 Some(c) => format!("{title} | camera {c}"),
                 None => title.to_string(),
             };
-            let mut text = vec![
-                Label::top_left(&title),
-                Label::bottom_left(&format!("frame {f}  t = {:.2} s", pr.time(f))),
-            ];
+            let mut bottom = format!("frame {f}  t = {:.2} s", pr.time(f));
+            bottom.push_str(&mpjpe_note(pr, layers, f));
+            let mut text = vec![Label::top_left(&title), Label::bottom_left(&bottom)];
             text.extend(legend(pr, layers, opts, detected));
             hl.render_with(cam, list, |gpu, enc, view, size| {
                 lp.paint(gpu, enc, view, size, &text, opts.dark)

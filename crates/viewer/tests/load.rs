@@ -386,3 +386,23 @@ fn float64_generated_layers_open_and_a_bad_one_is_skipped() {
     let m = data::layer_mpjpe(&pr, i0, i1, 3);
     assert!((m[0].1 - 0.25).abs() < 1e-6, "{m:?}");
 }
+
+/// Per-sample MPJPE over the clip (the number each generated tile of `ipet render` shows):
+/// sample s is the ground-truth dog (at 10 fps) moved 0.5·s m, so its clip MPJPE is 0.5·s m.
+#[test]
+fn clip_mpjpe_of_each_generated_sample() {
+    let tmp = tempfile::tempdir().unwrap();
+    copy_dir(&fixture(), tmp.path());
+    write_generated(tmp.path(), 3, 80, 10.0);
+    let pr = data::load(&[tmp.path().to_path_buf()], &LoadOptions::default()).unwrap();
+    let gt = data::gt_layer(&pr).unwrap();
+    assert_eq!(pr.layers[gt].name, "gt");
+    for s in 0..3 {
+        let name = format!("gen:ipmg#{s}");
+        let l = pr.layers.iter().position(|l| l.name == name).unwrap();
+        let e = data::clip_mpjpe(&pr, l, gt, SkelKind::Dog).unwrap();
+        // within the half-frame of the 10 fps samples on the 20 fps timeline
+        assert!((e - 0.5 * s as f64).abs() < 0.01, "{name}: {e}");
+    }
+    assert!(data::clip_mpjpe(&pr, gt, gt, SkelKind::Dog).unwrap().abs() < 1e-12);
+}
