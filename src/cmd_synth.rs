@@ -37,6 +37,11 @@ pub struct SynthArgs {
     /// must associate them.
     #[arg(long)]
     pub openpose: bool,
+    /// Detector score distribution: `model` (the built-in detector's, median ~0.89) or
+    /// `openpose` (real OpenPose BODY_25B detections' quantiles, median 0.64, mapped through the
+    /// model's ranks): stages that assume a score scale meet a real one.
+    #[arg(long, default_value = "model", value_parser = ["model", "openpose"])]
+    pub scores: String,
     /// Bystanders in the --openpose detections.
     #[arg(long, default_value_t = 2, value_name = "N", requires = "openpose")]
     pub bystanders: usize,
@@ -56,6 +61,10 @@ pub fn run(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
         openpose: a.openpose.then_some(a.bystanders),
         ..SynthConfig::default()
     };
+    let mut cfg = cfg;
+    if a.scores == "openpose" {
+        cfg.detector.score_quantiles = Some(synth::observe::OPENPOSE_SCORE_QUANTILES.to_vec());
+    }
     // the bar moves by parts of sessions (simulation, each camera, videos): with as many
     // sessions as cores, whole sessions all finish at the end
     let steps = session_steps(&cfg);

@@ -146,6 +146,54 @@ pub struct DetectorModel {
     /// Lowest score of a reported detection: scores are clamped to `[min_score, 1]`, so a score
     /// of 0 always means "not detected". Default 0.05.
     pub min_score: f64,
+    /// A real detector's score distribution: its quantiles at evenly spaced probabilities
+    /// (first = minimum, last = maximum, e.g. [`OPENPOSE_SCORE_QUANTILES`]). When set, every
+    /// stream's reported scores of a camera are mapped through their own ranks onto it
+    /// (`s -> Q(rank(s) / (n - 1))`, linear between quantiles): the ordering — which
+    /// detections are worse — is the model's, the distribution the real detector's. `None`
+    /// (default): the model's own scores.
+    pub score_quantiles: Option<Vec<f64>>,
+}
+
+/// Quantiles (0, 5, ..., 100 %) of the scores of real OpenPose BODY_25B detections: the 4,039
+/// detections of the tracked person in Pose2Sim's `S00_P00_T01_BalancingTrial` (4 cameras,
+/// `tests/data/pose2sim`, imported with `ipet import --format openpose --skeleton body`).
+/// Median 0.64 (10th percentile 0.45) where the built-in model's is 0.89 (0.80).
+pub const OPENPOSE_SCORE_QUANTILES: [f64; 21] = [
+    0.054, 0.361, 0.452, 0.514, 0.560, 0.584, 0.599, 0.613, 0.624, 0.634, 0.642, 0.648, 0.654,
+    0.660, 0.665, 0.671, 0.677, 0.686, 0.699, 0.733, 0.852,
+];
+
+/// Maps the reported scores of `a` (`(F, J, 3)`, channel 2; 0 = undetected, left alone) onto
+/// the distribution with quantiles `q` through their ranks (ties keep their order of
+/// appearance).
+pub fn map_scores(a: &mut Array3<f32>, q: &[f64]) {
+    if q.len() < 2 {
+        return;
+    }
+    let (f, j) = (a.shape()[0], a.shape()[1]);
+    let mut idx: Vec<(usize, usize)> = (0..f)
+        .flat_map(|t| (0..j).map(move |k| (t, k)))
+        .filter(|&(t, k)| a[[t, k, 2]] > 0.0 && a[[t, k, 2]].is_finite())
+        .collect();
+    let n = idx.len();
+    if n == 0 {
+        return;
+    }
+    idx.sort_by(|&(t0, k0), &(t1, k1)| a[[t0, k0, 2]].total_cmp(&a[[t1, k1, 2]]));
+    let steps = (q.len() - 1) as f64;
+    for (r, &(t, k)) in idx.iter().enumerate() {
+        let u = if n > 1 {
+            r as f64 / (n - 1) as f64
+        } else {
+            0.5
+        };
+        let x = u * steps;
+        let i = (x.floor() as usize).min(q.len() - 2);
+        let v = q[i] + (x - i as f64) * (q[i + 1] - q[i]);
+        // a reported detection keeps a positive score (0 means "not detected")
+        a[[t, k, 2]] = v.clamp(1e-3, 1.0) as f32;
+    }
 }
 
 impl Default for DetectorModel {
@@ -180,6 +228,7 @@ impl Default for DetectorModel {
             score_noise: 0.05,
             outlier_score_noise: 0.15,
             min_score: 0.05,
+            score_quantiles: None,
         }
     }
 }
@@ -242,6 +291,11 @@ impl DetectorModel {
             score_noise: nonneg(self.score_noise),
             outlier_score_noise: nonneg(self.outlier_score_noise),
             min_score: prob(self.min_score),
+            score_quantiles: self.score_quantiles.as_ref().and_then(|q| {
+                let mut q: Vec<f64> = q.iter().copied().filter(|v| v.is_finite()).collect();
+                q.sort_by(f64::total_cmp);
+                (q.len() >= 2).then_some(q)
+            }),
         }
     }
 
@@ -918,6 +972,11 @@ pub fn observe_camera(
     let mask = Array3::from_shape_vec((n_frames, grid.rows, grid.cols), mask_data)
         .unwrap_or_else(|_| Array3::zeros((n_frames, grid.rows, grid.cols)));
 
+    if let Some(q) = &m.score_quantiles {
+        for a in [&mut out_dog, &mut out_body, &mut out_hands] {
+            map_scores(a, q);
+        }
+    }
     Observation {
         dog: out_dog,
         body: out_body,
@@ -933,6 +992,22 @@ pub fn observe_camera(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn score_mapping_keeps_the_order_and_takes_the_target_distribution() {
+        // 5 detections with scores 0.9, 0.5, 0.7, 0.95, 0.6 and one undetected (0)
+        let mut a = Array3::<f32>::zeros((6, 1, 3));
+        for (t, v) in [0.9f32, 0.5, 0.7, 0.95, 0.6, 0.0].iter().enumerate() {
+            a[[t, 0, 2]] = *v;
+        }
+        map_scores(&mut a, &[0.1, 0.3, 0.5]);
+        let got: Vec<f32> = (0..6).map(|t| a[[t, 0, 2]]).collect();
+        // ranks 3, 0, 2, 4, 1 of 5 -> u = r / 4 -> Q(u) on (0.1, 0.3, 0.5)
+        let want = [0.4f32, 0.1, 0.3, 0.5, 0.2, 0.0];
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-6, "{got:?}");
+        }
+    }
     use nalgebra::Matrix3;
     use rand::Rng;
 
