@@ -439,13 +439,31 @@ impl Viewer {
             None => self.orbit.camera(size),
         };
         let cap_name = capture.and_then(|ci| names.get(ci).cloned());
+        // several generated samples in one (overlay) tile: ghosted over the ground truth
+        let gens = layers
+            .iter()
+            .filter(|&&i| {
+                self.pr
+                    .layers
+                    .get(i)
+                    .is_some_and(|l| l.name.starts_with("gen"))
+            })
+            .count();
+        let sopts = scene::SceneOptions {
+            ghost: if gens >= 2 {
+                crate::figure::GHOST_ALPHA
+            } else {
+                self.scene.ghost
+            },
+            ..self.scene.clone()
+        };
         let list = scene::build(
             &mut self.pr,
             layers,
             self.frame,
             &cam,
             cap_name.as_deref(),
-            &self.scene,
+            &sopts,
         );
         let s = &mut self.slots[slot];
         if s.target.size != size {

@@ -434,6 +434,11 @@ pub fn render_tile(
     Ok(img)
 }
 
+/// Opacity of each generated sample when several are overlaid in one tile (`--grid frames`):
+/// four ghosts on the same spot add up to ~0.9, one alone stays visibly apart from the
+/// opaque ground truth.
+pub const GHOST_ALPHA: f32 = 0.45;
+
 /// For a tile of one generated layer beside a loaded ground truth: its dog's MPJPE against
 /// the ground truth at this frame and over the clip, e.g. `  dog MPJPE vs gt 412 mm (clip 380)`.
 fn mpjpe_note(pr: &Project, layers: &[usize], f: usize) -> String {
@@ -619,8 +624,14 @@ pub fn render(opts: &RenderOptions, progress: &dyn Fn(usize, usize)) -> Result<R
                     .iter()
                     .any(|p| matches!(p.kind, SkelKind::Body | SkelKind::Hands))
             });
+            // several generated samples overlaid: ghosted over the opaque ground truth
+            let gens = ls
+                .iter()
+                .filter(|&&i| pr.layers[i].name.starts_with("gen"))
+                .count();
             let row_opts = SceneOptions {
                 context_human: if has_human { None } else { human_layer },
+                ghost: if gens >= 2 { GHOST_ALPHA } else { sopts.ghost },
                 ..sopts.clone()
             };
             for (c, &f) in figure_frames.iter().enumerate() {

@@ -93,6 +93,9 @@ pub struct SceneOptions {
     /// In a capture camera view: the recorded video frame behind it when the session has
     /// the camera's video (`crate::backdrop`).
     pub video: bool,
+    /// Opacity of generated layers (`gen…`), below 1 to ghost overlaid samples over the
+    /// ground truth (`ipet render --grid frames` with several samples).
+    pub ghost: f32,
 }
 
 impl Default for SceneOptions {
@@ -114,6 +117,7 @@ impl Default for SceneOptions {
             dark: true,
             context_human: None,
             video: true,
+            ghost: 1.0,
         }
     }
 }
@@ -205,6 +209,11 @@ pub fn add_layer(
         return;
     };
     let s = cam.size[1] as f32 / 720.0;
+    let alpha = if layer.name.starts_with("gen") {
+        opts.ghost.clamp(0.05, 1.0)
+    } else {
+        1.0
+    };
     for part in &layer.parts {
         let on = match part.kind {
             SkelKind::Dog | SkelKind::Points => opts.dog,
@@ -237,7 +246,8 @@ pub fn add_layer(
                 // A bone takes the colour of its child joint (left/right sides).
                 let col = joint_srgb(layer.color, part.kind, c, None, opts);
                 let col = style::mix(col, [0, 0, 0], 0.15);
-                list.lines.push(line(*a, *b, bone, style::linear(col, 1.0)));
+                list.lines
+                    .push(line(*a, *b, bone, style::linear(col, alpha)));
             }
         }
         for (j, p) in pts.iter().enumerate() {
@@ -246,7 +256,7 @@ pub fn add_layer(
             }
             let col = joint_srgb(layer.color, part.kind, j, scal, opts);
             list.lines
-                .push(disc(*p, joint, style::linear(col, 1.0), bias));
+                .push(disc(*p, joint, style::linear(col, alpha), bias));
         }
         if let Some((kind, joint_i, back)) = opts.trail {
             if kind == part.kind {

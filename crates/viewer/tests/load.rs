@@ -406,3 +406,44 @@ fn clip_mpjpe_of_each_generated_sample() {
     }
     assert!(data::clip_mpjpe(&pr, gt, gt, SkelKind::Dog).unwrap().abs() < 1e-12);
 }
+
+/// Overlaid samples are ghosted: every line and disc of a generated layer carries the ghost
+/// opacity, the ground truth stays opaque.
+#[test]
+fn ghosted_generated_layers_in_an_overlay() {
+    use viewer::camera::Orbit;
+    use viewer::scene::{self, SceneOptions};
+    let tmp = tempfile::tempdir().unwrap();
+    copy_dir(&fixture(), tmp.path());
+    write_generated(tmp.path(), 2, 80, 10.0);
+    let mut pr = data::load(&[tmp.path().to_path_buf()], &LoadOptions::default()).unwrap();
+    let gt = data::gt_layer(&pr).unwrap();
+    let g0 = pr
+        .layers
+        .iter()
+        .position(|l| l.name == "gen:ipmg#0")
+        .unwrap();
+    let cam = Orbit::default().camera([320, 180]);
+    let opts = SceneOptions {
+        grid: false,
+        ghost: viewer::figure::GHOST_ALPHA,
+        ..SceneOptions::default()
+    };
+    let alphas = |pr: &mut data::Project, ls: &[usize]| -> Vec<f32> {
+        scene::build(pr, ls, 10, &cam, None, &opts)
+            .lines
+            .iter()
+            .map(|l| l.color[3])
+            .collect()
+    };
+    let a_gt = alphas(&mut pr, &[gt]);
+    let a_gen = alphas(&mut pr, &[g0]);
+    assert!(!a_gt.is_empty() && !a_gen.is_empty());
+    assert!(a_gt.iter().all(|a| *a == 1.0), "the ground truth is opaque");
+    assert!(
+        a_gen
+            .iter()
+            .all(|a| (*a - viewer::figure::GHOST_ALPHA).abs() < 1e-6),
+        "{a_gen:?}"
+    );
+}
