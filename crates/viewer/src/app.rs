@@ -138,6 +138,8 @@ struct Viewer {
     selection: (usize, usize),
     view: ViewMode,
     split: bool,
+    /// Clip MPJPE per (layer, reference, skeleton, layer count): computed once, not per repaint.
+    clip_mpjpe: std::collections::HashMap<(usize, usize, SkelKind, usize), Option<f64>>,
     orbit: Orbit,
     /// What `F` framed last (cycles both -> dog -> human).
     focus: crate::figure::Focus,
@@ -209,6 +211,7 @@ pub fn run(opts: ViewOptions) -> Result<ViewReport> {
         selection: (0, frames.saturating_sub(1)),
         view: ViewMode::Orbit,
         split: settings.split,
+        clip_mpjpe: Default::default(),
         orbit,
         focus: crate::figure::Focus::Both,
         scene: SceneOptions {
@@ -711,8 +714,66 @@ impl Viewer {
         }
     }
 
+    /// MPJPE of every layer against the reference, at this frame and over the clip: first in
+    /// the side panel, so it stays in view however many layers are loaded.
+    fn metrics(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Metrics");
+        if self.pr.layers.len() > 1 {
+            let names: Vec<String> = self.pr.layers.iter().map(|l| l.name.clone()).collect();
+            egui::ComboBox::from_label("reference")
+                .selected_text(names.get(self.reference).cloned().unwrap_or_default())
+                .show_ui(ui, |ui| {
+                    for (i, n) in names.iter().enumerate() {
+                        ui.selectable_value(&mut self.reference, i, n);
+                    }
+                });
+            egui::Grid::new("mpjpe").striped(true).show(ui, |ui| {
+                ui.label("layer");
+                ui.label("MPJPE (mm) this frame");
+                ui.label("clip");
+                ui.end_row();
+                for (i, name) in names.iter().enumerate() {
+                    if i == self.reference {
+                        continue;
+                    }
+                    let m = data::layer_mpjpe(&self.pr, i, self.reference, self.frame);
+                    ui.label(name);
+                    ui.label(if m.is_empty() {
+                        "—".to_string()
+                    } else {
+                        m.iter()
+                            .map(|(k, e)| format!("{} {:.1}", k.name(), e * 1000.0))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    });
+                    let clip: Vec<String> = m
+                        .iter()
+                        .filter_map(|(k, _)| {
+                            let key = (i, self.reference, *k, self.pr.layers.len());
+                            let (pr, r) = (&self.pr, self.reference);
+                            self.clip_mpjpe
+                                .entry(key)
+                                .or_insert_with(|| data::clip_mpjpe(pr, i, r, *k))
+                                .map(|e| format!("{} {:.1}", k.name(), e * 1000.0))
+                        })
+                        .collect();
+                    ui.label(if clip.is_empty() {
+                        "—".to_string()
+                    } else {
+                        clip.join(", ")
+                    });
+                    ui.end_row();
+                }
+            });
+        } else {
+            ui.label("load two layers to compare (MPJPE to a reference)");
+        }
+        ui.separator();
+    }
+
     fn side_panel(&mut self, ui: &mut egui::Ui) {
         egui::ScrollArea::vertical().show(ui, |ui| {
+            self.metrics(ui);
             if let Some((root, ids)) = self.pr.dataset.clone() {
                 let current = self
                     .pr
@@ -734,6 +795,7 @@ impl Viewer {
                     match data::load(&[root], &lo) {
                         Ok(p) => {
                             self.pr = p;
+                            self.clip_mpjpe.clear();
                             self.frame = 0;
                             self.selection = (0, self.pr.frames.saturating_sub(1));
                         }
@@ -834,41 +896,6 @@ impl Viewer {
                     }
                 });
             self.scene.trail = self.trail.map(|(k, j)| (k, j, 90));
-            ui.separator();
-            ui.heading("Metrics");
-            if self.pr.layers.len() > 1 {
-                let names: Vec<String> = self.pr.layers.iter().map(|l| l.name.clone()).collect();
-                egui::ComboBox::from_label("reference")
-                    .selected_text(names.get(self.reference).cloned().unwrap_or_default())
-                    .show_ui(ui, |ui| {
-                        for (i, n) in names.iter().enumerate() {
-                            ui.selectable_value(&mut self.reference, i, n);
-                        }
-                    });
-                egui::Grid::new("mpjpe").striped(true).show(ui, |ui| {
-                    ui.label("layer");
-                    ui.label("MPJPE (mm) this frame");
-                    ui.end_row();
-                    for (i, name) in names.iter().enumerate() {
-                        if i == self.reference {
-                            continue;
-                        }
-                        let m = data::layer_mpjpe(&self.pr, i, self.reference, self.frame);
-                        ui.label(name);
-                        ui.label(if m.is_empty() {
-                            "—".to_string()
-                        } else {
-                            m.iter()
-                                .map(|(k, e)| format!("{} {:.1}", k.name(), e * 1000.0))
-                                .collect::<Vec<_>>()
-                                .join(", ")
-                        });
-                        ui.end_row();
-                    }
-                });
-            } else {
-                ui.label("load two layers to compare (MPJPE to a reference)");
-            }
             if !self.pr.notes.is_empty() {
                 ui.separator();
                 ui.heading("Notes");
@@ -1012,7 +1039,12 @@ impl eframe::App for Viewer {
                     _ => {
                         if self.split {
                             for &l in &visible {
-                                tiles.push((vec![l], None, self.pr.layers[l].name.clone()));
+                                let title = format!(
+                                    "{}{}",
+                                    self.pr.layers[l].name,
+                                    crate::figure::mpjpe_note(&self.pr, &[l], self.frame)
+                                );
+                                tiles.push((vec![l], None, title));
                             }
                         } else {
                             let t = visible

@@ -441,7 +441,7 @@ pub const GHOST_ALPHA: f32 = 0.45;
 
 /// For a tile of one generated layer beside a loaded ground truth: its dog's MPJPE against
 /// the ground truth at this frame and over the clip, e.g. `  dog MPJPE vs gt 412 mm (clip 380)`.
-fn mpjpe_note(pr: &Project, layers: &[usize], f: usize) -> String {
+pub fn mpjpe_note(pr: &Project, layers: &[usize], f: usize) -> String {
     let (Some(gt), [l]) = (crate::data::gt_layer(pr), layers) else {
         return String::new();
     };
