@@ -19,6 +19,14 @@ fn json(path: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
+fn u64s(v: &Value) -> Vec<u64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_u64().unwrap())
+        .collect()
+}
+
 fn png_size(path: &Path) -> (u32, u32) {
     let img = image::open(path).unwrap();
     (img.width(), img.height())
@@ -133,12 +141,7 @@ fn stats_of_a_synthetic_dataset_match_its_files() {
             .collect();
         let (rows, d) = detected(&files, "dog", 20);
         assert_eq!(v["frames"].as_u64().unwrap(), rows, "{cam}");
-        let got: Vec<u64> = v["detected"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_u64().unwrap())
-            .collect();
+        let got = u64s(&v["detected"]);
         assert_eq!(got, d, "{cam}");
         // every detection was tested against the session's human mask
         let tested = v["mask_tested"].as_u64().unwrap();
@@ -211,12 +214,7 @@ fn stats_of_the_real_pose2sim_capture() {
     for (cam, v) in cams {
         let (rows, d) = detected(&[s.join(format!("keypoints2d/{cam}.npz"))], "body", 24);
         assert_eq!(v["frames"].as_u64().unwrap(), rows);
-        let got: Vec<u64> = v["detected"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_u64().unwrap())
-            .collect();
+        let got = u64s(&v["detected"]);
         assert_eq!(got, d, "{cam}");
         // a person seen in every frame: the pelvis (mid-hip) detected in nearly all of them
         assert!(
