@@ -452,12 +452,27 @@ impl Viewer {
                     .is_some_and(|l| l.name.starts_with("gen"))
             })
             .count();
+        // a tile without a human (a generated dog alone, split view) draws the first loaded
+        // human beside it: the interaction is judged with the human it answers
+        let has_human = |i: usize| {
+            self.pr.layers.get(i).is_some_and(|l| {
+                l.parts
+                    .iter()
+                    .any(|p| matches!(p.kind, SkelKind::Body | SkelKind::Hands))
+            })
+        };
+        let context_human = if layers.iter().any(|&i| has_human(i)) {
+            None
+        } else {
+            (0..self.pr.layers.len()).find(|&i| has_human(i))
+        };
         let sopts = scene::SceneOptions {
             ghost: if gens >= 2 {
                 crate::figure::GHOST_ALPHA
             } else {
                 self.scene.ghost
             },
+            context_human,
             ..self.scene.clone()
         };
         let list = scene::build(
@@ -1060,8 +1075,21 @@ impl eframe::App for Viewer {
                     tiles.push((Vec::new(), None, "no visible layer".into()));
                 }
                 let n = tiles.len();
-                let cols = if self.view == ViewMode::CaptureGrid {
-                    (n as f32).sqrt().ceil() as usize
+                // a grid, not a row of slivers: as many columns as keep the tiles closest to
+                // the view's own aspect
+                let aspect = full.width() / full.height().max(1.0);
+                let cols = if self.view == ViewMode::CaptureGrid || (self.split && n > 2) {
+                    (1..=n)
+                        .min_by(|&a, &b| {
+                            let score = |c: usize| {
+                                let r = n.div_ceil(c) as f32;
+                                let tile = (full.width() / c as f32) / (full.height() / r);
+                                // tiles as wide as the view is (in ratio), few empty cells
+                                (tile / aspect).ln().abs() + 0.1 * (c * n.div_ceil(c) - n) as f32
+                            };
+                            score(a).total_cmp(&score(b))
+                        })
+                        .unwrap_or(n)
                 } else {
                     n
                 };
