@@ -240,3 +240,65 @@ def test_reports_are_strict_json() -> None:
     rep = {"per_word": {"shake": {"n": 1, "fidelity": float("nan")}}, "ci": [0.1, float("inf")]}
     out = json.loads(json.dumps(strict_json(rep), allow_nan=False))
     assert out == {"per_word": {"shake": {"n": 1, "fidelity": None}}, "ci": [0.1, None]}
+
+
+def test_per_session_events_for_the_timeline():
+    """``per_session``: the scored events of each session in time order with what the viewer
+    draws (gt and per-sample outcome), from a report's rows."""
+    rep = {
+        "rows": [
+            {
+                "session": "s2",
+                "track": "s2",
+                "word": "sit",
+                "modality": "voice",
+                "start": 9.0,
+                "end": 9.5,
+                "complied": True,
+                "gt": 1.0,
+                "gt_dominant": "sit",
+                "gen": [1.0, 0.0],
+                "gen_dominant": ["sit", "stand"],
+            },
+            {
+                "session": "s1",
+                "track": "s1",
+                "word": "come",
+                "modality": "both",
+                "start": 4.0,
+                "end": 4.6,
+                "complied": True,
+                "gt": 1.0,
+                "gt_dominant": "walk",
+                "gen": [0.0, 0.0],
+                "gen_dominant": ["stand", "stand"],
+            },
+            {
+                "session": "s2",
+                "track": "s2",
+                "word": "down",
+                "modality": "gesture",
+                "start": 2.0,
+                "end": 2.4,
+                "complied": False,
+                "gt": 0.0,
+                "gt_dominant": "stand",
+                "gen": [0.0, 1.0],
+                "gen_dominant": ["stand", "down"],
+            },
+        ]
+    }
+    ps = R.per_session(rep)
+    assert sorted(ps) == ["s1", "s2"]
+    assert [e["word"] for e in ps["s2"]] == ["down", "sit"]
+    assert ps["s2"][1] == {
+        "word": "sit",
+        "start": 9.0,
+        "end": 9.5,
+        "modality": "voice",
+        "gt": 1.0,
+        "gen": [1.0, 0.0],
+        "gt_dominant": "sit",
+        "gen_dominant": ["sit", "stand"],
+    }
+    assert R.per_session({"rows": []}) == {}

@@ -711,6 +711,38 @@ impl Viewer {
                 Color32::WHITE,
             );
         }
+        // under each scored command: did the ground truth (white) and each generated sample
+        // (its layer colour) carry it out? filled = yes, outlined = no
+        if let Some(sess) = self.pr.session.as_ref() {
+            for r in &sess.reactions {
+                for e in &r.events {
+                    let x = x_of(e.start) + 1.0;
+                    let mut y = rect.top() + 18.0;
+                    let mut cell = |col: Color32, done: bool| {
+                        let c = Rect::from_min_size(Pos2::new(x, y), Vec2::splat(6.0));
+                        if done {
+                            p.rect_filled(c, 1.0, col);
+                        } else {
+                            p.rect_stroke(c, 1.0, Stroke::new(1.0, col), egui::StrokeKind::Inside);
+                        }
+                        y += 8.0;
+                    };
+                    cell(Color32::WHITE, e.gt > 0.5);
+                    for (i, g) in e.gen.iter().enumerate() {
+                        let names = [format!("gen:{}#{i}", r.name), format!("gen:{}", r.name)];
+                        let col = self
+                            .pr
+                            .layers
+                            .iter()
+                            .find(|l| names.contains(&l.name))
+                            .map_or(Color32::GRAY, |l| {
+                                Color32::from_rgb(l.color[0], l.color[1], l.color[2])
+                            });
+                        cell(col, *g > 0.5);
+                    }
+                }
+            }
+        }
         let xp = x_of(self.frame as f64 / fps);
         p.line_segment(
             [Pos2::new(xp, rect.top()), Pos2::new(xp, rect.bottom())],

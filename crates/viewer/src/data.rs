@@ -215,6 +215,49 @@ pub struct Mark {
     pub end: f64,
 }
 
+/// One scored command of a session (`generated/<name>_reaction.json` `events`).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+pub struct ReactionEvent {
+    pub word: String,
+    /// Command start and end (s).
+    pub start: f64,
+    pub end: f64,
+    /// The ground-truth dog carried it out (1) or not (0).
+    pub gt: f64,
+    /// Per generated sample: carried out (1) or not (0).
+    #[serde(default)]
+    pub gen: Vec<f64>,
+}
+
+/// The reaction of one generated file's samples to the session's commands.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+pub struct Reactions {
+    /// The generated file's stem (`ipmg`): its samples are the layers `gen:<name>#<i>`.
+    pub name: String,
+    pub events: Vec<ReactionEvent>,
+}
+
+/// Reads `generated/<stem>_reaction.json` beside a generated file, when present; a file that
+/// does not parse is a note, not an error.
+fn read_reactions(npz: &Path, notes: &mut Vec<String>) -> Option<Reactions> {
+    let stem = npz.file_stem()?.to_string_lossy().to_string();
+    let p = npz.with_file_name(format!("{stem}_reaction.json"));
+    let text = std::fs::read_to_string(&p).ok()?;
+    match serde_json::from_str::<Reactions>(&text) {
+        Ok(mut r) => {
+            r.name = stem;
+            Some(r)
+        }
+        Err(e) => {
+            notes.push(format!(
+                "{}: not a reaction file ({e}); rerun `ipmg eval reaction --sessions`",
+                p.display()
+            ));
+            None
+        }
+    }
+}
+
 /// Everything of the session a layer came from that is not a layer itself.
 #[derive(Debug)]
 pub struct SessionContext {
@@ -228,6 +271,9 @@ pub struct SessionContext {
     pub waveform: Option<Waveform>,
     /// Command words as marks.
     pub marks: Vec<Mark>,
+    /// `generated/<name>_reaction.json` of each generated file (`ipmg eval reaction
+    /// --sessions`): did each sample carry out each command.
+    pub reactions: Vec<Reactions>,
     detections: HashMap<String, Option<Detections>>,
     masks: HashMap<String, Option<MaskSeq>>,
 }
@@ -594,9 +640,13 @@ fn load_session(root: &Path, notes: &mut Vec<String>) -> Result<(SessionContext,
     }
     // Generated samples.
     // a bad auto-discovered file is skipped with a note, never fatal for the session
+    let mut reactions = Vec::new();
     for f in sorted_files(&sp.generated_dir(), "npz") {
         match load_generated(&f, Some(fps)) {
-            Ok(l) => layers.extend(l),
+            Ok(l) => {
+                layers.extend(l);
+                reactions.extend(read_reactions(&f, notes));
+            }
             Err(e) => notes.push(format!("skipped a generated layer: {e}")),
         }
     }
@@ -618,6 +668,7 @@ fn load_session(root: &Path, notes: &mut Vec<String>) -> Result<(SessionContext,
             calibration,
             waveform,
             marks,
+            reactions,
             detections: HashMap::new(),
             masks: HashMap::new(),
         },

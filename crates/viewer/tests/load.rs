@@ -447,3 +447,41 @@ fn ghosted_generated_layers_in_an_overlay() {
         "{a_gen:?}"
     );
 }
+
+/// `generated/<name>_reaction.json` (`ipmg eval reaction --sessions`) comes with the session:
+/// per command, whether the ground truth and each sample carried it out (drawn under the
+/// timeline's command marks); a broken file is a note.
+#[test]
+fn reaction_files_load_with_the_session() {
+    let tmp = tempfile::tempdir().unwrap();
+    copy_dir(&fixture(), tmp.path());
+    write_generated(tmp.path(), 2, 80, 10.0);
+    std::fs::write(
+        tmp.path().join("generated/ipmg_reaction.json"),
+        r#"{"name": "ipmg", "classifier_val_accuracy": 0.96, "events": [
+            {"word": "sit", "start": 2.5, "end": 3.0, "modality": "voice", "gt": 1.0,
+             "gen": [1.0, 0.0], "gt_dominant": "sit", "gen_dominant": ["sit", "stand"]}]}"#,
+    )
+    .unwrap();
+    let pr = data::load(&[tmp.path().to_path_buf()], &LoadOptions::default()).unwrap();
+    let r = &pr.session.as_ref().unwrap().reactions;
+    assert_eq!(r.len(), 1);
+    assert_eq!(r[0].name, "ipmg");
+    assert_eq!(r[0].events.len(), 1);
+    let e = &r[0].events[0];
+    assert_eq!(
+        (e.word.as_str(), e.start, e.end, e.gt),
+        ("sit", 2.5, 3.0, 1.0)
+    );
+    assert_eq!(e.gen, vec![1.0, 0.0]);
+    std::fs::write(tmp.path().join("generated/ipmg_reaction.json"), "{ nope").unwrap();
+    let pr = data::load(&[tmp.path().to_path_buf()], &LoadOptions::default()).unwrap();
+    assert!(pr.session.as_ref().unwrap().reactions.is_empty());
+    assert!(
+        pr.notes
+            .iter()
+            .any(|n| n.contains("ipmg_reaction.json") && n.contains("not a reaction file")),
+        "{:?}",
+        pr.notes
+    );
+}

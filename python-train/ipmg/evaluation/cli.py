@@ -257,6 +257,20 @@ def _reaction(a: argparse.Namespace) -> int:
     if out:
         write_json(out / "reaction.json", rep)
         write_text(out / "reaction.md", md)
+    if a.sessions:
+        # per session, beside the generated file: the viewer's timeline reads it
+        ds = load_dataset(a.data)
+        for sid, events in R.per_session(rep).items():
+            path = ds.session(sid).root / "generated" / f"{a.name}_reaction.json"
+            write_json(
+                path,
+                {
+                    "name": a.name,
+                    "classifier_val_accuracy": rep["classifier"].get("val_accuracy"),
+                    "events": events,
+                },
+            )
+            print(f"wrote {path}", file=sys.stderr)
     return 0
 
 

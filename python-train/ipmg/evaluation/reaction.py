@@ -429,6 +429,7 @@ def score_tracks(clf: BehaviourClassifier, tracks: list[Track]) -> dict[str, Any
                 "word": e.word,
                 "modality": e.modality,
                 "start": e.start,
+                "end": e.end,
                 "complied": e.complied,
                 "gt": float(g),
                 "gt_dominant": BEHAVIOURS[dominant(gt_lab[ti], e.start, e.end)],
@@ -494,6 +495,33 @@ def score_tracks(clf: BehaviourClassifier, tracks: list[Track]) -> dict[str, Any
         report["agreement_ci95"] = _ci95([float(a) for a in agree])
     report["rows"] = rows
     return report
+
+
+def per_session(report: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:
+    """The report's scored events grouped by session, in time order, each ``word``, ``start``,
+    ``end`` (s), ``modality``, ``gt`` (the ground-truth dog carried it out: 0/1), ``gen`` (per
+    sample 0/1) and the dominant behaviours: what ``ipet view`` draws under each command mark
+    (``<session>/generated/<name>_reaction.json``, docs/FORMATS.md)."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for r in report.get("rows", []):
+        ev = {
+            k: r[k]
+            for k in (
+                "word",
+                "start",
+                "end",
+                "modality",
+                "gt",
+                "gen",
+                "gt_dominant",
+                "gen_dominant",
+            )
+            if k in r
+        }
+        out.setdefault(r["session"], []).append(ev)
+    for evs in out.values():
+        evs.sort(key=lambda e: e["start"])
+    return out
 
 
 def _ci95(x: list[float]) -> float:
