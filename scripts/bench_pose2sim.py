@@ -200,6 +200,11 @@ def main() -> None:
         "--folder", default="pose-associated", choices=["pose-associated", "pose"]
     )
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument(
+        "--stages",
+        default=None,
+        help="ipet triangulate --stages (default: its default)",
+    )
     a = ap.parse_args()
     work = a.out or Path(tempfile.mkdtemp(prefix="bench-pose2sim-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -221,7 +226,8 @@ def main() -> None:
         "--keypoints", "body25b", "--skeleton", str(skel), "--fps", "60", *pairs)  # fmt: skip
     t1 = time.perf_counter()
     tri = subprocess.run(
-        [a.ipet, "triangulate", str(session), "--skeleton", str(skel)],
+        [a.ipet, "triangulate", str(session), "--skeleton", str(skel),
+         *(["--stages", a.stages] if a.stages else [])],
         check=True, capture_output=True, text=True,
     )  # fmt: skip
     t2 = time.perf_counter()
