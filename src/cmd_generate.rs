@@ -120,7 +120,9 @@ pub fn default_models(env: Option<PathBuf>) -> Vec<PathBuf> {
     out
 }
 
-pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
+pub fn run(a: GenerateArgs, quiet: bool, verbose: u8, threads: Option<usize>) -> Result<()> {
+    let t_start = std::time::Instant::now();
+    let mut phases = Phases::default();
     if a.samples == 0 {
         bail!("--samples must be at least 1");
     }
@@ -190,6 +192,7 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
                 .unwrap_or(man.sampling.map_or(1.0, |s| s.guidance)),
         },
     };
+    phases.mark("read inputs", t_start);
     let bar = crate::progress::bar(quiet, 0, "generate {bar:30} window {pos}/{len} {elapsed}");
     let t0 = std::time::Instant::now();
     let threads = threads.unwrap_or(0);
@@ -203,7 +206,11 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
                     cuda: a.cuda,
                 },
             )?;
-            run_on(&mut b, &man, &motion, audio.as_deref(), &opts, &bar)?
+            phases.mark("open models", t0);
+            let t = std::time::Instant::now();
+            let g = run_on(&mut b, &man, &motion, audio.as_deref(), &opts, &bar)?;
+            phases.mark("sample and decode", t);
+            g
         }
         BackendKind::Tch => run_tch(
             &model,
@@ -217,6 +224,7 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
         )?,
     };
     bar.finish_and_clear();
+    let t_post = std::time::Instant::now();
     let size_line = match &target {
         Some(t) => {
             let r = dog_size::rescale_generation(&mut g, &t.lengths);
@@ -270,7 +278,10 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
         target,
         penetration: Some(pen),
     };
+    phases.mark("rescale and push-out", t_post);
+    let t_write = std::time::Instant::now();
     ipmg_infer::output::write_npz_with(&out, &g, &post)?;
+    phases.mark("write", t_write);
     if let Some(glb) = &a.glb {
         write_glb(glb, &g, quiet)?;
     }
@@ -290,7 +301,29 @@ pub fn run(a: GenerateArgs, quiet: bool, threads: Option<usize>) -> Result<()> {
         println!("{pen_line}");
         println!("{}", man.reaction_line());
     }
+    if verbose > 0 && !quiet {
+        eprintln!("{}", phases.line(t_start));
+    }
     Ok(())
+}
+
+/// Wall-clock seconds of each phase of one run, for `-v`.
+#[derive(Debug, Default)]
+struct Phases(Vec<(&'static str, f64)>);
+
+impl Phases {
+    fn mark(&mut self, name: &'static str, since: std::time::Instant) {
+        self.0.push((name, since.elapsed().as_secs_f64()));
+    }
+
+    fn line(&self, start: std::time::Instant) -> String {
+        let parts: Vec<String> = self.0.iter().map(|(n, s)| format!("{n} {s:.3}")).collect();
+        format!(
+            "timings (s): {}; total {:.3}",
+            parts.join(", "),
+            start.elapsed().as_secs_f64()
+        )
+    }
 }
 
 /// The generation on an opened backend, reporting windows on `bar`.

@@ -180,7 +180,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Import(a) => cmd_import::run(a, cli.quiet),
         Cmd::Calibrate(c) => cmd_calibrate::run(c, cli.quiet),
         Cmd::Fit(a) => cmd_fit::run(a, cli.quiet),
-        Cmd::Generate(a) => cmd_generate::run(a, cli.quiet, cli.threads),
+        Cmd::Generate(a) => cmd_generate::run(a, cli.quiet, cli.verbose, cli.threads),
         Cmd::View(a) => cmd_view::run(a, cli.quiet),
         Cmd::Render(a) => cmd_render::run(a, cli.quiet),
     }

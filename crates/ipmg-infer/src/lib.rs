@@ -27,6 +27,7 @@ pub mod hand_ik;
 pub mod human;
 pub mod manifest;
 pub mod ort_backend;
+pub mod ort_cache;
 pub mod output;
 pub mod pipeline;
 pub mod runtime;

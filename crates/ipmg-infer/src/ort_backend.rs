@@ -5,11 +5,13 @@
 use crate::backend::{check_role, single_output, ArrF, ArrI, Backend, Logits};
 use crate::error::{GenError, Result};
 use crate::manifest::{Manifest, Model, ModelSpec, Role};
+use crate::ort_cache;
+use ort::session::builder::{GraphOptimizationLevel, SessionBuilder};
 use ort::session::{Session, SessionInputValue};
 use ort::value::{DynValue, Tensor, TensorElementType};
 use std::borrow::Cow;
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Session options.
@@ -24,6 +26,11 @@ pub struct OrtOptions {
 /// The bundle's ONNX sessions.
 pub struct OrtBackend {
     sessions: BTreeMap<Model, Session>,
+    /// Verified models opened on first use (the context encoders).
+    lazy: Vec<Model>,
+    bundle: PathBuf,
+    man: Manifest,
+    opts: OrtOptions,
     audio: bool,
 }
 
@@ -98,9 +105,119 @@ fn check_signature(path: &Path, name: Model, s: &Session, spec: &ModelSpec) -> R
     Ok(())
 }
 
+/// How sessions are built: the runtime, threads, CUDA and the optimised-graph cache.
+struct Opener<'a> {
+    env: &'static ort::environment::Environment,
+    opts: OrtOptions,
+    cache: Option<PathBuf>,
+    bundle: &'a Path,
+    man: &'a Manifest,
+}
+
+impl Opener<'_> {
+    fn builder(&self, path: &Path) -> Result<SessionBuilder> {
+        let err = |e: ort::Error<SessionBuilder>| GenError::bundle(path, e.to_string());
+        // no spin-waiting of idle worker threads: on shared or oversubscribed cores it
+        // costs far more than it saves
+        let mut b = Session::builder(self.env)
+            .map_err(|e| GenError::bundle(path, e.to_string()))?
+            .with_intra_op_spinning(false)
+            .map_err(err)?;
+        if self.opts.threads > 0 {
+            b = b
+                .with_intra_threads(self.opts.threads)
+                .map_err(err)?
+                .with_inter_threads(1)
+                .map_err(err)?;
+        }
+        if self.opts.cuda {
+            b = b
+                .with_execution_providers([ort::ep::CUDA::default().build().error_on_failure()])
+                .map_err(|e| {
+                    GenError::Runtime(format!(
+                        "CUDA execution provider unavailable ({e}); this ONNX Runtime has no CUDA: install onnxruntime-gpu and point ORT_DYLIB_PATH at it, or drop --cuda"
+                    ))
+                })?;
+        }
+        Ok(b)
+    }
+
+    /// The cached optimised graph, when it loads and still has the manifest's signature.
+    fn load_cached(&self, entry: &Path, name: Model, spec: &ModelSpec) -> Option<Session> {
+        let bytes = std::fs::read(entry).ok()?;
+        let mut b = self
+            .builder(entry)
+            .ok()?
+            .with_optimization_level(GraphOptimizationLevel::Disable)
+            .ok()?;
+        let s = b.commit_from_memory(&bytes).ok()?;
+        check_signature(entry, name, &s, spec).ok()?;
+        Some(s)
+    }
+
+    /// Optimises `bytes` and writes the optimised graph to `entry` (temp file, then rename).
+    fn optimise_and_cache(&self, path: &Path, bytes: &[u8], entry: &Path) -> Option<Session> {
+        let dir = entry.parent()?;
+        std::fs::create_dir_all(dir).ok()?;
+        let tmp = ort_cache::temp_for(entry);
+        let s = self
+            .builder(path)
+            .ok()?
+            .with_optimization_level(GraphOptimizationLevel::All)
+            .ok()?
+            .with_optimized_model_path(&tmp)
+            .ok()?
+            .commit_from_memory(bytes);
+        let ok = s.is_ok() && std::fs::rename(&tmp, entry).is_ok();
+        if !ok {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        s.ok()
+    }
+
+    /// Opens one model: from the cache, else optimised (and cached), signature checked.
+    fn open(&self, name: Model) -> Result<Session> {
+        let path = self.man.onnx_path(self.bundle, name);
+        let spec = self.man.model(name).ok_or_else(|| {
+            GenError::bundle(
+                self.bundle.join("manifest.json"),
+                format!("models.{name} is missing"),
+            )
+        })?;
+        let entry = match (&self.cache, self.opts.cuda) {
+            (Some(dir), false) => path
+                .file_name()
+                .and_then(|f| self.man.files.get(f.to_string_lossy().as_ref()))
+                .and_then(|sha| ort_cache::entry(dir, sha)),
+            _ => None,
+        };
+        if let Some(e) = &entry {
+            if let Some(s) = self.load_cached(e, name, spec) {
+                return Ok(s);
+            }
+        }
+        let bytes = std::fs::read(&path).map_err(|e| {
+            GenError::bundle(
+                &path,
+                format!("cannot read ({e}); the bundle is incomplete, re-export it"),
+            )
+        })?;
+        let cached = entry.and_then(|e| self.optimise_and_cache(&path, &bytes, &e));
+        let s = match cached {
+            Some(s) => s,
+            None => self.builder(&path)?.commit_from_memory(&bytes).map_err(|e| {
+                GenError::bundle(&path, format!("not a loadable ONNX model ({e}); the file is corrupt, re-export the bundle"))
+            })?,
+        };
+        check_signature(&path, name, &s, spec)?;
+        Ok(s)
+    }
+}
+
 impl OrtBackend {
-    /// Opens the models the loop needs (and the context encoders when present) and checks
-    /// their signatures against the manifest.
+    /// Opens the models the loop needs, in parallel, and checks their signatures against the
+    /// manifest; the context encoders (used from a second window on) are verified now and
+    /// opened on first use. Optimised graphs are cached ([`ort_cache`]).
     pub fn open(bundle: &Path, man: &Manifest, opts: OrtOptions) -> Result<OrtBackend> {
         let files: Vec<String> = man
             .models_to_open()
@@ -113,53 +230,85 @@ impl OrtBackend {
             .collect();
         crate::verify::verify_files(bundle, man, &files)?;
         let env = crate::runtime::environment()?;
+        let cache = crate::runtime::locate_library()
+            .ok()
+            .and_then(|l| ort_cache::folder(&l));
+        let opener = Opener {
+            env,
+            opts,
+            cache,
+            bundle,
+            man,
+        };
+        let eager = man.required_models();
+        // building a session is mostly single-threaded graph work: one thread per model, as
+        // many at a time as the cores allow
+        let par = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .min(if opts.threads > 0 {
+                opts.threads
+            } else {
+                usize::MAX
+            })
+            .max(1);
         let mut sessions = BTreeMap::new();
-        for name in man.models_to_open() {
-            let path = man.onnx_path(bundle, name);
-            let spec = man.model(name).ok_or_else(|| {
-                GenError::bundle(
-                    bundle.join("manifest.json"),
-                    format!("models.{name} is missing"),
-                )
-            })?;
-            let bytes = std::fs::read(&path).map_err(|e| {
-                GenError::bundle(
-                    &path,
-                    format!("cannot read ({e}); the bundle is incomplete, re-export it"),
-                )
-            })?;
-            // no spin-waiting of idle worker threads: on shared or oversubscribed cores it
-            // costs far more than it saves
-            let mut b = Session::builder(env)
-                .map_err(|e| GenError::bundle(&path, e.to_string()))?
-                .with_intra_op_spinning(false)
-                .map_err(|e| GenError::bundle(&path, e.to_string()))?;
-            if opts.threads > 0 {
-                b = b
-                    .with_intra_threads(opts.threads)
-                    .map_err(|e| GenError::bundle(&path, e.to_string()))?
-                    .with_inter_threads(1)
-                    .map_err(|e| GenError::bundle(&path, e.to_string()))?;
+        for chunk in eager.chunks(par) {
+            let opened: Vec<(Model, Result<Session>)> = std::thread::scope(|sc| {
+                let hs: Vec<_> = chunk
+                    .iter()
+                    .map(|&m| {
+                        let o = &opener;
+                        (m, sc.spawn(move || o.open(m)))
+                    })
+                    .collect();
+                hs.into_iter()
+                    .map(|(m, h)| {
+                        let r = h.join().unwrap_or_else(|_| {
+                            Err(GenError::infer(m.as_str(), "opening the model panicked"))
+                        });
+                        (m, r)
+                    })
+                    .collect()
+            });
+            for (m, r) in opened {
+                sessions.insert(m, r?);
             }
-            if opts.cuda {
-                b = b
-                    .with_execution_providers([ort::ep::CUDA::default().build().error_on_failure()])
-                    .map_err(|e| {
-                        GenError::Runtime(format!(
-                            "CUDA execution provider unavailable ({e}); this ONNX Runtime has no CUDA: install onnxruntime-gpu and point ORT_DYLIB_PATH at it, or drop --cuda"
-                        ))
-                    })?;
-            }
-            let s = b.commit_from_memory(&bytes).map_err(|e| {
-                GenError::bundle(&path, format!("not a loadable ONNX model ({e}); the file is corrupt, re-export the bundle"))
-            })?;
-            check_signature(&path, name, &s, spec)?;
-            sessions.insert(name, s);
         }
+        let lazy = man
+            .models_to_open()
+            .into_iter()
+            .filter(|m| !sessions.contains_key(m))
+            .collect();
         Ok(OrtBackend {
             sessions,
+            lazy,
+            bundle: bundle.to_path_buf(),
+            man: man.clone(),
+            opts,
             audio: man.audio.enabled,
         })
+    }
+
+    /// The session of `m`, opened now if it is one of the lazily opened models.
+    fn session(&mut self, m: Model) -> Result<&mut Session> {
+        if !self.sessions.contains_key(&m) && self.lazy.contains(&m) {
+            let env = crate::runtime::environment()?;
+            let cache = crate::runtime::locate_library()
+                .ok()
+                .and_then(|l| ort_cache::folder(&l));
+            let s = Opener {
+                env,
+                opts: self.opts,
+                cache,
+                bundle: &self.bundle,
+                man: &self.man,
+            }
+            .open(m)?;
+            self.sessions.insert(m, s);
+        }
+        self.sessions
+            .get_mut(&m)
+            .ok_or_else(|| GenError::infer(m.as_str(), "model not in the bundle"))
     }
 
     /// Runs `m` on `inputs`, bound in order to the input names `m` has in a bundle with
@@ -178,10 +327,7 @@ impl OrtBackend {
                 format!("{} inputs given, {} needed", inputs.len(), keys.len()),
             ));
         }
-        let s = self
-            .sessions
-            .get_mut(&m)
-            .ok_or_else(|| GenError::infer(name, "model not in the bundle"))?;
+        let s = self.session(m)?;
         let inputs: Vec<(Cow<'_, str>, SessionInputValue<'_>)> =
             keys.iter().map(|k| Cow::Borrowed(*k)).zip(inputs).collect();
         let out = s.run(inputs).map_err(|e| GenError::infer(name, e))?;
