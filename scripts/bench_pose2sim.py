@@ -205,6 +205,11 @@ def main() -> None:
         default=None,
         help="ipet triangulate --stages (default: its default)",
     )
+    ap.add_argument(
+        "--args",
+        default="",
+        help="more ipet triangulate arguments, one string (e.g. '--threshold 30')",
+    )
     a = ap.parse_args()
     work = a.out or Path(tempfile.mkdtemp(prefix="bench-pose2sim-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -227,7 +232,7 @@ def main() -> None:
     t1 = time.perf_counter()
     tri = subprocess.run(
         [a.ipet, "triangulate", str(session), "--skeleton", str(skel),
-         *(["--stages", a.stages] if a.stages else [])],
+         *(["--stages", a.stages] if a.stages else []), *a.args.split()],
         check=True, capture_output=True, text=True,
     )  # fmt: skip
     t2 = time.perf_counter()

@@ -114,7 +114,21 @@ struct Opener<'a> {
     man: &'a Manifest,
 }
 
-impl Opener<'_> {
+impl<'a> Opener<'a> {
+    fn new(bundle: &'a Path, man: &'a Manifest, opts: OrtOptions) -> Result<Opener<'a>> {
+        let env = crate::runtime::environment()?;
+        let cache = crate::runtime::locate_library()
+            .ok()
+            .and_then(|l| ort_cache::folder(&l));
+        Ok(Opener {
+            env,
+            opts,
+            cache,
+            bundle,
+            man,
+        })
+    }
+
     fn builder(&self, path: &Path) -> Result<SessionBuilder> {
         let err = |e: ort::Error<SessionBuilder>| GenError::bundle(path, e.to_string());
         // no spin-waiting of idle worker threads: on shared or oversubscribed cores it
@@ -229,17 +243,7 @@ impl OrtBackend {
             })
             .collect();
         crate::verify::verify_files(bundle, man, &files)?;
-        let env = crate::runtime::environment()?;
-        let cache = crate::runtime::locate_library()
-            .ok()
-            .and_then(|l| ort_cache::folder(&l));
-        let opener = Opener {
-            env,
-            opts,
-            cache,
-            bundle,
-            man,
-        };
+        let opener = Opener::new(bundle, man, opts)?;
         let eager = man.required_models();
         // building a session is mostly single-threaded graph work: one thread per model, as
         // many at a time as the cores allow
@@ -292,18 +296,7 @@ impl OrtBackend {
     /// The session of `m`, opened now if it is one of the lazily opened models.
     fn session(&mut self, m: Model) -> Result<&mut Session> {
         if !self.sessions.contains_key(&m) && self.lazy.contains(&m) {
-            let env = crate::runtime::environment()?;
-            let cache = crate::runtime::locate_library()
-                .ok()
-                .and_then(|l| ort_cache::folder(&l));
-            let s = Opener {
-                env,
-                opts: self.opts,
-                cache,
-                bundle: &self.bundle,
-                man: &self.man,
-            }
-            .open(m)?;
+            let s = Opener::new(&self.bundle, &self.man, self.opts)?.open(m)?;
             self.sessions.insert(m, s);
         }
         self.sessions

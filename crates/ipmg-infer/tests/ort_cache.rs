@@ -24,6 +24,14 @@ fn cached_graphs(cache: &Path) -> Vec<PathBuf> {
     out
 }
 
+fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn cached_optimised_graphs_generate_the_same_motion() {
     let tmp = tempfile::tempdir().unwrap();
@@ -71,12 +79,7 @@ fn cached_optimised_graphs_generate_the_same_motion() {
     let second = run();
     assert_eq!(first.tokens, second.tokens);
     assert_eq!(first.translation_tokens, second.translation_tokens);
-    let diff = first
-        .keypoints
-        .iter()
-        .zip(&second.keypoints)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
+    let diff = max_diff(&first.keypoints, &second.keypoints);
     assert!(diff < 1e-9, "keypoints differ by {diff} m");
 
     // a damaged cached graph is not used: it is optimised again and rewritten
@@ -90,12 +93,7 @@ fn cached_optimised_graphs_generate_the_same_motion() {
     let plain = run();
     std::env::remove_var("IPET_NO_ORT_CACHE");
     assert_eq!(first.tokens, plain.tokens);
-    let diff = first
-        .keypoints
-        .iter()
-        .zip(&plain.keypoints)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
+    let diff = max_diff(&first.keypoints, &plain.keypoints);
     assert!(
         diff < 1e-6,
         "cached vs optimised at open differ by {diff} m"
