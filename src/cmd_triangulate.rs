@@ -116,6 +116,10 @@ pub struct TriangulateArgs {
     /// percentile of detection scores (0.7 when there are none).
     #[arg(long, default_value = "auto", value_parser = parse_auto_score)]
     pub two_view_min_score: Auto,
+    /// Refine: Huber threshold of the reprojection residuals in pixels, or `auto`: 2.5 times
+    /// the detector noise estimated from this clip (5 px when it cannot be estimated).
+    #[arg(long, default_value = "auto", value_parser = parse_auto_px)]
+    pub huber_px: Auto,
     /// RTS motion model.
     #[arg(long, value_enum, default_value = "cv")]
     pub motion: MotionArg,
@@ -163,6 +167,10 @@ pub fn run(a: TriangulateArgs, quiet: bool) -> Result<()> {
     if let Auto::Value(s) = a.two_view_min_score {
         params.robust.two_view_min_score = s;
         params.auto_two_view = false;
+    }
+    if let Auto::Value(h) = a.huber_px {
+        params.refine.huber_px = h;
+        params.auto_huber = false;
     }
     params.rts.model = a.motion.into();
     params.rts.max_gap = a.max_gap;
@@ -257,6 +265,13 @@ fn print_result(r: &SessionResult) {
         r.robust.two_view_min_score,
         how(r.estimates.is_some_and(|e| e.score_low.is_some()) && r.two_view_auto),
     );
+    if r.stages.iter().any(|s| s.stage == Stage::Refine) {
+        println!(
+            "  refine: Huber threshold {:.2} px {}",
+            r.refine_huber_px,
+            how(r.huber_auto)
+        );
+    }
     println!(
         "  {:<8} {:>9} {:>11} {:>11} {:>10} {:>9} {:>9}",
         "stage", "time s", "mean mm", "median mm", "p95 mm", "coverage", "reproj px"

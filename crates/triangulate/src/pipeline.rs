@@ -40,6 +40,13 @@ impl Stage {
     }
 }
 
+/// The refine's Huber threshold in units of the clip's estimated detector noise (px per axis):
+/// Huber's classic 1.345 sigma (95 % efficiency under Gaussian noise, robust beyond it). On
+/// `ipet synth` dogs (sigma ~3.2 px) it gives ~4.3 px, where the fixed 5 px of earlier versions
+/// gave the same MPJPE; on the real Pose2Sim trial (sigma 13.1 px) 17.6 px instead of 5 px
+/// (reprojection median / p90 12.2 / 29.8 -> 12.8 / 28.3 px).
+pub const HUBER_SIGMAS: f64 = 1.345;
+
 /// Everything the pipeline needs to know.
 #[derive(Debug, Clone)]
 pub struct PipelineParams {
@@ -56,6 +63,13 @@ pub struct PipelineParams {
     /// Replace `robust.two_view_min_score` by the clip's low score quantile
     /// ([`crate::estimate`]).
     pub auto_two_view: bool,
+    /// Replace `refine.huber_px` by [`HUBER_SIGMAS`] times the clip's estimated detector
+    /// noise ([`crate::estimate`]): where the refine's reprojection residuals stop counting
+    /// quadratically is a multiple of this detector's noise in this clip, not a fixed pixel
+    /// count (5 px is ~1.5 sigma of `ipet synth`'s detector but 0.4 sigma of a real OpenPose
+    /// clip, an L1 fit there; and the same capture at twice the resolution would be fitted
+    /// differently). It stays when the clip has too few points seen by three views.
+    pub auto_huber: bool,
     /// Read `<camera>.npz` from this folder instead of `<session>/keypoints2d` (an `ipet
     /// resample` output: already cut to the overlap, at the rate of its `fps` member).
     pub input: Option<std::path::PathBuf>,
@@ -71,6 +85,7 @@ impl Default for PipelineParams {
             use_masks: true,
             auto_threshold: true,
             auto_two_view: true,
+            auto_huber: true,
             input: None,
         }
     }
@@ -117,6 +132,9 @@ pub struct SessionResult {
     /// `robust.threshold_px` / `two_view_min_score` were to come from the estimates.
     pub threshold_auto: bool,
     pub two_view_auto: bool,
+    /// The refine's Huber threshold as used (px), and whether it came from the clip's noise.
+    pub refine_huber_px: f64,
+    pub huber_auto: bool,
 }
 
 /// Compare with ground truth: per (frame, joint) Euclidean error over entries where both exist.
@@ -479,9 +497,13 @@ pub fn run_session(
         load_inputs_from(dir, skeleton, params.use_masks, params.input.as_deref())?;
     let views: Vec<_> = dets.iter().map(|d| d.view()).collect();
     let mut robust = params.robust.clone();
-    let estimates = (params.auto_threshold || params.auto_two_view)
+    let estimates = (params.auto_threshold || params.auto_two_view || params.auto_huber)
         .then(|| estimate(&calib.cameras, &views, &params.robust));
+    let mut refine_params = params.refine.clone();
     if let Some(e) = &estimates {
+        if let (true, Some(n)) = (params.auto_huber, e.noise_px) {
+            refine_params.huber_px = HUBER_SIGMAS * n;
+        }
         if let (true, Some(t)) = (params.auto_threshold, e.threshold_px()) {
             robust.threshold_px = t;
         }
@@ -565,7 +587,7 @@ pub fn run_session(
                         results.last().map(|r: &StageResult| r.stage),
                         Some(Stage::Rts)
                     ),
-                    ..params.refine.clone()
+                    ..refine_params.clone()
                 };
                 refine(&input, &rp).track
             }
@@ -644,6 +666,8 @@ pub fn run_session(
         estimates,
         threshold_auto: params.auto_threshold,
         two_view_auto: params.auto_two_view,
+        huber_auto: params.auto_huber && estimates.is_some_and(|e| e.noise_px.is_some()),
+        refine_huber_px: refine_params.huber_px,
     };
     ipet_core::fsutil::write_string_atomic(&with_suffix(&out, "_report.toml"), &report_toml(&res))?;
     Ok(res)
@@ -747,6 +771,10 @@ fn report_toml(r: &SessionResult) -> String {
             s.push_str(&format!("score_median = {m:.4}\nscore_p10 = {l:.4}\n"));
         }
     }
+    s.push_str(&format!(
+        "\n[refine]\nhuber_px = {:.3}\nhuber_estimated = {}\n",
+        r.refine_huber_px, r.huber_auto
+    ));
     s.push('\n');
     for st in &r.stages {
         s.push_str(&format!(

@@ -485,3 +485,100 @@ fn sync_manifest_trims_untrimmed_detections_per_camera() {
     );
     assert_eq!(synced.masked, trimmed.masked);
 }
+
+/// Doubles a session's image resolution: intrinsics (focal lengths, skew, principal point)
+/// and image size, and every detection's pixel coordinates (scores unchanged). The same scene
+/// seen by the same cameras at twice the pixels.
+fn double_resolution(s: &Path) {
+    let cp = s.join("calibration.toml");
+    let mut calib = Calibration::read(&cp).unwrap();
+    for c in &mut calib.cameras {
+        for col in 0..3 {
+            c.k[(0, col)] *= 2.0;
+            c.k[(1, col)] *= 2.0;
+        }
+        c.size = [2 * c.size[0], 2 * c.size[1]];
+    }
+    calib.write(&cp).unwrap();
+    let info = SessionInfo::read(&s.join("session.toml")).unwrap();
+    for cam in &info.cameras {
+        let p = s.join(format!("keypoints2d/{cam}.npz"));
+        let mut z = NpzIn::open(&p).unwrap();
+        let mut o = NpzOut::new();
+        for (key, n) in [("dog", 20), ("body", 24), ("hands", 42)] {
+            let mut a = z.f32(key, &[None, Some(n), Some(3)]).unwrap();
+            a.slice_each_axis_mut(|ax| {
+                if ax.axis.index() == 2 {
+                    ndarray::Slice::from(0..2)
+                } else {
+                    ndarray::Slice::from(..)
+                }
+            })
+            .mapv_inplace(|v| 2.0 * v);
+            o.add(key, a);
+        }
+        o.write(&p).unwrap();
+    }
+}
+
+/// The refine's Huber threshold is a multiple of the clip's estimated detector noise, so the
+/// same capture at twice the resolution (every pixel quantity doubled) gives the same 3D
+/// track; a fixed pixel threshold (5 px) would make the fit more L1-like on the sharper
+/// images and move the points.
+#[test]
+fn refine_huber_follows_the_clip_noise_so_resolution_changes_nothing() {
+    let (_d, s) = session(3.0, 33);
+    let p = PipelineParams {
+        use_masks: false,
+        ..PipelineParams::default()
+    };
+    let a = run_session(&s, &Skeleton::dog(), &p, Some(&s.join("a.npz"))).unwrap();
+    double_resolution(&s);
+    let b = run_session(&s, &Skeleton::dog(), &p, Some(&s.join("b.npz"))).unwrap();
+    assert!(a.huber_auto && b.huber_auto);
+    let ratio = b.refine_huber_px / a.refine_huber_px;
+    assert!(
+        (ratio - 2.0).abs() < 0.02,
+        "Huber {} -> {} px",
+        a.refine_huber_px,
+        b.refine_huber_px
+    );
+    let mut max: f32 = 0.0;
+    for (x, y) in a.track.points.iter().zip(b.track.points.iter()) {
+        assert_eq!(x.is_nan(), y.is_nan());
+        if x.is_finite() {
+            max = max.max((x - y).abs());
+        }
+    }
+    assert!(
+        max < 2e-4,
+        "the doubled-resolution track moved by up to {} mm",
+        1000.0 * max
+    );
+    // with the old fixed threshold the same two captures do not agree
+    let fixed = PipelineParams {
+        auto_huber: false,
+        ..p.clone()
+    };
+    let c = run_session(&s, &Skeleton::dog(), &fixed, Some(&s.join("c.npz"))).unwrap();
+    let moved = b
+        .track
+        .points
+        .iter()
+        .zip(c.track.points.iter())
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    eprintln!(
+        "Huber {:.2} -> {:.2} px; auto: tracks within {:.4} mm; fixed 5 px: {:.3} mm apart",
+        a.refine_huber_px,
+        b.refine_huber_px,
+        1000.0 * max,
+        1000.0 * moved
+    );
+    assert!(
+        moved > 10.0 * max.max(1e-5),
+        "fixed 5 px: {} mm",
+        1000.0 * moved
+    );
+}

@@ -26,8 +26,9 @@ pub struct RefineParams {
     /// Weight of the reprojection term (1/px² per unit score). Default: 1.
     pub w_reproj: f64,
     /// Huber threshold of the reprojection residual (px); residuals above it count linearly.
-    /// Non-positive or non-finite means plain least squares. Default: 5 px (2.5 σ of 2 px
-    /// keypoint noise).
+    /// Non-positive or non-finite means plain least squares. Default: 5 px; the pipeline
+    /// replaces it by [`crate::pipeline::HUBER_SIGMAS`] times the clip's estimated detector
+    /// noise (`PipelineParams::auto_huber`, `ipet triangulate --huber-px auto`).
     pub huber_px: f64,
     /// Weight of the temporal smoothness term `Σ ‖a‖² dt` (px² s³ / m², with `a` the
     /// acceleration in m/s²). Non-finite (the default, NaN): per frame and joint from the clip,
