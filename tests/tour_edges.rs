@@ -149,6 +149,57 @@ fn generate_finds_its_bundle_from_any_folder() {
     assert!(stdout(&o).contains("models/ipmg-medium"), "{}", stdout(&o));
 }
 
+/// `ipet -v generate` says where the time went: one line with the seconds of every phase,
+/// which add up to no more than the total; without `-v` there is no such line.
+#[test]
+fn verbose_generate_prints_seconds_per_phase() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = synth_session(dir.path(), 4.0, 2, &[]);
+    let out = dir.path().join("gen.npz");
+    let args = |v: bool| {
+        let mut a = vec![];
+        if v {
+            a.push("-v");
+        }
+        a.extend(["generate", "--human", s.to_str().unwrap()]);
+        a.extend(["--out", out.to_str().unwrap()]);
+        ipet(&a)
+    };
+    let o = args(true);
+    assert!(o.status.success(), "{}", text(&o));
+    let err = stderr(&o);
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("timings (s): "))
+        .unwrap_or_else(|| panic!("no timings line: {err}"));
+    let (phases, total) = line["timings (s): ".len()..]
+        .split_once("; total ")
+        .unwrap();
+    let names: Vec<&str> = phases
+        .split(", ")
+        .map(|p| p.rsplit_once(' ').unwrap().0)
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "read inputs",
+            "open models",
+            "sample and decode",
+            "rescale and push-out",
+            "write"
+        ]
+    );
+    let sum: f64 = phases
+        .split(", ")
+        .map(|p| p.rsplit_once(' ').unwrap().1.parse::<f64>().unwrap())
+        .sum();
+    let total: f64 = total.trim().parse().unwrap();
+    assert!(sum > 0.0 && sum <= total + 0.005, "{line}");
+    let quiet = args(false);
+    assert!(quiet.status.success());
+    assert!(!stderr(&quiet).contains("timings"), "{}", stderr(&quiet));
+}
+
 /// `ipet check` goes on after a problem: every broken file of every session is listed, one
 /// line each naming the file, the good sessions still say ok, and the exit status fails.
 #[test]
