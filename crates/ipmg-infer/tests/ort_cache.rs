@@ -7,7 +7,7 @@
 use ipmg_infer::human::{read_input, validate};
 use ipmg_infer::pipeline::{generate, GenerateOptions};
 use ipmg_infer::sample::SampleOptions;
-use ipmg_infer::{Manifest, OrtBackend, OrtOptions};
+use ipmg_infer::Manifest;
 use std::path::{Path, PathBuf};
 
 mod common;
@@ -54,15 +54,7 @@ fn cached_optimised_graphs_generate_the_same_motion() {
         },
     };
     let run = || {
-        let mut be = OrtBackend::open(
-            &b,
-            &man,
-            OrtOptions {
-                threads: 1,
-                cuda: false,
-            },
-        )
-        .unwrap();
+        let mut be = common::open_ort(&b, &man);
         generate(&mut be, &man, &motion, None, &opts, |_, _| {}).unwrap()
     };
 

@@ -96,15 +96,7 @@ fn layout_525_matches_pytorch_and_runs_overlapping_windows() {
     let s = common::session_of(&d, 60.0, 5);
     let mut motion = read_input(&s, None).unwrap().motion;
     validate(&mut motion, 1.0).unwrap();
-    let mut be = OrtBackend::open(
-        &b,
-        &man,
-        OrtOptions {
-            threads: 1,
-            cuda: false,
-        },
-    )
-    .unwrap();
+    let mut be = common::open_ort(&b, &man);
     let opts = GenerateOptions {
         samples: 2,
         sample: SampleOptions {

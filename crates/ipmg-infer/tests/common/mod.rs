@@ -33,3 +33,16 @@ pub fn session_of(dir: &Path, seconds: f64, seed: u64) -> PathBuf {
     synth::generate::generate_dataset(&cfg, &|_| {}).unwrap();
     dir.join("sessions/s0001")
 }
+
+/// The ort backend on `bundle` with one intra-op thread, no CUDA.
+pub fn open_ort(bundle: &Path, man: &ipmg_infer::Manifest) -> ipmg_infer::OrtBackend {
+    ipmg_infer::OrtBackend::open(
+        bundle,
+        man,
+        ipmg_infer::OrtOptions {
+            threads: 1,
+            cuda: false,
+        },
+    )
+    .unwrap()
+}
