@@ -98,7 +98,9 @@ pub struct ImportArgs {
     #[arg(long, default_value = "dog")]
     pub skeleton: String,
     /// The animal to read from multi-animal files: a DeepLabCut individual (its
-    /// `individuals` name) or a SLEAP track (its `track_names` entry). Default: the first.
+    /// `individuals` name) or a SLEAP track (its `track_names` entry). Default: DeepLabCut
+    /// files from 2 or more cameras are associated (--instance; maDLC's labels differ per
+    /// camera and swap), a SLEAP file gives its first track.
     #[arg(long, value_name = "NAME")]
     pub individual: Option<String>,
     /// Joint-name mapping instead of the shipped one: `animalpose` (MMPose/AnimalPose names
@@ -119,9 +121,11 @@ pub struct ImportArgs {
     /// own files). Without it an existing non-empty OUT is refused.
     #[arg(long)]
     pub force: bool,
-    /// Which subject to import when the OpenPose files hold several people per frame: the
+    /// Which subject to import when the OpenPose files hold several people per frame (or
+    /// multi-animal DeepLabCut files several individuals, without --individual): the
     /// most persistent track (`persistent`, the default: most (frame, camera) detections), the
-    /// `largest` in 3D, `first` (people[0] of every file, no association) or a track number
+    /// `largest` in 3D, `first` (people[0] / the first individual of every file, no
+    /// association) or a track number
     /// as listed by the import (0 = most persistent). Detections are associated across
     /// cameras by reprojection and over time by 3D distance (docs/FORMATS.md).
     #[arg(long, default_value = "persistent", value_name = "RULE|N")]
@@ -204,7 +208,10 @@ fn read_keypoints(
                      its body parts (map them with --joint-map)"
                 );
             }
-            let kp = import::read_deeplabcut(path, a.individual.as_deref())?;
+            let kp = match associated.and_then(|m| m.get(path)) {
+                Some(kp) => kp.clone(),
+                None => import::read_deeplabcut(path, a.individual.as_deref())?,
+            };
             Ok((kp, None, String::new()))
         }
         Format::Sleap => {
@@ -322,11 +329,12 @@ fn instance_rule(v: &str) -> Result<InstanceRule> {
     })
 }
 
-/// The associated subjects of OpenPose inputs with several people per frame: per track (in
+/// The associated subjects of inputs with several subjects per frame (OpenPose people, the
+/// individuals of multi-animal DeepLabCut files read without `--individual`): per track (in
 /// the association's order) the keypoints of each input path, and a report. `None` when every
-/// frame of every camera has at most one person, or with `--instance first`.
+/// frame of every camera has at most one subject, or with `--instance first`.
 #[allow(clippy::type_complexity)]
-fn associate_openpose(
+fn associate_instances(
     a: &ImportArgs,
     calib: &Calibration,
 ) -> Result<
@@ -337,9 +345,18 @@ fn associate_openpose(
     )>,
 > {
     let rule = instance_rule(&a.instance)?;
-    if !matches!(a.format, Format::Openpose) || rule == InstanceRule::First {
+    let dlc = matches!(a.format, Format::Dlc) && a.individual.is_none();
+    if !(matches!(a.format, Format::Openpose) || dlc) || rule == InstanceRule::First {
         return Ok(None);
     }
+    let (what, one_rule) = if dlc {
+        (
+            "individuals",
+            "the first individual of every file is imported (name one with --individual)",
+        )
+    } else {
+        ("people", "people[0] of every file is imported")
+    };
     let mut cams = Vec::new();
     let mut inputs = Vec::new();
     let mut paths = Vec::new();
@@ -350,11 +367,30 @@ fn associate_openpose(
         let Some(ci) = calib.index_of(cam) else {
             return Ok(None);
         };
-        let folder = OpenPoseFolder::open(Path::new(path))?;
-        let (kind, _, _) = openpose_kind(a.keypoints, &folder)?;
-        inputs.push(folder.read_all(kind)?);
+        if dlc {
+            match dlc_instances(Path::new(path))? {
+                Some(i) => inputs.push(i),
+                None => return Ok(None), // single-animal files: one subject per frame
+            }
+        } else {
+            let folder = OpenPoseFolder::open(Path::new(path))?;
+            let (kind, _, _) = openpose_kind(a.keypoints, &folder)?;
+            inputs.push(folder.read_all(kind)?);
+        }
         cams.push(calib.cameras[ci].clone());
         paths.push(PathBuf::from(path));
+    }
+    if dlc {
+        if let Some(c) = inputs.iter().position(|i| i.joints != inputs[0].joints) {
+            bail!(
+                "{}: its individuals have other bodyparts than those of {} ({} vs {}); the \
+                 cameras' DeepLabCut files must come from one project",
+                paths[c].display(),
+                paths[0].display(),
+                inputs[c].joints.join(", "),
+                inputs[0].joints.join(", ")
+            );
+        }
     }
     let most = inputs.iter().map(import::Instances2d::max_per_frame).max();
     if most.unwrap_or(0) <= 1 {
@@ -362,7 +398,7 @@ fn associate_openpose(
     }
     if inputs.len() < 2 {
         eprintln!(
-            "warning: the OpenPose files hold several people per frame, and one camera cannot tell them apart (association needs 2 or more): people[0] of every file is imported"
+            "warning: the files hold several {what} per frame, and one camera cannot tell them apart (association needs 2 or more): {one_rule}"
         );
         return Ok(None);
     }
@@ -378,7 +414,9 @@ fn associate_openpose(
     let assoc = import::associate(&sub, &inputs, &opts)?;
     if assoc.tracks.is_empty() {
         bail!(
-            "the OpenPose files hold several people per frame, but no person is seen              consistently by two cameras (reprojection above --assoc-threshold {} of their              size); check the calibration and the camera names, or pass --instance first",
+            "the files hold several {what} per frame, but none is seen consistently by two \
+             cameras (reprojection above --assoc-threshold {} of their size); check the \
+             calibration and the camera names, or pass --instance first",
             a.assoc_threshold
         );
     }
@@ -397,7 +435,7 @@ fn associate_openpose(
         }
     };
     let mut report = vec![format!(
-        "association: up to {} people per frame; {} tracks (subjects seen by >= 2 cameras)",
+        "association: up to {} {what} per frame; {} tracks (subjects seen by >= 2 cameras)",
         most.unwrap_or(0),
         assoc.tracks.len()
     )];
@@ -426,6 +464,39 @@ fn associate_openpose(
         })
         .collect();
     Ok(Some((per_track, chosen, report)))
+}
+
+/// The animals of one multi-animal DeepLabCut file as instances per frame: every individual
+/// with the bodyparts of the first (DeepLabCut's `single` individual of unique bodyparts is
+/// left out), the ones with a detection that frame. `None`: a single-animal file, or one
+/// individual.
+fn dlc_instances(path: &Path) -> Result<Option<import::Instances2d>> {
+    let all = import::read_deeplabcut_all(path)?;
+    let Some((_, first)) = all.first() else {
+        return Ok(None);
+    };
+    let joints = first.joints.clone();
+    let same: Vec<&import::Keypoints2d> = all
+        .iter()
+        .filter(|(n, kp)| !n.is_empty() && kp.joints == joints)
+        .map(|(_, kp)| kp)
+        .collect();
+    if same.len() < 2 {
+        return Ok(None);
+    }
+    let frames = same.iter().map(|k| k.frames()).max().unwrap_or(0);
+    let per_frame = (0..frames)
+        .map(|f| {
+            same.iter()
+                .filter(|k| f < k.frames() && k.data.slice(s![f, .., 2]).iter().any(|&c| c > 0.0))
+                .map(|k| k.data.slice(s![f, .., ..]).to_owned())
+                .collect()
+        })
+        .collect();
+    Ok(Some(import::Instances2d {
+        joints,
+        frames: per_frame,
+    }))
 }
 
 /// Map one camera's keypoints to the skeleton: `--joint-map`, else the keypoint set's shipped
@@ -587,7 +658,7 @@ pub fn run(mut a: ImportArgs, quiet: bool) -> Result<()> {
     } else {
         mapping(a.joint_map.as_deref())?
     };
-    let assoc = associate_openpose(&a, &calib)?;
+    let assoc = associate_instances(&a, &calib)?;
     if a.all_instances && assoc.is_none() {
         bail!(
             "--all-instances: the inputs hold at most one subject per frame (or --instance \

@@ -45,6 +45,12 @@ pub struct SynthArgs {
     /// Bystanders in the --openpose detections.
     #[arg(long, default_value_t = 2, value_name = "N", requires = "openpose")]
     pub bystanders: usize,
+    /// Also write what a multi-animal DeepLabCut model reports (<session>/deeplabcut/<camera>.csv,
+    /// individuals dog1-dog3): the session dog, a second dog walking through and false
+    /// detections, under labels that differ per camera and swap over time; `ipet import
+    /// --format dlc` must associate them. The second dog's ground truth: gt/second_dog.npz.
+    #[arg(long)]
+    pub dlc: bool,
 }
 
 pub fn run(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
@@ -59,6 +65,7 @@ pub fn run(a: SynthArgs, quiet: bool, verbose: u8) -> Result<()> {
         snr_db: a.snr_db,
         cameras: a.cameras,
         openpose: a.openpose.then_some(a.bystanders),
+        dlc: a.dlc,
         ..SynthConfig::default()
     };
     let mut cfg = cfg;

@@ -32,7 +32,7 @@ use std::path::Path;
 
 /// Read a DeepLabCut prediction CSV; for a multi-animal file, the first individual.
 pub fn read_deeplabcut_csv(path: &Path) -> Result<Keypoints2d, ImportError> {
-    read(path, None)
+    one(read(path, Want::First)?)
 }
 
 /// Read one individual (its name in the `individuals` row) of a multi-animal DeepLabCut CSV.
@@ -40,7 +40,31 @@ pub fn read_deeplabcut_csv_individual(
     path: &Path,
     individual: &str,
 ) -> Result<Keypoints2d, ImportError> {
-    read(path, Some(individual))
+    one(read(path, Want::Named(individual))?)
+}
+
+/// Every individual of a DeepLabCut prediction CSV, in column order, with its name (one
+/// unnamed entry for a single-animal file).
+pub fn read_deeplabcut_csv_all(path: &Path) -> Result<Vec<(String, Keypoints2d)>, ImportError> {
+    read(path, Want::All)
+}
+
+/// Which individuals of a multi-animal file to read.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Want<'a> {
+    /// The first in column order.
+    First,
+    /// The one with this name.
+    Named(&'a str),
+    /// All of them.
+    All,
+}
+
+/// The one individual of a [`Want::First`] / [`Want::Named`] read.
+pub(crate) fn one(mut v: Vec<(String, Keypoints2d)>) -> Result<Keypoints2d, ImportError> {
+    v.pop()
+        .map(|(_, kp)| kp)
+        .ok_or_else(|| ImportError::Invalid("no individual read".into()))
 }
 
 /// Split one CSV line into cells (RFC 4180 quoting, no line breaks inside quotes).
@@ -121,7 +145,7 @@ struct Part {
     col: usize,
 }
 
-fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
+fn read(path: &Path, want: Want) -> Result<Vec<(String, Keypoints2d)>, ImportError> {
     let text = read_text(path)?;
     let err = |line: usize, msg: String| input_err(path, format!("line {line}: {msg}"));
     // Non-blank lines with their 1-based numbers.
@@ -288,8 +312,8 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
             col,
         });
     }
-    let parts = pick_individual(path, &groups, individuals.is_some(), want)?;
-    let joints: Vec<String> = parts.iter().map(|p| p.name.clone()).collect();
+    let picked = pick_individuals(path, &groups, individuals.is_some(), want)?;
+    let parts: Vec<&Part> = picked.iter().flat_map(|(_, p)| p.iter()).collect();
 
     // Data rows.
     let mut rows: Vec<(usize, Vec<[f64; 3]>)> = Vec::new();
@@ -322,7 +346,7 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
             }
         }
         let mut pts = Vec::with_capacity(parts.len());
-        for p in parts {
+        for p in &parts {
             let mut v = [0.0; 3];
             for (k, coord) in ["x", "y", "likelihood"].iter().enumerate() {
                 let c = p.col + k;
@@ -361,13 +385,70 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
             ),
         ));
     }
-    let mut kp = Keypoints2d::missing(joints, frames);
-    for (f, pts) in rows {
-        for (j, [x, y, l]) in pts.into_iter().enumerate() {
-            kp.set(f, j, x, y, l);
+    Ok(split_individuals(&picked, frames, &rows))
+}
+
+/// Per picked individual (name, parts) its keypoints from `rows` (frame, the values of every
+/// picked part in order).
+pub(crate) fn split_individuals<T: Named>(
+    picked: &[(&str, &[T])],
+    frames: usize,
+    rows: &[(usize, Vec<[f64; 3]>)],
+) -> Vec<(String, Keypoints2d)> {
+    let mut out = Vec::with_capacity(picked.len());
+    let mut j0 = 0;
+    for (name, parts) in picked {
+        let joints: Vec<String> = parts.iter().map(|p| p.name().to_string()).collect();
+        let mut kp = Keypoints2d::missing(joints, frames);
+        for (f, pts) in rows {
+            for (j, [x, y, l]) in pts[j0..j0 + parts.len()].iter().copied().enumerate() {
+                kp.set(*f, j, x, y, l);
+            }
+        }
+        j0 += parts.len();
+        out.push(((*name).to_string(), kp));
+    }
+    out
+}
+
+/// A bodypart column set with a name.
+pub(crate) trait Named {
+    fn name(&self) -> &str;
+}
+
+impl Named for Part {
+    fn name(&self) -> &str {
+        &self.name
+    }
+}
+
+/// The individuals' columns `want` asks for out of `groups` ((individual, parts) in column
+/// order): see [`pick_individual`]; [`Want::All`]: every group.
+pub(crate) fn pick_individuals<'a, T>(
+    path: &Path,
+    groups: &'a [(String, Vec<T>)],
+    multi: bool,
+    want: Want,
+) -> Result<Vec<(&'a str, &'a [T])>, ImportError> {
+    match want {
+        Want::All if groups.is_empty() => Err(input_err(path, "no bodypart columns")),
+        Want::All => Ok(groups
+            .iter()
+            .map(|(n, p)| (n.as_str(), p.as_slice()))
+            .collect()),
+        Want::First | Want::Named(_) => {
+            let w = match want {
+                Want::Named(w) => Some(w),
+                _ => None,
+            };
+            let p = pick_individual(path, groups, multi, w)?;
+            let name = groups
+                .iter()
+                .find(|(n, _)| w.is_none_or(|w| n == w))
+                .map_or("", |(n, _)| n.as_str());
+            Ok(vec![(name, p)])
         }
     }
-    Ok(kp)
 }
 
 /// One individual's columns out of `groups` ((individual, parts) in column order, at least one):

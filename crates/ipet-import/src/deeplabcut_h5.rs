@@ -32,7 +32,7 @@
 //! Not read: labelled-data files (`CollectedData_*.h5`: image paths as the index, no
 //! likelihood) and pandas' `fixed` format (`to_hdf` without `format="table"`).
 
-use super::deeplabcut::pick_individual;
+use super::deeplabcut::{one, pick_individuals, split_individuals, Named, Want};
 use super::h5::{attr, attr_bytes, attr_text, describe, number, numeric_size, open};
 use super::pickle::{loads, PyValue};
 use super::{input_err, name_list, one_line, Keypoints2d};
@@ -42,7 +42,7 @@ use std::path::Path;
 
 /// Read a DeepLabCut prediction `.h5`; for a multi-animal file, the first individual.
 pub fn read_deeplabcut_h5(path: &Path) -> Result<Keypoints2d, ImportError> {
-    read(path, None)
+    one(read(path, Want::First)?)
 }
 
 /// Read one individual (its name in the `individuals` column level) of a multi-animal
@@ -51,18 +51,36 @@ pub fn read_deeplabcut_h5_individual(
     path: &Path,
     individual: &str,
 ) -> Result<Keypoints2d, ImportError> {
-    read(path, Some(individual))
+    one(read(path, Want::Named(individual))?)
+}
+
+/// Every individual of a DeepLabCut prediction `.h5`, in column order, with its name (one
+/// unnamed entry for a single-animal file).
+pub fn read_deeplabcut_h5_all(path: &Path) -> Result<Vec<(String, Keypoints2d)>, ImportError> {
+    read(path, Want::All)
+}
+
+/// Every individual of a DeepLabCut prediction file (by its extension, as [`read_deeplabcut`]).
+pub fn read_deeplabcut_all(path: &Path) -> Result<Vec<(String, Keypoints2d)>, ImportError> {
+    if is_h5(path) {
+        read(path, Want::All)
+    } else {
+        super::read_deeplabcut_csv_all(path)
+    }
+}
+
+fn is_h5(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("h5") || e.eq_ignore_ascii_case("hdf5"))
 }
 
 /// Read a DeepLabCut prediction file by its extension: `.h5` / `.hdf5` as
 /// [`read_deeplabcut_h5`], anything else as the CSV; `individual` as the `_individual` readers.
 pub fn read_deeplabcut(path: &Path, individual: Option<&str>) -> Result<Keypoints2d, ImportError> {
-    let h5 = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("h5") || e.eq_ignore_ascii_case("hdf5"));
-    match (h5, individual) {
-        (true, _) => read(path, individual),
+    match (is_h5(path), individual) {
+        (true, None) => read_deeplabcut_h5(path),
+        (true, Some(i)) => read_deeplabcut_h5_individual(path, i),
         (false, None) => super::read_deeplabcut_csv(path),
         (false, Some(i)) => super::read_deeplabcut_csv_individual(path, i),
     }
@@ -167,7 +185,7 @@ fn find_table_group(path: &Path, file: &Hdf5File) -> Result<String, ImportError>
     }
 }
 
-fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
+fn read(path: &Path, want: Want) -> Result<Vec<(String, Keypoints2d)>, ImportError> {
     let file = open(path)?;
     let key = find_table_group(path, &file)?;
     let gat = format!("group `/{key}`");
@@ -468,8 +486,8 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
             }
         }
     }
-    let parts = pick_individual(path, &groups, ind_level.is_some(), want)?;
-    let joints: Vec<String> = parts.iter().map(|p| p.name.clone()).collect();
+    let picked = pick_individuals(path, &groups, ind_level.is_some(), want)?;
+    let parts: Vec<&Part> = picked.iter().flat_map(|(_, p)| p.iter()).collect();
 
     // The index field.
     let index_cols = pickled(path, &gattrs, &gat, "index_cols")?;
@@ -545,7 +563,7 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
             }
         }
         let mut pts = Vec::with_capacity(parts.len());
-        for p in parts {
+        for p in &parts {
             let mut v = [f64::NAN; 3];
             for (k, at) in p.at.iter().enumerate() {
                 if let Some((bi, i)) = at {
@@ -589,13 +607,13 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
             ),
         ));
     }
-    let mut kp = Keypoints2d::missing(joints, frames);
-    for (f, pts) in rows {
-        for (j, [x, y, l]) in pts.into_iter().enumerate() {
-            kp.set(f, j, x, y, l);
-        }
+    Ok(split_individuals(&picked, frames, &rows))
+}
+
+impl Named for Part {
+    fn name(&self) -> &str {
+        &self.name
     }
-    Ok(kp)
 }
 
 #[cfg(test)]
@@ -669,6 +687,23 @@ mod tests {
             let by_ext = read_deeplabcut(&h5p, Some(ind)).unwrap();
             same(&by_ext, &h5);
         }
+        // every individual in one read, in column order, as read one by one
+        for all in [
+            read_deeplabcut_all(&h5p).unwrap(),
+            read_deeplabcut_all(&csvp).unwrap(),
+        ] {
+            let names: Vec<&str> = all.iter().map(|(n, _)| n.as_str()).collect();
+            assert_eq!(
+                names,
+                ["individual1", "individual2", "individual3", "single"]
+            );
+            for (ind, kp) in &all {
+                same(kp, &read_deeplabcut_h5_individual(&h5p, ind).unwrap());
+            }
+        }
+        let one = read_deeplabcut_all(&test_data(&format!("{SINGLE}.h5"))).unwrap();
+        assert_eq!(one.len(), 1);
+        assert_eq!(one[0].0, "", "a single-animal file: one unnamed entry");
         let single = read_deeplabcut_h5_individual(&h5p, "single").unwrap();
         assert_eq!(single.joints, vec!["corner1", "corner2"]);
         // CSV row 0: ...,135.268,139.63,0.7609999775886536,215.291,233.065,0.531000018119812

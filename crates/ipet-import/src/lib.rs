@@ -3,8 +3,8 @@
 //!
 //! | tool | reader | what |
 //! |---|---|---|
-//! | DeepLabCut | [`read_deeplabcut_csv`], [`read_deeplabcut_csv_individual`] | `analyze_videos` prediction CSV (single- and multi-animal) |
-//! | DeepLabCut | [`read_deeplabcut_h5`], [`read_deeplabcut_h5_individual`]; [`read_deeplabcut`] (by extension) | the prediction `.h5` (pandas/PyTables table `df_with_missing`, single- and multi-animal) |
+//! | DeepLabCut | [`read_deeplabcut_csv`], [`read_deeplabcut_csv_individual`], [`read_deeplabcut_csv_all`] | `analyze_videos` prediction CSV (single- and multi-animal) |
+//! | DeepLabCut | [`read_deeplabcut_h5`], [`read_deeplabcut_h5_individual`], [`read_deeplabcut_h5_all`]; [`read_deeplabcut`], [`read_deeplabcut_all`] (by extension) | the prediction `.h5` (pandas/PyTables table `df_with_missing`, single- and multi-animal) |
 //! | SLEAP | [`read_sleap_analysis`], [`read_sleap_analysis_track`] | analysis `.h5` (`tracks`, `node_names`, `track_names`, `point_scores`, `track_occupancy`) |
 //! | MMPose | [`read_mmpose_json`] | inferencer `--pred-out-dir` JSON, `topdown_demo_with_mmdet.py --save-predictions` JSON |
 //! | OpenPose, Pose2Sim | [`OpenPoseFolder`], [`read_openpose_folder`], [`read_openpose_folder_pick`] | a folder of per-frame JSON (`*_keypoints.json`, or any `*.json` whose name ends in the frame number, as Pose2Sim's `cam01.0000.json`) |
@@ -45,8 +45,13 @@ mod pose2sim;
 mod sleap;
 
 pub use associate::{associate, AssocOptions, Association, Instances2d, Subject, Track};
-pub use deeplabcut::{read_deeplabcut_csv, read_deeplabcut_csv_individual};
-pub use deeplabcut_h5::{read_deeplabcut, read_deeplabcut_h5, read_deeplabcut_h5_individual};
+pub use deeplabcut::{
+    read_deeplabcut_csv, read_deeplabcut_csv_all, read_deeplabcut_csv_individual,
+};
+pub use deeplabcut_h5::{
+    read_deeplabcut, read_deeplabcut_all, read_deeplabcut_h5, read_deeplabcut_h5_all,
+    read_deeplabcut_h5_individual,
+};
 pub use easymocap::{read_easymocap_calibration, read_easymocap_calibration_sized};
 pub use keypoint_sets::{
     animalpose_to_dog_mapping, KeypointSet, MapEntry, ANIMALPOSE as MMPOSE_ANIMALPOSE_JOINTS,

@@ -56,6 +56,10 @@ pub struct SynthConfig {
     /// Also write OpenPose BODY_25 JSON with this many bystanders and false detections
     /// (`openpose/<camera>_json/`, [`crate::crowd`]); `None`: no JSON.
     pub openpose: Option<usize>,
+    /// Also write multi-animal DeepLabCut CSVs: the session dog, a second dog walking through
+    /// and false detections under per-camera labels that swap (`deeplabcut/<camera>.csv`,
+    /// [`crate::pack`]).
+    pub dlc: bool,
 }
 
 impl Default for SynthConfig {
@@ -72,6 +76,7 @@ impl Default for SynthConfig {
             cameras: 12,
             softness: Softness::default(),
             openpose: None,
+            dlc: false,
         }
     }
 }
@@ -297,6 +302,15 @@ pub fn write_session_with(
         .add("ego_rvec", sim.human.ego_rvec.clone());
     g.write(&paths.gt("human.npz"))?;
     debug_assert_eq!(dsk.len(), 20);
+    let second_dog = if cfg.dlc {
+        let s = crate::pack::second_dog(sim.dog.keypoints.view(), cfg.fps, plan.seed);
+        let mut g = NpzOut::new();
+        g.add("keypoints", s.clone());
+        g.write(&paths.gt("second_dog.npz"))?;
+        Some(s)
+    } else {
+        None
+    };
 
     // Observations, one camera at a time (bounded memory).
     let mut cams = Vec::new();
@@ -320,6 +334,16 @@ pub fn write_session_with(
                 body.view(),
                 sim.human.joints.view(),
                 bystanders,
+                cfg.fps,
+                plan.seed,
+            )?;
+        }
+        if let Some(second) = &second_dog {
+            crate::pack::write_dlc_csv(
+                &tmp_dir.join("deeplabcut").join(format!("{}.csv", cam.name)),
+                cam,
+                dog.view(),
+                second.view(),
                 cfg.fps,
                 plan.seed,
             )?;

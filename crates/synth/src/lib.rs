@@ -9,6 +9,7 @@ pub mod generate;
 pub mod geom;
 pub mod human;
 pub mod observe;
+pub mod pack;
 pub mod plan;
 pub mod population;
 pub mod rig;
