@@ -75,14 +75,19 @@ def main() -> None:
     # a 600-frame run takes tens of milliseconds: the median of --ipet-reps runs (aniposelib's
     # runs take seconds to minutes and are timed once)
     for stages in ["dlt", "robust", "robust,rts", "robust,rts,refine"]:
-        runs = []
+        runs, walls = [], []
         for _ in range(a.ipet_reps):
+            t = time.perf_counter()
             subprocess.run([a.ipet, "-q", "--threads", "2", "triangulate", str(a.session), "--stages", stages, "--out", str(tri_out)], check=True)
+            walls.append(time.perf_counter() - t)
             rep = tomllib.loads(tri_out.with_name("bench_dog_report.toml").read_text())
             runs.append(sum(s["seconds"] for s in rep["stage"]))
         secs = float(np.median(runs))
         est = np.load(tri_out)["points"].astype(np.float64)
+        # whole process (start, read, every stage, write): the first run is the cold one
         out.append({"method": f"ipet {stages}", "frames": F, "seconds": secs, "fps": F / secs, **mpjpe(est, gt),
+                    "process_cold_s": walls[0], "process_fps_cold": F / walls[0],
+                    "process_fps_warm": F / float(np.median(walls[1:] or walls)),
                     "optim_subset": mpjpe(est[: a.optim_frames], gt[: a.optim_frames])})
 
     # aniposelib triangulate (DLT).

@@ -41,7 +41,9 @@ full, optim = "ipet robust,rts,refine", "aniposelib triangulate_optim"
 sub = [r["optim_subset"]["mean_mm"] for r in rows[full]]
 print()
 print(f"full ipet pipeline vs aniposelib triangulate_optim (same first frames): MPJPE {sum(sub)/len(sub):.2f} vs {avg(optim,'mean_mm'):.2f} mm"
-      f" -> ratio {sum(sub)/len(sub)/avg(optim,'mean_mm'):.3f} (target <= 0.5); speed ratio {avg(full,'fps')/avg(optim,'fps'):.0f}x (target >= 1000x)")
+      f" -> ratio {sum(sub)/len(sub)/avg(optim,'mean_mm'):.3f} (target <= 0.5); speed ratio {avg(full,'fps')/avg(optim,'fps'):.0f}x (stage time)")
+print(f"  whole process, cold (ipet started, reads, all stages, writes): {avg(full,'process_fps_cold'):.0f} frames/s"
+      f" (warm {avg(full,'process_fps_warm'):.0f}) vs {avg(optim,'fps'):.1f} -> {avg(full,'process_fps_cold')/avg(optim,'fps'):.0f}x (target >= 1000x)")
 rob, ran = "ipet robust (same points)", "aniposelib triangulate_ransac"
 pps_ipet = avg("ipet robust", "fps") * 20
 print(f"robust vs triangulate_ransac (same points): MPJPE {avg(rob,'mean_mm'):.2f} vs {avg(ran,'mean_mm'):.2f} mm; "

@@ -100,7 +100,7 @@ pub struct ImportArgs {
     /// The animal to read from multi-animal files: a DeepLabCut individual (its
     /// `individuals` name) or a SLEAP track (its `track_names` entry). Default: DeepLabCut
     /// files from 2 or more cameras are associated (--instance; maDLC's labels differ per
-    /// camera and swap), a SLEAP file gives its first track.
+    /// camera and swap), as are SLEAP tracks; one camera: the first.
     #[arg(long, value_name = "NAME")]
     pub individual: Option<String>,
     /// Joint-name mapping instead of the shipped one: `animalpose` (MMPose/AnimalPose names
@@ -122,7 +122,7 @@ pub struct ImportArgs {
     #[arg(long)]
     pub force: bool,
     /// Which subject to import when the OpenPose files hold several people per frame (or
-    /// multi-animal DeepLabCut files several individuals, without --individual): the
+    /// multi-animal DeepLabCut / SLEAP files several animals, without --individual): the
     /// most persistent track (`persistent`, the default: most (frame, camera) detections), the
     /// `largest` in 3D, `first` (people[0] / the first individual of every file, no
     /// association) or a track number
@@ -221,9 +221,13 @@ fn read_keypoints(
                      names its nodes (map them with --joint-map)"
                 );
             }
-            let kp = match a.individual.as_deref() {
-                None => import::read_sleap_analysis(path)?,
-                Some(t) => import::read_sleap_analysis_track(path, t)?,
+            let kp = match (
+                associated.and_then(|m| m.get(path)),
+                a.individual.as_deref(),
+            ) {
+                (Some(kp), _) => kp.clone(),
+                (None, None) => import::read_sleap_analysis(path)?,
+                (None, Some(t)) => import::read_sleap_analysis_track(path, t)?,
             };
             Ok((kp, None, String::new()))
         }
@@ -345,14 +349,15 @@ fn associate_instances(
     )>,
 > {
     let rule = instance_rule(&a.instance)?;
-    let dlc = matches!(a.format, Format::Dlc) && a.individual.is_none();
+    // multi-animal files read without --individual: DeepLabCut individuals, SLEAP tracks
+    let dlc = matches!(a.format, Format::Dlc | Format::Sleap) && a.individual.is_none();
     if !(matches!(a.format, Format::Openpose) || dlc) || rule == InstanceRule::First {
         return Ok(None);
     }
     let (what, one_rule) = if dlc {
         (
             "individuals",
-            "the first individual of every file is imported (name one with --individual)",
+            "the first individual / track of every file is imported (name one with --individual)",
         )
     } else {
         ("people", "people[0] of every file is imported")
@@ -368,7 +373,13 @@ fn associate_instances(
             return Ok(None);
         };
         if dlc {
-            match dlc_instances(Path::new(path))? {
+            let p = Path::new(path);
+            let all = if matches!(a.format, Format::Sleap) {
+                import::read_sleap_analysis_all(p)?
+            } else {
+                import::read_deeplabcut_all(p)?
+            };
+            match animal_instances(all) {
                 Some(i) => inputs.push(i),
                 None => return Ok(None), // single-animal files: one subject per frame
             }
@@ -384,7 +395,7 @@ fn associate_instances(
         if let Some(c) = inputs.iter().position(|i| i.joints != inputs[0].joints) {
             bail!(
                 "{}: its individuals have other bodyparts than those of {} ({} vs {}); the \
-                 cameras' DeepLabCut files must come from one project",
+                 cameras' files must come from one project",
                 paths[c].display(),
                 paths[0].display(),
                 inputs[c].joints.join(", "),
@@ -466,15 +477,12 @@ fn associate_instances(
     Ok(Some((per_track, chosen, report)))
 }
 
-/// The animals of one multi-animal DeepLabCut file as instances per frame: every individual
-/// with the bodyparts of the first (DeepLabCut's `single` individual of unique bodyparts is
-/// left out), the ones with a detection that frame. `None`: a single-animal file, or one
-/// individual.
-fn dlc_instances(path: &Path) -> Result<Option<import::Instances2d>> {
-    let all = import::read_deeplabcut_all(path)?;
-    let Some((_, first)) = all.first() else {
-        return Ok(None);
-    };
+/// The animals of one multi-animal file (its individuals or tracks, each with its name) as
+/// instances per frame: every named one with the bodyparts of the first (DeepLabCut's
+/// `single` individual of unique bodyparts is left out), those with a detection that frame.
+/// `None`: a single-animal file, or one animal.
+fn animal_instances(all: Vec<(String, import::Keypoints2d)>) -> Option<import::Instances2d> {
+    let (_, first) = all.first()?;
     let joints = first.joints.clone();
     let same: Vec<&import::Keypoints2d> = all
         .iter()
@@ -482,7 +490,7 @@ fn dlc_instances(path: &Path) -> Result<Option<import::Instances2d>> {
         .map(|(_, kp)| kp)
         .collect();
     if same.len() < 2 {
-        return Ok(None);
+        return None;
     }
     let frames = same.iter().map(|k| k.frames()).max().unwrap_or(0);
     let per_frame = (0..frames)
@@ -493,10 +501,10 @@ fn dlc_instances(path: &Path) -> Result<Option<import::Instances2d>> {
                 .collect()
         })
         .collect();
-    Ok(Some(import::Instances2d {
+    Some(import::Instances2d {
         joints,
         frames: per_frame,
-    }))
+    })
 }
 
 /// Map one camera's keypoints to the skeleton: `--joint-map`, else the keypoint set's shipped

@@ -449,3 +449,60 @@ fn every_command_names_what_is_missing() {
         case(&["triangulate", ss, "--stages", "bogus"], "bogus", &[]),
     ]);
 }
+
+/// A human mask that does not fit its camera, or whose data is cut short, is refused naming
+/// the mask file, and nothing is written.
+#[test]
+fn masks_that_do_not_fit_or_are_cut_short_are_refused() {
+    use std::io::Write;
+    let tmp = tempfile::tempdir().unwrap();
+    let s = synth(tmp.path());
+    let tri = s.join("triangulated");
+    let mask = s.join("masks/cam01.npz");
+    let frames = ipet_core::npz::NpzIn::open(&mask)
+        .unwrap()
+        .read::<u8>("mask", &[None, None, None])
+        .unwrap()
+        .shape()[0];
+    let write = |m: ndarray::Array3<u8>| {
+        let mut z = ipet_core::npz::NpzOut::new();
+        z.add("mask", m)
+            .add("scale", ndarray::Array1::from(vec![8i32]));
+        z.write(&mask).unwrap();
+    };
+    write(ndarray::Array3::zeros((frames, 10, 10)));
+    run_all(&[case(
+        &["triangulate", s.to_str().unwrap()],
+        "masks/cam01.npz: mask is 10x10 cells at scale 8 (80x80 px)",
+        &[&tri],
+    )]);
+    // a member whose header claims every frame but holds 240 bytes of them
+    let mut z = zip::ZipWriter::new(std::fs::File::create(&mask).unwrap());
+    z.start_file("scale.npy", zip::write::SimpleFileOptions::default())
+        .unwrap();
+    let npy = |descr: &str, shape: &str, data: &[u8]| {
+        let mut header =
+            format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+        while !(10 + header.len() + 1).is_multiple_of(64) {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(header.as_bytes());
+        bytes.extend_from_slice(data);
+        bytes
+    };
+    z.write_all(&npy("<i4", "(1,)", &8i32.to_le_bytes()))
+        .unwrap();
+    z.start_file("mask.npy", zip::write::SimpleFileOptions::default())
+        .unwrap();
+    z.write_all(&npy("|u1", &format!("({frames}, 135, 240)"), &[0u8; 240]))
+        .unwrap();
+    z.finish().unwrap();
+    run_all(&[case(
+        &["triangulate", s.to_str().unwrap()],
+        "cannot be read",
+        &[&tri],
+    )]);
+}

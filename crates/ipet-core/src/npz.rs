@@ -331,6 +331,121 @@ fn check_member_size(path: &Path, key: &str, name: &str) -> Result<()> {
     Ok(())
 }
 
+/// Visit a `uint8` / `bool` array `(F, H, W)` of an npz archive one frame `(H, W)` at a time,
+/// without holding the whole array: the member is inflated as a stream into one frame buffer
+/// (a 20 s human mask of 12 cameras is ~470 MB unpacked, 1 % of it set). `range` gets the
+/// array's shape `[F, H, W]` and returns the frames `[from, to)` to visit (or an error of the
+/// caller's type); `visit(f, frame)` gets each as `H * W` bytes in C order. Returns the shape.
+pub fn for_each_u8_frame<E: From<CoreError>>(
+    path: &Path,
+    key: &str,
+    range: impl FnOnce([usize; 3]) -> std::result::Result<(usize, usize), E>,
+    mut visit: impl FnMut(usize, &[u8]),
+) -> std::result::Result<[usize; 3], E> {
+    use std::io::Read;
+    let bad = |m: String| E::from(CoreError::array(path, key, m));
+    let f = File::open(path).map_err(|e| E::from(CoreError::io(path, e)))?;
+    let mut z = zip::ZipArchive::new(f).map_err(|e| {
+        E::from(CoreError::Invalid(format!(
+            "{}: not a readable .npz archive ({e}); write it with numpy.savez",
+            path.display()
+        )))
+    })?;
+    let name = format!("{key}.npy");
+    let keys: Vec<String> = z
+        .file_names()
+        .map(|n| n.strip_suffix(".npy").unwrap_or(n).to_string())
+        .collect();
+    let mut m = z
+        .by_name(&name)
+        .map_err(|_| bad(format!("missing (keys present: {})", keys.join(", "))))?;
+    let mut head = [0u8; 10];
+    m.read_exact(&mut head)
+        .map_err(|e| bad(format!("unreadable .npy header ({e})")))?;
+    if &head[..6] != b"\x93NUMPY" {
+        return Err(bad(
+            "not a .npy member (no NUMPY magic); write it with numpy.savez".into(),
+        ));
+    }
+    let hlen = if head[6] == 1 {
+        usize::from(u16::from_le_bytes([head[8], head[9]]))
+    } else {
+        let mut more = [0u8; 2];
+        m.read_exact(&mut more)
+            .map_err(|e| bad(format!("unreadable .npy header ({e})")))?;
+        u32::from_le_bytes([head[8], head[9], more[0], more[1]]) as usize
+    };
+    if hlen > 1 << 20 {
+        return Err(bad(format!(
+            "its .npy header claims {hlen} bytes; the file is damaged"
+        )));
+    }
+    let mut h = vec![0u8; hlen];
+    m.read_exact(&mut h)
+        .map_err(|e| bad(format!("unreadable .npy header ({e})")))?;
+    let h = String::from_utf8_lossy(&h);
+    let descr = h
+        .split("'descr'")
+        .nth(1)
+        .and_then(|r| r.split('\'').nth(1))
+        .unwrap_or("");
+    if !matches!(descr, "|u1" | "<u1" | ">u1" | "u1" | "|b1" | "b1") {
+        return Err(bad(format!(
+            "dtype `{descr}`, expected uint8 or bool (0 = not set); write it with .astype(np.uint8)"
+        )));
+    }
+    if h.contains("'fortran_order': True") {
+        return Err(bad(
+            "stored in Fortran order; write it with np.ascontiguousarray".into(),
+        ));
+    }
+    let dims: Vec<usize> = h
+        .split("'shape'")
+        .nth(1)
+        .and_then(|r| {
+            r.split_once('(')?
+                .1
+                .split_once(')')
+                .map(|x| x.0.to_string())
+        })
+        .map(|d| {
+            d.split(',')
+                .map(str::trim)
+                .filter(|d| !d.is_empty())
+                .map(|d| d.parse::<usize>().unwrap_or(usize::MAX))
+                .collect()
+        })
+        .unwrap_or_default();
+    let [nf, nh, nw] = dims[..] else {
+        return Err(bad(format!(
+            "shape ({}) does not match the expected (frames, height, width)",
+            dims.iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    };
+    let frame = nh
+        .checked_mul(nw)
+        .filter(|&n| n < 1 << 30)
+        .ok_or_else(|| bad(format!("frames of {nh} x {nw} cells; the file is damaged")))?;
+    let shape = [nf, nh, nw];
+    let (from, to) = range(shape)?;
+    let to = to.min(nf);
+    let mut buf = vec![0u8; frame];
+    for f in 0..to {
+        m.read_exact(&mut buf).map_err(|e| {
+            bad(format!(
+                "frame {f} of {nf} cannot be read ({e}); the file is damaged or truncated: write it again"
+            ))
+        })?;
+        if f >= from {
+            visit(f, &buf);
+        }
+    }
+    Ok(shape)
+}
+
 pub fn read_one<T: ReadableElement>(path: &Path, key: &str, shape: &[Dim]) -> Result<ArrayD<T>> {
     NpzIn::open(path)?.read(key, shape)
 }
@@ -342,6 +457,50 @@ mod tests {
 
     /// A member whose header claims far more data than it holds is refused before any
     /// allocation (a 2.4 TB claim here), naming the key and both sizes.
+    /// A mask streamed frame by frame equals the array read whole, over the asked range; a
+    /// wrong dtype or a missing key is refused naming the file and the key.
+    #[test]
+    fn u8_frames_stream_equals_the_whole_array() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("m.npz");
+        let m = Array3::<u8>::from_shape_fn((7, 5, 9), |(f, r, c)| {
+            ((f * 31 + r * 7 + c) % 3 == 0) as u8
+        });
+        let mut z = NpzOut::new();
+        z.compression(Compression::Fast)
+            .add("mask", m.clone())
+            .add("x", Array3::<f32>::zeros((2, 2, 2)));
+        z.write(&p).unwrap();
+        let mut seen = Vec::new();
+        let shape = for_each_u8_frame::<CoreError>(
+            &p,
+            "mask",
+            |sh| {
+                assert_eq!(sh, [7, 5, 9]);
+                Ok((2, 6))
+            },
+            |f, cells| {
+                let want: Vec<u8> = m.index_axis(ndarray::Axis(0), f).iter().copied().collect();
+                assert_eq!(cells, &want[..], "frame {f}");
+                seen.push(f);
+            },
+        )
+        .unwrap();
+        assert_eq!(shape, [7, 5, 9]);
+        assert_eq!(seen, vec![2, 3, 4, 5]);
+        let e = for_each_u8_frame::<CoreError>(&p, "x", |_| Ok((0, 1)), |_, _| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("m.npz") && e.contains("`x`") && e.contains("dtype `<f4`, expected uint8"),
+            "{e}"
+        );
+        let e = for_each_u8_frame::<CoreError>(&p, "masks", |_| Ok((0, 1)), |_, _| {})
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing (keys present: mask, x)"), "{e}");
+    }
+
     #[test]
     fn header_claims_beyond_the_data_are_refused() {
         use std::io::Write;

@@ -5,7 +5,7 @@
 //! |---|---|---|
 //! | DeepLabCut | [`read_deeplabcut_csv`], [`read_deeplabcut_csv_individual`], [`read_deeplabcut_csv_all`] | `analyze_videos` prediction CSV (single- and multi-animal) |
 //! | DeepLabCut | [`read_deeplabcut_h5`], [`read_deeplabcut_h5_individual`], [`read_deeplabcut_h5_all`]; [`read_deeplabcut`], [`read_deeplabcut_all`] (by extension) | the prediction `.h5` (pandas/PyTables table `df_with_missing`, single- and multi-animal) |
-//! | SLEAP | [`read_sleap_analysis`], [`read_sleap_analysis_track`] | analysis `.h5` (`tracks`, `node_names`, `track_names`, `point_scores`, `track_occupancy`) |
+//! | SLEAP | [`read_sleap_analysis`], [`read_sleap_analysis_track`], [`read_sleap_analysis_all`] | analysis `.h5` (`tracks`, `node_names`, `track_names`, `point_scores`, `track_occupancy`) |
 //! | MMPose | [`read_mmpose_json`] | inferencer `--pred-out-dir` JSON, `topdown_demo_with_mmdet.py --save-predictions` JSON |
 //! | OpenPose, Pose2Sim | [`OpenPoseFolder`], [`read_openpose_folder`], [`read_openpose_folder_pick`] | a folder of per-frame JSON (`*_keypoints.json`, or any `*.json` whose name ends in the frame number, as Pose2Sim's `cam01.0000.json`) |
 //! | Pose2Sim | [`read_pose2sim_calibration`], [`find_pose2sim_pose_model`] | `Calib.toml`; `Config.toml`'s `[pose] pose_model` |
@@ -62,7 +62,7 @@ pub use openpose::{
     OPENPOSE_BODY25_JOINTS, OPENPOSE_COCO18_JOINTS,
 };
 pub use pose2sim::{find_pose2sim_pose_model, read_pose2sim_calibration};
-pub use sleap::{read_sleap_analysis, read_sleap_analysis_track};
+pub use sleap::{read_sleap_analysis, read_sleap_analysis_all, read_sleap_analysis_track};
 
 use ipet_core::Skeleton;
 use ndarray::Array3;

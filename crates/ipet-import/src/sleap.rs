@@ -24,6 +24,7 @@
 //!   but no score (NaN: a user-labelled point, or no `point_scores`) gets 1. A point is missing
 //!   where x or y is NaN, its score is 0, or `track_occupancy` is 0.
 
+use super::deeplabcut::{one, Want};
 use super::h5::{attr, attr_int, attr_text, read_numbers, read_strings};
 use super::{input_err, name_list, Keypoints2d};
 use crate::ImportError;
@@ -32,12 +33,18 @@ use std::path::Path;
 
 /// Read the first track of a SLEAP analysis `.h5`.
 pub fn read_sleap_analysis(path: &Path) -> Result<Keypoints2d, ImportError> {
-    read(path, None)
+    one(read(path, Want::First)?)
 }
 
 /// Read the track named `track` (an entry of `track_names`) of a SLEAP analysis `.h5`.
 pub fn read_sleap_analysis_track(path: &Path, track: &str) -> Result<Keypoints2d, ImportError> {
-    read(path, Some(track))
+    one(read(path, Want::Named(track))?)
+}
+
+/// Every track of a SLEAP analysis `.h5` in the file's order, with its name (one unnamed
+/// entry for a file without track names).
+pub fn read_sleap_analysis_all(path: &Path) -> Result<Vec<(String, Keypoints2d)>, ImportError> {
+    read(path, Want::All)
 }
 
 /// The four axes of `tracks`.
@@ -155,7 +162,7 @@ fn named(
     })
 }
 
-fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
+fn read(path: &Path, want: Want) -> Result<Vec<(String, Keypoints2d)>, ImportError> {
     let file = super::h5::open(path)?;
     let Some(tracks_ds) = dataset(&file, "tracks") else {
         let hint = if file.group("/df_with_missing").is_ok() {
@@ -255,12 +262,13 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
     let scores = optional("point_scores", d_scores)?;
     let occupancy = optional("track_occupancy", d_occ)?;
 
-    let t = match want {
-        None if n_tracks == 0 => {
+    let picked: Vec<usize> = match want {
+        _ if n_tracks == 0 => {
             return Err(input_err(path, "dataset `tracks` has no tracks"));
         }
-        None => 0,
-        Some(w) if track_names.is_empty() => {
+        Want::First => vec![0],
+        Want::All => (0..n_tracks).collect(),
+        Want::Named(w) if track_names.is_empty() => {
             return Err(input_err(
                 path,
                 format!(
@@ -269,41 +277,45 @@ fn read(path: &Path, want: Option<&str>) -> Result<Keypoints2d, ImportError> {
                 ),
             ))
         }
-        Some(w) => track_names.iter().position(|n| n == w).ok_or_else(|| {
+        Want::Named(w) => vec![track_names.iter().position(|n| n == w).ok_or_else(|| {
             input_err(
                 path,
                 format!("no track `{w}`; the file has {}", name_list(&track_names)),
             )
-        })?,
+        })?],
     };
-    let mut kp = Keypoints2d::missing(joints, frames);
-    for f in 0..frames {
-        if let Some(o) = &occupancy {
-            let v = o.at(&[(Frame, f), (Track, t)]);
-            if v == 0.0 {
-                continue;
+    let mut out = Vec::with_capacity(picked.len());
+    for t in picked {
+        let mut kp = Keypoints2d::missing(joints.clone(), frames);
+        for f in 0..frames {
+            if let Some(o) = &occupancy {
+                let v = o.at(&[(Frame, f), (Track, t)]);
+                if v == 0.0 {
+                    continue;
+                }
+            }
+            for j in 0..nodes {
+                let x = tracks.at(&[(Frame, f), (Track, t), (Node, j), (Xy, 0)]);
+                let y = tracks.at(&[(Frame, f), (Track, t), (Node, j), (Xy, 1)]);
+                if x.is_infinite() || y.is_infinite() {
+                    return Err(input_err(
+                        path,
+                        format!(
+                            "dataset `tracks`: frame {f}, node `{}`: x or y is infinite",
+                            kp.joints[j]
+                        ),
+                    ));
+                }
+                let s = scores
+                    .as_ref()
+                    .map_or(f64::NAN, |s| s.at(&[(Frame, f), (Track, t), (Node, j)]));
+                let s = if s.is_nan() { 1.0 } else { s.clamp(0.0, 1.0) };
+                kp.set(f, j, x, y, s);
             }
         }
-        for j in 0..nodes {
-            let x = tracks.at(&[(Frame, f), (Track, t), (Node, j), (Xy, 0)]);
-            let y = tracks.at(&[(Frame, f), (Track, t), (Node, j), (Xy, 1)]);
-            if x.is_infinite() || y.is_infinite() {
-                return Err(input_err(
-                    path,
-                    format!(
-                        "dataset `tracks`: frame {f}, node `{}`: x or y is infinite",
-                        kp.joints[j]
-                    ),
-                ));
-            }
-            let s = scores
-                .as_ref()
-                .map_or(f64::NAN, |s| s.at(&[(Frame, f), (Track, t), (Node, j)]));
-            let s = if s.is_nan() { 1.0 } else { s.clamp(0.0, 1.0) };
-            kp.set(f, j, x, y, s);
-        }
+        out.push((track_names.get(t).cloned().unwrap_or_default(), kp));
     }
-    Ok(kp)
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -354,6 +366,12 @@ mod tests {
             check(&read_sleap_analysis(&p).unwrap(), 0);
             check(&read_sleap_analysis_track(&p, "mouse_a").unwrap(), 0);
             check(&read_sleap_analysis_track(&p, "mouse_b").unwrap(), 1);
+            let all = read_sleap_analysis_all(&p).unwrap();
+            assert_eq!(all.len(), 2);
+            for (t, (name, kp)) in all.iter().enumerate() {
+                assert_eq!(name, ["mouse_a", "mouse_b"][t]);
+                check(kp, t);
+            }
             let e = read_sleap_analysis_track(&p, "rat")
                 .unwrap_err()
                 .to_string();
@@ -378,6 +396,9 @@ mod tests {
         );
         let p = test_data("sleap/untracked.analysis.h5");
         check(&read_sleap_analysis(&p).unwrap(), 0);
+        let all = read_sleap_analysis_all(&p).unwrap();
+        assert_eq!(all.len(), 1);
+        assert_eq!(all[0].0, "", "no track names: one unnamed entry");
         let e = read_sleap_analysis_track(&p, "mouse_a")
             .unwrap_err()
             .to_string();

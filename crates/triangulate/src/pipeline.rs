@@ -3,15 +3,16 @@
 
 use crate::estimate::{estimate, ClipEstimates};
 use crate::refine::{estimate_bone_lengths, refine, RefineInput, RefineParams};
-use crate::robust::{drop_masked, triangulate_clip, RobustParams};
+use crate::robust::{drop_masked_frame, triangulate_clip, RobustParams};
 use crate::rts::{rts_smooth, RtsParams};
 use crate::track::Track3d;
 use crate::TriError;
 use ipet_core::npz::{NpzIn, NpzOut};
 use ipet_core::session::{SessionInfo, SessionPaths};
 use ipet_core::sync::SyncManifest;
-use ipet_core::{Calibration, Skeleton};
+use ipet_core::{Calibration, Camera, Skeleton};
 use ndarray::{Array1, Array3};
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -305,6 +306,68 @@ fn input_timing(
     }
 }
 
+/// Drop the detections `a` `(frames, J, 3)` of camera `cam` (its file's frames from `trim`)
+/// that fall inside the session's human mask of that camera: `masks/<camera>.npz` (streamed
+/// frame by frame, [`ipet_core::npz::for_each_u8_frame`]) or a folder of PNGs. Returns how many
+/// were dropped (0 without a mask).
+fn mask_camera(
+    a: &mut Array3<f32>,
+    paths: &SessionPaths,
+    cam: &Camera,
+    trim: usize,
+    sync: Option<&SyncManifest>,
+    sync_path: &Path,
+    frames: usize,
+) -> Result<usize, TriError> {
+    let name = cam.name.as_str();
+    let mp = paths.mask(name);
+    let png_dir = paths.mask_png_dir(name);
+    if !mp.exists() && png_dir.is_dir() {
+        return Ok(ipet_core::mask_png::drop_masked_png(
+            a, &png_dir, cam.size, trim,
+        )?);
+    }
+    if !mp.exists() {
+        return Ok(0);
+    }
+    let scale = NpzIn::open(&mp)?.read::<i32>("scale", &[Some(1)])?[[0]];
+    let [cw, ch] = cam.size;
+    let from = std::cell::Cell::new(0usize);
+    let cells = std::cell::Cell::new([0usize; 2]);
+    let mut masked = 0;
+    ipet_core::npz::for_each_u8_frame(
+        &mp,
+        "mask",
+        |[mf, mh, mw]| {
+            let (h, w) = (mh as i64, mw as i64);
+            let sc = i64::from(scale);
+            let fits = |n: i64, px: u32| (n * sc - i64::from(px)).abs() < sc.max(1);
+            if scale < 1 || !fits(w, cw) || !fits(h, ch) {
+                return Err(TriError::Input {
+                    path: mp.clone(),
+                    message: format!(
+                        "mask is {w}x{h} cells at scale {scale} ({}x{} px) but camera `{name}` is {cw}x{ch} px; write the mask for this camera's image size (scale = image width / mask width)",
+                        w * sc,
+                        h * sc
+                    ),
+                });
+            }
+            cells.set([mh, mw]);
+            from.set(frame_window(sync, sync_path, name, mf, frames, &mp)?);
+            Ok((from.get(), from.get() + frames))
+        },
+        |f, mask| {
+            masked += drop_masked_frame(
+                a.index_axis_mut(ndarray::Axis(0), f - from.get()),
+                mask,
+                cells.get(),
+                scale.max(1) as u32,
+            );
+        },
+    )?;
+    Ok(masked)
+}
+
 /// [`load_inputs`] reading the cameras' files from `input` (an `ipet resample` output folder:
 /// already trimmed, frames and rate from the files) instead of `<session>/keypoints2d`. Masks
 /// are applied when they cover the input's frames one to one (same count), else left out.
@@ -352,98 +415,74 @@ pub fn load_inputs_from(
     }
     // The skeleton's array in `keypoints2d/<camera>.npz` has the skeleton's name.
     let key = skeleton.name.as_str();
-    let mut dets = Vec::with_capacity(info.cameras.len());
-    let mut masked = 0usize;
-    let mut cams = Vec::with_capacity(info.cameras.len());
     let sync_path = paths.sync_toml();
     let sync = if sync_path.exists() {
         Some(SyncManifest::read(&sync_path)?)
     } else {
         None
     };
-    for name in &info.cameras {
-        let Some(ci) = calib.index_of(name) else {
-            return Err(TriError::Input {
-                path: paths.calibration(),
-                message: format!(
-                    "has no camera `{name}` (listed in session.toml); recalibrate or fix the names"
-                ),
-            });
-        };
-        cams.push(calib.cameras[ci].clone());
-        let p = file_of(name);
-        if !p.exists() {
-            return Err(TriError::Input {
-                path: p,
-                message: "missing: every camera in session.toml needs its 2D keypoints file".into(),
-            });
-        }
-        let a = NpzIn::open(&p)?.f32(key, &[None, Some(skeleton.len()), Some(3)])?;
-        let a = a
-            .into_dimensionality::<ndarray::Ix3>()
-            .map_err(|e| TriError::Invalid(e.to_string()))?;
-        // an --input folder is cut to the overlap already (ipet resample)
-        let trim = if input.is_some() {
-            0
-        } else {
-            frame_window(
-                sync.as_ref(),
-                &sync_path,
-                name,
-                a.shape()[0],
-                info.frames,
-                &p,
-            )?
-        };
-        // masks index the session's own frames: with another rate they do not line up
-        let use_masks = use_masks && info.frames == session_frames;
-        let mut a = a
-            .slice(ndarray::s![trim..trim + info.frames, .., ..])
-            .to_owned();
-        check_detections(&a, &p, key)?;
-        if use_masks && skeleton.name == "dog" {
-            let mp = paths.mask(name);
-            let png_dir = paths.mask_png_dir(name);
-            if !mp.exists() && png_dir.is_dir() {
-                let size = calib.cameras[ci].size;
-                masked += ipet_core::mask_png::drop_masked_png(&mut a, &png_dir, size, trim)?;
-            } else if mp.exists() {
-                let mut z = NpzIn::open(&mp)?;
-                let m = z.read::<u8>("mask", &[None, None, None])?;
-                let scale = z.read::<i32>("scale", &[Some(1)])?;
-                let m = m
-                    .into_dimensionality::<ndarray::Ix3>()
-                    .map_err(|e| TriError::Invalid(e.to_string()))?;
-                let sc = scale[[0]];
-                let [cw, ch] = calib.cameras[ci].size;
-                let (mh, mw) = (m.shape()[1] as i64, m.shape()[2] as i64);
-                let fits = |n: i64, px: u32| {
-                    (n * i64::from(sc) - i64::from(px)).abs() < i64::from(sc).max(1)
-                };
-                if sc < 1 || !fits(mw, cw) || !fits(mh, ch) {
-                    return Err(TriError::Input {
-                        path: mp.clone(),
-                        message: format!(
-                            "mask is {mw}x{mh} cells at scale {sc} ({}x{} px) but camera `{name}` is {cw}x{ch} px; write the mask for this camera's image size (scale = image width / mask width)",
-                            mw * i64::from(sc),
-                            mh * i64::from(sc)
-                        ),
-                    });
-                }
-                let mt = frame_window(
+    // masks index the session's own frames: with another rate they do not line up
+    let use_masks = use_masks && info.frames == session_frames && skeleton.name == "dog";
+    // one camera at a time per thread: reading and masking are independent per view
+    let per_cam: Vec<(Camera, Array3<f32>, usize)> = info
+        .cameras
+        .par_iter()
+        .map(|name| {
+            let Some(ci) = calib.index_of(name) else {
+                return Err(TriError::Input {
+                    path: paths.calibration(),
+                    message: format!(
+                        "has no camera `{name}` (listed in session.toml); recalibrate or fix the names"
+                    ),
+                });
+            };
+            let p = file_of(name);
+            if !p.exists() {
+                return Err(TriError::Input {
+                    path: p,
+                    message: "missing: every camera in session.toml needs its 2D keypoints file"
+                        .into(),
+                });
+            }
+            let a = NpzIn::open(&p)?.f32(key, &[None, Some(skeleton.len()), Some(3)])?;
+            let a = a
+                .into_dimensionality::<ndarray::Ix3>()
+                .map_err(|e| TriError::Invalid(e.to_string()))?;
+            // an --input folder is cut to the overlap already (ipet resample)
+            let trim = if input.is_some() {
+                0
+            } else {
+                frame_window(
                     sync.as_ref(),
                     &sync_path,
                     name,
-                    m.shape()[0],
+                    a.shape()[0],
                     info.frames,
-                    &mp,
+                    &p,
+                )?
+            };
+            let mut a = a
+                .slice(ndarray::s![trim..trim + info.frames, .., ..])
+                .to_owned();
+            check_detections(&a, &p, key)?;
+            let mut masked = 0;
+            if use_masks {
+                masked = mask_camera(
+                    &mut a,
+                    &paths,
+                    &calib.cameras[ci],
+                    trim,
+                    sync.as_ref(),
+                    &sync_path,
+                    info.frames,
                 )?;
-                let m = m.slice(ndarray::s![mt..mt + info.frames, .., ..]);
-                masked += drop_masked(&mut a, &m, scale[[0]].max(1) as u32);
             }
-        }
-        dets.push(a);
-    }
+            Ok((calib.cameras[ci].clone(), a, masked))
+        })
+        .collect::<Result<_, TriError>>()?;
+    let masked = per_cam.iter().map(|c| c.2).sum::<usize>();
+    let (cams, dets): (Vec<Camera>, Vec<Array3<f32>>) =
+        per_cam.into_iter().map(|(c, a, _)| (c, a)).unzip();
     if cams.len() < 2 {
         return Err(TriError::Input {
             path: st,

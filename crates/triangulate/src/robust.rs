@@ -437,24 +437,46 @@ pub fn drop_masked(
     mask: &ndarray::ArrayView3<u8>,
     scale: u32,
 ) -> usize {
-    let (frames, joints) = (det.shape()[0], det.shape()[1]);
-    let (mh, mw) = (mask.shape()[1] as i64, mask.shape()[2] as i64);
+    let (mh, mw) = (mask.shape()[1], mask.shape()[2]);
+    let mut n = 0;
+    for f in 0..det.shape()[0].min(mask.shape()[0]) {
+        let m = mask.index_axis(ndarray::Axis(0), f);
+        let frame = m.as_standard_layout();
+        if let Some(cells) = frame.as_slice() {
+            n += drop_masked_frame(
+                det.index_axis_mut(ndarray::Axis(0), f),
+                cells,
+                [mh, mw],
+                scale,
+            );
+        }
+    }
+    n
+}
+
+/// [`drop_masked`] for one frame: `det` `(J, 3)`, `mask` the frame's `H/s x W/s` cells in C
+/// order (`size` = `[H/s, W/s]`).
+pub fn drop_masked_frame(
+    mut det: ndarray::ArrayViewMut2<f32>,
+    mask: &[u8],
+    size: [usize; 2],
+    scale: u32,
+) -> usize {
+    let (mh, mw) = (size[0] as i64, size[1] as i64);
     let s = scale.max(1) as f32;
     let mut n = 0;
-    for f in 0..frames.min(mask.shape()[0]) {
-        for j in 0..joints {
-            let (x, y) = (det[[f, j, 0]], det[[f, j, 1]]);
-            if !(x.is_finite() && y.is_finite()) {
-                continue;
-            }
-            let c = ((x + 0.5) / s).floor() as i64;
-            let r = ((y + 0.5) / s).floor() as i64;
-            if r >= 0 && c >= 0 && r < mh && c < mw && mask[[f, r as usize, c as usize]] != 0 {
-                det[[f, j, 0]] = f32::NAN;
-                det[[f, j, 1]] = f32::NAN;
-                det[[f, j, 2]] = 0.0;
-                n += 1;
-            }
+    for j in 0..det.shape()[0] {
+        let (x, y) = (det[[j, 0]], det[[j, 1]]);
+        if !(x.is_finite() && y.is_finite()) {
+            continue;
+        }
+        let c = ((x + 0.5) / s).floor() as i64;
+        let r = ((y + 0.5) / s).floor() as i64;
+        if r >= 0 && c >= 0 && r < mh && c < mw && mask[(r * mw + c) as usize] != 0 {
+            det[[j, 0]] = f32::NAN;
+            det[[j, 1]] = f32::NAN;
+            det[[j, 2]] = 0.0;
+            n += 1;
         }
     }
     n
