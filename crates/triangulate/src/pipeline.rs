@@ -7,7 +7,7 @@ use crate::robust::{drop_masked_frame, triangulate_clip, RobustParams};
 use crate::rts::{rts_smooth, RtsParams};
 use crate::track::Track3d;
 use crate::TriError;
-use ipet_core::npz::{NpzIn, NpzOut};
+use ipet_core::npz::{Compression, NpzIn, NpzOut};
 use ipet_core::session::{SessionInfo, SessionPaths};
 use ipet_core::sync::SyncManifest;
 use ipet_core::{Calibration, Camera, Skeleton};
@@ -730,59 +730,81 @@ pub fn write_outputs(
     calib: &Calibration,
     fps: f64,
 ) -> Result<(), TriError> {
-    let mut z = NpzOut::new();
-    z.add("points", t.points.clone())
-        .add("error", t.error.clone())
-        .add("n_views", t.n_views.clone())
-        .add("score", t.score.clone())
-        .add("variance", t.variance.clone())
-        .add("used", t.used.clone())
-        .add("source", t.source.clone())
-        .add("bone_lengths", Array1::from(bone_lengths.to_vec()));
-    z.write(out)?;
-    let _ = calib;
-    let mut csv = String::new();
-    let mut head: Vec<String> = Vec::new();
-    for j in &skeleton.joints {
-        for s in ["x", "y", "z", "error", "ncams", "score", "source"] {
-            head.push(format!("{j}_{s}"));
-        }
-    }
-    head.push("fnum".into());
-    csv.push_str(&head.join(","));
-    csv.push('\n');
-    for f in 0..t.frames() {
-        let mut row: Vec<String> = Vec::with_capacity(head.len());
-        for j in 0..t.joints() {
-            let fmt = |v: f32| {
-                if v.is_finite() {
-                    format!("{v}")
-                } else {
-                    String::new()
-                }
-            };
-            row.push(fmt(t.points[[f, j, 0]]));
-            row.push(fmt(t.points[[f, j, 1]]));
-            row.push(fmt(t.points[[f, j, 2]]));
-            row.push(fmt(t.error[[f, j]]));
-            row.push(t.n_views[[f, j]].to_string());
-            row.push(fmt(t.score[[f, j]]));
-            row.push(crate::track::source::NAMES[(t.source[[f, j]] as usize).min(3)].to_string());
-        }
-        row.push(f.to_string());
-        csv.push_str(&row.join(","));
-        csv.push('\n');
-    }
-    ipet_core::fsutil::write_string_atomic(&out.with_extension("csv"), &csv)?;
+    // three independent files: written side by side
+    let npz = || -> Result<(), TriError> {
+        let mut z = NpzOut::new();
+        // level 1: float tracks gain little from level 6 and it was most of the write
+        z.compression(Compression::Fast)
+            .add("points", t.points.clone())
+            .add("error", t.error.clone())
+            .add("n_views", t.n_views.clone())
+            .add("score", t.score.clone())
+            .add("variance", t.variance.clone())
+            .add("used", t.used.clone())
+            .add("source", t.source.clone())
+            .add("bone_lengths", Array1::from(bone_lengths.to_vec()));
+        z.write(out)?;
+        Ok(())
+    };
+    let csv = || -> Result<(), TriError> {
+        ipet_core::fsutil::write_string_atomic(&out.with_extension("csv"), &csv_text(t, skeleton))?;
+        Ok(())
+    };
     // Pose2Sim / OpenSim users: the same points as TRC, in Pose2Sim's Y-up axes
-    let trc = crate::trc::TrcOptions::pose2sim(fps);
-    crate::trc::write_trc(
-        &out.with_extension("trc"),
-        t.points.view(),
-        &skeleton.joints,
-        &trc,
-    )?;
-    Ok(())
+    let trc = || -> Result<(), TriError> {
+        let trc = crate::trc::TrcOptions::pose2sim(fps);
+        crate::trc::write_trc(
+            &out.with_extension("trc"),
+            t.points.view(),
+            &skeleton.joints,
+            &trc,
+        )?;
+        Ok(())
+    };
+    let _ = calib;
+    let (a, (b, c)) = rayon::join(npz, || rayon::join(csv, trc));
+    a.and(b).and(c)
+}
+
+/// The CSV of a track: per joint `x, y, z, error, ncams, score, source`, then `fnum`.
+fn csv_text(t: &Track3d, skeleton: &Skeleton) -> String {
+    use std::fmt::Write as _;
+    let mut csv = String::with_capacity(t.frames() * t.joints() * 48 + 64);
+    for (k, j) in skeleton.joints.iter().enumerate() {
+        for (i, s) in ["x", "y", "z", "error", "ncams", "score", "source"]
+            .iter()
+            .enumerate()
+        {
+            if k + i > 0 {
+                csv.push(',');
+            }
+            let _ = write!(csv, "{j}_{s}");
+        }
+    }
+    csv.push_str(",fnum\n");
+    let fmt = |csv: &mut String, v: f32| {
+        if v.is_finite() {
+            let _ = write!(csv, "{v}");
+        }
+    };
+    for f in 0..t.frames() {
+        for j in 0..t.joints() {
+            fmt(&mut csv, t.points[[f, j, 0]]);
+            csv.push(',');
+            fmt(&mut csv, t.points[[f, j, 1]]);
+            csv.push(',');
+            fmt(&mut csv, t.points[[f, j, 2]]);
+            csv.push(',');
+            fmt(&mut csv, t.error[[f, j]]);
+            let _ = write!(csv, ",{},", t.n_views[[f, j]]);
+            fmt(&mut csv, t.score[[f, j]]);
+            csv.push(',');
+            csv.push_str(crate::track::source::NAMES[(t.source[[f, j]] as usize).min(3)]);
+            csv.push(',');
+        }
+        let _ = writeln!(csv, "{f}");
+    }
+    csv
 }
 
 fn report_toml(r: &SessionResult) -> String {
