@@ -167,7 +167,13 @@ fn session_bytes(a: &SynthArgs) -> f64 {
     } else {
         0.0
     };
-    frames * (1400.0 + 1500.0 * a.cameras as f64) + a.seconds * 32_000.0 + json
+    // --dlc: one CSV row per camera frame, ~1.2 kB (two dogs and the empty third)
+    let dlc = if a.dlc {
+        frames * a.cameras as f64 * 1200.0
+    } else {
+        0.0
+    };
+    frames * (1400.0 + 1500.0 * a.cameras as f64) + a.seconds * 32_000.0 + json + dlc
 }
 
 /// Refuse sizes that cannot be written (a session is built in memory, about 3x its files):
