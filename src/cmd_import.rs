@@ -350,11 +350,11 @@ fn associate_instances(
 > {
     let rule = instance_rule(&a.instance)?;
     // multi-animal files read without --individual: DeepLabCut individuals, SLEAP tracks
-    let dlc = matches!(a.format, Format::Dlc | Format::Sleap) && a.individual.is_none();
-    if !(matches!(a.format, Format::Openpose) || dlc) || rule == InstanceRule::First {
+    let animals = matches!(a.format, Format::Dlc | Format::Sleap) && a.individual.is_none();
+    if !(matches!(a.format, Format::Openpose) || animals) || rule == InstanceRule::First {
         return Ok(None);
     }
-    let (what, one_rule) = if dlc {
+    let (what, one_rule) = if animals {
         (
             "individuals",
             "the first individual / track of every file is imported (name one with --individual)",
@@ -372,7 +372,7 @@ fn associate_instances(
         let Some(ci) = calib.index_of(cam) else {
             return Ok(None);
         };
-        if dlc {
+        if animals {
             let p = Path::new(path);
             let all = if matches!(a.format, Format::Sleap) {
                 import::read_sleap_analysis_all(p)?
@@ -391,7 +391,7 @@ fn associate_instances(
         cams.push(calib.cameras[ci].clone());
         paths.push(PathBuf::from(path));
     }
-    if dlc {
+    if animals {
         if let Some(c) = inputs.iter().position(|i| i.joints != inputs[0].joints) {
             bail!(
                 "{}: its individuals have other bodyparts than those of {} ({} vs {}); the \

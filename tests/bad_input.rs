@@ -55,6 +55,21 @@ fn run_all(cases: &[Case]) {
     );
 }
 
+/// A version-1 `.npy` member: a header claiming `descr` and `shape` (a Python tuple), padded to
+/// 64 bytes as numpy does, then `data` (which may hold less than the claim).
+fn npy(descr: &str, shape: &str, data: &[u8]) -> Vec<u8> {
+    let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+    while !(10 + header.len() + 1).is_multiple_of(64) {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    bytes.extend_from_slice(data);
+    bytes
+}
+
 fn synth(dir: &Path) -> PathBuf {
     synth_session(dir, 2.0, 2, &[])
 }
@@ -195,17 +210,8 @@ fn size_claims_beyond_the_data_are_refused() {
     let mut z = zip::ZipWriter::new(std::fs::File::create(&kp).unwrap());
     z.start_file("dog.npy", zip::write::SimpleFileOptions::default())
         .unwrap();
-    let mut header =
-        "{'descr': '<f4', 'fortran_order': False, 'shape': (10000000000, 20, 3), }".to_string();
-    while !(10 + header.len() + 1).is_multiple_of(64) {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    bytes.extend_from_slice(header.as_bytes());
-    bytes.extend_from_slice(&[0u8; 240]);
-    z.write_all(&bytes).unwrap();
+    z.write_all(&npy("<f4", "(10000000000, 20, 3)", &[0u8; 240]))
+        .unwrap();
     z.finish().unwrap();
     // a BVH whose MOTION header claims 4e9 frames
     let bvh = tmp.path().join("huge.bvh");
@@ -480,19 +486,6 @@ fn masks_that_do_not_fit_or_are_cut_short_are_refused() {
     let mut z = zip::ZipWriter::new(std::fs::File::create(&mask).unwrap());
     z.start_file("scale.npy", zip::write::SimpleFileOptions::default())
         .unwrap();
-    let npy = |descr: &str, shape: &str, data: &[u8]| {
-        let mut header =
-            format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
-        while !(10 + header.len() + 1).is_multiple_of(64) {
-            header.push(' ');
-        }
-        header.push('\n');
-        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
-        bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
-        bytes.extend_from_slice(header.as_bytes());
-        bytes.extend_from_slice(data);
-        bytes
-    };
     z.write_all(&npy("<i4", "(1,)", &8i32.to_le_bytes()))
         .unwrap();
     z.start_file("mask.npy", zip::write::SimpleFileOptions::default())

@@ -100,7 +100,7 @@ fn detected(p: &Person) -> bool {
 }
 
 /// Frame `f + offset` played back and forth over `0..n` (no jump at the ends).
-fn ping_pong(f: usize, offset: usize, n: usize) -> usize {
+pub(crate) fn ping_pong(f: usize, offset: usize, n: usize) -> usize {
     if n <= 1 {
         return 0;
     }
@@ -215,7 +215,8 @@ pub fn write_openpose(
     Ok(())
 }
 
-fn cam_hash(name: &str) -> u64 {
+/// A stable per-camera seed offset (FNV-1a of the name).
+pub(crate) fn cam_hash(name: &str) -> u64 {
     name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
         (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
     })

@@ -25,6 +25,7 @@
 //! The ground truth of the second dog is `gt/second_dog.npz` `keypoints` `(F, 20, 3)` (world
 //! metres, NaN while it is away).
 
+use crate::crowd::{cam_hash, ping_pong};
 use crate::SynthError;
 use ipet_core::skeleton::{dog, DOG_JOINTS};
 use ipet_core::Camera;
@@ -80,20 +81,6 @@ impl Walk {
             scale: rng.random_range(0.7..1.3),
             offset: n / 2,
         }
-    }
-}
-
-/// Frame `f + offset` played back and forth over `0..n` (no jump at the ends).
-fn ping_pong(f: usize, offset: usize, n: usize) -> usize {
-    if n <= 1 {
-        return 0;
-    }
-    let period = 2 * (n - 1);
-    let k = (f + offset) % period;
-    if k < n {
-        k
-    } else {
-        period - k
     }
 }
 
@@ -245,12 +232,6 @@ pub fn write_dlc_csv(
     }
     ipet_core::fsutil::write_string_atomic(path, &s)?;
     Ok(())
-}
-
-fn cam_hash(name: &str) -> u64 {
-    name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
-    })
 }
 
 #[cfg(test)]

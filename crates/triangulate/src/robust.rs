@@ -430,32 +430,9 @@ pub fn triangulate_clip_traced(
     (track, counts)
 }
 
-/// Drop (set NaN, score 0) detections inside the human mask of their view. `mask` is
-/// (F, H/s, W/s) with 1 = human, `scale` = s. Returns how many detections were dropped.
-pub fn drop_masked(
-    det: &mut ndarray::Array3<f32>,
-    mask: &ndarray::ArrayView3<u8>,
-    scale: u32,
-) -> usize {
-    let (mh, mw) = (mask.shape()[1], mask.shape()[2]);
-    let mut n = 0;
-    for f in 0..det.shape()[0].min(mask.shape()[0]) {
-        let m = mask.index_axis(ndarray::Axis(0), f);
-        let frame = m.as_standard_layout();
-        if let Some(cells) = frame.as_slice() {
-            n += drop_masked_frame(
-                det.index_axis_mut(ndarray::Axis(0), f),
-                cells,
-                [mh, mw],
-                scale,
-            );
-        }
-    }
-    n
-}
-
-/// [`drop_masked`] for one frame: `det` `(J, 3)`, `mask` the frame's `H/s x W/s` cells in C
-/// order (`size` = `[H/s, W/s]`).
+/// Drop (set NaN, score 0) the detections of one frame `det` `(J, 3)` that lie inside the
+/// human mask of their view: `mask` the frame's `H/s x W/s` cells in C order (1 = human,
+/// `size` = `[H/s, W/s]`, `scale` = s). Returns how many were dropped.
 pub fn drop_masked_frame(
     mut det: ndarray::ArrayViewMut2<f32>,
     mask: &[u8],
