@@ -142,6 +142,9 @@ pub fn sync_recordings(cams: &[CameraFile], opts: &SyncOptions) -> Result<SyncRe
     let probes: Vec<ProbeInfo> = cams
         .par_iter()
         .map(|c| probe::probe(&c.path))
+        .collect::<Vec<_>>()
+        // the first failing camera in the user's order is reported, not the fastest thread's
+        .into_iter()
         .collect::<Result<_>>()?;
     let names: Vec<String> = cams.iter().map(|c| c.name.clone()).collect();
     let (cameras, overlap, mut warnings) = plan(&names, &probes, opts)?;

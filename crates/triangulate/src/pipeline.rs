@@ -479,6 +479,10 @@ pub fn load_inputs_from(
             }
             Ok((calib.cameras[ci].clone(), a, masked))
         })
+        .collect::<Vec<Result<_, TriError>>>()
+        // every camera is read; the error reported is the first camera's in session order,
+        // whichever thread failed first (the same message on every run)
+        .into_iter()
         .collect::<Result<_, TriError>>()?;
     let masked = per_cam.iter().map(|c| c.2).sum::<usize>();
     let (cams, dets): (Vec<Camera>, Vec<Array3<f32>>) =

@@ -414,6 +414,9 @@ pub fn collect(
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, list.len());
             r
         })
+        .collect::<Vec<_>>()
+        // the first failing session in dataset order is reported, whichever thread failed first
+        .into_iter()
         .collect::<Result<_>>()?;
     let bones: Vec<String> = skel
         .bones()
