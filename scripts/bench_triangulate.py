@@ -35,7 +35,12 @@ def load(session: Path, names: list[str], min_score: float):
         mz = session / "masks" / f"{n}.npz"
         if mz.exists():
             z = np.load(mz)
-            m, s = z["mask"], int(z["scale"][0])
+            # ipet writes the cells packed eight to a byte (docs/FORMATS.md); numpy users one byte
+            if "mask_bits" in z.files:
+                m = np.unpackbits(z["mask_bits"], axis=-1, count=int(z["width"][0]))
+            else:
+                m = z["mask"]
+            s = int(z["scale"][0])
             x, y = d[..., 0], d[..., 1]
             ok = np.isfinite(x)
             c = np.floor((np.nan_to_num(x) + 0.5) / s).astype(int)

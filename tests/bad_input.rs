@@ -465,11 +465,7 @@ fn masks_that_do_not_fit_or_are_cut_short_are_refused() {
     let s = synth(tmp.path());
     let tri = s.join("triangulated");
     let mask = s.join("masks/cam01.npz");
-    let frames = ipet_core::npz::NpzIn::open(&mask)
-        .unwrap()
-        .read::<u8>("mask", &[None, None, None])
-        .unwrap()
-        .shape()[0];
+    let frames = ipet_core::mask_npz::read_mask(&mask).unwrap().0.shape()[0];
     let write = |m: ndarray::Array3<u8>| {
         let mut z = ipet_core::npz::NpzOut::new();
         z.add("mask", m)

@@ -64,9 +64,14 @@ class Session:
         return out
 
     def mask(self, camera: str) -> tuple[np.ndarray, int]:
-        """Human mask (F, ceil(H/s), ceil(W/s)) uint8 and its scale s."""
+        """Human mask (F, ceil(H/s), ceil(W/s)) uint8 and its scale s, from either layout
+        (docs/FORMATS.md): ``mask``, or ``mask_bits`` packed with ``np.packbits`` + ``width``."""
         with np.load(self.root / "masks" / f"{camera}.npz") as z:
-            return z["mask"], int(z["scale"][0])
+            if "mask_bits" in z.files:
+                m = np.unpackbits(z["mask_bits"], axis=-1, count=int(z["width"][0]))
+            else:
+                m = z["mask"]
+            return m, int(z["scale"][0])
 
     def gt(self, name: str) -> dict[str, np.ndarray]:
         """Ground truth archive, e.g. ``gt("dog")`` or ``gt("observations/cam01")``."""

@@ -194,9 +194,19 @@ fn check_camera(paths: &SessionPaths, info: &SessionInfo, name: &str) -> Result<
         }
         let mp = paths.mask(name);
         let mask = if mp.exists() {
-            let mut m = NpzIn::open(&mp)?;
-            m.read::<u8>("mask", &[Some(info.frames), None, None])?;
-            m.read::<i32>("scale", &[Some(1)])?;
+            let shape =
+                crate::mask_npz::for_each_mask_frame::<CoreError>(&mp, |_| Ok((0, 0)), |_, _| {})?;
+            NpzIn::open(&mp)?.read::<i32>("scale", &[Some(1)])?;
+            if shape[0] != info.frames {
+                return Err(CoreError::array(
+                    &mp,
+                    "mask",
+                    format!(
+                        "has {} frames, the session {}; write one mask frame per session frame",
+                        shape[0], info.frames
+                    ),
+                ));
+            }
             true
         } else {
             false

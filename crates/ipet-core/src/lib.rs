@@ -19,6 +19,7 @@ pub mod camera;
 pub mod check;
 pub mod error;
 pub mod fsutil;
+pub mod mask_npz;
 pub mod mask_png;
 pub mod npz;
 pub mod rotation;

@@ -15,7 +15,7 @@ use crate::rig;
 use crate::script::Script;
 use crate::video;
 use crate::SynthError;
-use ipet_core::npz::{Compression, NpzOut};
+use ipet_core::npz::NpzOut;
 use ipet_core::session::{
     AudioInfo, Command, DatasetInfo, SessionEntry, SessionInfo, SessionPaths,
 };
@@ -352,9 +352,7 @@ pub fn write_session_with(
         k.add("dog", dog).add("body", body).add("hands", hands);
         k.write(&paths.keypoints2d(&cam.name))?;
         let mut m = NpzOut::new();
-        m.compression(Compression::Fast)
-            .add("mask", mask)
-            .add("scale", Array1::from(vec![MASK_SCALE as i32]));
+        ipet_core::mask_npz::add_packed(&mut m, &mask, MASK_SCALE as i32);
         m.write(&paths.mask(&cam.name))?;
         let mut o = NpzOut::new();
         o.add("dog_projected", dog_projected)

@@ -333,11 +333,9 @@ fn mask_camera(
     let scale = NpzIn::open(&mp)?.read::<i32>("scale", &[Some(1)])?[[0]];
     let [cw, ch] = cam.size;
     let from = std::cell::Cell::new(0usize);
-    let cells = std::cell::Cell::new([0usize; 2]);
     let mut masked = 0;
-    ipet_core::npz::for_each_u8_frame(
+    ipet_core::mask_npz::for_each_mask_frame(
         &mp,
-        "mask",
         |[mf, mh, mw]| {
             let (h, w) = (mh as i64, mw as i64);
             let sc = i64::from(scale);
@@ -352,7 +350,6 @@ fn mask_camera(
                     ),
                 });
             }
-            cells.set([mh, mw]);
             from.set(frame_window(sync, sync_path, name, mf, frames, &mp)?);
             Ok((from.get(), from.get() + frames))
         },
@@ -360,7 +357,6 @@ fn mask_camera(
             masked += drop_masked_frame(
                 a.index_axis_mut(ndarray::Axis(0), f - from.get()),
                 mask,
-                cells.get(),
                 scale.max(1) as u32,
             );
         },

@@ -431,15 +431,13 @@ pub fn triangulate_clip_traced(
 }
 
 /// Drop (set NaN, score 0) the detections of one frame `det` `(J, 3)` that lie inside the
-/// human mask of their view: `mask` the frame's `H/s x W/s` cells in C order (1 = human,
-/// `size` = `[H/s, W/s]`, `scale` = s). Returns how many were dropped.
+/// human mask of their view: `mask` the frame's `H/s x W/s` cells (either layout of
+/// [`ipet_core::mask_npz`]), `scale` = s. Returns how many were dropped.
 pub fn drop_masked_frame(
     mut det: ndarray::ArrayViewMut2<f32>,
-    mask: &[u8],
-    size: [usize; 2],
+    mask: ipet_core::mask_npz::MaskFrame<'_>,
     scale: u32,
 ) -> usize {
-    let (mh, mw) = (size[0] as i64, size[1] as i64);
     let s = scale.max(1) as f32;
     let mut n = 0;
     for j in 0..det.shape()[0] {
@@ -447,9 +445,9 @@ pub fn drop_masked_frame(
         if !(x.is_finite() && y.is_finite()) {
             continue;
         }
-        let c = ((x + 0.5) / s).floor() as i64;
-        let r = ((y + 0.5) / s).floor() as i64;
-        if r >= 0 && c >= 0 && r < mh && c < mw && mask[(r * mw + c) as usize] != 0 {
+        let c = ((x + 0.5) / s).floor();
+        let r = ((y + 0.5) / s).floor();
+        if r >= 0.0 && c >= 0.0 && mask.get(r as usize, c as usize) {
             det[[j, 0]] = f32::NAN;
             det[[j, 1]] = f32::NAN;
             det[[j, 2]] = 0.0;

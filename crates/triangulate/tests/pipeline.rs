@@ -377,10 +377,8 @@ fn png_mask_folders_drop_the_same_detections_as_npz_masks() {
     let info = SessionInfo::read(&s.join("session.toml")).unwrap();
     for cam in &info.cameras {
         let npz = s.join("masks").join(format!("{cam}.npz"));
-        let mut z = NpzIn::open(&npz).unwrap();
-        let m = z.read::<u8>("mask", &[None, None, None]).unwrap();
-        let m = m.into_dimensionality::<ndarray::Ix3>().unwrap();
-        let scale = z.read::<i32>("scale", &[Some(1)]).unwrap()[[0]] as u32;
+        let (m, scale) = ipet_core::mask_npz::read_mask(&npz).unwrap();
+        let scale = scale as u32;
         assert_eq!(scale, 8);
         let dir = s.join("masks").join(cam);
         std::fs::create_dir_all(&dir).unwrap();

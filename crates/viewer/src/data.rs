@@ -975,16 +975,9 @@ pub fn load_detections(p: &Path) -> Result<Detections> {
     Ok(Detections { parts })
 }
 
-/// Read `masks/<camera>.npz`.
+/// Read `masks/<camera>.npz` (either layout of [`ipet_core::mask_npz`]).
 pub fn load_masks(p: &Path) -> Result<MaskSeq> {
-    let mut z = NpzIn::open(p)?;
-    let m = z.read::<u8>("mask", &[None, None, None])?;
-    let scale = z
-        .read::<i32>("scale", &[Some(1)])?
-        .iter()
-        .next()
-        .copied()
-        .unwrap_or(1);
+    let (m, scale) = ipet_core::mask_npz::read_mask(p)?;
     if scale < 1 {
         return Err(ViewerError::input(p, "array `scale` must be >= 1"));
     }

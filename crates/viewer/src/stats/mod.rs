@@ -334,19 +334,8 @@ fn load_session(
         let rows = d.len() / (nj * 3);
         let mask = root.join("masks").join(format!("{cam}.npz"));
         let mask = if mask.exists() {
-            let mut z = NpzIn::open(&mask)?;
-            let m = z.read::<u8>("mask", &[None, None, None])?;
-            let scale = if z.has("scale") {
-                z.read::<i32>("scale", &[Some(1)])?
-                    .iter()
-                    .next()
-                    .copied()
-                    .unwrap_or(1)
-                    .max(1)
-            } else {
-                1
-            };
-            Some((m, scale as f64))
+            let (m, scale) = ipet_core::mask_npz::read_mask(&mask)?;
+            Some((m, scale.max(1) as f64))
         } else {
             None
         };
