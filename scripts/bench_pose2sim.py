@@ -7,6 +7,10 @@ error (px) over every (frame, marker, camera) detection with score > 0 where *bo
 have a 3D point (the same entries), and the per-clip std of the limb lengths (thigh, shank,
 upper arm, forearm; m).
 
+With a Python that has aniposelib (target/bench-venv, made by scripts/bench_triangulate.sh) a
+third row is aniposelib `triangulate_optim` on the same imported detections, and every figure
+is over the entries all three have.
+
 Usage: python scripts/bench_pose2sim.py [--trial DIR] [--calib FILE] [--ipet BIN] [--folder
 pose-associated|pose] [--out DIR]. Prints a table and one JSON line.
 """
@@ -191,6 +195,37 @@ def limb_std(pts: np.ndarray, names: list[str]) -> dict:
     return out
 
 
+def aniposelib_optim(
+    session: Path, names: list[str], frames: int
+) -> tuple[np.ndarray, float] | None:
+    """aniposelib's `triangulate_optim` (bone constraints from PARENTS, scores, default
+    DLT init) on the very detections `ipet import` wrote (so only the triangulation differs),
+    when this Python has aniposelib (e.g. target/bench-venv of scripts/bench_triangulate.sh);
+    (F, J, 3) points and seconds, else None."""
+    try:
+        from aniposelib.cameras import CameraGroup
+    except ImportError:
+        return None
+    cg = CameraGroup.load(str(session / "calibration.toml"))
+    p2d, sc = [], []
+    for n in cg.get_names():
+        a = np.load(session / "keypoints2d" / f"{n}.npz")["body25b"].astype(np.float64)
+        a = a[:frames]
+        s = np.nan_to_num(a[..., 2])
+        xy = a[..., :2].copy()
+        xy[~(s > 0)] = np.nan
+        p2d.append(xy)
+        sc.append(s)
+    bones = [
+        [c, names.index(p)] for c, p in enumerate(PARENTS.values()) if p
+    ]  # child, parent
+    t = time.perf_counter()
+    p3 = cg.triangulate_optim(
+        np.stack(p2d), constraints=bones, scores=np.stack(sc), init_progress=False
+    )
+    return p3, time.perf_counter() - t
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trial", type=Path, default=DATA / "S00_P00_T01_BalancingTrial")
@@ -253,8 +288,15 @@ def main() -> None:
     have_o, have_t = np.isfinite(ours[..., 0]), np.isfinite(theirs[..., 0])
     common = have_o & have_t
     sub = [names[i] for i in idx]
+    rows = [("ipet", ours, have_o), ("Pose2Sim", theirs, have_t)]
+    ani = aniposelib_optim(session, names, frames)
+    if ani is not None:
+        pts = ani[0][:, idx]
+        have_a = np.isfinite(pts[..., 0])
+        common &= have_a
+        rows.append(("aniposelib", pts, have_a))
     res = {}
-    for label, pts, have in (("ipet", ours, have_o), ("Pose2Sim", theirs, have_t)):
+    for label, pts, have in rows:
         e = reprojection(cams, dets, pts, common)
         res[label] = {
             "coverage": float(have.mean()),
@@ -270,12 +312,14 @@ def main() -> None:
         zip(["missing", "measured", "smoothed", "filled"], fr.tolist())
     )
     res["ipet"]["seconds"] = {"import": t1 - t0, "triangulate": t2 - t1}
+    if ani is not None:
+        res["aniposelib"]["seconds"] = {"triangulate_optim": ani[1]}
     res["ipet"]["console"] = [ln for ln in tri.stdout.splitlines() if "robust:" in ln]
     res["entries_compared"] = int(common.sum())
     print(
         f"pose2sim {a.trial.name} ({a.folder}), {frames} frames, 4 cameras, 21 markers"
     )
-    for label in ("ipet", "Pose2Sim"):
+    for label, *_ in rows:
         r = res[label]
         stds = [s for _m, s in r["limbs"].values()]
         print(

@@ -71,16 +71,18 @@ impl ClipEstimates {
     }
 }
 
-/// The `q` quantile (0..1, linear interpolation) of `v` (sorted in place); `None` if empty.
+/// The `q` quantile (0..1, linear interpolation between the order statistics `i` and `i + 1`)
+/// of `v` (reordered in place, by selection: linear time, no full sort); `None` if empty.
 fn quantile(v: &mut [f64], q: f64) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
-    v.sort_by(f64::total_cmp);
     let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
     let (i, frac) = (pos.floor() as usize, pos - pos.floor());
-    let hi = v[(i + 1).min(v.len() - 1)];
-    Some(v[i] + frac * (hi - v[i]))
+    let (_, &mut lo, above) = v.select_nth_unstable_by(i, f64::total_cmp);
+    // the next order statistic is the smallest of those above the i-th
+    let hi = above.iter().copied().min_by(f64::total_cmp).unwrap_or(lo);
+    Some(lo + frac * (hi - lo))
 }
 
 /// Usable observations of point `(f, j)`: finite, score at least `min_score`, in front of the
@@ -107,26 +109,19 @@ fn observations(
 
 /// `e^2 / (1 - 3 / (2 n))` of every inlier view of the sampled points with at least three
 /// inliers, triangulated by the robust stage with gate `tau`.
-fn scaled_residuals(
-    cams: &[Camera],
-    obs: &[ArrayView3<f32>],
-    sample: &[(usize, usize)],
-    p: &RobustParams,
-    tau: f64,
-) -> Vec<f64> {
+fn scaled_residuals(cams: &[Camera], sample: &[Vec<Obs>], p: &RobustParams, tau: f64) -> Vec<f64> {
     let rp = RobustParams {
         threshold_px: tau,
         ..p.clone()
     };
     sample
         .par_iter()
-        .flat_map_iter(|&(f, j)| {
-            let list = observations(cams, obs, f, j, p.min_score);
+        .flat_map_iter(|list| {
             let mut out = Vec::new();
             if list.len() < 3 {
                 return out;
             }
-            if let Some(r) = triangulate_robust(cams, &list, &rp) {
+            if let Some(r) = triangulate_robust(cams, list, &rp) {
                 let inl: Vec<Obs> = list
                     .iter()
                     .zip(&r.inliers)
@@ -154,45 +149,60 @@ fn scaled_residuals(
 pub fn estimate(cams: &[Camera], obs: &[ArrayView3<f32>], p: &RobustParams) -> ClipEstimates {
     let frames = obs.first().map(|o| o.shape()[0]).unwrap_or(0);
     let joints = obs.first().map(|o| o.shape()[1]).unwrap_or(0);
-    let mut scores: Vec<f64> = obs
-        .iter()
-        .flat_map(|o| {
-            o.rows()
-                .into_iter()
-                .filter(|r| r[0].is_finite() && r[1].is_finite() && r[2].is_finite())
-                .map(|r| r[2] as f64)
-                .filter(|&s| s >= p.min_score)
+    // the score quantiles (every detection) and the noise (a sample, two robust passes) are
+    // independent: side by side
+    let ((score_low, score_median), (noise, residuals)) = rayon::join(
+        || {
+            let mut scores: Vec<f64> = obs
+                .iter()
+                .flat_map(|o| {
+                    o.rows()
+                        .into_iter()
+                        .filter(|r| r[0].is_finite() && r[1].is_finite() && r[2].is_finite())
+                        .map(|r| r[2] as f64)
+                        .filter(|&s| s >= p.min_score)
+                        .collect::<Vec<_>>()
+                })
+                .collect();
+            let score_low = quantile(&mut scores, TWO_VIEW_QUANTILE);
+            let score_median = quantile(&mut scores, 0.5);
+            (score_low, score_median)
+        },
+        || {
+            // evenly spaced points over the clip
+            let total = frames * joints;
+            let step = total.div_ceil(SAMPLE_POINTS).max(1);
+            // the sampled points' observations, undistorted once for both passes
+            let sample: Vec<Vec<Obs>> = (0..total)
+                .step_by(step)
                 .collect::<Vec<_>>()
-        })
-        .collect();
-    let score_low = quantile(&mut scores, TWO_VIEW_QUANTILE);
-    let score_median = quantile(&mut scores, 0.5);
-    // evenly spaced points over the clip
-    let total = frames * joints;
-    let step = total.div_ceil(SAMPLE_POINTS).max(1);
-    let sample: Vec<(usize, usize)> = (0..total)
-        .step_by(step)
-        .map(|k| (k / joints.max(1), k % joints.max(1)))
-        .collect();
-    let diag = cams
-        .iter()
-        .map(|c| (c.size[0] as f64).hypot(c.size[1] as f64))
-        .fold(0.0f64, f64::max);
-    let mut tau = (START_GATE * diag).max(4.0);
-    let mut noise = None;
-    let mut residuals = 0;
-    for _pass in 0..2 {
-        let mut r = scaled_residuals(cams, obs, &sample, p, tau);
-        if r.len() < MIN_RESIDUALS {
-            break;
-        }
-        residuals = r.len();
-        // the q quantile of sigma^2 chi^2_2 is -2 ln(1 - q) sigma^2
-        let qv = quantile(&mut r, NOISE_QUANTILE).unwrap_or(0.0);
-        let sigma = (qv / (-2.0 * (1.0 - NOISE_QUANTILE).ln())).sqrt();
-        noise = Some(sigma);
-        tau = (K_SIGMA * sigma).max(1.0);
-    }
+                .par_iter()
+                .map(|&k| {
+                    observations(cams, obs, k / joints.max(1), k % joints.max(1), p.min_score)
+                })
+                .collect();
+            let diag = cams
+                .iter()
+                .map(|c| (c.size[0] as f64).hypot(c.size[1] as f64))
+                .fold(0.0f64, f64::max);
+            let mut tau = (START_GATE * diag).max(4.0);
+            let mut noise = None;
+            let mut residuals = 0;
+            for _pass in 0..2 {
+                let mut r = scaled_residuals(cams, &sample, p, tau);
+                if r.len() < MIN_RESIDUALS {
+                    break;
+                }
+                residuals = r.len();
+                // the q quantile of sigma^2 chi^2_2 is -2 ln(1 - q) sigma^2
+                let qv = quantile(&mut r, NOISE_QUANTILE).unwrap_or(0.0);
+                let sigma = (qv / (-2.0 * (1.0 - NOISE_QUANTILE).ln())).sqrt();
+                noise = Some(sigma);
+                tau = (K_SIGMA * sigma).max(1.0);
+            }
+            (noise, residuals)
+        },
+    );
     ClipEstimates {
         noise_px: noise,
         residuals,
@@ -318,5 +328,27 @@ mod tests {
         let mut v = vec![3.0, 1.0, 2.0];
         assert_eq!(quantile(&mut v, 0.5), Some(2.0));
         assert_eq!(quantile(&mut [], 0.5), None);
+    }
+
+    /// The selection quantile is bit for bit the sorted array's linear interpolation, with
+    /// ties, at the ends and in between, whatever order the values come in.
+    #[test]
+    fn quantile_by_selection_equals_the_sorted_interpolation() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for n in [1usize, 2, 3, 10, 257, 4000] {
+            let v: Vec<f64> = (0..n)
+                .map(|_| (rng.random_range(0.0..50.0f64)).round() / 7.0)
+                .collect();
+            let mut sorted = v.clone();
+            sorted.sort_by(f64::total_cmp);
+            for q in [0.0, 0.1, 0.25, 0.5, 0.9, 1.0] {
+                let pos = q * (n - 1) as f64;
+                let (i, frac) = (pos.floor() as usize, pos - pos.floor());
+                let hi = sorted[(i + 1).min(n - 1)];
+                let want = sorted[i] + frac * (hi - sorted[i]);
+                assert_eq!(quantile(&mut v.clone(), q), Some(want), "n {n} q {q}");
+            }
+        }
     }
 }
