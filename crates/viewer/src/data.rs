@@ -1010,6 +1010,9 @@ pub fn load_mask_pngs(
     let images = files
         .par_iter()
         .map(|(f, p)| ipet_core::mask_png::read_mask_png(p).map(|m| (*f, p, m)))
+        .collect::<Vec<_>>()
+        // the first unreadable PNG in frame order is reported, whichever thread failed first
+        .into_iter()
         .collect::<std::result::Result<Vec<_>, _>>()?;
     let Some((_, _, m0)) = images.first() else {
         return Err(ViewerError::input(
