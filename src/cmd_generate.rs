@@ -10,6 +10,7 @@ use ipmg_infer::backend::Backend;
 use ipmg_infer::human::HumanMotion;
 use ipmg_infer::output::PostInfo;
 use ipmg_infer::pipeline::{generate, GenerateOptions, Generation};
+use ipmg_infer::sample::guided;
 use ipmg_infer::{contact, dog_size, human, Manifest, OrtBackend, OrtOptions, SampleOptions};
 use std::path::{Path, PathBuf};
 
@@ -146,40 +147,6 @@ pub fn run(a: GenerateArgs, quiet: bool, verbose: u8, threads: Option<usize>) ->
         println!("model: {}", model.display());
     }
     let man = Manifest::read(&model)?;
-    let input = human::read_input(&a.human, a.fps)?;
-    if !quiet {
-        println!("{}", input.origin.line());
-    }
-    let mut motion = input.motion;
-    let min_s = 1.0;
-    let filled = human::validate(&mut motion, min_s)?;
-    if filled > 0 && !quiet {
-        eprintln!(
-            "{}: {filled} frames with NaN joints were interpolated",
-            motion.source.display()
-        );
-    }
-    // the target dog and the ground truth first: a bad --dog fails before generating
-    let target = match (&a.dog, &input.session) {
-        (Some(p), _) => Some(dog_size::read_target(p)?),
-        (None, Some(s)) => dog_size::session_target(s)
-            .map(|p| dog_size::read_target(&p))
-            .transpose()?,
-        (None, None) => None,
-    };
-    let gt_dog = match input
-        .session
-        .as_ref()
-        .map(|s| SessionPaths::new(s).gt("dog.npz"))
-    {
-        Some(p) if p.is_file() => Some(dog_size::read_keypoints(&p)?),
-        _ => None,
-    };
-    let audio_path = a.audio.clone().or(input.session_audio.clone());
-    let audio = match &audio_path {
-        Some(p) => Some(ipmg_infer::audio::read_audio(p, man.audio.sample_rate)?),
-        None => None,
-    };
     let opts = GenerateOptions {
         samples: a.samples,
         sample: SampleOptions {
@@ -192,27 +159,65 @@ pub fn run(a: GenerateArgs, quiet: bool, verbose: u8, threads: Option<usize>) ->
                 .unwrap_or(man.sampling.map_or(1.0, |s| s.guidance)),
         },
     };
-    phases.mark("read inputs", t_start);
-    let bar = crate::progress::bar(quiet, 0, "generate {bar:30} window {pos}/{len} {elapsed}");
-    let t0 = std::time::Instant::now();
     let threads = threads.unwrap_or(0);
-    let mut g = match a.backend {
-        BackendKind::Ort => {
-            let mut b = OrtBackend::open(
-                &model,
-                &man,
-                OrtOptions {
-                    threads,
-                    cuda: a.cuda,
-                },
-            )?;
-            phases.mark("open models", t0);
+    let ort_opts = OrtOptions {
+        threads,
+        cuda: a.cuda,
+        step_rows: opts.samples * if guided(&opts.sample) { 2 } else { 1 },
+    };
+    // ONNX Runtime loads and the models open on other threads while the inputs are read; an
+    // input error is reported first, as when the two ran one after the other
+    let t0 = std::time::Instant::now();
+    let (inputs, read_took, opened) = std::thread::scope(|sc| {
+        let opener = (a.backend == BackendKind::Ort).then(|| {
+            sc.spawn(|| {
+                let t = std::time::Instant::now();
+                (OrtBackend::open(&model, &man, ort_opts), t.elapsed())
+            })
+        });
+        let t = std::time::Instant::now();
+        let inputs = read_inputs(&a, &man, quiet);
+        let read_took = t.elapsed();
+        let opened = opener.map(|h| {
+            h.join().unwrap_or_else(|_| {
+                (
+                    Err(ipmg_infer::GenError::Runtime(
+                        "opening the models panicked".into(),
+                    )),
+                    Default::default(),
+                )
+            })
+        });
+        (inputs, read_took, opened)
+    });
+    let Inputs {
+        motion,
+        session,
+        target,
+        gt_dog,
+        audio_path,
+        audio,
+    } = inputs?;
+    // the two overlap: the phase is their wall time, the parts go to the -vv line
+    phases.mark("read inputs + open models", t0);
+    let bar = crate::progress::bar(quiet, 0, "generate {bar:30} window {pos}/{len} {elapsed}");
+    let mut g = match (a.backend, opened) {
+        (BackendKind::Ort, Some((b, took))) => {
+            let mut b = b?;
+            if verbose > 1 && !quiet {
+                eprintln!(
+                    "read inputs {:.3} s, open models {:.3} s (in parallel)",
+                    read_took.as_secs_f64(),
+                    took.as_secs_f64()
+                );
+            }
             let t = std::time::Instant::now();
             let g = run_on(&mut b, &man, &motion, audio.as_deref(), &opts, &bar)?;
             phases.mark("sample and decode", t);
             g
         }
-        BackendKind::Tch => run_tch(
+        (BackendKind::Ort, None) => bail!("internal: the ONNX Runtime backend was not opened"),
+        (BackendKind::Tch, _) => run_tch(
             &model,
             &man,
             &motion,
@@ -246,7 +251,7 @@ pub fn run(a: GenerateArgs, quiet: bool, verbose: u8, threads: Option<usize>) ->
         }
         None => format!(
             "dog size: no target dog (no --dog{}), keeping the model's dog size",
-            if input.session.is_some() {
+            if session.is_some() {
                 " and no gt/, triangulated/ or fit/ dog.npz in the session"
             } else {
                 ", and the input is not a session"
@@ -269,7 +274,7 @@ pub fn run(a: GenerateArgs, quiet: bool, verbose: u8, threads: Option<usize>) ->
             " (no push-out needed)".to_string()
         }
     );
-    let out = match (&a.out, &input.session) {
+    let out = match (&a.out, &session) {
         (Some(o), _) => o.clone(),
         (None, Some(s)) => SessionPaths::new(s).generated("ipmg"),
         (None, None) => a.human.with_extension("dog.npz"),
@@ -305,6 +310,62 @@ pub fn run(a: GenerateArgs, quiet: bool, verbose: u8, threads: Option<usize>) ->
         eprintln!("{}", phases.line(t_start));
     }
     Ok(())
+}
+
+/// What `ipet generate` reads besides the bundle: the human motion (validated), the target
+/// dog, the ground-truth dog and the audio.
+struct Inputs {
+    motion: HumanMotion,
+    session: Option<PathBuf>,
+    target: Option<dog_size::TargetDog>,
+    gt_dog: Option<Vec<dog_size::DogFrame>>,
+    audio_path: Option<PathBuf>,
+    audio: Option<Vec<f32>>,
+}
+
+fn read_inputs(a: &GenerateArgs, man: &Manifest, quiet: bool) -> Result<Inputs> {
+    let input = human::read_input(&a.human, a.fps)?;
+    if !quiet {
+        println!("{}", input.origin.line());
+    }
+    let mut motion = input.motion;
+    let min_s = 1.0;
+    let filled = human::validate(&mut motion, min_s)?;
+    if filled > 0 && !quiet {
+        eprintln!(
+            "{}: {filled} frames with NaN joints were interpolated",
+            motion.source.display()
+        );
+    }
+    // the target dog and the ground truth first: a bad --dog fails before generating
+    let target = match (&a.dog, &input.session) {
+        (Some(p), _) => Some(dog_size::read_target(p)?),
+        (None, Some(s)) => dog_size::session_target(s)
+            .map(|p| dog_size::read_target(&p))
+            .transpose()?,
+        (None, None) => None,
+    };
+    let gt_dog = match input
+        .session
+        .as_ref()
+        .map(|s| SessionPaths::new(s).gt("dog.npz"))
+    {
+        Some(p) if p.is_file() => Some(dog_size::read_keypoints(&p)?),
+        _ => None,
+    };
+    let audio_path = a.audio.clone().or(input.session_audio.clone());
+    let audio = match &audio_path {
+        Some(p) => Some(ipmg_infer::audio::read_audio(p, man.audio.sample_rate)?),
+        None => None,
+    };
+    Ok(Inputs {
+        motion,
+        session: input.session,
+        target,
+        gt_dog,
+        audio_path,
+        audio,
+    })
 }
 
 /// Wall-clock seconds of each phase of one run, for `-v`.

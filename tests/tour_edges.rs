@@ -182,8 +182,7 @@ fn verbose_generate_prints_seconds_per_phase() {
     assert_eq!(
         names,
         [
-            "read inputs",
-            "open models",
+            "read inputs + open models",
             "sample and decode",
             "rescale and push-out",
             "write"

@@ -14,6 +14,7 @@ use std::f64::consts::PI;
 use std::path::Path;
 
 use ndarray::Array2;
+use rayon::prelude::*;
 use realfft::num_complex::Complex;
 use realfft::RealFftPlanner;
 
@@ -255,45 +256,59 @@ pub fn log_mel(samples: &[f32], sample_rate: u32, params: &MelParams) -> Array2<
         return Array2::zeros((0, n_mels));
     }
     let frames = 1 + (padded - n_fft) / hop;
-    let n_freqs = half + 1;
     let weights = filterbank_f64(sample_rate, params);
+    // each triangle's nonzero span: the dot product skips only exact zeros, in the same order,
+    // so the sums are bit-identical to the dense product (a triangle covers a few bins of 201)
+    let bands: Vec<(usize, Vec<f64>)> = weights
+        .rows()
+        .into_iter()
+        .map(|row| {
+            let lo = row.iter().position(|&w| w != 0.0).unwrap_or(row.len());
+            let hi = row.iter().rposition(|&w| w != 0.0).map_or(lo, |k| k + 1);
+            (lo, row.iter().skip(lo).take(hi - lo).copied().collect())
+        })
+        .collect();
     let window: Vec<f64> = (0..n_fft)
         .map(|j| 0.5 - 0.5 * (2.0 * PI * j as f64 / n_fft as f64).cos())
         .collect();
     let fft = RealFftPlanner::<f64>::new().plan_fft_forward(n_fft);
-    let mut out = Array2::<f32>::zeros((frames, n_mels));
-    let mut buf = fft.make_input_vec();
-    let mut spec = fft.make_output_vec();
-    let mut scratch = fft.make_scratch_vec();
-    let mut power = vec![0.0f64; n_freqs];
-    for i in 0..frames {
-        let start = (i * hop) as i64 - half as i64;
-        for (j, b) in buf.iter_mut().enumerate() {
-            let idx = start + j as i64;
-            let x = if idx >= 0 && (idx as usize) < samples.len() {
-                f64::from(samples[idx as usize])
-            } else {
-                0.0
-            };
-            *b = x * window[j];
-        }
-        // The input and output lengths are the plan's own, so the transform cannot fail.
-        if fft
-            .process_with_scratch(&mut buf, &mut spec, &mut scratch)
-            .is_err()
-        {
-            spec.iter_mut().for_each(|v| *v = Complex::new(0.0, 0.0));
-        }
-        for (p, s) in power.iter_mut().zip(&spec) {
-            *p = s.norm_sqr();
-        }
-        for m in 0..n_mels {
-            let row = weights.row(m);
-            let e: f64 = row.iter().zip(&power).map(|(w, p)| w * p).sum();
-            out[[i, m]] = e.max(1e-10).ln() as f32;
-        }
-    }
-    out
+    let mut out = vec![0.0f32; frames * n_mels];
+    // frames in parallel, each worker with its own FFT buffers
+    out.par_chunks_mut(n_mels.max(1)).enumerate().for_each_init(
+        || {
+            (
+                fft.make_input_vec(),
+                fft.make_output_vec(),
+                fft.make_scratch_vec(),
+                vec![0.0f64; half + 1],
+            )
+        },
+        |(buf, spec, scratch, power), (i, row_out)| {
+            let start = (i * hop) as i64 - half as i64;
+            for (j, b) in buf.iter_mut().enumerate() {
+                let idx = start + j as i64;
+                let x = if idx >= 0 && (idx as usize) < samples.len() {
+                    f64::from(samples[idx as usize])
+                } else {
+                    0.0
+                };
+                *b = x * window[j];
+            }
+            // The input and output lengths are the plan's own, so the transform cannot fail.
+            if fft.process_with_scratch(buf, spec, scratch).is_err() {
+                spec.iter_mut().for_each(|v| *v = Complex::new(0.0, 0.0));
+            }
+            for (p, s) in power.iter_mut().zip(spec.iter()) {
+                *p = s.norm_sqr();
+            }
+            for (o, (lo, w)) in row_out.iter_mut().zip(&bands) {
+                let e: f64 = w.iter().zip(&power[*lo..]).map(|(w, p)| w * p).sum();
+                *o = e.max(1e-10).ln() as f32;
+            }
+        },
+    );
+    Array2::from_shape_vec((frames, n_mels), out)
+        .unwrap_or_else(|_| Array2::zeros((frames, n_mels)))
 }
 
 #[cfg(test)]

@@ -29,6 +29,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 OrtOptions {
                     threads,
                     cuda: false,
+                    step_rows: 0,
                 },
             )?;
             bench(&mut be, &man, "ort", kv, threads, reps)

@@ -23,6 +23,7 @@
 use crate::dog_size::DogFrame;
 use crate::pipeline::Generation;
 use ipet_core::skeleton::{dog, smpl};
+use rayon::prelude::*;
 
 /// Capsule radius of the torso (pelvis–spine–neck), m. Like the other radii, a typical adult
 /// segment radius (half the body's depth / limb's thickness), not fitted to the subject.
@@ -137,9 +138,10 @@ pub fn penetrates(dog: &DogFrame, human: &HumanFrame) -> bool {
 /// The fraction of frames (of the first `min(dogs, humans)`) that [`penetrates`]; 0 for none.
 pub fn penetration_rate(dogs: &[DogFrame], humans: &[HumanFrame]) -> f64 {
     let f = dogs.len().min(humans.len());
-    let hits = dogs
-        .iter()
-        .zip(humans)
+    // frames in parallel (an exact count)
+    let hits = dogs[..f]
+        .par_iter()
+        .zip(&humans[..f])
         .filter(|(d, h)| penetrates(d, h))
         .count();
     hits as f64 / f.max(1) as f64
@@ -319,7 +321,10 @@ pub fn push_out(dogs: &[DogFrame], humans: &[HumanFrame], fps: f64) -> Vec<[f64;
     // full-length ramps, then a quarter of the length for what is left
     for pass in 0..2 * PUSH_PASSES {
         let now: Vec<DogFrame> = (0..f).map(|t| shifted(&dogs[t], off[t])).collect();
-        if (0..f).all(|t| !penetrates(&now[t], &humans[t])) {
+        if (0..f)
+            .into_par_iter()
+            .all(|t| !penetrates(&now[t], &humans[t]))
+        {
             break;
         }
         let rp = if pass < PUSH_PASSES {
@@ -331,12 +336,12 @@ pub fn push_out(dogs: &[DogFrame], humans: &[HumanFrame], fps: f64) -> Vec<[f64;
             *o = [o[0] + a[0], o[1] + a[1]];
         }
     }
-    for t in 0..f {
-        if deepest(&dogs[t], &humans[t], off[t], 0.0).is_some() {
-            let d = frame_shift(&shifted(&dogs[t], off[t]), &humans[t], FINAL_MARGIN);
-            off[t] = [off[t][0] + d[0], off[t][1] + d[1]];
+    off.par_iter_mut().enumerate().for_each(|(t, o)| {
+        if deepest(&dogs[t], &humans[t], *o, 0.0).is_some() {
+            let d = frame_shift(&shifted(&dogs[t], *o), &humans[t], FINAL_MARGIN);
+            *o = [o[0] + d[0], o[1] + d[1]];
         }
-    }
+    });
     off
 }
 
@@ -344,6 +349,7 @@ pub fn push_out(dogs: &[DogFrame], humans: &[HumanFrame], fps: f64) -> Vec<[f64;
 fn ramped_pass(dogs: &[DogFrame], humans: &[HumanFrame], r: usize) -> Vec<[f64; 2]> {
     let f = dogs.len();
     let contact: Vec<bool> = (0..f)
+        .into_par_iter()
         .map(|t| deepest(&dogs[t], &humans[t], [0.0; 2], PUSH_MARGIN).is_some())
         .collect();
     let mut off = vec![[0.0f64; 2]; f];

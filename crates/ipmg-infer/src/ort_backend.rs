@@ -21,6 +21,9 @@ pub struct OrtOptions {
     pub threads: usize,
     /// Register the CUDA execution provider (an error when the runtime has none).
     pub cuda: bool,
+    /// Rows of the GPT batch the caller will sample (samples, twice with guidance; 0 = 1):
+    /// with the model's width it decides whether `gpt_step` splits its work over threads.
+    pub step_rows: usize,
 }
 
 /// The bundle's ONNX sessions.
@@ -105,6 +108,26 @@ fn check_signature(path: &Path, name: Model, s: &Session, spec: &ModelSpec) -> R
     Ok(())
 }
 
+/// Multiply-adds of the per-token step's largest matrix product (rows x width x 4 width, the
+/// MLP's first layer) below which `gpt_step` runs on one thread. Each of its operators is a
+/// few rows (batch x 1 token) times a weight matrix, and handing half of one to a second
+/// thread (woken without spinning: tens of microseconds) costs more than it saves until the
+/// product takes a good fraction of a millisecond (~2^20 multiply-adds). Measured on 2 cores,
+/// 10 s clip, guidance (2 rows): medium (width 128, 131 k) sampling 0.24 s on 2 threads ->
+/// 0.19 s on one; paper size (width 512, 2.1 M) 1.18 s on 2 threads, 1.55 s on one.
+pub const STEP_SPLIT_MACS: usize = 1 << 20;
+
+/// Intra-op threads of model `m`'s session, `opts.threads` being the user's (0 = ONNX
+/// Runtime's default, all cores): [`STEP_SPLIT_MACS`] decides for `gpt_step`; the per-window
+/// models (prefix, encoders, decoders) see whole windows and keep every thread.
+fn intra_threads(m: Model, opts: &OrtOptions, width: usize) -> usize {
+    let macs = opts.step_rows.max(1) * width * 4 * width;
+    match m {
+        Model::GptStep if macs < STEP_SPLIT_MACS => 1,
+        _ => opts.threads,
+    }
+}
+
 /// How sessions are built: the runtime, threads, CUDA and the optimised-graph cache.
 struct Opener<'a> {
     env: &'static ort::environment::Environment,
@@ -129,7 +152,7 @@ impl<'a> Opener<'a> {
         })
     }
 
-    fn builder(&self, path: &Path) -> Result<SessionBuilder> {
+    fn builder(&self, path: &Path, name: Model) -> Result<SessionBuilder> {
         let err = |e: ort::Error<SessionBuilder>| GenError::bundle(path, e.to_string());
         // no spin-waiting of idle worker threads: on shared or oversubscribed cores it
         // costs far more than it saves
@@ -137,9 +160,10 @@ impl<'a> Opener<'a> {
             .map_err(|e| GenError::bundle(path, e.to_string()))?
             .with_intra_op_spinning(false)
             .map_err(err)?;
-        if self.opts.threads > 0 {
+        let threads = intra_threads(name, &self.opts, self.man.gpt.width);
+        if threads > 0 {
             b = b
-                .with_intra_threads(self.opts.threads)
+                .with_intra_threads(threads)
                 .map_err(err)?
                 .with_inter_threads(1)
                 .map_err(err)?;
@@ -160,7 +184,7 @@ impl<'a> Opener<'a> {
     fn load_cached(&self, entry: &Path, name: Model, spec: &ModelSpec) -> Option<Session> {
         let bytes = std::fs::read(entry).ok()?;
         let mut b = self
-            .builder(entry)
+            .builder(entry, name)
             .ok()?
             .with_optimization_level(GraphOptimizationLevel::Disable)
             .ok()?;
@@ -170,12 +194,18 @@ impl<'a> Opener<'a> {
     }
 
     /// Optimises `bytes` and writes the optimised graph to `entry` (temp file, then rename).
-    fn optimise_and_cache(&self, path: &Path, bytes: &[u8], entry: &Path) -> Option<Session> {
+    fn optimise_and_cache(
+        &self,
+        path: &Path,
+        name: Model,
+        bytes: &[u8],
+        entry: &Path,
+    ) -> Option<Session> {
         let dir = entry.parent()?;
         std::fs::create_dir_all(dir).ok()?;
         let tmp = ort_cache::temp_for(entry);
         let s = self
-            .builder(path)
+            .builder(path, name)
             .ok()?
             .with_optimization_level(GraphOptimizationLevel::All)
             .ok()?
@@ -216,10 +246,10 @@ impl<'a> Opener<'a> {
                 format!("cannot read ({e}); the bundle is incomplete, re-export it"),
             )
         })?;
-        let cached = entry.and_then(|e| self.optimise_and_cache(&path, &bytes, &e));
+        let cached = entry.and_then(|e| self.optimise_and_cache(&path, name, &bytes, &e));
         let s = match cached {
             Some(s) => s,
-            None => self.builder(&path)?.commit_from_memory(&bytes).map_err(|e| {
+            None => self.builder(&path, name)?.commit_from_memory(&bytes).map_err(|e| {
                 GenError::bundle(&path, format!("not a loadable ONNX model ({e}); the file is corrupt, re-export the bundle"))
             })?,
         };
@@ -245,6 +275,7 @@ impl OrtBackend {
         crate::verify::verify_files(bundle, man, &files)?;
         let opener = Opener::new(bundle, man, opts)?;
         let eager = man.required_models();
+        let eager_order = eager.clone();
         // building a session is mostly single-threaded graph work: one thread per model, as
         // many at a time as the cores allow
         let par = std::thread::available_parallelism()
@@ -255,28 +286,45 @@ impl OrtBackend {
                 usize::MAX
             })
             .max(1);
+        // largest file first onto whichever worker is free (longest-processing-time order: the
+        // GPT graphs take several times the encoders' time)
+        let mut eager = eager;
+        let size =
+            |m: &Model| std::fs::metadata(man.onnx_path(bundle, *m)).map_or(0, |md| md.len());
+        eager.sort_by_key(|m| std::cmp::Reverse(size(m)));
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let opened: Vec<(Model, Result<Session>)> = std::thread::scope(|sc| {
+            let hs: Vec<_> = (0..par.min(eager.len()))
+                .map(|_| {
+                    let (o, next, eager) = (&opener, &next, &eager);
+                    sc.spawn(move || {
+                        let mut done = Vec::new();
+                        loop {
+                            let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                            let Some(&m) = eager.get(i) else { break };
+                            done.push((m, o.open(m)));
+                        }
+                        done
+                    })
+                })
+                .collect();
+            hs.into_iter()
+                .flat_map(|h| {
+                    h.join().unwrap_or_else(|_| {
+                        vec![(
+                            Model::GptStep,
+                            Err(GenError::infer("models", "opening a model panicked")),
+                        )]
+                    })
+                })
+                .collect()
+        });
         let mut sessions = BTreeMap::new();
-        for chunk in eager.chunks(par) {
-            let opened: Vec<(Model, Result<Session>)> = std::thread::scope(|sc| {
-                let hs: Vec<_> = chunk
-                    .iter()
-                    .map(|&m| {
-                        let o = &opener;
-                        (m, sc.spawn(move || o.open(m)))
-                    })
-                    .collect();
-                hs.into_iter()
-                    .map(|(m, h)| {
-                        let r = h.join().unwrap_or_else(|_| {
-                            Err(GenError::infer(m.as_str(), "opening the model panicked"))
-                        });
-                        (m, r)
-                    })
-                    .collect()
-            });
-            for (m, r) in opened {
-                sessions.insert(m, r?);
-            }
+        // the first failure in the manifest's order, whichever worker met it first
+        let mut opened = opened;
+        opened.sort_by_key(|(m, _)| eager_order.iter().position(|e| e == m));
+        for (m, r) in opened {
+            sessions.insert(m, r?);
         }
         let lazy = man
             .models_to_open()
@@ -468,5 +516,37 @@ impl Backend for OrtBackend {
                 cross: cache.cross.clone(),
             },
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn opts(threads: usize, step_rows: usize) -> OrtOptions {
+        OrtOptions {
+            threads,
+            cuda: false,
+            step_rows,
+        }
+    }
+
+    #[test]
+    fn step_threads_follow_the_work_per_operator() {
+        // medium (width 128) with guidance: 2 x 128 x 512 = 131 k multiply-adds, one thread
+        assert_eq!(intra_threads(Model::GptStep, &opts(2, 2), 128), 1);
+        // four guided samples: 8 rows, 524 k, still one
+        assert_eq!(intra_threads(Model::GptStep, &opts(2, 8), 128), 1);
+        // 32 rows: 2.1 M, split as the user asked
+        assert_eq!(intra_threads(Model::GptStep, &opts(2, 32), 128), 2);
+        // paper size (width 512) with guidance: 2.1 M
+        assert_eq!(intra_threads(Model::GptStep, &opts(2, 2), 512), 2);
+        // 0 rows counts as 1; 0 threads (runtime default) passes through
+        assert_eq!(intra_threads(Model::GptStep, &opts(0, 0), 512), 0);
+        assert_eq!(intra_threads(Model::GptStep, &opts(0, 0), 128), 1);
+        // the per-window models always get the user's threads
+        for m in [Model::GptPrefix, Model::PetDecoder, Model::AudioProj] {
+            assert_eq!(intra_threads(m, &opts(2, 2), 128), 2);
+        }
     }
 }

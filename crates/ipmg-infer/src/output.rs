@@ -42,6 +42,9 @@ pub fn write_npz_with(path: &Path, g: &Generation, post: &PostInfo) -> Result<()
     let tr = Array3::from_shape_vec((g.samples, g.frames, 3), g.translation.clone())
         .map_err(|e| GenError::Invalid(format!("translation array: {e}")))?;
     let mut out = NpzOut::new();
+    // level 1: f64 keypoints barely compress further at level 6, which takes several times
+    // longer (a tenth of a short clip's whole run)
+    out.compression(ipet_core::npz::Compression::Fast);
     out.add("keypoints", kp)
         .add("fps", Array1::from_vec(vec![g.fps]))
         .add("tokens", tokens2(&g.tokens)?)

@@ -46,6 +46,7 @@ fn open() -> (Manifest, OrtBackend) {
         OrtOptions {
             threads: 1,
             cuda: false,
+            step_rows: 0,
         },
     )
     .unwrap();

@@ -189,6 +189,7 @@ fn parity_of(bundle: &Path, dir: &Path) {
         OrtOptions {
             threads: 1,
             cuda: false,
+            step_rows: 0,
         },
     )
     .unwrap();

@@ -37,6 +37,7 @@ fn ort(man: &Manifest) -> OrtBackend {
         OrtOptions {
             threads: 1,
             cuda: false,
+            step_rows: 0,
         },
     )
     .unwrap()

@@ -42,6 +42,7 @@ pub fn open_ort(bundle: &Path, man: &ipmg_infer::Manifest) -> ipmg_infer::OrtBac
         ipmg_infer::OrtOptions {
             threads: 1,
             cuda: false,
+            step_rows: 0,
         },
     )
     .unwrap()
