@@ -78,8 +78,8 @@ lint: setup-python
 	$(PYTHON) scripts/check_layering.py
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
-	$(VENV)/bin/ruff check python-train
-	$(VENV)/bin/ruff format --check python-train
+	$(VENV)/bin/ruff check python-train scripts
+	$(VENV)/bin/ruff format --check python-train scripts
 
 fmt:
 	$(CARGO) fmt --all

@@ -52,7 +52,9 @@ def main():
     ap.add_argument("calibration")
     ap.add_argument("points")
     ap.add_argument("out", nargs="?")
-    ap.add_argument("--score", help="only score this calibration with aniposelib's measures")
+    ap.add_argument(
+        "--score", help="only score this calibration with aniposelib's measures"
+    )
     ap.add_argument("--every", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()

@@ -40,7 +40,6 @@ def bench(bundle: str, threads: int, reps: int) -> None:
     }
     mel = None
     if g.use_audio:
-        m = sysm.cfg["audio"]
         from ipmg.features import mel_frames
 
         mel = torch.full((1, mel_frames(sysm.cfg["data"]["window"]), 80), -8.0)
@@ -52,13 +51,27 @@ def bench(bundle: str, threads: int, reps: int) -> None:
             g.sample(codes, mel, top_k=50, temperature=1.0, generator=gen)
             if r > 0:
                 times.append(time.perf_counter() - t0)
-    print(json.dumps({"backend": "pytorch-kv", "prefix": g.layout["prefix_len"] + 1, "sampled": 2 * n, "threads": threads,
-                      "seconds_median": float(np.median(times)), "seconds_min": float(min(times))}))
+    print(
+        json.dumps(
+            {
+                "backend": "pytorch-kv",
+                "prefix": g.layout["prefix_len"] + 1,
+                "sampled": 2 * n,
+                "threads": threads,
+                "seconds_median": float(np.median(times)),
+                "seconds_min": float(min(times)),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":
     if sys.argv[1] == "export":
         rest = sys.argv[3:]
-        export(sys.argv[2], "--int8" in rest, rest[rest.index("--layout") + 1] if "--layout" in rest else "375")
+        export(
+            sys.argv[2],
+            "--int8" in rest,
+            rest[rest.index("--layout") + 1] if "--layout" in rest else "375",
+        )
     else:
         bench(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))

@@ -17,7 +17,6 @@ import time
 
 import numpy as np
 import torch
-
 from ipmg.config import load_config
 from ipmg.export import export_bundle
 from ipmg.onnx_sample import OnnxBundle, _pick
@@ -39,7 +38,9 @@ def main() -> None:
     ap.add_argument("--config", default="paper")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--no-recompute", action="store_true", help="skip the (slow) no-cache peer")
+    ap.add_argument(
+        "--no-recompute", action="store_true", help="skip the (slow) no-cache peer"
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -65,7 +66,9 @@ def main() -> None:
             lt, lp = g(seq, mel)
             logits = lt[:, -1] if i % 2 == 0 else lp[:, -1]
             c = logits.argmax(-1)
-            seq = torch.cat([seq, (c + (off["transl"] if i % 2 == 0 else off["pet"]))[:, None]], 1)
+            seq = torch.cat(
+                [seq, (c + (off["transl"] if i % 2 == 0 else off["pet"]))[:, None]], 1
+            )
 
     with tempfile.TemporaryDirectory() as d:
         export_bundle(s, d, torchscript=False)
@@ -77,20 +80,35 @@ def main() -> None:
         def ort_cached():
             mem = ob.run("audio_proj", features=feats)["audio_memory"]
             out = ob.run("gpt_prefix", tokens=prefix, audio_memory=mem)
-            pk, pv, ck, cv = out["present_k"], out["present_v"], out["cross_k"], out["cross_v"]
+            pk, pv, ck, cv = (
+                out["present_k"],
+                out["present_v"],
+                out["cross_k"],
+                out["cross_v"],
+            )
             logits = out["logits_transl"][:, -1]
             for i in range(2 * n):
                 c = _pick(logits, 1, 1.0, rng)
                 if i == 2 * n - 1:
                     break
-                t = (c + man["tokens"]["offsets"]["transl" if i % 2 == 0 else "pet"])[:, None]
-                o = ob.run("gpt_step", tokens=t, past_k=pk, past_v=pv, cross_k=ck, cross_v=cv)
+                t = (c + man["tokens"]["offsets"]["transl" if i % 2 == 0 else "pet"])[
+                    :, None
+                ]
+                o = ob.run(
+                    "gpt_step", tokens=t, past_k=pk, past_v=pv, cross_k=ck, cross_v=cv
+                )
                 pk, pv = o["present_k"], o["present_v"]
-                logits = o["logits_pet"][:, -1] if i % 2 == 0 else o["logits_transl"][:, -1]
+                logits = (
+                    o["logits_pet"][:, -1] if i % 2 == 0 else o["logits_transl"][:, -1]
+                )
 
         t_cached = median_time(torch_cached, args.repeat)
         t_ort = median_time(ort_cached, args.repeat)
-    t_full = None if args.no_recompute else median_time(torch_recompute, max(1, args.repeat // 3))
+    t_full = (
+        None
+        if args.no_recompute
+        else median_time(torch_recompute, max(1, args.repeat // 3))
+    )
     params = sum(p.numel() for p in g.parameters())
     print(
         f"config {args.config}: GPT {g.nl} layers x {g.width} wide, {params / 1e6:.1f} M parameters, threads {args.threads}"
@@ -101,7 +119,9 @@ def main() -> None:
         print(
             f"torch recompute     {t_full:8.3f} s/window   (cache speed-up {t_full / t_cached:.1f}x)"
         )
-    print(f"onnxruntime cache   {t_ort:8.3f} s/window   (vs torch cache {t_cached / t_ort:.2f}x)")
+    print(
+        f"onnxruntime cache   {t_ort:8.3f} s/window   (vs torch cache {t_cached / t_ort:.2f}x)"
+    )
 
 
 if __name__ == "__main__":

@@ -22,7 +22,14 @@ import sys
 
 CORE = "ipet-core"
 GENERATOR = "synth"
-STAGES = {"capture-sync", "ipet-import", "triangulate", "smal-fit", "ipmg-infer", "viewer"}
+STAGES = {
+    "capture-sync",
+    "ipet-import",
+    "triangulate",
+    "smal-fit",
+    "ipmg-infer",
+    "viewer",
+}
 BINARY = "ipet"
 
 
@@ -51,18 +58,26 @@ def main() -> int:
             kind = dep["kind"] or "normal"  # null = [dependencies]
             where = f"{pkg['manifest_path']}: [{'dependencies' if kind == 'normal' else kind + '-dependencies'}]"
             if target == BINARY:
-                errors.append(f"{where} has `{BINARY}`: nothing may depend on the binary")
+                errors.append(
+                    f"{where} has `{BINARY}`: nothing may depend on the binary"
+                )
             elif name == CORE:
-                errors.append(f"{where} has `{target}`: ipet-core depends on no workspace crate")
+                errors.append(
+                    f"{where} has `{target}`: ipet-core depends on no workspace crate"
+                )
             elif name == GENERATOR and kind != "dev" and target != CORE:
-                errors.append(f"{where} has `{target}`: synth depends only on ipet-core")
+                errors.append(
+                    f"{where} has `{target}`: synth depends only on ipet-core"
+                )
             elif name in STAGES and kind != "dev" and target != CORE:
                 why = (
                     "the synthetic generator is a dev-dependency only"
                     if target == GENERATOR
                     else "stage crates talk through files, not through each other"
                 )
-                errors.append(f"{where} has `{target}`: {why}; move it to [dev-dependencies]")
+                errors.append(
+                    f"{where} has `{target}`: {why}; move it to [dev-dependencies]"
+                )
     if errors:
         for e in errors:
             print(f"layering: {e}", file=sys.stderr)

@@ -74,7 +74,10 @@ def main(argv: list[str] | None = None) -> int:
         "target_windows": a.target_windows or windows,
         "wall_seconds": wall,
         "stages": rows,
-        "extrapolated_minutes": {"tokenizers": tok, "gpt": rows["gpt"]["extrapolated_minutes"]},
+        "extrapolated_minutes": {
+            "tokenizers": tok,
+            "gpt": rows["gpt"]["extrapolated_minutes"],
+        },
         "paper_minutes": PAPER_MINUTES,
     }
     Path(a.out).mkdir(parents=True, exist_ok=True)
