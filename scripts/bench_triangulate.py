@@ -89,6 +89,12 @@ def main() -> None:
 
     # ipet, all stages, same session.
     tri_out = Path(a.session) / "triangulated" / "bench_dog.npz"
+
+    def tri_cmd(stages: str) -> list[str]:
+        """`ipet triangulate` of the session with `stages`, 2 threads, to `tri_out`."""
+        return [a.ipet, "-q", "--threads", "2", "triangulate", str(a.session),
+                "--stages", stages, "--out", str(tri_out)]  # fmt: skip
+
     # a 600-frame run takes tens of milliseconds: the median of --ipet-reps runs (aniposelib's
     # runs take seconds to minutes and are timed once)
     for stages in ["dlt", "robust", "robust,rts", "robust,rts,refine"]:
@@ -96,18 +102,7 @@ def main() -> None:
         for _ in range(a.ipet_reps):
             t = time.perf_counter()
             subprocess.run(
-                [
-                    a.ipet,
-                    "-q",
-                    "--threads",
-                    "2",
-                    "triangulate",
-                    str(a.session),
-                    "--stages",
-                    stages,
-                    "--out",
-                    str(tri_out),
-                ],
+                tri_cmd(stages),
                 check=True,
             )
             walls.append(time.perf_counter() - t)
@@ -172,18 +167,7 @@ def main() -> None:
     )
     # ipet robust on the same points (from the run above).
     subprocess.run(
-        [
-            a.ipet,
-            "-q",
-            "--threads",
-            "2",
-            "triangulate",
-            str(a.session),
-            "--stages",
-            "robust",
-            "--out",
-            str(tri_out),
-        ],
+        tri_cmd("robust"),
         check=True,
     )
     est_rob = np.load(tri_out)["points"].reshape(F * J, 3).astype(np.float64)
