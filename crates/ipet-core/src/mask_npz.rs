@@ -249,28 +249,25 @@ mod tests {
     fn packed_masks_with_a_wrong_width_are_refused() {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("m.npz");
-        let mut z = NpzOut::new();
-        z.add(BITS_KEY, Array3::<u8>::zeros((3, 4, 2)))
-            .add("width", Array1::from(vec![30i32]))
-            .add("scale", Array1::from(vec![8i32]));
-        z.write(&p).unwrap();
-        let e = read_mask(&p).unwrap_err().to_string();
+        // 3 frames x 4 rows x 2 bytes (16 cells a row) with `width` (None = absent)
+        let refusal = |width: Option<i32>| {
+            let mut z = NpzOut::new();
+            z.add(BITS_KEY, Array3::<u8>::zeros((3, 4, 2)))
+                .add("scale", Array1::from(vec![8i32]));
+            if let Some(w) = width {
+                z.add("width", Array1::from(vec![w]));
+            }
+            z.write(&p).unwrap();
+            read_mask(&p).unwrap_err().to_string()
+        };
+        let e = refusal(Some(30));
         assert!(
             e.contains("m.npz") && e.contains("np.packbits") && e.contains("width` 30"),
             "{e}"
         );
-        let mut z = NpzOut::new();
-        z.add(BITS_KEY, Array3::<u8>::zeros((3, 4, 2)))
-            .add("width", Array1::from(vec![0i32]))
-            .add("scale", Array1::from(vec![8i32]));
-        z.write(&p).unwrap();
-        let e = read_mask(&p).unwrap_err().to_string();
+        let e = refusal(Some(0));
         assert!(e.contains("m.npz") && e.contains("width"), "{e}");
-        let mut z = NpzOut::new();
-        z.add(BITS_KEY, Array3::<u8>::zeros((3, 4, 2)))
-            .add("scale", Array1::from(vec![8i32]));
-        z.write(&p).unwrap();
-        let e = read_mask(&p).unwrap_err().to_string();
+        let e = refusal(None);
         assert!(e.contains("m.npz") && e.contains("width"), "{e}");
     }
 }

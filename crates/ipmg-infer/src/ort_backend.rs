@@ -275,9 +275,9 @@ impl OrtBackend {
         crate::verify::verify_files(bundle, man, &files)?;
         let opener = Opener::new(bundle, man, opts)?;
         let eager = man.required_models();
-        let eager_order = eager.clone();
-        // building a session is mostly single-threaded graph work: one thread per model, as
-        // many at a time as the cores allow
+        // building a session is mostly single-threaded graph work: one worker per core (at most
+        // `--threads`), each taking the largest file not yet taken (longest-processing-time
+        // order: the GPT graphs take several times the encoders' time)
         let par = std::thread::available_parallelism()
             .map_or(1, |n| n.get())
             .min(if opts.threads > 0 {
@@ -286,43 +286,39 @@ impl OrtBackend {
                 usize::MAX
             })
             .max(1);
-        // largest file first onto whichever worker is free (longest-processing-time order: the
-        // GPT graphs take several times the encoders' time)
-        let mut eager = eager;
-        let size =
-            |m: &Model| std::fs::metadata(man.onnx_path(bundle, *m)).map_or(0, |md| md.len());
-        eager.sort_by_key(|m| std::cmp::Reverse(size(m)));
+        let mut queue = eager.clone();
+        queue.sort_by_cached_key(|m| {
+            std::cmp::Reverse(std::fs::metadata(man.onnx_path(bundle, *m)).map_or(0, |md| md.len()))
+        });
         let next = std::sync::atomic::AtomicUsize::new(0);
-        let opened: Vec<(Model, Result<Session>)> = std::thread::scope(|sc| {
-            let hs: Vec<_> = (0..par.min(eager.len()))
+        let mut opened: Vec<(Model, Result<Session>)> = std::thread::scope(|sc| {
+            let workers: Vec<_> = (0..par.min(queue.len()))
                 .map(|_| {
-                    let (o, next, eager) = (&opener, &next, &eager);
-                    sc.spawn(move || {
+                    sc.spawn(|| {
                         let mut done = Vec::new();
-                        loop {
-                            let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                            let Some(&m) = eager.get(i) else { break };
-                            done.push((m, o.open(m)));
+                        while let Some(&m) =
+                            queue.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed))
+                        {
+                            done.push((m, opener.open(m)));
                         }
                         done
                     })
                 })
                 .collect();
-            hs.into_iter()
-                .flat_map(|h| {
-                    h.join().unwrap_or_else(|_| {
-                        vec![(
-                            Model::GptStep,
-                            Err(GenError::infer("models", "opening a model panicked")),
-                        )]
-                    })
+            workers
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .map_err(|_| GenError::infer("models", "opening a model panicked"))
                 })
-                .collect()
-        });
-        let mut sessions = BTreeMap::new();
+                .collect::<Result<Vec<_>>>()
+        })?
+        .into_iter()
+        .flatten()
+        .collect();
         // the first failure in the manifest's order, whichever worker met it first
-        let mut opened = opened;
-        opened.sort_by_key(|(m, _)| eager_order.iter().position(|e| e == m));
+        opened.sort_by_key(|(m, _)| eager.iter().position(|e| e == m));
+        let mut sessions = BTreeMap::new();
         for (m, r) in opened {
             sessions.insert(m, r?);
         }
