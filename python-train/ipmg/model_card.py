@@ -16,7 +16,8 @@ def _data_summary(data: str) -> str:
         d = tomllib.load(f)
     ses = d.get("sessions", [])
     tr = sum(1 for s in ses if s.get("split") == "train")
-    return f"`{d.get('name', '?')}` (seed {d.get('seed', '?')}): {len(ses)} sessions ({tr} train / {len(ses) - tr} val, per-dog split of dataset.toml), {len(d.get('dogs', []))} dogs, {len(d.get('humans', []))} humans"
+    merged = "".join(f"; merged in: {m}" for m in d.get("merged", []))  # scripts/merge_datasets.py
+    return f"`{d.get('name', '?')}` (seed {d.get('seed', '?')}{merged}): {len(ses)} sessions ({tr} train / {len(ses) - tr} val, per-dog split of dataset.toml), {len(d.get('dogs', []))} dogs, {len(d.get('humans', []))} humans"
 
 
 def render(run: Path, manifest: dict) -> str:
