@@ -91,3 +91,18 @@ def test_wrong_types_are_refused_with_the_file_and_key(tmp_path: Path) -> None:
         load_config("small", ["petvae.down=2"])
     assert load_config("small", ["gpt.lr=1"])["gpt"]["lr"] == 1  # an integer is a number
     assert load_config("small", ["layout=525"])["layout"] == "525"
+
+
+@pytest.mark.parametrize(
+    "name", sorted(p.stem for p in CONFIG_DIR.glob("*.toml") if "_" not in p.stem)
+)
+def test_every_model_config_has_tables_configs_with_small_keys(name: str) -> None:
+    """`ipmg tables --config NAME` finds its evaluator and baseline configs, and they set the
+    same keys as small's (a missing one would silently take a default)."""
+    from ipmg.config import load_section_config
+
+    for prefix in ("eval", "baseline"):
+        got, ref = load_section_config(name, prefix), load_section_config("small", prefix)
+        assert sorted(got) == sorted(ref)
+        for section in ref:
+            assert sorted(got[section]) == sorted(ref[section]), (prefix, name, section)
