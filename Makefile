@@ -13,7 +13,7 @@ DEMO_OUT  ?= demo-out
 IPET      := target/release/ipet
 VIEWER_APT := mesa-vulkan-drivers libvulkan1 libegl1 libegl-mesa0 libgl1-mesa-dri xvfb x11-apps imagemagick libxkbcommon-x11-0 libxcursor1 libxrandr2 libxi6 libx11-xcb1
 
-.PHONY: test-rust-tch bench-generate all setup setup-system setup-python build test test-rust test-python demo lint fmt clean bench-synth bench-triangulate bench-fit bench-render bench-sync train-small train-medium tables-small
+.PHONY: test-rust-tch bench-generate all setup setup-system setup-python build test test-rust test-python demo lint fmt clean bench-synth bench-triangulate bench-fit bench-render bench-sync train-small train-medium tables-small tables-medium
 
 all: build
 
@@ -156,6 +156,17 @@ tables-small: setup-python build
 	$(IPET) -q synth --out $(TABLES_OUT)/data --sessions 65 --seconds 20 --seed 1 --cameras 2
 	nice -n 10 $(VENV)/bin/ipmg tables --data $(TABLES_OUT)/data --out $(TABLES_OUT)/run --config small --threads 1
 	@echo "tables: $(TABLES_OUT)/run/tables.md (copy tables.md/tables.json to python-train/results/ to update them)"
+
+## Tables 3/4/5/8 and R on the medium config (the paper's 161 x 60 s sessions; every row trained
+## from scratch: ~5 h on 2 cores). Row by row with --resume, so an interrupted run goes on from
+## the last finished row (`make tables-medium` again), then one scoring pass.
+TABLES_MEDIUM_OUT ?= out/tables-medium
+TABLES_MEDIUM_ROWS = ipmg ipmg_no_audio ipmg_body_only ipmg_hand_only seq2seq dit ipmg_no_petvae petvae_no_bone
+tables-medium: setup-python build
+	test -f $(TABLES_MEDIUM_OUT)/data/dataset.toml || $(IPET) -q synth --out $(TABLES_MEDIUM_OUT)/data --sessions 161 --seconds 60 --fps 30 --seed 11 --cameras 2
+	for r in $(TABLES_MEDIUM_ROWS); do nice -n 10 $(VENV)/bin/ipmg tables --data $(TABLES_MEDIUM_OUT)/data --out $(TABLES_MEDIUM_OUT)/run --config medium --threads 2 --resume --only $$r || exit 1; done
+	nice -n 10 $(VENV)/bin/ipmg tables --data $(TABLES_MEDIUM_OUT)/data --out $(TABLES_MEDIUM_OUT)/run --config medium --threads 2 --resume
+	@echo "tables: $(TABLES_MEDIUM_OUT)/run/tables.md"
 
 clean:
 	rm -rf target $(VENV) $(DEMO_OUT)
