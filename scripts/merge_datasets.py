@@ -44,27 +44,22 @@ def _table(name: str, row: dict[str, Any]) -> str:
 def merge(out: Path, first: Path, extras: list[Path]) -> tuple[int, int]:
     """Writes `out` (module docstring); returns (sessions in all, of which train)."""
     text = (first / "dataset.toml").read_text()
-    info = tomllib.loads(text)
+    sets = [
+        (extra, tomllib.loads((extra / "dataset.toml").read_text())) for extra in extras
+    ]
     # a top-level key must come before the first table: what was merged, for model cards
-    merged = []
-    for extra in extras:
-        x = tomllib.loads((extra / "dataset.toml").read_text())
-        merged.append(
-            f"{extra.name} (seed {x.get('seed', '?')}): {len(x['sessions'])} sessions, train"
-        )
+    merged = [
+        f"{e.name} (seed {x.get('seed', '?')}): {len(x['sessions'])} sessions, train"
+        for e, x in sets
+    ]
     blocks = [
         f"merged = [{', '.join(_value(m) for m in merged)}]\n",
         text.rstrip() + "\n",
     ]
-    (out / "sessions").mkdir(parents=True, exist_ok=False)
-    for s in info["sessions"]:
-        os.symlink((first / "sessions" / s["id"]).resolve(), out / "sessions" / s["id"])
-    n, n_train = (
-        len(info["sessions"]),
-        sum(s["split"] == "train" for s in info["sessions"]),
-    )
-    for k, extra in enumerate(extras, 1):
-        x = tomllib.loads((extra / "dataset.toml").read_text())
+    links = [
+        (first / "sessions" / s["id"], s["id"]) for s in tomllib.loads(text)["sessions"]
+    ]
+    for k, (extra, x) in enumerate(sets, 1):
         p = f"x{k}-"
         blocks.append(
             f"\n# merged from {extra} (seed {x.get('seed', '?')}), every session train\n"
@@ -75,17 +70,18 @@ def merge(out: Path, first: Path, extras: list[Path]) -> tuple[int, int]:
             blocks.append("\n" + _table("humans", {**h, "id": p + h["id"]}))
         for s in x["sessions"]:
             row = {**s, "id": p + s["id"], "dog": p + s["dog"], "human": p + s["human"]}
-            row["split"] = "train"
-            blocks.append("\n" + _table("sessions", row))
-            os.symlink(
-                (extra / "sessions" / s["id"]).resolve(), out / "sessions" / row["id"]
-            )
-            n, n_train = n + 1, n_train + 1
+            blocks.append("\n" + _table("sessions", {**row, "split": "train"}))
+            links.append((extra / "sessions" / s["id"], row["id"]))
+    (out / "sessions").mkdir(parents=True, exist_ok=False)
+    for src, sid in links:
+        os.symlink(src.resolve(), out / "sessions" / sid)
     tmp = out / "dataset.toml.tmp"
     tmp.write_text("".join(blocks))
-    tomllib.loads(tmp.read_text())  # refuses to leave a file that does not parse
+    sessions = tomllib.loads(tmp.read_text())[
+        "sessions"
+    ]  # refuses a file that does not parse
     tmp.rename(out / "dataset.toml")
-    return n, n_train
+    return len(sessions), sum(s["split"] == "train" for s in sessions)
 
 
 def main() -> int:
